@@ -1,0 +1,1 @@
+//! Fitting, meshing, metrics (filled by the inference issue).

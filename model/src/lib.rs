@@ -1,0 +1,1 @@
+//! The ImFace network (filled by the model issue).

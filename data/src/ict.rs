@@ -1,0 +1,160 @@
+//! The ICT-FaceKit light model (MIT licence, built from light-stage scans):
+//! a linear face model with 100 identity shapes and 53 ARKit-named expression
+//! blendshapes over one topology, in centimetres. imface uses its face area
+//! (vertices 0-9408), which comes first in the original files, so both the
+//! original kit and the cropped copy shipped beside this project load.
+use crate::{DataError, Landmarks, TriMesh, error::Result, io::obj::read_obj};
+use glam::DVec3;
+use rayon::prelude::*;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// Vertices of the face area.
+pub const FACE_VERTICES: usize = 9409;
+/// The five ImFace landmarks as kit vertex indices, in ImFace order
+/// (right / left outer eye corner, nose tip, right / left mouth corner).
+pub const FIVE_LANDMARK_VERTICES: [usize; 5] = [1507, 3721, 4857, 5708, 6213];
+pub const IDENTITY_SHAPES: usize = 100;
+/// Where to get the kit, for error messages.
+pub const KIT_SOURCE: &str = "https://github.com/ICT-VGL/ICT-FaceKit (MIT licence)";
+
+pub struct IctKit {
+    pub dir: PathBuf,
+    /// The generic neutral face (cm), face area only.
+    pub neutral: TriMesh,
+    /// identity_i - neutral, per identity shape.
+    pub identity_deltas: Vec<Vec<DVec3>>,
+    /// Blendshape names, in the kit's order.
+    pub expression_names: Vec<String>,
+    /// expression_j - neutral, per blendshape.
+    pub expression_deltas: Vec<Vec<DVec3>>,
+    /// The 68 Multi-PIE landmark vertices.
+    pub landmarks68: Vec<usize>,
+}
+
+#[derive(Deserialize)]
+struct VertexIndices {
+    expressions: Vec<String>,
+    idx_to_landmark_verts: Vec<usize>,
+}
+
+/// The model directory inside `dir`: `dir/FaceXModel` or `dir` itself.
+pub fn model_dir(dir: &Path) -> Option<PathBuf> {
+    [dir.join("FaceXModel"), dir.to_path_buf()]
+        .into_iter()
+        .find(|d| d.join("generic_neutral_mesh.obj").is_file())
+}
+
+impl IctKit {
+    /// Loads the kit from `dir` (the repository root or its `FaceXModel`).
+    pub fn load(dir: &Path) -> Result<Self> {
+        let model = model_dir(dir).ok_or_else(|| {
+            DataError::invalid(
+                dir,
+                format!(
+                    "no ICT-FaceKit here (expected FaceXModel/generic_neutral_mesh.obj); get it from {KIT_SOURCE}"
+                ),
+            )
+        })?;
+        let index_path = model.join("vertex_indices.json");
+        let text =
+            std::fs::read_to_string(&index_path).map_err(|e| DataError::io(&index_path, e))?;
+        let index: VertexIndices = serde_json::from_str(&text)
+            .map_err(|e| DataError::invalid(&index_path, e.to_string()))?;
+        let neutral = face_area(read_obj(&model.join("generic_neutral_mesh.obj"))?, &model)?;
+        let deltas = |names: Vec<String>| -> Result<Vec<Vec<DVec3>>> {
+            names
+                .par_iter()
+                .map(|name| {
+                    let path = model.join(format!("{name}.obj"));
+                    let m = read_obj(&path)?;
+                    if m.vertices.len() < FACE_VERTICES {
+                        return Err(DataError::invalid(
+                            &path,
+                            format!(
+                                "{} vertices, the face area needs {FACE_VERTICES}",
+                                m.vertices.len()
+                            ),
+                        ));
+                    }
+                    Ok(m.vertices[..FACE_VERTICES]
+                        .iter()
+                        .zip(&neutral.vertices)
+                        .map(|(v, n)| *v - *n)
+                        .collect())
+                })
+                .collect()
+        };
+        let identity_deltas = deltas(
+            (0..IDENTITY_SHAPES)
+                .map(|i| format!("identity{i:03}"))
+                .collect(),
+        )?;
+        let expression_deltas = deltas(index.expressions.clone())?;
+        if let Some(&bad) = index
+            .idx_to_landmark_verts
+            .iter()
+            .find(|&&i| i >= FACE_VERTICES)
+        {
+            return Err(DataError::invalid(
+                &index_path,
+                format!("landmark vertex {bad} is outside the face area"),
+            ));
+        }
+        Ok(Self {
+            dir: model,
+            neutral,
+            identity_deltas,
+            expression_names: index.expressions,
+            expression_deltas,
+            landmarks68: index.idx_to_landmark_verts,
+        })
+    }
+
+    /// The kit's shape for identity coefficients `a` and blendshape weights
+    /// `w` (by blendshape index), in centimetres.
+    pub fn shape(&self, a: &[f64], w: &[(usize, f64)]) -> Vec<DVec3> {
+        let mut v = self.neutral.vertices.clone();
+        let terms = a
+            .iter()
+            .zip(&self.identity_deltas)
+            .map(|(c, d)| (*c, d))
+            .chain(w.iter().map(|(j, c)| (*c, &self.expression_deltas[*j])));
+        for (c, d) in terms {
+            if c != 0.0 {
+                for (v, d) in v.iter_mut().zip(d) {
+                    *v += c * *d;
+                }
+            }
+        }
+        v
+    }
+
+    pub fn blendshape_index(&self, name: &str) -> Option<usize> {
+        self.expression_names.iter().position(|n| n == name)
+    }
+
+    /// The 68 landmarks of a shape.
+    pub fn landmarks_of(&self, mesh: &TriMesh) -> Result<Landmarks> {
+        Landmarks::from_vertices(mesh, &self.landmarks68, &self.dir)
+    }
+}
+
+/// Crops a kit mesh to the face area: the first `FACE_VERTICES` vertices and
+/// the polygons among them.
+fn face_area(mut mesh: TriMesh, dir: &Path) -> Result<TriMesh> {
+    if mesh.vertices.len() < FACE_VERTICES {
+        return Err(DataError::invalid(
+            dir.join("generic_neutral_mesh.obj"),
+            format!(
+                "{} vertices, the face area needs {FACE_VERTICES}",
+                mesh.vertices.len()
+            ),
+        ));
+    }
+    let keep: Vec<bool> = (0..mesh.vertices.len())
+        .map(|i| i < FACE_VERTICES)
+        .collect();
+    mesh.keep_vertices(&keep);
+    Ok(mesh)
+}

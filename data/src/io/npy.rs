@@ -1,0 +1,115 @@
+//! NumPy `.npy` (format 1.0) for 2-D little-endian float32 arrays: the sample
+//! files of the preprocessing pipeline, readable with `numpy.load`. The format
+//! is a fixed magic, a Python-dict header padded to 64 bytes, then raw data,
+//! so owning it costs less than a dependency.
+use crate::{DataError, error::Result};
+use std::path::Path;
+
+/// A row-major 2-D float32 array.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Array2 {
+    pub rows: usize,
+    pub cols: usize,
+    pub data: Vec<f32>,
+}
+
+impl Array2 {
+    pub fn new(rows: usize, cols: usize, data: Vec<f32>) -> Self {
+        assert_eq!(rows * cols, data.len(), "array shape does not match data");
+        Self { rows, cols, data }
+    }
+    pub fn row(&self, r: usize) -> &[f32] {
+        &self.data[r * self.cols..(r + 1) * self.cols]
+    }
+}
+
+const MAGIC: &[u8] = b"\x93NUMPY\x01\x00";
+
+pub fn npy_bytes(a: &Array2) -> Vec<u8> {
+    let mut header = format!(
+        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
+        a.rows, a.cols
+    );
+    // Total header (magic + 2-byte length + dict + newline) is a multiple of 64.
+    let unpadded = MAGIC.len() + 2 + header.len() + 1;
+    header.push_str(&" ".repeat((64 - unpadded % 64) % 64));
+    header.push('\n');
+    let mut out = Vec::with_capacity(MAGIC.len() + 2 + header.len() + a.data.len() * 4);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    for v in &a.data {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// Writes an `.npy` file atomically.
+pub fn write_npy(path: &Path, a: &Array2) -> Result<()> {
+    super::atomic::write_bytes(path, &npy_bytes(a))
+}
+
+/// Reads a 2-D `<f4` C-order `.npy` file (what [`write_npy`] writes).
+pub fn read_npy(path: &Path) -> Result<Array2> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    parse_npy(&bytes, path)
+}
+
+pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Array2> {
+    let bad = |m: &str| DataError::invalid(path, format!("npy: {m}"));
+    if bytes.len() < 10 || &bytes[..8] != MAGIC {
+        return Err(bad("not a version-1.0 .npy file"));
+    }
+    let hlen = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    let header = bytes
+        .get(10..10 + hlen)
+        .and_then(|h| std::str::from_utf8(h).ok())
+        .ok_or_else(|| bad("truncated header"))?;
+    if !header.contains("'descr': '<f4'") || !header.contains("'fortran_order': False") {
+        return Err(bad("expected a little-endian float32 C-order array"));
+    }
+    let shape = header
+        .split("'shape': (")
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .ok_or_else(|| bad("no shape"))?;
+    let dims: Vec<usize> = shape
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().map_err(|_| bad("bad shape")))
+        .collect::<Result<_>>()?;
+    let [rows, cols] = dims[..] else {
+        return Err(bad("expected a 2-D array"));
+    };
+    let body = &bytes[10 + hlen..];
+    if body.len() != rows * cols * 4 {
+        return Err(bad(&format!(
+            "data holds {} bytes, shape ({rows}, {cols}) needs {} (truncated file?)",
+            body.len(),
+            rows * cols * 4
+        )));
+    }
+    let data = body
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    Ok(Array2 { rows, cols, data })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_is_64_byte_aligned_and_round_trips() {
+        let a = Array2::new(2, 3, vec![1.0, -2.5, 3.0, 0.0, f32::MIN_POSITIVE, 7.0]);
+        let b = npy_bytes(&a);
+        let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
+        assert_eq!((10 + hlen) % 64, 0);
+        assert_eq!(b[10 + hlen - 1], b'\n');
+        assert_eq!(parse_npy(&b, Path::new("a.npy")).unwrap(), a);
+        let err = parse_npy(&b[..b.len() - 1], Path::new("a.npy")).unwrap_err();
+        assert!(err.to_string().contains("truncated file"), "{err}");
+    }
+}

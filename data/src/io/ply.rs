@@ -1,0 +1,303 @@
+//! PLY reading and writing. Writes binary little-endian PLY with optional
+//! per-vertex normals and colours; reads ASCII and binary little-endian PLY
+//! with any scalar vertex properties and a `vertex_indices` face list (what
+//! MeshLab, Open3D and this writer produce). Small enough to own rather than
+//! pull in a general PLY crate.
+use crate::{DataError, TriMesh, error::Result};
+use glam::DVec3;
+use std::path::Path;
+
+/// Writes a binary little-endian PLY atomically.
+pub fn write_ply(path: &Path, mesh: &TriMesh) -> Result<()> {
+    let bytes = ply_bytes(mesh);
+    super::atomic::write_bytes(path, &bytes)
+}
+
+/// The bytes of a binary little-endian PLY.
+pub fn ply_bytes(mesh: &TriMesh) -> Vec<u8> {
+    let mut header = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment written by imface\nelement vertex {}\n\
+         property float x\nproperty float y\nproperty float z\n",
+        mesh.vertices.len()
+    );
+    if mesh.normals.is_some() {
+        header.push_str("property float nx\nproperty float ny\nproperty float nz\n");
+    }
+    if mesh.colors.is_some() {
+        header.push_str("property uchar red\nproperty uchar green\nproperty uchar blue\n");
+    }
+    header.push_str(&format!(
+        "element face {}\nproperty list uchar int vertex_indices\nend_header\n",
+        mesh.triangles.len()
+    ));
+    let mut out = header.into_bytes();
+    out.reserve(mesh.vertices.len() * 27 + mesh.triangles.len() * 13);
+    for (i, v) in mesh.vertices.iter().enumerate() {
+        for c in v.to_array() {
+            out.extend_from_slice(&(c as f32).to_le_bytes());
+        }
+        if let Some(n) = &mesh.normals {
+            for c in n[i].to_array() {
+                out.extend_from_slice(&(c as f32).to_le_bytes());
+            }
+        }
+        if let Some(col) = &mesh.colors {
+            out.extend_from_slice(&col[i]);
+        }
+    }
+    for t in &mesh.triangles {
+        out.push(3);
+        for &v in t {
+            out.extend_from_slice(&(v as i32).to_le_bytes());
+        }
+    }
+    out
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Scalar {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    F32,
+    F64,
+}
+
+impl Scalar {
+    fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "char" | "int8" => Self::I8,
+            "uchar" | "uint8" => Self::U8,
+            "short" | "int16" => Self::I16,
+            "ushort" | "uint16" => Self::U16,
+            "int" | "int32" => Self::I32,
+            "uint" | "uint32" => Self::U32,
+            "float" | "float32" => Self::F32,
+            "double" | "float64" => Self::F64,
+            _ => return None,
+        })
+    }
+    fn size(self) -> usize {
+        match self {
+            Self::I8 | Self::U8 => 1,
+            Self::I16 | Self::U16 => 2,
+            Self::I32 | Self::U32 | Self::F32 => 4,
+            Self::F64 => 8,
+        }
+    }
+    fn read_le(self, b: &[u8]) -> f64 {
+        match self {
+            Self::I8 => b[0] as i8 as f64,
+            Self::U8 => b[0] as f64,
+            Self::I16 => i16::from_le_bytes([b[0], b[1]]) as f64,
+            Self::U16 => u16::from_le_bytes([b[0], b[1]]) as f64,
+            Self::I32 => i32::from_le_bytes(b[..4].try_into().unwrap()) as f64,
+            Self::U32 => u32::from_le_bytes(b[..4].try_into().unwrap()) as f64,
+            Self::F32 => f32::from_le_bytes(b[..4].try_into().unwrap()) as f64,
+            Self::F64 => f64::from_le_bytes(b[..8].try_into().unwrap()),
+        }
+    }
+}
+
+enum Property {
+    Scalar(String, Scalar),
+    List(String, Scalar, Scalar),
+}
+
+struct Element {
+    name: String,
+    count: usize,
+    props: Vec<Property>,
+}
+
+/// Reads a PLY mesh (ASCII or binary little-endian).
+pub fn read_ply(path: &Path) -> Result<TriMesh> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    parse_ply(&bytes, path)
+}
+
+pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
+    let bad = |msg: &str| DataError::invalid(path, format!("PLY: {msg}"));
+    let end = find(bytes, b"end_header\n").ok_or_else(|| bad("no end_header"))?;
+    let header = std::str::from_utf8(&bytes[..end]).map_err(|_| bad("header is not text"))?;
+    let body = &bytes[end + b"end_header\n".len()..];
+    let mut lines = header.lines();
+    if lines.next().map(str::trim) != Some("ply") {
+        return Err(bad("missing 'ply' magic"));
+    }
+    let mut binary = None;
+    let mut elements: Vec<Element> = Vec::new();
+    for line in lines {
+        let f: Vec<&str> = line.split_ascii_whitespace().collect();
+        match f.as_slice() {
+            ["format", "ascii", ..] => binary = Some(false),
+            ["format", "binary_little_endian", ..] => binary = Some(true),
+            ["format", other, ..] => return Err(bad(&format!("unsupported format {other}"))),
+            ["element", name, count] => elements.push(Element {
+                name: name.to_string(),
+                count: count.parse().map_err(|_| bad("bad element count"))?,
+                props: vec![],
+            }),
+            ["property", "list", c, t, name] => {
+                let (c, t) = (Scalar::parse(c), Scalar::parse(t));
+                let el = elements
+                    .last_mut()
+                    .ok_or_else(|| bad("property before element"))?;
+                el.props.push(Property::List(
+                    name.to_string(),
+                    c.ok_or_else(|| bad("bad list count type"))?,
+                    t.ok_or_else(|| bad("bad list item type"))?,
+                ));
+            }
+            ["property", t, name] => {
+                let t = Scalar::parse(t).ok_or_else(|| bad(&format!("bad property type {t}")))?;
+                let el = elements
+                    .last_mut()
+                    .ok_or_else(|| bad("property before element"))?;
+                el.props.push(Property::Scalar(name.to_string(), t));
+            }
+            _ => {}
+        }
+    }
+    let binary = binary.ok_or_else(|| bad("no format line"))?;
+    let mut reader = Reader {
+        binary,
+        body,
+        pos: 0,
+        tokens: if binary {
+            Vec::new()
+        } else {
+            std::str::from_utf8(body)
+                .map_err(|_| bad("ASCII body is not text"))?
+                .split_ascii_whitespace()
+                .rev()
+                .collect()
+        },
+    };
+    let mut mesh = TriMesh::default();
+    let mut normals = Vec::new();
+    let mut colors = Vec::new();
+    for el in &elements {
+        for _ in 0..el.count {
+            let (mut p, mut n, mut c) = ([0.0; 3], [0.0; 3], [0u8; 3]);
+            let (mut has_n, mut has_c) = (false, false);
+            for prop in &el.props {
+                match prop {
+                    Property::Scalar(name, t) => {
+                        let v = reader.scalar(*t).ok_or_else(|| bad("truncated body"))?;
+                        match name.as_str() {
+                            "x" => p[0] = v,
+                            "y" => p[1] = v,
+                            "z" => p[2] = v,
+                            "nx" => (n[0], has_n) = (v, true),
+                            "ny" => n[1] = v,
+                            "nz" => n[2] = v,
+                            "red" => (c[0], has_c) = (v as u8, true),
+                            "green" => c[1] = v as u8,
+                            "blue" => c[2] = v as u8,
+                            _ => {}
+                        }
+                    }
+                    Property::List(name, ct, it) => {
+                        let count = reader.scalar(*ct).ok_or_else(|| bad("truncated body"))?;
+                        let mut idx = Vec::with_capacity(count as usize);
+                        for _ in 0..count as usize {
+                            idx.push(reader.scalar(*it).ok_or_else(|| bad("truncated body"))?);
+                        }
+                        if el.name == "face" && name == "vertex_indices" {
+                            for k in 1..idx.len().saturating_sub(1) {
+                                mesh.triangles.push([
+                                    idx[0] as u32,
+                                    idx[k] as u32,
+                                    idx[k + 1] as u32,
+                                ]);
+                            }
+                        }
+                    }
+                }
+            }
+            if el.name == "vertex" {
+                let v = DVec3::from(p);
+                if !v.is_finite() {
+                    return Err(bad(&format!(
+                        "vertex {} has a non-finite coordinate",
+                        mesh.vertices.len()
+                    )));
+                }
+                mesh.vertices.push(v);
+                if has_n {
+                    normals.push(DVec3::from(n));
+                }
+                if has_c {
+                    colors.push(c);
+                }
+            }
+        }
+    }
+    let n = mesh.vertices.len();
+    if let Some(t) = mesh.triangles.iter().flatten().find(|&&i| i as usize >= n) {
+        return Err(bad(&format!("face index {t} out of range ({n} vertices)")));
+    }
+    if normals.len() == n && n > 0 {
+        mesh.normals = Some(normals);
+    }
+    if colors.len() == n && n > 0 {
+        mesh.colors = Some(colors);
+    }
+    Ok(mesh)
+}
+
+struct Reader<'a> {
+    binary: bool,
+    body: &'a [u8],
+    pos: usize,
+    tokens: Vec<&'a str>,
+}
+
+impl Reader<'_> {
+    fn scalar(&mut self, t: Scalar) -> Option<f64> {
+        if self.binary {
+            let b = self.body.get(self.pos..self.pos + t.size())?;
+            self.pos += t.size();
+            Some(t.read_le(b))
+        } else {
+            self.tokens.pop()?.parse().ok()
+        }
+    }
+}
+
+fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
+    hay.windows(needle.len()).position(|w| w == needle)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn binary_round_trip_with_normals_and_colours() {
+        let mut m = TriMesh::new(
+            vec![DVec3::new(0.5, -1.0, 2.0), DVec3::X, DVec3::Y, DVec3::Z],
+            vec![[0, 1, 2], [1, 2, 3]],
+        );
+        m.normals = Some(vec![DVec3::Z, DVec3::X, DVec3::Y, DVec3::Z]);
+        m.colors = Some(vec![[1, 2, 3], [4, 5, 6], [7, 8, 9], [255, 0, 0]]);
+        let back = parse_ply(&ply_bytes(&m), Path::new("m.ply")).unwrap();
+        assert_eq!(back, m);
+    }
+
+    #[test]
+    fn reads_ascii_quads_and_rejects_truncation() {
+        let text = "ply\nformat ascii 1.0\nelement vertex 4\nproperty double x\nproperty double y\n\
+                    property double z\nelement face 1\nproperty list uchar uint vertex_indices\n\
+                    end_header\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n";
+        let m = parse_ply(text.as_bytes(), Path::new("a.ply")).unwrap();
+        assert_eq!(m.triangles, vec![[0, 1, 2], [0, 2, 3]]);
+        let bytes = ply_bytes(&m);
+        let err = parse_ply(&bytes[..bytes.len() - 3], Path::new("cut.ply")).unwrap_err();
+        assert_eq!(err.to_string(), "cut.ply: PLY: truncated body");
+    }
+}

@@ -1,0 +1,23 @@
+//! The preprocessing pipeline of the paper (Sec. 3.5 and supplement), one
+//! module per stage:
+//! 1. [`align`]: rigid fit of the five landmarks to the frontal reference;
+//! 2. origin `nose_depth_mm` behind the nose tip, [`crop`] to the sphere of
+//!    radius `radius_mm`, coordinates divided by `radius_mm`;
+//! 3. [`hidden`]-surface removal by +z rays against a [`bvh`];
+//! 4. [`retriangulate`] on x-y into a pseudo-watertight height field;
+//! 5. [`sampling`] of surface and free points with signed distances.
+//!
+//! [`run`] drives it over many scans in parallel; [`scan`] does one.
+pub mod align;
+pub mod bvh;
+pub mod config;
+pub mod crop;
+pub mod hidden;
+pub mod retriangulate;
+pub mod run;
+pub mod sampling;
+pub mod scan;
+
+pub use config::PreprocessConfig;
+pub use run::{RunOptions, RunSummary, run};
+pub use scan::{ScanOutput, preprocess_scan};

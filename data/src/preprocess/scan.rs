@@ -1,0 +1,182 @@
+//! One scan through the whole pipeline, in memory.
+use super::align::{Similarity, fit};
+use super::bvh::Bvh;
+use super::config::PreprocessConfig;
+use super::crop::crop_to_sphere;
+use super::hidden::{HiddenStats, remove_hidden};
+use super::retriangulate::{RetriangulateStats, retriangulate};
+use super::sampling::{sample_free, sample_surface};
+use crate::io::npy::Array2;
+use crate::landmarks::NOSE_TIP;
+use crate::{DataError, Landmarks, TriMesh, error::Result};
+use glam::{DQuat, DVec3};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::time::Instant;
+
+/// Vertex and triangle counts of a mesh.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Counts {
+    pub vertices: usize,
+    pub triangles: usize,
+}
+
+impl From<&TriMesh> for Counts {
+    fn from(m: &TriMesh) -> Self {
+        Self {
+            vertices: m.vertices.len(),
+            triangles: m.triangles.len(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageCounts {
+    pub raw: Counts,
+    pub cropped: Counts,
+    pub visible: Counts,
+    pub watertight: Counts,
+}
+
+/// Seconds spent in each stage.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageSeconds {
+    pub load: f64,
+    pub align_crop: f64,
+    pub hidden: f64,
+    pub retriangulate: f64,
+    pub surface_samples: f64,
+    pub free_samples: f64,
+    pub write: f64,
+}
+
+pub struct ScanOutput {
+    /// `surface x 6`: x y z nx ny nz.
+    pub surface: Array2,
+    /// `free x 7`: x y z sdf gx gy gz.
+    pub free: Array2,
+    /// The pseudo-watertight mesh, in normalised units.
+    pub mesh: TriMesh,
+    /// The five landmarks, normalised.
+    pub landmarks5: [DVec3; 5],
+    /// All landmarks of the scan (5 or 68), normalised.
+    pub landmarks: Landmarks,
+    /// Raw scan coordinates (mm) to normalised coordinates.
+    pub transform: Similarity,
+    pub counts: StageCounts,
+    pub hidden: HiddenStats,
+    pub retriangulate: RetriangulateStats,
+    pub seconds: StageSeconds,
+}
+
+/// The normalising transform of a scan: alignment of its five landmarks to
+/// the reference, then the origin `nose_depth_mm` behind the aligned nose
+/// tip, then division by `radius_mm`.
+pub fn normalising_transform(five: &[DVec3; 5], cfg: &PreprocessConfig) -> Similarity {
+    let reference: Vec<DVec3> = cfg
+        .align
+        .reference_mm
+        .iter()
+        .map(|p| DVec3::from(*p))
+        .collect();
+    let align = fit(five, &reference, cfg.align.scale);
+    let nose = align.apply(five[NOSE_TIP]);
+    let to_origin = Similarity {
+        rotation: DQuat::IDENTITY,
+        translation: DVec3::new(0.0, 0.0, cfg.crop.nose_depth_mm) - nose,
+        scale: 1.0,
+    };
+    let normalise = Similarity {
+        rotation: DQuat::IDENTITY,
+        translation: DVec3::ZERO,
+        scale: 1.0 / cfg.crop.radius_mm,
+    };
+    align.then(&to_origin).then(&normalise)
+}
+
+/// Runs the pipeline on one scan. `source` names the scan in errors; `seed`
+/// fixes its samples.
+pub fn preprocess_scan(
+    mut mesh: TriMesh,
+    landmarks: &Landmarks,
+    cfg: &PreprocessConfig,
+    seed: u64,
+    source: &Path,
+) -> Result<ScanOutput> {
+    let mut seconds = StageSeconds::default();
+    let mut counts = StageCounts {
+        raw: Counts::from(&mesh),
+        ..Default::default()
+    };
+    if let Some(i) = mesh.first_non_finite() {
+        return Err(DataError::invalid(
+            source,
+            format!("vertex {i} is not finite"),
+        ));
+    }
+    if mesh.triangles.is_empty() {
+        return Err(DataError::invalid(source, "the mesh has no triangles"));
+    }
+    let t = Instant::now();
+    let five = landmarks.five(source)?;
+    let transform = normalising_transform(&five, cfg);
+    mesh.map_vertices(|v| transform.apply(v));
+    let cropped = crop_to_sphere(&mesh, 1.0);
+    counts.cropped = Counts::from(&cropped);
+    seconds.align_crop = t.elapsed().as_secs_f64();
+    if cropped.triangles.is_empty() {
+        return Err(DataError::invalid(
+            source,
+            format!(
+                "nothing left after the crop to {} mm around the point {} mm behind the nose tip \
+                 (is the scan in mm, are the landmarks on it?)",
+                cfg.crop.radius_mm, cfg.crop.nose_depth_mm
+            ),
+        ));
+    }
+
+    let t = Instant::now();
+    let mut visible = cropped.clone();
+    let hidden = remove_hidden(&mut visible, &cfg.hidden);
+    counts.visible = Counts::from(&visible);
+    seconds.hidden = t.elapsed().as_secs_f64();
+    if visible.triangles.is_empty() {
+        return Err(DataError::invalid(
+            source,
+            "no surface is visible from +z after hidden-surface removal",
+        ));
+    }
+
+    let t = Instant::now();
+    let (watertight, retri) = retriangulate(&visible, &cropped, &cfg.retriangulate)
+        .map_err(|e| DataError::invalid(source, e))?;
+    counts.watertight = Counts::from(&watertight);
+    seconds.retriangulate = t.elapsed().as_secs_f64();
+    if watertight.triangles.is_empty() {
+        return Err(DataError::invalid(
+            source,
+            "re-triangulation left no triangles",
+        ));
+    }
+
+    let t = Instant::now();
+    let surface = sample_surface(&watertight, cfg.samples.surface, seed);
+    seconds.surface_samples = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let bvh = Bvh::new(&watertight);
+    let free = sample_free(&watertight, &bvh, cfg.samples.free, seed);
+    seconds.free_samples = t.elapsed().as_secs_f64();
+
+    Ok(ScanOutput {
+        surface,
+        free,
+        mesh: watertight,
+        landmarks5: five.map(|p| transform.apply(p)),
+        landmarks: Landmarks(landmarks.0.iter().map(|p| transform.apply(*p)).collect()),
+        transform,
+        counts,
+        hidden,
+        retriangulate: retri,
+        seconds,
+    })
+}

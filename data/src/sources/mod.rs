@@ -1,0 +1,86 @@
+//! Where scans come from. Every source yields [`ScanRecord`]s: a mesh file,
+//! its identity and expression, and where its landmarks are; preprocessing
+//! reads them the same way whatever their origin.
+pub mod facescape;
+pub mod generic;
+pub mod ict_synth;
+
+use crate::{DataError, Landmarks, TriMesh, error::Result, io::read_mesh};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum LandmarkSource {
+    /// Vertex indices into the scan's own mesh (shared topology).
+    Vertices { indices: Vec<usize>, file: PathBuf },
+    /// A sidecar text file of `x y z` lines.
+    Coordinates(PathBuf),
+    /// No landmarks found; preprocessing reports the scan as failed.
+    Missing(String),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScanRecord {
+    pub identity: String,
+    pub expression: String,
+    pub mesh: PathBuf,
+    pub landmarks: LandmarkSource,
+}
+
+impl ScanRecord {
+    /// A stable name, `<identity>/<expression>`, also the output sub-directory.
+    pub fn id(&self) -> String {
+        format!("{}/{}", self.identity, self.expression)
+    }
+
+    /// Reads the mesh and its landmarks.
+    pub fn load(&self) -> Result<(TriMesh, Landmarks)> {
+        let mesh = read_mesh(&self.mesh)?;
+        let landmarks = match &self.landmarks {
+            LandmarkSource::Vertices { indices, file } => {
+                Landmarks::from_vertices(&mesh, indices, file)
+                    .map_err(|e| DataError::invalid(&self.mesh, format!("landmarks from {e}")))?
+            }
+            LandmarkSource::Coordinates(p) => Landmarks::read_coordinates(p)?,
+            LandmarkSource::Missing(why) => {
+                return Err(DataError::invalid(
+                    &self.mesh,
+                    format!("missing landmarks: {why}"),
+                ));
+            }
+        };
+        landmarks.five(&self.mesh)?;
+        Ok((mesh, landmarks))
+    }
+}
+
+/// Finds the scans under `input`: a FaceScape-layout tree
+/// (`<id>/models_reg/<k>_<expression>.obj`, which `imface synth` writes too)
+/// or else a generic directory of meshes with sidecar landmarks.
+pub fn discover(input: &Path) -> Result<Vec<ScanRecord>> {
+    if !input.is_dir() {
+        return Err(DataError::invalid(input, "input is not a directory"));
+    }
+    let scans = if facescape::looks_like(input) {
+        facescape::discover(input, None)?
+    } else {
+        generic::discover(input, &generic::GenericOptions::default())?
+    };
+    if scans.is_empty() {
+        return Err(DataError::invalid(
+            input,
+            "no scans found (expected <id>/models_reg/<k>_<expression>.obj, a manifest.csv, \
+             or OBJ/PLY files with sidecar landmarks)",
+        ));
+    }
+    Ok(scans)
+}
+
+/// Sorted directory entries, with errors naming the directory.
+pub(crate) fn read_dir_sorted(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| DataError::io(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    entries.sort();
+    Ok(entries)
+}

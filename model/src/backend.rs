@@ -1,0 +1,123 @@
+//! Run-time choice of the Burn backend and of the float precision.
+//!
+//! Burn 0.22 tensors carry their backend in their `Device`, so the whole model runs unchanged on
+//! flex (the recommended pure-Rust CPU backend, threaded with rayon), ndarray and wgpu.
+
+use burn::tensor::{Device, FloatDType};
+use std::fmt;
+use std::str::FromStr;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BackendKind {
+    Flex,
+    NdArray,
+    Wgpu,
+}
+
+impl BackendKind {
+    pub const ALL: [BackendKind; 3] = [BackendKind::Flex, BackendKind::NdArray, BackendKind::Wgpu];
+
+    /// Whether this build contains the backend (wgpu needs the `wgpu` cargo feature).
+    pub fn is_available(self) -> bool {
+        match self {
+            BackendKind::Flex | BackendKind::NdArray => true,
+            BackendKind::Wgpu => cfg!(feature = "wgpu"),
+        }
+    }
+
+    /// Whether the backend computes in f64 (wgpu shaders are f32 only).
+    pub fn supports_f64(self) -> bool {
+        !matches!(self, BackendKind::Wgpu)
+    }
+}
+
+impl fmt::Display for BackendKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            BackendKind::Flex => "flex",
+            BackendKind::NdArray => "ndarray",
+            BackendKind::Wgpu => "wgpu",
+        })
+    }
+}
+
+impl FromStr for BackendKind {
+    type Err = BackendError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "flex" => Ok(BackendKind::Flex),
+            "ndarray" => Ok(BackendKind::NdArray),
+            "wgpu" => Ok(BackendKind::Wgpu),
+            other => Err(BackendError::Unknown(other.to_string())),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Precision {
+    F32,
+    F64,
+}
+
+impl Precision {
+    fn dtype(self) -> FloatDType {
+        match self {
+            Precision::F32 => FloatDType::F32,
+            Precision::F64 => FloatDType::F64,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BackendError {
+    #[error("unknown backend `{0}` (expected flex, ndarray or wgpu)")]
+    Unknown(String),
+    #[error("backend `{0}` is not in this build (rebuild with `--features wgpu`)")]
+    NotBuilt(BackendKind),
+    #[error("backend `{0}` does not compute in f64")]
+    NoF64(BackendKind),
+    #[error("backend `{backend}` already computes in {current:?}, {wanted:?} was asked for")]
+    Precision {
+        backend: BackendKind,
+        current: FloatDType,
+        wanted: Precision,
+    },
+}
+
+/// The device of a backend with the given default float precision.
+///
+/// Burn fixes a device's default dtype at its first tensor, once per process: asking for the
+/// precision it already has is fine, asking for another one is an error.
+pub fn device(kind: BackendKind, precision: Precision) -> Result<Device, BackendError> {
+    if !kind.is_available() {
+        return Err(BackendError::NotBuilt(kind));
+    }
+    if precision == Precision::F64 && !kind.supports_f64() {
+        return Err(BackendError::NoF64(kind));
+    }
+    let mut device = raw_device(kind);
+    let wanted = precision.dtype();
+    if device.configure(wanted).is_err() {
+        let current = device.settings().float_dtype;
+        if current != wanted {
+            return Err(BackendError::Precision {
+                backend: kind,
+                current,
+                wanted: precision,
+            });
+        }
+    }
+    Ok(device)
+}
+
+#[allow(deprecated)] // ndarray is deprecated in favour of flex; kept for comparison
+fn raw_device(kind: BackendKind) -> Device {
+    match kind {
+        BackendKind::Flex => Device::flex(),
+        BackendKind::NdArray => Device::ndarray(),
+        #[cfg(feature = "wgpu")]
+        BackendKind::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
+        #[cfg(not(feature = "wgpu"))]
+        BackendKind::Wgpu => unreachable!("checked by is_available"),
+    }
+}

@@ -1,0 +1,48 @@
+//! Landmark-Nets: the five landmarks of a face from its codes, eta(z_exp, z_id) for the observed
+//! scan and eta'(z_id) for the person's neutral face. They place the local fields.
+
+use crate::config::{LANDMARKS, LandmarkNetConfig};
+use crate::linear::Linear;
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, activation::leaky_relu};
+
+/// Linear(in, H)-LeakyReLU-Linear(H, H)-LeakyReLU-Linear(H, 15).
+#[derive(Module, Debug)]
+pub struct LandmarkNet {
+    pub linears: Vec<Linear>,
+    #[module(skip)]
+    pub leaky_slope: f64,
+}
+
+impl LandmarkNet {
+    pub fn new(config: &LandmarkNetConfig, inputs: usize, device: &Device) -> Self {
+        let h = config.width;
+        let sizes = [(inputs, h), (h, h), (h, 3 * LANDMARKS)];
+        Self {
+            linears: sizes
+                .iter()
+                .map(|&(i, o)| Linear::new(i, o, device))
+                .collect(),
+            leaky_slope: config.leaky_slope,
+        }
+    }
+
+    /// `code [B, in]` to landmarks `[B, 5, 3]`.
+    pub fn forward(&self, code: Tensor<2>) -> Tensor<3> {
+        let b = code.dims()[0];
+        let last = self.linears.len() - 1;
+        let mut x = code;
+        for (i, linear) in self.linears.iter().enumerate() {
+            x = linear.forward(x);
+            if i < last {
+                x = leaky_relu(x, self.leaky_slope);
+            }
+        }
+        x.reshape([b, LANDMARKS, 3])
+    }
+
+    pub fn parameters(config: &LandmarkNetConfig, inputs: usize) -> usize {
+        let h = config.width;
+        (inputs * h + h) + (h * h + h) + (h * 3 * LANDMARKS + 3 * LANDMARKS)
+    }
+}

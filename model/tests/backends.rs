@@ -1,0 +1,114 @@
+//! flex, ndarray and (with the `wgpu` feature) wgpu agree on the same weights, in f32.
+
+mod common;
+
+use burn::tensor::Device;
+use imface_model::backend::{BackendKind, Precision, device};
+use imface_model::config::ModelConfig;
+use imface_model::init::{copy_to_device, jitter, normal, uniform};
+use imface_model::{ImFace, ImFaceOutput};
+
+fn to_vec<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
+    t.try_into_vec_as::<f32>().expect("float data")
+}
+
+fn run(
+    model: &ImFace,
+    device: &Device,
+    inputs: &[Vec<f32>; 3],
+    b: usize,
+    n: usize,
+    d: usize,
+) -> (ImFaceOutput, Vec<f32>) {
+    use burn::tensor::{Tensor, TensorData};
+    let p = Tensor::<3>::from_data(TensorData::new(inputs[0].clone(), [b, n, 3]), device);
+    let z_exp = Tensor::<2>::from_data(TensorData::new(inputs[1].clone(), [b, d]), device);
+    let z_id = Tensor::<2>::from_data(TensorData::new(inputs[2].clone(), [b, d]), device);
+    let neutral = [false, true];
+    let out = model.forward(p.clone(), z_exp.clone(), z_id.clone(), &neutral);
+    let sdf = to_vec(model.sdf(p, z_exp, z_id, &neutral));
+    (out, sdf)
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+}
+
+#[test]
+fn backends_agree_on_the_same_weights() {
+    let reference = device(BackendKind::Flex, Precision::F32).unwrap();
+    reference.seed(11);
+    for config in [
+        ModelConfig::tiny(),
+        ModelConfig::paper(),
+        ModelConfig::code(),
+    ] {
+        let mut config = config;
+        config.embeddings.identities = 2;
+        config.embeddings.scans = 2;
+        let (b, n, d) = (2, 64, config.embeddings.dim);
+        let model = jitter(ImFace::new(&config, &reference), 0.2, 0.02);
+        let inputs = [
+            to_vec(uniform::<3>([b, n, 3], 0.7, &reference)),
+            to_vec(normal::<2>([b, d], 0.3, &reference)),
+            to_vec(normal::<2>([b, d], 0.3, &reference)),
+        ];
+        let (want, want_sdf) = run(&model, &reference, &inputs, b, n, d);
+        for kind in [BackendKind::NdArray, BackendKind::Wgpu] {
+            if !kind.is_available() {
+                continue;
+            }
+            let other = device(kind, Precision::F32).unwrap();
+            let copy = copy_to_device(model.clone(), &other);
+            let (got, got_sdf) = run(&copy, &other, &inputs, b, n, d);
+            let pairs = [
+                ("sdf", to_vec(want.sdf.clone()), to_vec(got.sdf)),
+                (
+                    "grad_sdf",
+                    to_vec(want.grad_sdf.clone()),
+                    to_vec(got.grad_sdf),
+                ),
+                (
+                    "grad_canonical",
+                    to_vec(want.grad_canonical.clone()),
+                    to_vec(got.grad_canonical),
+                ),
+                (
+                    "canonical",
+                    to_vec(want.canonical.clone()),
+                    to_vec(got.canonical),
+                ),
+                (
+                    "template",
+                    to_vec(want.template.clone()),
+                    to_vec(got.template),
+                ),
+                (
+                    "landmarks",
+                    to_vec(want.landmarks.clone()),
+                    to_vec(got.landmarks),
+                ),
+                ("sdf()", want_sdf.clone(), got_sdf),
+            ];
+            for (name, a, g) in pairs {
+                let scale = a.iter().fold(1.0f32, |m, x| m.max(x.abs()));
+                let diff = max_diff(&a, &g) / scale;
+                eprintln!("{kind} vs flex, {name}: {diff:.2e}");
+                // f32 rounding; derivatives of the paper config's high-frequency fields (PE up to
+                // 2^5 pi feeding omega = 30 sines) amplify it ~100x (measured 1.7e-4 on ndarray).
+                let tolerance = if name.starts_with("grad") { 2e-3 } else { 1e-4 };
+                assert!(
+                    diff < tolerance,
+                    "{kind} vs flex, {name}: relative difference {diff:.2e}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn wgpu_rejects_f64_and_unbuilt_backends_are_errors() {
+    assert!(device(BackendKind::Wgpu, Precision::F64).is_err());
+    assert!("cuda".parse::<BackendKind>().is_err());
+    assert_eq!("flex".parse::<BackendKind>().unwrap(), BackendKind::Flex);
+}

@@ -38,6 +38,41 @@ struct VertexIndices {
     idx_to_landmark_verts: Vec<usize>,
 }
 
+/// The environment variable naming the kit's directory.
+pub const ENV_VAR: &str = "IMFACE_ICT";
+
+/// Finds the kit: `explicit` (a `--ict` flag), else `$IMFACE_ICT`, else
+/// `<user data dir>/imface/ict-facekit`. The error says how to get it.
+pub fn locate(explicit: Option<&Path>) -> Result<PathBuf> {
+    let (dir, origin) = if let Some(d) = explicit {
+        (d.to_path_buf(), "--ict")
+    } else if let Some(d) = std::env::var_os(ENV_VAR) {
+        (PathBuf::from(d), ENV_VAR)
+    } else {
+        (default_dir(), "the default location")
+    };
+    if model_dir(&dir).is_some() {
+        return Ok(dir);
+    }
+    Err(DataError::invalid(
+        &dir,
+        format!(
+            "no ICT-FaceKit found (from {origin}). Get it from {KIT_SOURCE}:\n  \
+             git clone --depth 1 https://github.com/ICT-VGL/ICT-FaceKit {}\n\
+             then pass --ict DIR or set {ENV_VAR}=DIR (DIR holds FaceXModel/).",
+            default_dir().display()
+        ),
+    ))
+}
+
+/// `<user data dir>/imface/ict-facekit`.
+pub fn default_dir() -> PathBuf {
+    dirs::data_dir()
+        .unwrap_or_else(|| PathBuf::from("."))
+        .join("imface")
+        .join("ict-facekit")
+}
+
 /// The model directory inside `dir`: `dir/FaceXModel` or `dir` itself.
 pub fn model_dir(dir: &Path) -> Option<PathBuf> {
     [dir.join("FaceXModel"), dir.to_path_buf()]

@@ -1,18 +1,53 @@
-//! Command-line interface: one module per subcommand.
+//! Command-line interface: one module per subcommand. Each returns an exit
+//! code: 0 success, 1 a fatal error (printed with its cause chain), 2 partial
+//! success (some scans failed; the others are finished).
+mod preprocess;
+mod synth;
+
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "imface", version, about = "ImFace: nonlinear 3D morphable face model")]
+#[command(
+    name = "imface",
+    version,
+    about = "ImFace: a nonlinear 3D morphable face model"
+)]
 struct Cli {
+    /// Log filter (tracing's env-filter syntax), e.g. `debug` or `imface_data=trace`.
+    #[arg(long, global = true, env = "IMFACE_LOG", default_value = "info")]
+    log: String,
     #[command(subcommand)]
     command: Command,
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Synthesise scans of many identities and expressions from the ICT-FaceKit.
+    Synth(synth::SynthArgs),
+    /// Align, crop, clean and sample scans into SDF training data.
+    Preprocess(preprocess::PreprocessArgs),
+}
 
 pub fn run() -> ExitCode {
-    let _cli = Cli::parse();
-    ExitCode::SUCCESS
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_new(&cli.log)
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+    let result = match &cli.command {
+        Command::Synth(a) => synth::run(a),
+        Command::Preprocess(a) => preprocess::run(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -53,17 +53,50 @@ impl ScanRecord {
     }
 }
 
+/// Which directory layout to read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Layout {
+    /// FaceScape when some `<id>/models_reg` folder exists, else generic.
+    #[default]
+    Auto,
+    FaceScape,
+    Generic,
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct DiscoverOptions {
+    pub layout: Layout,
+    /// Generic layout: file-stem pattern (default `{identity}_{expression}`).
+    pub pattern: Option<String>,
+    /// FaceScape layout: the landmark vertex-index file.
+    pub landmark_indices: Option<PathBuf>,
+}
+
+/// Finds the scans under `input` with the default options.
+pub fn discover(input: &Path) -> Result<Vec<ScanRecord>> {
+    discover_with(input, &DiscoverOptions::default())
+}
+
 /// Finds the scans under `input`: a FaceScape-layout tree
 /// (`<id>/models_reg/<k>_<expression>.obj`, which `imface synth` writes too)
-/// or else a generic directory of meshes with sidecar landmarks.
-pub fn discover(input: &Path) -> Result<Vec<ScanRecord>> {
+/// or a generic directory of meshes with sidecar landmarks.
+pub fn discover_with(input: &Path, opts: &DiscoverOptions) -> Result<Vec<ScanRecord>> {
     if !input.is_dir() {
         return Err(DataError::invalid(input, "input is not a directory"));
     }
-    let scans = if facescape::looks_like(input) {
-        facescape::discover(input, None)?
+    let facescape = match opts.layout {
+        Layout::Auto => facescape::looks_like(input),
+        Layout::FaceScape => true,
+        Layout::Generic => false,
+    };
+    let scans = if facescape {
+        facescape::discover(input, opts.landmark_indices.as_deref())?
     } else {
-        generic::discover(input, &generic::GenericOptions::default())?
+        let mut g = generic::GenericOptions::default();
+        if let Some(p) = &opts.pattern {
+            g.pattern = p.clone();
+        }
+        generic::discover(input, &g)?
     };
     if scans.is_empty() {
         return Err(DataError::invalid(

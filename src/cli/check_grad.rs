@@ -1,0 +1,66 @@
+//! `imface check-grad`: the analytic input gradients (jets) and parameter gradients (autodiff)
+//! of a randomly initialised model against central finite differences.
+use super::model_info::load_config;
+use anyhow::Result;
+use imface_model::backend::{BackendKind, Precision, device};
+use imface_model::grad_check::{GradCheckOptions, check};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub struct CheckGradArgs {
+    /// Model config (TOML); without it `--preset`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Preset used without `--config`: `paper`, `code` or `tiny`.
+    #[arg(long, default_value = "paper")]
+    pub preset: String,
+    /// flex, ndarray or wgpu (f64 on the CPU backends, f32 on wgpu).
+    #[arg(long, default_value = "flex")]
+    pub backend: String,
+    /// Points per scan (two scans, one of them neutral).
+    #[arg(long, default_value_t = 16)]
+    pub points: usize,
+    /// Parameter entries sampled for the parameter-gradient check.
+    #[arg(long, default_value_t = 24)]
+    pub params: usize,
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(a: &CheckGradArgs) -> Result<ExitCode> {
+    let mut config = load_config(a.config.as_deref(), &a.preset)?;
+    // The embedding tables do not enter the check: keep them small.
+    config.embeddings.identities = config.embeddings.identities.min(2);
+    config.embeddings.scans = config.embeddings.scans.min(2);
+    config.embeddings.expressions = config.embeddings.expressions.min(2);
+    let backend: BackendKind = a.backend.parse()?;
+    let precision = if backend.supports_f64() { Precision::F64 } else { Precision::F32 };
+    let dev = device(backend, precision)?;
+    let options = GradCheckOptions { points: a.points, parameters: a.params, seed: a.seed };
+    let report = check(&config, &dev, &options);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!("backend {backend}, {}", report.precision);
+        let line = |name: &str, err: f64, tol: f64| {
+            let verdict = if err < tol { "ok" } else { "FAILED" };
+            println!("  {name:<34} {err:>10.3e}  (tolerance {tol:.0e})  {verdict}");
+        };
+        line("grad_p f vs finite differences", report.input_gradient_error, report.input_tolerance);
+        line(
+            "grad_p' T(I(p')) vs finite differences",
+            report.canonical_gradient_error,
+            report.input_tolerance,
+        );
+        line(
+            &format!("d loss / d params ({} entries)", report.checked_parameters),
+            report.parameter_gradient_error,
+            report.parameter_tolerance,
+        );
+    }
+    Ok(if report.passed { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}

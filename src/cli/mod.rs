@@ -1,6 +1,7 @@
 //! Command-line interface: one module per subcommand. Each returns an exit
 //! code: 0 success, 1 a fatal error (printed with its cause chain), 2 partial
 //! success (some scans failed; the others are finished).
+mod demo;
 mod preprocess;
 mod synth;
 
@@ -23,6 +24,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The main job end to end on the embedded default (ICT-FaceKit synth).
+    Demo(demo::DemoArgs),
     /// Synthesise scans of many identities and expressions from the ICT-FaceKit.
     Synth(synth::SynthArgs),
     /// Align, crop, clean and sample scans into SDF training data.
@@ -40,6 +43,7 @@ pub fn run() -> ExitCode {
         .with_target(false)
         .init();
     let result = match &cli.command {
+        Command::Demo(a) => demo::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Preprocess(a) => preprocess::run(a),
     };

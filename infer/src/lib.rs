@@ -1,1 +1,9 @@
-//! Fitting, meshing, metrics (filled by the inference issue).
+//! Inference-side tools of ImFace that do not need the network: meshing an
+//! SDF by marching cubes, the evaluation protocol of the paper (surface
+//! sampling, nearest neighbours, rigid ICP, Chamfer and F-score), software
+//! rendering with error heatmaps, and the linear PCA baseline.
+pub mod grid;
+pub mod marching_cubes;
+pub mod meshing;
+
+pub use meshing::{MeshOptions, MeshStats, Strategy, mesh_sdf};

@@ -1,0 +1,66 @@
+//! Timing of meshing and evaluation (plain loops; `cargo bench -p
+//! imface-infer`). Meshing uses cheap analytic SDFs so that what is timed is
+//! the grid, marching cubes and normals, not a network; the counts of SDF
+//! evaluations are what a network would be asked for.
+use imface_infer::meshing::{MeshOptions, Strategy, mesh_sdf};
+use rayon::prelude::*;
+use std::time::Instant;
+
+fn sphere(p: &[[f32; 3]]) -> Vec<f32> {
+    p.par_iter()
+        .map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 0.8)
+        .collect()
+}
+
+/// A face-sized open surface: a bumpy height field z = h(x, y), as signed
+/// vertical offset (roughly a distance where the slope is small).
+fn height_field(p: &[[f32; 3]]) -> Vec<f32> {
+    p.par_iter()
+        .map(|p| {
+            let h = 0.35 * (-(p[0] * p[0] + p[1] * p[1]) * 2.0).exp() + 0.03 * (8.0 * p[0]).sin();
+            (p[2] - h) / (1.0 + 0.5f32).sqrt()
+        })
+        .collect()
+}
+
+fn best_of<T>(n: usize, mut f: impl FnMut() -> T) -> (f64, T) {
+    let mut best = f64::INFINITY;
+    let mut last = None;
+    for _ in 0..n {
+        let t = Instant::now();
+        let r = f();
+        best = best.min(t.elapsed().as_secs_f64());
+        last = Some(r);
+    }
+    (best, last.unwrap())
+}
+
+fn main() {
+    println!("threads: {}", rayon::current_num_threads());
+    for (name, sdf) in [
+        ("sphere r=0.8", sphere as fn(&[[f32; 3]]) -> Vec<f32>),
+        ("height field", height_field),
+    ] {
+        for strategy in [Strategy::Sparse, Strategy::Dense] {
+            let opts = MeshOptions {
+                resolution: 256,
+                strategy,
+                ..Default::default()
+            };
+            let runs = if strategy == Strategy::Dense { 1 } else { 3 };
+            let (secs, (mesh, stats)) =
+                best_of(runs, || mesh_sdf(&opts, &mut |p| sdf(p), None).unwrap());
+            println!(
+                "mesh 256^3 {name:14} {strategy:?}: {secs:.2} s, {} SDF evaluations ({:.1}% of the {} corners in the ball, {} calls), {} cells, {} vertices, {} triangles, {} normal points",
+                stats.sdf_evaluations,
+                100.0 * stats.sdf_evaluations as f64 / stats.corners_in_ball as f64,
+                stats.corners_in_ball,
+                stats.sdf_calls,
+                stats.cells_meshed,
+                mesh.vertices.len(),
+                mesh.triangles.len(),
+                stats.gradient_points,
+            );
+        }
+    }
+}

@@ -89,6 +89,7 @@ pub enum BackendError {
 /// Burn fixes a device's default dtype at its first tensor, once per process: asking for the
 /// precision it already has is fine, asking for another one is an error.
 pub fn device(kind: BackendKind, precision: Precision) -> Result<Device, BackendError> {
+    tune_allocator();
     if !kind.is_available() {
         return Err(BackendError::NotBuilt(kind));
     }
@@ -120,4 +121,21 @@ fn raw_device(kind: BackendKind) -> Device {
         #[cfg(not(feature = "wgpu"))]
         BackendKind::Wgpu => unreachable!("checked by is_available"),
     }
+}
+
+/// Makes glibc malloc keep freed memory for reuse (process-wide, idempotent; called by
+/// `device`). The model allocates and frees tensors of tens to hundreds of MB per layer; by
+/// default glibc serves each from a fresh mmap and unmaps it on free, so every allocation pays
+/// page faults and the kernel zeroing the pages: a quarter of a training step in a profile.
+pub fn tune_allocator() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        // SAFETY: mallopt only changes allocator parameters; called once, before heavy use.
+        unsafe {
+            libc::mallopt(libc::M_MMAP_MAX, 0); // no mmap: every block from the heap
+            libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX); // never shrink the heap
+            libc::mallopt(libc::M_TOP_PAD, 64 << 20); // grow it in 64 MiB steps
+        }
+    });
 }

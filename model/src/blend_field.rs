@@ -132,55 +132,47 @@ impl BlendField {
         Self { fusion, spec }
     }
 
-    /// v(x) `[B, N, R, outputs]` at the points `x [B, N, R, 3]`, with the landmarks `[B, 5, 3]`
+    /// v(x) `[B, R, N, outputs]` at the points `x [B, R, N, 3]`, with the landmarks `[B, 5, 3]`
     /// and the mini-net parameters `params` (weights `[B or 1, G, in, out]`).
     pub fn forward(&self, x: Jet<4>, landmarks: &Tensor<3>, params: &[LayerParams]) -> Jet<4> {
-        let [b, n, r, _] = x.dims();
+        let [b, _, n, _] = x.value.dims();
         let k = LANDMARKS;
         let out = self.spec.outputs;
         let pe = self.spec.pe_frequencies;
         let omega = self.spec.omega;
         match self.spec.layout {
             Layout::Vanilla => {
-                let input = encode(Jet::new(x.tensor.unsqueeze_dim::<5>(1)), pe);
+                let input = encode(x.map_parts(|t, _| t.unsqueeze_dim::<5>(1)), pe);
                 let v = siren::forward(input, params, omega);
-                Jet::new(v.tensor.reshape([b, n, r, out]))
+                v.map_parts(|t, _| t.squeeze_dim::<4>(1))
             }
             Layout::PerLandmark => {
-                // x - l_n for every landmark: [B, K, N, R, 3]; landmarks do not depend on x.
-                let l = Jet::<5>::constant(landmarks.clone().reshape([b, k, 1, 1, 3]), r);
-                let offsets = Jet::new(x.tensor.clone().unsqueeze_dim::<5>(1)) - l;
+                // x - l_n for every landmark: [B, K, R, N, 3]; landmarks do not depend on x.
+                let l = Jet::constant(landmarks.clone().reshape([b, k, 1, 1, 3]));
+                let offsets = x.clone().map_parts(|t, _| t.unsqueeze_dim::<5>(1)) - l;
                 let psi = siren::forward(encode(offsets, pe), params, omega);
-                // [B, K, N, R, out] -> [B, N, K, R, out]: rows next to the channels.
-                self.blend(x, Jet::new(psi.tensor.swap_dims(1, 2)))
+                // [B, K, R, N, out] -> [B, R, N, K, out]
+                self.blend(x, psi.map_parts(|t, _| t.permute([0, 2, 3, 1, 4])))
             }
             Layout::Shared => {
-                let l = Jet::<4>::constant(landmarks.clone().reshape([b, 1, 1, 3 * k]), r);
-                let offsets = Jet::new(x.tensor.clone().repeat_dim(3, k)) - l;
-                let input = encode(Jet::new(offsets.tensor.unsqueeze_dim::<5>(1)), pe);
+                let l = Jet::constant(landmarks.clone().reshape([b, 1, 1, 3 * k]));
+                let offsets = x.clone().map_parts(|t, _| t.repeat_dim(3, k)) - l;
+                let input = encode(offsets, pe).map_parts(|t, _| t.unsqueeze_dim::<5>(1));
                 let psi = siren::forward(input, params, omega);
-                // Five heads: [B, 1, N, R, K out] -> [B, N, K, R, out].
-                let psi = psi.tensor.reshape([b, n, r, k, out]).swap_dims(2, 3);
-                self.blend(x, Jet::new(psi))
+                // Five heads: [B, 1, R, N, K out] -> [B, R, N, K, out].
+                self.blend(x, psi.map_parts(|t, r| t.reshape([b, r, n, k, out])))
             }
         }
     }
 
-    /// sum_n w_n(x) psi_n with the product rule; `psi [B, N, K, R, out]`.
+    /// sum_n w_n(x) psi_n with the product rule; `psi [B, R, N, K, out]`.
     fn blend(&self, x: Jet<4>, psi: Jet<5>) -> Jet<4> {
-        let [b, n, _, r, out] = psi.dims();
         let fusion = self
             .fusion
             .as_ref()
             .expect("a blend field has a fusion network");
-        // [B, N, R, K] -> [B, N, K, R, 1]
-        let w = Jet::new(
-            fusion
-                .forward(x)
-                .tensor
-                .swap_dims(2, 3)
-                .unsqueeze_dim::<5>(4),
-        );
-        Jet::new((w * psi).sum_dim(2).tensor.reshape([b, n, r, out]))
+        // [B, R, N, K] -> [B, R, N, K, 1]
+        let w = fusion.forward(x).map_parts(|t, _| t.unsqueeze_dim::<5>(4));
+        (w * psi).sum_dim(3).map_parts(|t, _| t.squeeze_dim::<4>(3))
     }
 }

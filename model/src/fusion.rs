@@ -54,7 +54,7 @@ impl Fusion {
         }
     }
 
-    /// Blend weights `[B, N, R, 5]` (positive, summing to one) at the points `x [B, N, R, 3]`.
+    /// Blend weights `[B, R, N, 5]` (positive, summing to one) at the points `x [B, R, N, 3]`.
     pub fn forward(&self, mut x: Jet<4>) -> Jet<4> {
         let last = self.linears.len() - 1;
         for (i, (linear, norm)) in self.linears.iter().zip(&self.norms).enumerate() {

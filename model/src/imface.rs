@@ -157,23 +157,24 @@ impl ImFace {
         let [b, n, _] = points.dims();
         let (canonical, jac_e) = self.expression_warp(cond, points, true);
         let (template, delta, s0) = self.identity_and_template(cond, canonical.clone(), true);
-        let d_s0 = s0.derivatives().expect("jet with derivatives"); // [B, N, 3, 1]
-        let d_delta = delta.derivatives().expect("jet with derivatives");
-        let grad_canonical = d_s0.clone().reshape([b, n, 3]);
-        // grad_p f = J_E^T grad_p' f, with J_E[r][c] = d p'_c / d p_r.
-        let grad_p_prime = (d_s0 + d_delta).reshape([b, n, 1, 3]);
+        let d_s0 = s0.derivatives.expect("jet with derivatives"); // [B, 3, N, 1]
+        let d_delta = delta.derivatives.expect("jet with derivatives");
+        let as_points = |d: Tensor<4>| d.squeeze_dim::<3>(3).swap_dims(1, 2); // [B, N, 3]
+        let grad_canonical = as_points(d_s0.clone());
+        // grad_p f = J_E^T grad_p' f, with J_E[b, r, n, c] = d p'_c / d p_r.
+        let grad_p_prime = (d_s0 + d_delta).swap_dims(1, 3); // [B, 1, N, 3]
         let grad_sdf = match jac_e {
-            Some(j) => (j * grad_p_prime).sum_dim(3).reshape([b, n, 3]),
+            Some(j) => as_points((j * grad_p_prime).sum_dim(3)),
             None => grad_p_prime.reshape([b, n, 3]),
         };
-        let delta = delta.value().reshape([b, n]);
+        let delta = delta.value.reshape([b, n]);
         ImFaceOutput {
-            sdf: s0.value().reshape([b, n]) + delta.clone(),
+            sdf: s0.value.reshape([b, n]) + delta.clone(),
             grad_sdf,
             grad_canonical,
             delta,
             canonical,
-            template: template.value().reshape([b, n, 3]),
+            template: template.value.reshape([b, n, 3]),
             landmarks: cond.landmarks.clone(),
             landmarks_neutral: cond.landmarks_neutral.clone(),
         }
@@ -195,7 +196,7 @@ impl ImFace {
         let [b, n, _] = points.dims();
         let (canonical, _) = self.expression_warp(cond, points, false);
         let (_, delta, s0) = self.identity_and_template(cond, canonical, false);
-        (s0.tensor + delta.tensor).reshape([b, n])
+        (s0.value + delta.value).reshape([b, n])
     }
 
     /// s0 = T(I(p')) `[B, N]` at canonical points `[B, N, 3]` (the function whose gradient is
@@ -203,7 +204,7 @@ impl ImFace {
     pub fn template_sdf(&self, cond: &Conditioned, canonical: Tensor<3>) -> Tensor<2> {
         let [b, n, _] = canonical.dims();
         let (_, _, s0) = self.identity_and_template(cond, canonical, false);
-        s0.tensor.reshape([b, n])
+        s0.value.reshape([b, n])
     }
 
     /// (p', p'') of given points, e.g. the scans' landmarks for the landmark consistency loss.
@@ -212,10 +213,10 @@ impl ImFace {
         let [b, n, _] = points.dims();
         let (canonical, _) = self.expression_warp(cond, points, false);
         let (template, _, _) = self.identity_and_template(cond, canonical.clone(), false);
-        (canonical, template.tensor.reshape([b, n, 3]))
+        (canonical, template.value.reshape([b, n, 3]))
     }
 
-    /// p' `[B, N, 3]` and J_E `[B, N, 3, 3]` (None: the identity).
+    /// p' `[B, N, 3]` and J_E `[B, 3, N, 3]` (None: the identity).
     fn expression_warp(
         &self,
         cond: &Conditioned,
@@ -230,11 +231,21 @@ impl ImFace {
         let mut warped = exp.forward(p.clone(), &cond.landmarks, params);
         if cond.neutral.iter().any(|&x| x) {
             // E(p) = p exactly for neutral scans: select, not blend.
-            let mask = neutral_mask(&cond.neutral, &p.tensor.device()).expand(p.dims());
-            warped = Jet::new(warped.tensor.mask_where(mask, p.tensor));
+            let mask = neutral_mask(&cond.neutral, &p.value.device());
+            let select = |warped: Tensor<4>, identity: Tensor<4>| {
+                let dims = warped.dims();
+                warped.mask_where(mask.clone().expand(dims), identity.expand(dims))
+            };
+            warped = Jet::new(
+                select(warped.value, p.value),
+                match (warped.derivatives, p.derivatives) {
+                    (Some(w), Some(i)) => Some(select(w, i)),
+                    _ => None,
+                },
+            );
         }
-        let canonical = warped.value().reshape([b, n, 3]);
-        (canonical, warped.derivatives())
+        let canonical = warped.value.reshape([b, n, 3]);
+        (canonical, warped.derivatives)
     }
 
     /// (p'', delta, s0) jets with derivatives with respect to p'.

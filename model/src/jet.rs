@@ -4,94 +4,82 @@
 //! loss. So every layer maps (value, d value / d p) to (value, d value / d p) with ordinary tensor
 //! ops, and first-order autodiff differentiates the whole thing.
 //!
-//! Layout: a jet is one tensor `[..., R, C]`: R rows per point, row 0 the value and rows 1..=3 the
-//! partial derivatives d/dp_x, d/dp_y, d/dp_z of the C channels. Stacking the rows lets one matmul
-//! apply a linear layer to the value and the three Jacobian columns at once. With R = 1 the same
-//! code is the plain evaluation (no Jacobian), used for meshing.
+//! Layout: the value and the derivatives are two tensors of the same rank with a row axis, of
+//! size 1 in the value and 3 (d/dp_x, d/dp_y, d/dp_z) in the derivatives: `[B, R, N, C]` for
+//! points, `[B, G, R, N, C]` inside a group of mini-nets. Keeping them apart (rather than
+//! stacking the rows in one tensor) saves the slicing and concatenation copies that dominated a
+//! profile; putting the row axis before the points makes each broadcast of a value-sized slope
+//! over the three rows a run of N C contiguous elements. Derivatives may also be broadcast
+//! (size 1 on some axes, e.g. the seed's identity): they grow to full size at the first op that
+//! needs it. Without derivatives (`None`) the same code is the plain evaluation, for meshing.
 
 use burn::tensor::Tensor;
 
-/// Rows of a jet that carries the Jacobian: the value and three partial derivatives.
-pub const JET_ROWS: usize = 4;
-
-/// Values `[..., 1, C]` and derivatives `[..., R - 1, C]` stacked along axis D - 2.
+/// A value and, optionally, its derivatives with respect to the point.
 #[derive(Clone, Debug)]
 pub struct Jet<const D: usize> {
-    pub tensor: Tensor<D>,
+    pub value: Tensor<D>,
+    pub derivatives: Option<Tensor<D>>,
 }
 
 impl<const D: usize> Jet<D> {
-    const ROW: usize = D - 2;
-
-    pub fn new(tensor: Tensor<D>) -> Self {
-        Self { tensor }
+    pub fn new(value: Tensor<D>, derivatives: Option<Tensor<D>>) -> Self {
+        Self { value, derivatives }
     }
 
-    /// A jet from its value `[..., 1, C]` and derivatives `[..., R - 1, C]` (none: plain value).
-    pub fn from_parts(value: Tensor<D>, derivatives: Option<Tensor<D>>) -> Self {
-        match derivatives {
-            None => Self::new(value),
-            Some(d) => Self::new(Tensor::cat(vec![value, d], Self::ROW)),
-        }
-    }
-
-    /// A quantity that does not depend on the point: zero derivatives in `rows - 1` rows.
-    /// `value` has a row axis of size 1.
-    pub fn constant(value: Tensor<D>, rows: usize) -> Self {
-        if rows == 1 {
-            return Self::new(value);
-        }
-        let mut dims = value.dims();
-        dims[Self::ROW] = rows - 1;
-        let zeros = Tensor::zeros(dims, &value.device());
-        Self::from_parts(value, Some(zeros))
-    }
-
-    pub fn rows(&self) -> usize {
-        self.tensor.dims()[Self::ROW]
+    /// A quantity that does not depend on the point (derivatives zero, not stored).
+    pub fn constant(value: Tensor<D>) -> Self {
+        Self::new(value, None)
     }
 
     pub fn has_derivatives(&self) -> bool {
-        self.rows() > 1
+        self.derivatives.is_some()
     }
 
-    pub fn dims(&self) -> [usize; D] {
-        self.tensor.dims()
-    }
-
-    /// Row 0: the value, `[..., 1, C]`.
-    pub fn value(&self) -> Tensor<D> {
-        self.tensor.clone().narrow(Self::ROW, 0, 1)
-    }
-
-    /// Rows 1..R: the derivatives `[..., R - 1, C]`, if carried.
-    pub fn derivatives(&self) -> Option<Tensor<D>> {
-        let rows = self.rows();
-        (rows > 1).then(|| self.tensor.clone().narrow(Self::ROW, 1, rows - 1))
+    /// Applies the same shape operation to value and derivatives (given its row count).
+    pub fn map_parts<const D2: usize>(self, f: impl Fn(Tensor<D>, usize) -> Tensor<D2>) -> Jet<D2> {
+        Jet::new(f(self.value, 1), self.derivatives.map(|d| f(d, 3)))
     }
 
     /// Channels `start..start + len`.
     pub fn channels(&self, start: usize, len: usize) -> Self {
-        Self::new(self.tensor.clone().narrow(D - 1, start, len))
+        let narrow = |t: &Tensor<D>| t.clone().narrow(D - 1, start, len);
+        Self::new(narrow(&self.value), self.derivatives.as_ref().map(narrow))
     }
 
-    /// Concatenation along the channels.
+    /// Concatenation along the channels (derivatives broadcast to full size where needed).
     pub fn cat_channels(jets: Vec<Self>) -> Self {
-        Self::new(Tensor::cat(
-            jets.into_iter().map(|j| j.tensor).collect(),
-            D - 1,
-        ))
+        let any = jets.iter().any(|j| j.has_derivatives());
+        let derivatives = any.then(|| {
+            let full = full_derivative_dims(&jets);
+            let parts = jets
+                .iter()
+                .map(|j| {
+                    let mut dims = full;
+                    dims[D - 1] = j.value.dims()[D - 1];
+                    match &j.derivatives {
+                        Some(d) => d.clone().expand(dims),
+                        None => Tensor::zeros(dims, &j.value.device()),
+                    }
+                })
+                .collect();
+            Tensor::cat(parts, D - 1)
+        });
+        Self::new(
+            Tensor::cat(jets.into_iter().map(|j| j.value).collect(), D - 1),
+            derivatives,
+        )
     }
 
     /// Applies a scalar function elementwise: `f` returns (f(u), f'(u)) from the value u.
     /// Derivatives follow the chain rule: f'(u) du.
     pub fn map(self, f: impl FnOnce(Tensor<D>) -> (Tensor<D>, Tensor<D>)) -> Self {
-        let (value, slope) = f(self.value());
-        let derivatives = self.derivatives().map(|d| d * slope);
-        Self::from_parts(value, derivatives)
+        let (value, slope) = f(self.value);
+        let derivatives = self.derivatives.map(|d| d * slope);
+        Self::new(value, derivatives)
     }
 
-    /// Applies a scalar function that needs no derivative (the plain evaluation), or (f, f').
+    /// Applies a scalar function: only f without derivatives (the plain evaluation), else (f, f').
     fn map_lazy(
         self,
         value_only: impl FnOnce(Tensor<D>) -> Tensor<D>,
@@ -100,12 +88,15 @@ impl<const D: usize> Jet<D> {
         if self.has_derivatives() {
             self.map(with_slope)
         } else {
-            Self::new(value_only(self.tensor))
+            Self::new(value_only(self.value), None)
         }
     }
 
-    /// sin(omega u): the SIREN activation. sin and cos are computed once, on the value row only.
+    /// sin(omega u): the SIREN activation. sin and cos are computed once, on the value only.
     pub fn sine(self, omega: f64) -> Self {
+        if omega == 1.0 {
+            return self.map_lazy(|u| u.sin(), |u| (u.clone().sin(), u.cos()));
+        }
         self.map_lazy(
             |u| u.mul_scalar(omega).sin(),
             |u| {
@@ -134,55 +125,67 @@ impl<const D: usize> Jet<D> {
 
     /// Softmax over the channels. Derivative: w (du - <w, du>).
     pub fn softmax(self) -> Self {
-        let w = burn::tensor::activation::softmax(self.value(), D - 1);
-        let derivatives = self.derivatives().map(|d| {
+        let w = burn::tensor::activation::softmax(self.value, D - 1);
+        let derivatives = self.derivatives.map(|d| {
             let inner = (d.clone() * w.clone()).sum_dim(D - 1);
             w.clone() * (d - inner)
         });
-        Self::from_parts(w, derivatives)
+        Self::new(w, derivatives)
     }
 
     /// Layer normalisation over the channels, with per-channel gain `gamma` and `beta` (`[C]`,
     /// broadcast). Derivative: gamma / sigma (du - mean(du) - y mean(y du)).
     pub fn layer_norm(self, gamma: Tensor<1>, beta: Tensor<1>, eps: f64) -> Self {
-        let channels = self.dims()[D - 1];
+        let channels = self.value.dims()[D - 1];
         let mut shape = [1; D];
         shape[D - 1] = channels;
         let gamma = gamma.reshape(shape);
         let beta = beta.reshape(shape);
-        let u = self.value();
+        let u = self.value;
         let centred = u.clone() - u.mean_dim(D - 1);
         let variance = centred.clone().square().mean_dim(D - 1);
         let inv_sigma = variance.add_scalar(eps).sqrt().recip();
         let y = centred * inv_sigma.clone();
-        let derivatives = self.derivatives().map(|d| {
+        let derivatives = self.derivatives.map(|d| {
             let mean_d = d.clone().mean_dim(D - 1);
             let mean_yd = (d.clone() * y.clone()).mean_dim(D - 1);
             (d - mean_d - y.clone() * mean_yd) * (inv_sigma * gamma.clone())
         });
-        Self::from_parts(y * gamma + beta, derivatives)
+        Self::new(y * gamma + beta, derivatives)
     }
 
     pub fn scale(self, factor: f64) -> Self {
-        Self::new(self.tensor.mul_scalar(factor))
+        Self::new(
+            self.value.mul_scalar(factor),
+            self.derivatives.map(|d| d.mul_scalar(factor)),
+        )
     }
 
-    /// Sum over an axis that is neither the row nor the channel axis (or over the channels).
+    /// Sum over an axis other than the row axis (broadcast derivatives are expanded first).
     pub fn sum_dim(self, dim: usize) -> Self {
-        debug_assert_ne!(dim, Self::ROW);
-        Self::new(self.tensor.sum_dim(dim))
+        let full = self.value.dims()[dim];
+        let derivatives = self.derivatives.map(|d| {
+            let mut dims = d.dims();
+            if dims[dim] != full {
+                dims[dim] = full;
+                d.expand(dims).sum_dim(dim)
+            } else {
+                d.sum_dim(dim)
+            }
+        });
+        Self::new(self.value.sum_dim(dim), derivatives)
     }
 
     /// Cross product of two 3-vector jets (channels = 3), with the product rule.
     pub fn cross(self, other: Self) -> Self {
-        let (a, b) = (self.value(), other.value());
-        let derivatives = match (self.derivatives(), other.derivatives()) {
+        let (a, b) = (self.value, other.value);
+        let derivatives = match (self.derivatives, other.derivatives) {
             (Some(da), Some(db)) => Some(cross(da, b.clone()) + cross(a.clone(), db)),
             (Some(da), None) => Some(cross(da, b.clone())),
             (None, Some(db)) => Some(cross(a.clone(), db)),
             (None, None) => None,
         };
-        Self::from_parts(cross(a, b), derivatives)
+        Self::new(cross(a, b), derivatives)
     }
 
     /// Inner product over the channels: a scalar jet (channels = 1).
@@ -191,32 +194,72 @@ impl<const D: usize> Jet<D> {
     }
 }
 
+/// The broadcast shape of the derivatives of several jets (with derivatives).
+fn full_derivative_dims<const D: usize>(jets: &[Jet<D>]) -> [usize; D] {
+    let mut dims = [1; D];
+    for j in jets {
+        let shape = match &j.derivatives {
+            Some(d) => d.dims(),
+            None => continue,
+        };
+        for (a, s) in dims.iter_mut().zip(shape) {
+            *a = (*a).max(s);
+        }
+    }
+    // Non-row axes follow the values.
+    for j in jets {
+        for (i, (a, v)) in dims.iter_mut().zip(j.value.dims()).enumerate() {
+            if i != D - 1 && v > *a && v > 1 {
+                *a = v;
+            }
+        }
+    }
+    dims
+}
+
+/// Adds two optional derivatives (None: zero).
+fn add_derivatives<const D: usize>(
+    a: Option<Tensor<D>>,
+    b: Option<Tensor<D>>,
+) -> Option<Tensor<D>> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(a + b),
+        (a, None) => a,
+        (None, b) => b,
+    }
+}
+
 impl<const D: usize> std::ops::Mul for Jet<D> {
     type Output = Self;
     /// Product rule, with broadcasting: value a b, derivatives a' b + a b'.
     fn mul(self, other: Self) -> Self {
-        let (a, b) = (self.value(), other.value());
-        let derivatives = match (self.derivatives(), other.derivatives()) {
-            (Some(da), Some(db)) => Some(da * b.clone() + db * a.clone()),
-            (Some(da), None) => Some(da * b.clone()),
-            (None, Some(db)) => Some(db * a.clone()),
-            (None, None) => None,
-        };
-        Self::from_parts(a * b, derivatives)
+        let (a, b) = (self.value, other.value);
+        let derivatives = add_derivatives(
+            self.derivatives.map(|da| da * b.clone()),
+            other.derivatives.map(|db| db * a.clone()),
+        );
+        Self::new(a * b, derivatives)
     }
 }
 
 impl<const D: usize> std::ops::Add for Jet<D> {
     type Output = Self;
     fn add(self, other: Self) -> Self {
-        Self::new(self.tensor + other.tensor)
+        Self::new(
+            self.value + other.value,
+            add_derivatives(self.derivatives, other.derivatives),
+        )
     }
 }
 
 impl<const D: usize> std::ops::Sub for Jet<D> {
     type Output = Self;
     fn sub(self, other: Self) -> Self {
-        Self::new(self.tensor - other.tensor)
+        let negated = other.derivatives.map(|d| d.neg());
+        Self::new(
+            self.value - other.value,
+            add_derivatives(self.derivatives, negated),
+        )
     }
 }
 
@@ -235,16 +278,16 @@ pub fn cross<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> Tensor<D> {
     )
 }
 
-/// The jet of the point itself: value p and derivatives the identity, `[B, N, 4, 3]`
-/// (or `[B, N, 1, 3]` without derivatives). Seeds a block's Jacobian at its input.
+/// The jet of the point itself, `[B, 1, N, 3]`, with derivatives the identity (broadcast,
+/// `[1, 3, 1, 3]`). Seeds a block's Jacobian at its input.
 pub fn seed(points: Tensor<3>, with_derivatives: bool) -> Jet<4> {
-    let [b, n, _] = points.dims();
-    let value = points.unsqueeze_dim::<4>(2);
-    if !with_derivatives {
-        return Jet::new(value);
-    }
-    let eye = Tensor::<2>::eye(3, &value.device())
-        .reshape([1, 1, 3, 3])
-        .expand([b, n, 3, 3]);
-    Jet::from_parts(value, Some(eye))
+    let value = points.unsqueeze_dim::<4>(1);
+    let derivatives =
+        with_derivatives.then(|| Tensor::<2>::eye(3, &value.device()).reshape([1, 3, 1, 3]));
+    Jet::new(value, derivatives)
+}
+
+/// Derivatives `[B, 3, N, C]` reordered as `[B, N, 3, C]`: per point, the Jacobian's rows.
+pub fn points_major(derivatives: Tensor<4>) -> Tensor<4> {
+    derivatives.swap_dims(1, 2)
 }

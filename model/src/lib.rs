@@ -18,6 +18,7 @@ pub mod jet;
 pub mod landmark_net;
 pub mod linear;
 pub mod losses;
+pub mod parallel;
 pub mod positional_encoding;
 pub mod se3;
 pub mod siren;

@@ -42,17 +42,17 @@ impl Linear {
         x.matmul(self.weight.val()) + self.bias.val().unsqueeze()
     }
 
-    /// A jet `[B, N, R, in]` to `[B, N, R, out]`: one matmul over all B N R rows (the value
-    /// and its derivatives alike); the bias is added to the value row only.
+    /// A jet `[B, R, N, in]` to `[B, R, N, out]`: one matmul for the value, one for the
+    /// derivatives (as broadcast as they come); the bias goes to the value only.
     pub fn forward_jet(&self, x: Jet<4>) -> Jet<4> {
-        let [b, n, r, c] = x.dims();
         let out = self.outputs();
-        let y = x
-            .tensor
-            .reshape([b * n * r, c])
-            .matmul(self.weight.val())
-            .reshape([b, n, r, out]);
-        let bias = Jet::constant(self.bias.val().reshape([1, 1, 1, out]), r);
-        Jet::new(y + bias.tensor)
+        let apply = |t: Tensor<4>| {
+            let [a, b, c, d] = t.dims();
+            t.reshape([a * b * c, d])
+                .matmul(self.weight.val())
+                .reshape([a, b, c, out])
+        };
+        let value = apply(x.value) + self.bias.val().reshape([1, 1, 1, out]);
+        Jet::new(value, x.derivatives.map(apply))
     }
 }

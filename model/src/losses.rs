@@ -148,6 +148,36 @@ pub struct Batch {
     pub neutral: Vec<bool>,
 }
 
+impl Batch {
+    /// The scans `start..start + len`.
+    pub fn scans(&self, start: usize, len: usize) -> Batch {
+        Batch {
+            points: self.points.clone().narrow(0, start, len),
+            sdf: self.sdf.clone().narrow(0, start, len),
+            normals: self.normals.clone().narrow(0, start, len),
+            landmarks: self.landmarks.clone().narrow(0, start, len),
+            neutral_landmarks: self.neutral_landmarks.clone().narrow(0, start, len),
+            neutral: self.neutral[start..start + len].to_vec(),
+        }
+    }
+
+    /// Up to `parts` batches of (nearly) equal numbers of scans, with the index of their
+    /// first scan.
+    pub fn split(&self, parts: usize) -> Vec<(usize, Batch)> {
+        let b = self.neutral.len();
+        let parts = parts.clamp(1, b.max(1));
+        let mut start = 0;
+        (0..parts)
+            .map(|i| {
+                let len = b / parts + usize::from(i < b % parts);
+                let part = (start, self.scans(start, len));
+                start += len;
+                part
+            })
+            .collect()
+    }
+}
+
 /// All seven loss terms of a batch with codes `z_exp, z_id [B, D]`: one forward with Jacobian
 /// and one landmark warp.
 pub fn loss_terms(

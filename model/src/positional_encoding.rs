@@ -5,7 +5,7 @@
 //! permutation of the paper's order that the following linear layer absorbs.
 
 use crate::jet::Jet;
-use burn::tensor::Tensor;
+use burn::tensor::{Tensor, TensorData};
 
 /// Output channels of gamma for `channels` inputs and L = `frequencies` (L = 0: identity).
 pub fn encoded_channels(channels: usize, frequencies: usize) -> usize {
@@ -16,24 +16,28 @@ pub fn encoded_channels(channels: usize, frequencies: usize) -> usize {
     }
 }
 
-/// Applies gamma to a jet `[..., R, C]`, giving `[..., R, 2 L C]`; L = 0 passes it through.
+/// Applies gamma to a jet `[..., C]`, giving `[..., 2 L C]`; L = 0 passes it through.
 /// d sin(u) = cos(u) du and d cos(u) = -sin(u) du: sin and cos are evaluated once each.
 pub fn encode<const D: usize>(jet: Jet<D>, frequencies: usize) -> Jet<D> {
     if frequencies == 0 {
         return jet;
     }
-    // u = 2^i pi y for every frequency i, concatenated along the channels.
-    let scaled = (0..frequencies)
-        .map(|i| {
-            jet.clone()
-                .scale(std::f64::consts::PI * f64::from(1u32 << i))
-        })
+    let c = jet.value.dims()[D - 1];
+    // u = 2^i pi y for every frequency i: one broadcast product with the frequency row
+    // [pi, pi, pi, 2 pi, ...] against the input repeated L times along the channels.
+    let freqs: Vec<f64> = (0..frequencies)
+        .flat_map(|i| std::iter::repeat_n(std::f64::consts::PI * f64::from(1u32 << i), c))
         .collect();
-    let u = Jet::cat_channels(scaled);
-    let value = u.value();
-    let (sin, cos) = (value.clone().sin(), value.cos());
-    let derivatives = u
-        .derivatives()
-        .map(|du| Tensor::cat(vec![du.clone() * cos.clone(), -(du * sin.clone())], D - 1));
-    Jet::from_parts(Tensor::cat(vec![sin, cos], D - 1), derivatives)
+    let mut shape = [1; D];
+    shape[D - 1] = frequencies * c;
+    let device = jet.value.device();
+    let freqs =
+        Tensor::<1>::from_data(TensorData::new(freqs, [frequencies * c]), &device).reshape(shape);
+    let u = jet.value.repeat_dim(D - 1, frequencies) * freqs.clone();
+    let (sin, cos) = (u.clone().sin(), u.cos());
+    let derivatives = jet.derivatives.map(|d| {
+        let du = d.repeat_dim(D - 1, frequencies) * freqs;
+        Tensor::cat(vec![du.clone() * cos.clone(), -(du * sin.clone())], D - 1)
+    });
+    Jet::new(Tensor::cat(vec![sin, cos], D - 1), derivatives)
 }

@@ -90,7 +90,7 @@ impl Coefficient {
     }
 }
 
-/// x' = exp(w) x + t(w, v) for the twist jet `[B, N, R, 6]` (w then v) at `x [B, N, R, 3]`.
+/// x' = exp(w) x + t(w, v) for the twist jet `[B, R, N, 6]` (w then v) at `x [B, R, N, 3]`.
 pub fn se3_warp(x: Jet<4>, twist: Jet<4>) -> Jet<4> {
     let w = twist.channels(0, 3);
     let v = twist.channels(3, 3);
@@ -107,7 +107,7 @@ pub fn se3_warp(x: Jet<4>, twist: Jet<4>) -> Jet<4> {
     rotated + translation
 }
 
-/// x' = x + v, the ablation; `v [B, N, R, 3]`.
+/// x' = x + v, the ablation; `v [B, R, N, 3]`.
 pub fn translate(x: Jet<4>, v: Jet<4>) -> Jet<4> {
     x + v
 }
@@ -124,12 +124,12 @@ pub fn warp(kind: WarpKind, x: Jet<4>, field: Jet<4>) -> Jet<4> {
 /// row-major R and t, through the same code as the warp.
 pub fn exp_map(twist: [f64; 6], device: &burn::tensor::Device) -> ([[f64; 3]; 3], [f64; 3]) {
     let twist = Tensor::<1>::from_data(TensorData::new(twist.to_vec(), [6]), device);
-    let twist = twist.reshape([1, 1, 1, 6]).repeat_dim(1, 4);
+    let twist = twist.reshape([1, 1, 1, 6]).repeat_dim(2, 4);
     // Warp the origin (gives t) and the unit vectors (gives R e_j + t).
     let unit = vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
-    let points = Tensor::<4>::from_data(TensorData::new(unit, [1, 4, 1, 3]), device);
-    let out = se3_warp(Jet::new(points), Jet::new(twist));
-    let v: Vec<f64> = out.tensor.try_into_vec_as::<f64>().expect("f64 data");
+    let points = Tensor::<4>::from_data(TensorData::new(unit, [1, 1, 4, 3]), device);
+    let out = se3_warp(Jet::constant(points), Jet::constant(twist));
+    let v: Vec<f64> = out.value.try_into_vec_as::<f64>().expect("f64 data");
     let t = [v[0], v[1], v[2]];
     let mut r = [[0.0; 3]; 3];
     for (j, col) in (1..4).enumerate() {

@@ -1,7 +1,7 @@
 //! SIREN mini-nets (Sitzmann et al. 2020): sine layers sin(omega (W x + b)), linear output.
 //!
 //! A group of G mini-nets (one per landmark, or a single one) is evaluated at once: inputs are
-//! jets `[B, G, N, R, in]` and every layer's weights are `[Bw, G, in, out]`, Bw = B for weights a
+//! jets `[B, G, R, N, in]` and every layer's weights are `[Bw, G, in, out]`, Bw = B for weights a
 //! hypernet generated per sample and Bw = 1 for ordinary weights, broadcast over the samples.
 
 use crate::jet::Jet;
@@ -53,27 +53,35 @@ impl SirenShape {
     }
 }
 
-/// Applies `x W + b` to a jet `[B, G, N, R, in]`: one batched matmul for the value and the
-/// derivative rows together, the bias on the value row only.
+/// Applies `x W + b` to a jet `[B, G, R, N, in]`: one batched matmul for the value, one for
+/// the derivatives, the bias on the value only.
 pub fn linear(x: Jet<5>, layer: &LayerParams) -> Jet<5> {
-    let [b, g, n, r, c] = x.dims();
-    let [bw, _, _, out] = layer.weight.dims();
-    let y = x
-        .tensor
-        .reshape([b, g, n * r, c])
-        .matmul(layer.weight.clone())
-        .reshape([b, g, n, r, out]);
-    let bias = Jet::<5>::constant(layer.bias.clone().reshape([bw, g, 1, 1, out]), r);
-    Jet::new(y + bias.tensor)
+    let [bw, g, _, out] = layer.weight.dims();
+    let apply = |t: Tensor<5>| {
+        let [b, g, r, n, c] = t.dims();
+        let y = t.reshape([b, g, r * n, c]).matmul(layer.weight.clone());
+        // Broadcast derivatives (b or g = 1) come out with the weights' batch and groups.
+        let [b, g, _, _] = y.dims();
+        y.reshape([b, g, r, n, out])
+    };
+    let value = apply(x.value) + layer.bias.clone().reshape([bw, g, 1, 1, out]);
+    Jet::new(value, x.derivatives.map(apply))
 }
 
-/// The whole SIREN: sine after every layer but the last.
+/// The whole SIREN: sin(omega (x W + b)) after every layer but the last. omega is folded into
+/// the (small) weights and biases rather than multiplied into the (large) activations:
+/// d sin(omega u) = cos(omega u) omega du is then cos(u') du' with u' = x (omega W) + omega b.
 pub fn forward(mut x: Jet<5>, layers: &[LayerParams], omega: f64) -> Jet<5> {
     let last = layers.len() - 1;
     for (i, layer) in layers.iter().enumerate() {
-        x = linear(x, layer);
         if i < last {
-            x = x.sine(omega);
+            let scaled = LayerParams {
+                weight: layer.weight.clone().mul_scalar(omega),
+                bias: layer.bias.clone().mul_scalar(omega),
+            };
+            x = linear(x, &scaled).sine(1.0);
+        } else {
+            x = linear(x, layer);
         }
     }
     x

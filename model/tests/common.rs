@@ -34,32 +34,37 @@ pub const TOL: f64 = 1e-6;
 
 /// Compares the derivatives a jet function carries with central differences of its value:
 /// returns max |J - J_fd| / max |J_fd| over all points, axes and channels.
-/// `f` maps the seed jet of `points [B, N, 3]` to a jet `[B, N, R, C]`.
+/// `f` maps the seed jet of `points [B, N, 3]` to a jet `[B, R, N, C]`.
 pub fn jet_error(f: &dyn Fn(Jet<4>) -> Jet<4>, points: Tensor<3>) -> f64 {
     let out = f(seed(points.clone(), true));
-    let [b, n, r, c] = out.dims();
-    assert_eq!(r, 4, "the jet carries derivatives");
-    let analytic = to_vec(out.derivatives().unwrap()); // [B, N, 3, C]
+    let [b, _, n, c] = out.value.dims();
+    let derivatives = out
+        .derivatives
+        .clone()
+        .expect("the jet carries derivatives");
+    let analytic = to_vec(derivatives.expand([b, 3, n, c])); // [B, 3, N, C]
     let device = points.device();
-    let mut numeric = vec![0.0; b * n * 3 * c];
+    let mut numeric = vec![0.0; b * 3 * n * c];
     for k in 0..3 {
         let mut e = vec![0.0f64; 3];
         e[k] = H;
         let e = Tensor::<3>::from_data(burn::tensor::TensorData::new(e, [1, 1, 3]), &device);
-        let plus = to_vec(f(seed(points.clone() + e.clone(), false)).tensor);
-        let minus = to_vec(f(seed(points.clone() - e, false)).tensor);
-        for i in 0..b * n {
-            for ch in 0..c {
-                numeric[(i * 3 + k) * c + ch] = (plus[i * c + ch] - minus[i * c + ch]) / (2.0 * H);
+        let plus = to_vec(f(seed(points.clone() + e.clone(), false)).value);
+        let minus = to_vec(f(seed(points.clone() - e, false)).value);
+        for bi in 0..b {
+            for i in 0..n * c {
+                let numeric_at = ((bi * 3 + k) * n * c) + i;
+                let at = bi * n * c + i;
+                numeric[numeric_at] = (plus[at] - minus[at]) / (2.0 * H);
             }
         }
     }
-    // Plain evaluation and the jet's value row agree too.
-    let plain = to_vec(f(seed(points.clone(), false)).tensor);
-    let value = to_vec(out.value());
+    // Plain evaluation and the jet's value agree too.
+    let plain = to_vec(f(seed(points.clone(), false)).value);
+    let value = to_vec(out.value);
     assert!(
         max_error(&value, &plain) < 1e-12,
-        "value row differs from the plain evaluation"
+        "value differs from the plain evaluation"
     );
     max_error(&analytic, &numeric)
 }

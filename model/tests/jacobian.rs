@@ -118,14 +118,9 @@ fn se3_jacobian_through_theta_zero() {
     // differences around it (theta ~ 1e-6) use the series branch.
     let device = f64_device();
     let x0 = Tensor::<3>::from_data([[[0.2, -0.1, 0.3]]], &device);
-    let offset = Jet::<4>::constant(x0.clone().unsqueeze_dim(2), 4);
+    let offset = Jet::constant(x0.clone().unsqueeze_dim::<4>(1));
     let f = |x: Jet<4>| {
-        let offset = if x.has_derivatives() {
-            offset.clone()
-        } else {
-            Jet::new(offset.value())
-        };
-        let w = x.clone() - offset;
+        let w = x.clone() - offset.clone();
         let twist = Jet::cat_channels(vec![w, x.clone().scale(0.5)]);
         se3_warp(x, twist)
     };

@@ -2,6 +2,8 @@
 //! formula R = cos(theta) I + sin(theta) [k]x + (1 - cos theta) k k^T, and t = V v with
 //! V = integral_0^1 R(s w) ds by Simpson's rule (the closed form in the model is neither).
 
+#![allow(clippy::needless_range_loop)] // 3x3 matrices read best with explicit indices
+
 mod common;
 
 use common::f64_device;

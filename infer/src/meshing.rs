@@ -9,10 +9,11 @@
 //! - [`Strategy::Dense`]: every grid corner in the unit ball (8.8M at 256^3);
 //! - [`Strategy::Sparse`] (default), coarse to fine: a grid of cells of
 //!   `coarse_cell` voxels; a cell is refined into its 8 children when its
-//!   corners change sign or the smallest |s| at a corner is within `margin`
+//!   corners change sign or every |s| at its corners is within `margin`
 //!   times the cell diagonal (a 1-Lipschitz SDF whose zero set enters the
-//!   cell has |s| <= diagonal at every corner, so nothing is lost; the
-//!   margin leaves room for a learnt SDF that is only roughly a distance);
+//!   cell has |s| <= diagonal at every corner, so for a true distance
+//!   nothing is lost; a margin above 1 leaves room for a learnt SDF whose
+//!   gradient norm exceeds 1, which the eikonal term keeps near 1);
 //!   children share corners with their parent, so every value is computed
 //!   once, and the last level's values are exactly the corner values that
 //!   marching cubes reads.
@@ -26,8 +27,6 @@ use anyhow::{Result, bail, ensure};
 use glam::DVec3;
 use imface_data::TriMesh;
 use rayon::prelude::*;
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
 
 /// A batched SDF: points in, one value per point out.
 pub type SdfFn<'a> = dyn FnMut(&[[f32; 3]]) -> Vec<f32> + 'a;
@@ -49,7 +48,8 @@ pub struct MeshOptions {
     pub batch_size: usize,
     /// Sparse: voxels per side of the coarsest cells (a power of two).
     pub coarse_cell: u32,
-    /// Sparse: refine a cell when min |s| <= margin * its diagonal.
+    /// Sparse: refine a cell when max |s| at its corners <= margin * its
+    /// diagonal (or its corners change sign).
     pub margin: f32,
     /// Compute vertex normals (from the gradient closure or by finite
     /// differences); the mesh has none otherwise.
@@ -220,38 +220,52 @@ fn dense(grid: &Grid, eval: &mut Evaluator) -> Result<TriMesh> {
     Ok(extract(grid, &values, cells))
 }
 
-/// A multiply-shift hasher for corner ids (std's SipHash is 3x slower here
-/// and the ids are not attacker-controlled).
-#[derive(Default)]
-struct IdHasher(u64);
+/// Corner values stored in bricks of 8^3 corners, allocated where a value
+/// is set: two array indexings a lookup (a hash map of the 1-2M values of
+/// a 256^3 mesh was 3x slower), memory in proportion to the values.
+struct BrickMap {
+    /// Bricks per axis.
+    bricks: u32,
+    data: Vec<Option<Box<[f32; BRICK_VALUES]>>>,
+}
 
-impl Hasher for IdHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            self.0 = (self.0 ^ *b as u64).wrapping_mul(0x0100_0000_01b3);
+const BRICK: u32 = 8;
+const BRICK_VALUES: usize = (BRICK * BRICK * BRICK) as usize;
+
+impl BrickMap {
+    fn new(grid: Grid) -> Self {
+        let bricks = (grid.corners_per_axis() as u32).div_ceil(BRICK);
+        Self {
+            bricks,
+            data: (0..(bricks as usize).pow(3)).map(|_| None).collect(),
         }
     }
-    fn write_u64(&mut self, v: u64) {
-        self.0 = (v ^ (v >> 29)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+
+    fn slot(&self, c: Ijk) -> (usize, usize) {
+        let b = c.map(|v| v / BRICK);
+        let o = c.map(|v| v % BRICK);
+        (
+            (b[0] + self.bricks * (b[1] + self.bricks * b[2])) as usize,
+            (o[0] + BRICK * (o[1] + BRICK * o[2])) as usize,
+        )
+    }
+
+    fn contains(&self, c: Ijk) -> bool {
+        let (b, o) = self.slot(c);
+        self.data[b].as_ref().is_some_and(|v| !v[o].is_nan())
+    }
+
+    fn set(&mut self, c: Ijk, value: f32) {
+        let (b, o) = self.slot(c);
+        self.data[b].get_or_insert_with(|| Box::new([f32::NAN; BRICK_VALUES]))[o] = value;
     }
 }
 
-type IdMap = HashMap<u64, f32, BuildHasherDefault<IdHasher>>;
-
-struct SparseValues {
-    grid: Grid,
-    values: IdMap,
-}
-
-impl CornerValues for SparseValues {
+impl CornerValues for BrickMap {
     fn value(&self, c: Ijk) -> Option<f32> {
-        self.values
-            .get(&self.grid.corner_id(c))
-            .copied()
-            .filter(|v| !v.is_nan())
+        let (b, o) = self.slot(c);
+        let v = self.data[b].as_ref()?[o];
+        (!v.is_nan()).then_some(v)
     }
 }
 
@@ -263,10 +277,7 @@ fn sparse(grid: &Grid, opts: &MeshOptions, eval: &mut Evaluator) -> Result<TriMe
     );
     let r = grid.resolution;
     let mut size = opts.coarse_cell.min(r.next_power_of_two());
-    let mut values = SparseValues {
-        grid: *grid,
-        values: IdMap::default(),
-    };
+    let mut values = BrickMap::new(*grid);
     // Cells of the current level by their lower corner (in voxels).
     let per_axis = r.div_ceil(size);
     let mut cells: Vec<Ijk> = (0..per_axis)
@@ -288,9 +299,8 @@ fn sparse(grid: &Grid, opts: &MeshOptions, eval: &mut Evaluator) -> Result<TriMe
         let mut todo: Vec<u64> = cells
             .par_iter()
             .flat_map_iter(|&cell| (0..8u8).map(move |c| corner(cell, c)))
-            .filter(|c| grid.in_ball(*c))
+            .filter(|c| grid.in_ball(*c) && !values.contains(*c))
             .map(|c| grid.corner_id(c))
-            .filter(|id| !values.values.contains_key(id))
             .collect();
         todo.par_sort_unstable();
         todo.dedup();
@@ -299,8 +309,10 @@ fn sparse(grid: &Grid, opts: &MeshOptions, eval: &mut Evaluator) -> Result<TriMe
             .map(|&id| grid.position_f32(grid.corner_ijk(id)))
             .collect();
         let v = eval.eval_grid(&points)?;
-        values.values.reserve(todo.len());
-        values.values.extend(todo.into_iter().zip(v));
+        for (id, s) in todo.into_iter().zip(v) {
+            // A NaN stays "unknown" and its cells are skipped.
+            values.set(grid.corner_ijk(id), s);
+        }
         if size == 1 {
             break;
         }
@@ -310,21 +322,18 @@ fn sparse(grid: &Grid, opts: &MeshOptions, eval: &mut Evaluator) -> Result<TriMe
         cells = cells
             .par_iter()
             .filter(|&&cell| {
-                let mut lo = f32::INFINITY;
-                let (mut neg, mut pos, mut missing) = (false, false, false);
+                let mut hi = 0.0f32;
+                let (mut neg, mut pos) = (false, false);
                 for c in 0..8u8 {
-                    match values.value(corner(cell, c)) {
-                        Some(s) => {
-                            lo = lo.min(s.abs());
-                            neg |= s < 0.0;
-                            pos |= s >= 0.0;
-                        }
-                        None => missing = true,
+                    if let Some(s) = values.value(corner(cell, c)) {
+                        hi = hi.max(s.abs());
+                        neg |= s < 0.0;
+                        pos |= s >= 0.0;
                     }
                 }
-                // A cell straddling the sphere with no corner inside is
-                // kept: its children may have some.
-                (neg && pos) || lo <= diagonal || (missing && lo == f32::INFINITY)
+                // A cell straddling the sphere with no corner inside has
+                // hi = 0 and is kept: its children may have some.
+                (neg && pos) || hi <= diagonal
             })
             .flat_map_iter(|&cell| {
                 (0..8u8).filter_map(move |c| {

@@ -1,0 +1,472 @@
+//! The evaluation protocol of the paper over directories of meshes:
+//! for each scan, 150,000 points sampled on the reconstruction and on the
+//! preprocessed ground truth, rigid ICP of the reconstruction's samples
+//! onto the ground truth's (point to plane, see [`crate::icp`]), then the
+//! [`crate::metrics`] in mm; per scan and the mean, as CSV, Markdown and
+//! JSON.
+//!
+//! Both directories use the layout of the preprocessed data,
+//! `<root>/<identity>/<expression>/mesh.obj` (or `mesh.ply`). A scan whose
+//! mesh cannot be read or sampled is reported as failed, naming the file,
+//! and the others still finish.
+use crate::icp::{IcpOptions, icp};
+use crate::metrics::{Metrics, compare_with_trees, mean_metrics};
+use crate::nearest::KdTree;
+use crate::sampling::sample_with_normals;
+use anyhow::{Context, Result, bail};
+use imface_data::io::{atomic, read_mesh};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Mesh file names looked for in a scan directory, in this order.
+pub const MESH_NAMES: [&str; 2] = ["mesh.obj", "mesh.ply"];
+pub const CSV: &str = "metrics.csv";
+pub const MARKDOWN: &str = "metrics.md";
+pub const JSON: &str = "metrics.json";
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EvalOptions {
+    /// Points sampled on each mesh.
+    pub points: usize,
+    pub seed: u64,
+    /// F-score threshold.
+    pub threshold_mm: f64,
+    /// Length of one normalised unit (100 mm for the preprocessed data).
+    pub mm_per_unit: f64,
+    /// Rigid ICP before measuring (`None`: measure as given).
+    #[serde(skip)]
+    pub icp: Option<IcpOptions>,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        Self {
+            points: 150_000,
+            seed: 0,
+            threshold_mm: 1.0,
+            mm_per_unit: 100.0,
+            icp: Some(IcpOptions::default()),
+        }
+    }
+}
+
+/// A reconstruction and its ground truth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pair {
+    /// `<identity>/<expression>`.
+    pub id: String,
+    pub pred: PathBuf,
+    pub gt: PathBuf,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ScanResult {
+    pub id: String,
+    pub pred: PathBuf,
+    pub gt: PathBuf,
+    #[serde(flatten)]
+    pub metrics: Metrics,
+    pub icp_iterations: usize,
+    /// RMS nearest distance of the ICP subsample before and after, mm.
+    pub icp_rms_before_mm: f64,
+    pub icp_rms_after_mm: f64,
+    pub seconds: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FailedScan {
+    pub id: String,
+    pub error: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalReport {
+    pub options: EvalOptions,
+    pub icp: bool,
+    /// Mean over the scans that succeeded.
+    pub mean: Option<Metrics>,
+    pub scans: Vec<ScanResult>,
+    pub failed: Vec<FailedScan>,
+}
+
+/// The scan meshes under `root`: `<identity>/<expression>` -> mesh file.
+pub fn scan_meshes(root: &Path) -> Result<BTreeMap<String, PathBuf>> {
+    if !root.is_dir() {
+        bail!("{}: not a directory", root.display());
+    }
+    let mut out = BTreeMap::new();
+    for identity in sorted_dirs(root)? {
+        for expression in sorted_dirs(&identity)? {
+            if let Some(mesh) = MESH_NAMES
+                .iter()
+                .map(|n| expression.join(n))
+                .find(|p| p.is_file())
+            {
+                let name = |p: &Path| {
+                    p.file_name()
+                        .unwrap_or_default()
+                        .to_string_lossy()
+                        .into_owned()
+                };
+                out.insert(format!("{}/{}", name(&identity), name(&expression)), mesh);
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn sorted_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot list", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+/// Matches reconstructions to ground truths by scan id. Unless
+/// `allow_missing`, both sets must be equal; the error lists the
+/// differences.
+pub fn pair_up(pred: &Path, gt: &Path, allow_missing: bool) -> Result<Vec<Pair>> {
+    let p = scan_meshes(pred)?;
+    let g = scan_meshes(gt)?;
+    if g.is_empty() {
+        bail!(
+            "{}: no ground-truth meshes (expected <identity>/<expression>/mesh.obj or mesh.ply)",
+            gt.display()
+        );
+    }
+    let no_pred: Vec<&String> = g.keys().filter(|k| !p.contains_key(*k)).collect();
+    let no_gt: Vec<&String> = p.keys().filter(|k| !g.contains_key(*k)).collect();
+    let list = |v: &[&String]| {
+        let mut s = v
+            .iter()
+            .take(10)
+            .map(|s| s.as_str())
+            .collect::<Vec<_>>()
+            .join(", ");
+        if v.len() > 10 {
+            let _ = write!(s, " and {} more", v.len() - 10);
+        }
+        s
+    };
+    if !allow_missing && (!no_pred.is_empty() || !no_gt.is_empty()) {
+        let mut msg = String::from("the reconstructions and the ground truth do not match");
+        if !no_pred.is_empty() {
+            let _ = write!(
+                msg,
+                "; {} scans have no reconstruction in {}: {}",
+                no_pred.len(),
+                pred.display(),
+                list(&no_pred)
+            );
+        }
+        if !no_gt.is_empty() {
+            let _ = write!(
+                msg,
+                "; {} reconstructions have no ground truth in {}: {}",
+                no_gt.len(),
+                gt.display(),
+                list(&no_gt)
+            );
+        }
+        bail!("{msg} (--allow-missing evaluates the scans present in both)");
+    }
+    if !no_pred.is_empty() {
+        tracing::warn!(
+            "{} scans have no reconstruction: {}",
+            no_pred.len(),
+            list(&no_pred)
+        );
+    }
+    let pairs: Vec<Pair> = g
+        .into_iter()
+        .filter_map(|(id, gt)| {
+            let pred = p.get(&id)?.clone();
+            Some(Pair { id, pred, gt })
+        })
+        .collect();
+    if pairs.is_empty() {
+        bail!(
+            "no scan has both a reconstruction in {} and a ground truth in {}",
+            pred.display(),
+            gt.display()
+        );
+    }
+    Ok(pairs)
+}
+
+/// Evaluates one pair.
+pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
+    let t = Instant::now();
+    let load = |p: &Path, seed: u64| -> Result<_> {
+        let mesh = read_mesh(p)?;
+        sample_with_normals(&mesh, opts.points, seed).with_context(|| format!("{}", p.display()))
+    };
+    let rec = load(&pair.pred, opts.seed)?;
+    // A different seed for the ground truth: the same sample pattern on two
+    // identical meshes would hide sampling noise the metric should have.
+    let gt = load(&pair.gt, opts.seed.wrapping_add(1))?;
+    let gt_tree = KdTree::new(&gt.points);
+    let (rec_points, it, before, after) = match &opts.icp {
+        Some(o) => {
+            let r = icp(&rec.points, &gt_tree, Some(&gt.normals), o);
+            let moved: Vec<_> = rec.points.iter().map(|p| r.transform.apply(*p)).collect();
+            (moved, r.iterations, r.rms_before, r.rms_after)
+        }
+        None => (rec.points, 0, f64::NAN, f64::NAN),
+    };
+    let rec_tree = KdTree::new(&rec_points);
+    let metrics = compare_with_trees(
+        &rec_points,
+        &rec_tree,
+        &gt.points,
+        &gt_tree,
+        opts.mm_per_unit,
+        opts.threshold_mm,
+    );
+    Ok(ScanResult {
+        id: pair.id.clone(),
+        pred: pair.pred.clone(),
+        gt: pair.gt.clone(),
+        metrics,
+        icp_iterations: it,
+        icp_rms_before_mm: before * opts.mm_per_unit,
+        icp_rms_after_mm: after * opts.mm_per_unit,
+        seconds: t.elapsed().as_secs_f64(),
+    })
+}
+
+/// Evaluates all pairs (in parallel, with a progress bar).
+pub fn evaluate(pairs: &[Pair], opts: &EvalOptions) -> EvalReport {
+    let bar = ProgressBar::new(pairs.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("eval {bar:40} {pos}/{len} scans [{elapsed_precise} < {eta}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let results: Vec<(String, Result<ScanResult>)> = pairs
+        .par_iter()
+        .map(|p| {
+            let r = evaluate_pair(p, opts);
+            match &r {
+                Ok(s) => tracing::debug!(id = %s.id, chamfer_mm = s.metrics.chamfer_mm, fscore = s.metrics.fscore, "evaluated"),
+                Err(e) => tracing::warn!("{}: {e:#}", p.id),
+            }
+            bar.inc(1);
+            (p.id.clone(), r)
+        })
+        .collect();
+    bar.finish_and_clear();
+    let mut scans = Vec::new();
+    let mut failed = Vec::new();
+    for (id, r) in results {
+        match r {
+            Ok(s) => scans.push(s),
+            Err(e) => failed.push(FailedScan {
+                id,
+                error: format!("{e:#}"),
+            }),
+        }
+    }
+    let all: Vec<Metrics> = scans.iter().map(|s| s.metrics).collect();
+    EvalReport {
+        options: *opts,
+        icp: opts.icp.is_some(),
+        mean: mean_metrics(&all),
+        scans,
+        failed,
+    }
+}
+
+/// The report as CSV: one row per scan, then `mean`.
+pub fn to_csv(r: &EvalReport) -> String {
+    let mut s = String::from(
+        "id,chamfer_mm,gt_to_rec_mm,rec_to_gt_mm,precision,recall,fscore,icp_iterations\n",
+    );
+    let row = |s: &mut String, id: &str, m: &Metrics, it: String| {
+        let _ = writeln!(
+            s,
+            "{id},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{it}",
+            m.chamfer_mm, m.gt_to_rec_mm, m.rec_to_gt_mm, m.precision, m.recall, m.fscore
+        );
+    };
+    for x in &r.scans {
+        row(&mut s, &x.id, &x.metrics, x.icp_iterations.to_string());
+    }
+    if let Some(m) = &r.mean {
+        row(&mut s, "mean", m, String::new());
+    }
+    s
+}
+
+/// The report as a Markdown table (mean first), then the failures.
+pub fn to_markdown(r: &EvalReport) -> String {
+    let mut s = format!(
+        "Chamfer distance and F-score at {} mm, {} points per mesh, {}.\n\n",
+        r.options.threshold_mm,
+        r.options.points,
+        if r.icp {
+            "after rigid ICP"
+        } else {
+            "without ICP"
+        }
+    );
+    s.push_str("| scan | Chamfer (mm) | gt->rec (mm) | rec->gt (mm) | precision (%) | recall (%) | F-score (%) |\n");
+    s.push_str("|---|---:|---:|---:|---:|---:|---:|\n");
+    let row = |s: &mut String, id: &str, m: &Metrics| {
+        let _ = writeln!(
+            s,
+            "| {id} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} |",
+            m.chamfer_mm, m.gt_to_rec_mm, m.rec_to_gt_mm, m.precision, m.recall, m.fscore
+        );
+    };
+    if let Some(m) = &r.mean {
+        row(&mut s, &format!("**mean of {}**", r.scans.len()), m);
+    }
+    for x in &r.scans {
+        row(&mut s, &x.id, &x.metrics);
+    }
+    if !r.failed.is_empty() {
+        let _ = writeln!(s, "\n{} scans failed:\n", r.failed.len());
+        for f in &r.failed {
+            let _ = writeln!(s, "- {}: {}", f.id, f.error);
+        }
+    }
+    s
+}
+
+/// Writes `metrics.csv`, `metrics.md` and `metrics.json` into `dir`,
+/// atomically.
+pub fn write_report(dir: &Path, r: &EvalReport) -> Result<()> {
+    atomic::write_bytes(&dir.join(CSV), to_csv(r).as_bytes())?;
+    atomic::write_bytes(&dir.join(MARKDOWN), to_markdown(r).as_bytes())?;
+    atomic::write_json(&dir.join(JSON), r)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DVec3;
+    use imface_data::TriMesh;
+    use imface_data::io::write_mesh;
+
+    /// A bumpy height-field patch, in normalised units.
+    fn patch(offset: DVec3) -> TriMesh {
+        let n = 40;
+        let mut v = Vec::new();
+        let mut t = Vec::new();
+        for j in 0..=n {
+            for i in 0..=n {
+                let (x, y) = (i as f64 / n as f64 - 0.5, j as f64 / n as f64 - 0.5);
+                v.push(
+                    DVec3::new(
+                        x,
+                        y,
+                        0.3 * (-(x * x + 2.0 * y * y) * 6.0).exp() + 0.1 * x * y,
+                    ) + offset,
+                );
+            }
+        }
+        let at = |i: usize, j: usize| (i + j * (n + 1)) as u32;
+        for j in 0..n {
+            for i in 0..n {
+                t.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
+                t.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
+            }
+        }
+        TriMesh::new(v, t)
+    }
+
+    fn opts() -> EvalOptions {
+        EvalOptions {
+            points: 30_000,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn pairs_an_identical_and_a_shifted_reconstruction() {
+        let dir = tempfile::tempdir().unwrap();
+        let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
+        write_mesh(&gt.join("a/neutral/mesh.obj"), &patch(DVec3::ZERO)).unwrap();
+        write_mesh(&gt.join("b/smile/mesh.obj"), &patch(DVec3::ZERO)).unwrap();
+        write_mesh(&pred.join("a/neutral/mesh.ply"), &patch(DVec3::ZERO)).unwrap();
+        // Shifted by 2 mm along z: ICP undoes it, no ICP measures it.
+        write_mesh(
+            &pred.join("b/smile/mesh.obj"),
+            &patch(DVec3::new(0.0, 0.0, 0.02)),
+        )
+        .unwrap();
+        let pairs = pair_up(&pred, &gt, false).unwrap();
+        assert_eq!(
+            pairs.iter().map(|p| p.id.as_str()).collect::<Vec<_>>(),
+            ["a/neutral", "b/smile"]
+        );
+        let r = evaluate(&pairs, &opts());
+        assert!(r.failed.is_empty());
+        for s in &r.scans {
+            // Independent samples of the same surface: sampling noise only.
+            assert!(
+                s.metrics.chamfer_mm < 0.2 && s.metrics.fscore > 99.0,
+                "{s:?}"
+            );
+        }
+        let raw = evaluate(
+            &pairs,
+            &EvalOptions {
+                icp: None,
+                ..opts()
+            },
+        );
+        let b = &raw.scans[1].metrics;
+        assert!((b.chamfer_mm - 2.0).abs() < 0.25 && b.fscore < 5.0, "{b:?}");
+        write_report(dir.path(), &r).unwrap();
+        let csv = std::fs::read_to_string(dir.path().join(CSV)).unwrap();
+        assert_eq!(csv.lines().count(), 4, "{csv}");
+        assert!(csv.lines().last().unwrap().starts_with("mean,"));
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join(JSON)).unwrap()).unwrap();
+        assert!(json["mean"]["chamfer_mm"].as_f64().unwrap() < 0.2);
+        assert!(
+            std::fs::read_to_string(dir.path().join(MARKDOWN))
+                .unwrap()
+                .contains("| b/smile |")
+        );
+    }
+
+    #[test]
+    fn mismatched_sets_and_bad_meshes_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
+        write_mesh(&gt.join("a/neutral/mesh.obj"), &patch(DVec3::ZERO)).unwrap();
+        write_mesh(&gt.join("a/smile/mesh.obj"), &patch(DVec3::ZERO)).unwrap();
+        std::fs::create_dir_all(pred.join("a/neutral")).unwrap();
+        std::fs::write(pred.join("a/neutral/mesh.obj"), "v 0 0 0\nf 1 2 3\n").unwrap();
+        let e = pair_up(&pred, &gt, false).unwrap_err().to_string();
+        assert!(
+            e.contains("a/smile") && e.contains("no reconstruction"),
+            "{e}"
+        );
+        let pairs = pair_up(&pred, &gt, true).unwrap();
+        assert_eq!(pairs.len(), 1);
+        let r = evaluate(&pairs, &opts());
+        assert_eq!(r.failed.len(), 1);
+        assert!(
+            r.failed[0].error.contains("mesh.obj"),
+            "{}",
+            r.failed[0].error
+        );
+        assert!(r.mean.is_none());
+        let e = pair_up(&dir.path().join("nope"), &gt, false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("nope"), "{e}");
+    }
+}

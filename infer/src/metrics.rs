@@ -1,0 +1,176 @@
+//! The reconstruction metrics of the paper (Table 1), as the authors' code
+//! computes them on point samples of both surfaces:
+//! - Chamfer distance = (mean nearest distance gt -> rec + mean rec -> gt) / 2;
+//! - F-score at a threshold tau = harmonic mean of precision (share of rec
+//!   points within tau of gt) and recall (share of gt points within tau of
+//!   rec), "within" meaning strictly closer than tau.
+//!
+//! Distances are measured in the normalised frame and reported in mm
+//! (`mm_per_unit` = 100 for the preprocessed data).
+use crate::nearest::KdTree;
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// (gt_to_rec_mm + rec_to_gt_mm) / 2.
+    pub chamfer_mm: f64,
+    /// Mean distance from a ground-truth point to the reconstruction.
+    pub gt_to_rec_mm: f64,
+    /// Mean distance from a reconstruction point to the ground truth.
+    pub rec_to_gt_mm: f64,
+    /// Percent of reconstruction points within the threshold.
+    pub precision: f64,
+    /// Percent of ground-truth points within the threshold.
+    pub recall: f64,
+    /// Harmonic mean of precision and recall, percent (0 when both are 0).
+    pub fscore: f64,
+}
+
+/// Mean of a slice (NaN when empty).
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+/// Percent of distances strictly below `threshold`.
+pub fn percent_within(distances: &[f64], threshold: f64) -> f64 {
+    if distances.is_empty() {
+        return 0.0;
+    }
+    100.0 * distances.iter().filter(|d| **d < threshold).count() as f64 / distances.len() as f64
+}
+
+/// Harmonic mean of two percentages, 0 when both are 0.
+pub fn harmonic(precision: f64, recall: f64) -> f64 {
+    if precision + recall > 0.0 {
+        2.0 * precision * recall / (precision + recall)
+    } else {
+        0.0
+    }
+}
+
+/// Metrics from the two directions' nearest distances, already in mm.
+pub fn from_distances(gt_to_rec_mm: &[f64], rec_to_gt_mm: &[f64], threshold_mm: f64) -> Metrics {
+    let (g, r) = (mean(gt_to_rec_mm), mean(rec_to_gt_mm));
+    let precision = percent_within(rec_to_gt_mm, threshold_mm);
+    let recall = percent_within(gt_to_rec_mm, threshold_mm);
+    Metrics {
+        chamfer_mm: (g + r) / 2.0,
+        gt_to_rec_mm: g,
+        rec_to_gt_mm: r,
+        precision,
+        recall,
+        fscore: harmonic(precision, recall),
+    }
+}
+
+/// Metrics of reconstruction samples `rec` against ground-truth samples
+/// `gt` (both in normalised units, already aligned).
+pub fn compare(rec: &[DVec3], gt: &[DVec3], mm_per_unit: f64, threshold_mm: f64) -> Metrics {
+    compare_with_trees(
+        rec,
+        &KdTree::new(rec),
+        gt,
+        &KdTree::new(gt),
+        mm_per_unit,
+        threshold_mm,
+    )
+}
+
+/// [`compare`] with the trees already built.
+pub fn compare_with_trees(
+    rec: &[DVec3],
+    rec_tree: &KdTree,
+    gt: &[DVec3],
+    gt_tree: &KdTree,
+    mm_per_unit: f64,
+    threshold_mm: f64,
+) -> Metrics {
+    let to_mm = |v: Vec<f64>| v.into_iter().map(|d| d * mm_per_unit).collect::<Vec<_>>();
+    let g = to_mm(rec_tree.distances(gt));
+    let r = to_mm(gt_tree.distances(rec));
+    from_distances(&g, &r, threshold_mm)
+}
+
+/// Component-wise mean over scans.
+pub fn mean_metrics(all: &[Metrics]) -> Option<Metrics> {
+    if all.is_empty() {
+        return None;
+    }
+    let m = |f: fn(&Metrics) -> f64| all.iter().map(f).sum::<f64>() / all.len() as f64;
+    Some(Metrics {
+        chamfer_mm: m(|x| x.chamfer_mm),
+        gt_to_rec_mm: m(|x| x.gt_to_rec_mm),
+        rec_to_gt_mm: m(|x| x.rec_to_gt_mm),
+        precision: m(|x| x.precision),
+        recall: m(|x| x.recall),
+        fscore: m(|x| x.fscore),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampling::sample_points;
+    use imface_data::TriMesh;
+
+    /// The square [-0.5, 0.5]^2 at height z, two triangles.
+    fn square(z: f64) -> TriMesh {
+        let v = [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)]
+            .map(|(x, y)| DVec3::new(x, y, z))
+            .to_vec();
+        TriMesh::new(v, vec![[0, 1, 2], [0, 2, 3]])
+    }
+
+    #[test]
+    fn a_surface_against_itself_is_perfect() {
+        let p = sample_points(&square(0.0), 20_000, 1).unwrap();
+        let m = compare(&p, &p, 100.0, 1.0);
+        assert_eq!(
+            (m.chamfer_mm, m.precision, m.recall, m.fscore),
+            (0.0, 100.0, 100.0, 100.0)
+        );
+    }
+
+    #[test]
+    fn a_plane_shifted_by_d_has_chamfer_d() {
+        // Independent samples of the two planes: the nearest point is not
+        // straight above, which adds about spacing^2 / (2 d) to d; with
+        // 150k points on the unit square and d = 3 mm that is ~0.001 mm.
+        let d = 0.03;
+        let a = sample_points(&square(0.0), 150_000, 1).unwrap();
+        let b = sample_points(&square(d), 150_000, 2).unwrap();
+        let m = compare(&a, &b, 100.0, 1.0);
+        assert!((m.chamfer_mm - 3.0).abs() < 0.01, "{m:?}");
+        assert!((m.gt_to_rec_mm - m.rec_to_gt_mm).abs() < 0.01);
+        // Everything is 3 mm away: nothing within 1 mm, everything within 5.
+        assert_eq!(m.fscore, 0.0);
+        assert_eq!(compare(&a, &b, 100.0, 5.0).fscore, 100.0);
+    }
+
+    #[test]
+    fn fscore_edge_cases_by_hand() {
+        // rec -> gt: 2 of 4 within 1 mm (precision 50); gt -> rec: 1 of 2
+        // within (recall 50); threshold is strict.
+        let m = from_distances(&[0.5, 1.0], &[0.0, 0.99, 1.0, 3.0], 1.0);
+        assert_eq!((m.precision, m.recall, m.fscore), (50.0, 50.0, 50.0));
+        assert_eq!(m.chamfer_mm, (0.75 + 4.99 / 4.0) / 2.0);
+        // Precision 100, recall 25: F = 2 * 100 * 25 / 125 = 40.
+        let m = from_distances(&[0.1, 2.0, 2.0, 2.0], &[0.1, 0.2], 1.0);
+        assert_eq!((m.precision, m.recall), (100.0, 25.0));
+        assert!((m.fscore - 40.0).abs() < 1e-12);
+        // Nothing within: F = 0, not NaN.
+        assert_eq!(from_distances(&[5.0], &[5.0], 1.0).fscore, 0.0);
+        assert_eq!(harmonic(0.0, 0.0), 0.0);
+        assert_eq!(percent_within(&[], 1.0), 0.0);
+    }
+
+    #[test]
+    fn mean_over_scans() {
+        let a = from_distances(&[1.0], &[1.0], 2.0);
+        let b = from_distances(&[3.0], &[3.0], 2.0);
+        let m = mean_metrics(&[a, b]).unwrap();
+        assert_eq!((m.chamfer_mm, m.fscore), (2.0, 50.0));
+        assert!(mean_metrics(&[]).is_none());
+    }
+}

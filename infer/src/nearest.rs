@@ -1,0 +1,159 @@
+//! Nearest-neighbour queries over a point set: a 3-d tree.
+//!
+//! Our own rather than kiddo's: evaluation needs one query (the nearest
+//! point's distance) over f64 points, kiddo changed its query API between
+//! 5 and 6 and brings generics we would not use, and a median-split 3-d tree
+//! is ~100 lines, tested below against brute force. The tree is implicit:
+//! points are reordered so that every range's median splits it on the axis
+//! `depth % 3`; no node storage at all.
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Ranges this small are scanned linearly.
+const LEAF: usize = 8;
+/// Below this many points the build recurses without spawning tasks.
+const PARALLEL_BUILD: usize = 1 << 14;
+
+pub struct KdTree {
+    points: Vec<DVec3>,
+    /// Original index of each reordered point.
+    index: Vec<u32>,
+}
+
+/// A query result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Nearest {
+    /// Index into the points the tree was built from.
+    pub index: usize,
+    pub point: DVec3,
+    pub distance_squared: f64,
+}
+
+impl KdTree {
+    pub fn new(points: &[DVec3]) -> Self {
+        assert!(points.len() < u32::MAX as usize, "too many points");
+        let mut items: Vec<(DVec3, u32)> = points.iter().copied().zip(0..).collect();
+        build(&mut items, 0);
+        let (points, index) = items.into_iter().unzip();
+        Self { points, index }
+    }
+
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// The point nearest to `q`; `None` for an empty tree.
+    pub fn nearest(&self, q: DVec3) -> Option<Nearest> {
+        if self.is_empty() {
+            return None;
+        }
+        let mut best = (usize::MAX, f64::INFINITY);
+        self.search(0, self.points.len(), 0, q, &mut best);
+        Some(Nearest {
+            index: self.index[best.0] as usize,
+            point: self.points[best.0],
+            distance_squared: best.1,
+        })
+    }
+
+    /// Distances from each query to its nearest point (in parallel).
+    pub fn distances(&self, queries: &[DVec3]) -> Vec<f64> {
+        queries
+            .par_iter()
+            .map(|q| {
+                self.nearest(*q)
+                    .map_or(f64::INFINITY, |n| n.distance_squared.sqrt())
+            })
+            .collect()
+    }
+
+    fn search(&self, lo: usize, hi: usize, depth: usize, q: DVec3, best: &mut (usize, f64)) {
+        if hi - lo <= LEAF {
+            for i in lo..hi {
+                let d = self.points[i].distance_squared(q);
+                if d < best.1 {
+                    *best = (i, d);
+                }
+            }
+            return;
+        }
+        let mid = (lo + hi) / 2;
+        let d = self.points[mid].distance_squared(q);
+        if d < best.1 {
+            *best = (mid, d);
+        }
+        let axis = depth % 3;
+        let diff = q[axis] - self.points[mid][axis];
+        let (near, far) = if diff < 0.0 {
+            ((lo, mid), (mid + 1, hi))
+        } else {
+            ((mid + 1, hi), (lo, mid))
+        };
+        self.search(near.0, near.1, depth + 1, q, best);
+        if diff * diff < best.1 {
+            self.search(far.0, far.1, depth + 1, q, best);
+        }
+    }
+}
+
+fn build(items: &mut [(DVec3, u32)], depth: usize) {
+    if items.len() <= LEAF {
+        return;
+    }
+    let mid = items.len() / 2;
+    let axis = depth % 3;
+    items.select_nth_unstable_by(mid, |a, b| a.0[axis].total_cmp(&b.0[axis]));
+    let (left, rest) = items.split_at_mut(mid);
+    let right = &mut rest[1..];
+    if left.len() > PARALLEL_BUILD {
+        rayon::join(|| build(left, depth + 1), || build(right, depth + 1));
+    } else {
+        build(left, depth + 1);
+        build(right, depth + 1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn matches_brute_force() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut pt = || DVec3::new(rng.random(), rng.random::<f64>() * 0.1, rng.random());
+        let points: Vec<DVec3> = (0..5000).map(|_| pt()).collect();
+        let queries: Vec<DVec3> = (0..500).map(|_| pt() * 1.2 - 0.1).collect();
+        let tree = KdTree::new(&points);
+        for q in queries {
+            let n = tree.nearest(q).unwrap();
+            let (bi, bd) = points
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i, p.distance_squared(q)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap();
+            assert_eq!(n.distance_squared, bd);
+            assert_eq!(points[n.index], points[bi]);
+            assert_eq!(n.point, points[n.index]);
+        }
+    }
+
+    #[test]
+    fn empty_and_tiny_trees() {
+        assert!(KdTree::new(&[]).nearest(DVec3::ZERO).is_none());
+        assert_eq!(
+            KdTree::new(&[]).distances(&[DVec3::ZERO]),
+            vec![f64::INFINITY]
+        );
+        let t = KdTree::new(&[DVec3::X]);
+        assert_eq!(
+            t.distances(&[DVec3::ZERO, DVec3::new(1.0, 2.0, 0.0)]),
+            vec![1.0, 2.0]
+        );
+    }
+}

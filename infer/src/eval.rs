@@ -210,9 +210,11 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
         sample_with_normals(&mesh, opts.points, seed).with_context(|| format!("{}", p.display()))
     };
     let rec = load(&pair.pred, opts.seed)?;
-    // A different seed for the ground truth: the same sample pattern on two
-    // identical meshes would hide sampling noise the metric should have.
-    let gt = load(&pair.gt, opts.seed.wrapping_add(1))?;
+    // The same seed on both: identical meshes get identical samples and
+    // score exactly 0 mm / 100 %; different meshes get unrelated samples
+    // anyway. (Independent samples of one surface would score about half
+    // the sample spacing, ~0.13 mm at 150k points on a face.)
+    let gt = load(&pair.gt, opts.seed)?;
     let gt_tree = KdTree::new(&gt.points);
     let (rec_points, it, before, after) = match &opts.icp {
         Some(o) => {

@@ -361,6 +361,20 @@ mod tests {
     }
 
     #[test]
+    fn shipped_config_files_are_the_presets() {
+        let paper = include_str!("../configs/paper.toml");
+        let code = include_str!("../configs/code.toml");
+        assert_eq!(
+            ModelConfig::from_toml_str(paper, "paper.toml").unwrap(),
+            ModelConfig::paper()
+        );
+        assert_eq!(
+            ModelConfig::from_toml_str(code, "code.toml").unwrap(),
+            ModelConfig::code()
+        );
+    }
+
+    #[test]
     fn a_typo_names_the_key_and_the_file() {
         let err = ModelConfig::from_toml_str("[siren]\nwidht = 3\n", "configs/x.toml")
             .unwrap_err()

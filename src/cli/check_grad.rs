@@ -38,9 +38,17 @@ pub fn run(a: &CheckGradArgs) -> Result<ExitCode> {
     config.embeddings.scans = config.embeddings.scans.min(2);
     config.embeddings.expressions = config.embeddings.expressions.min(2);
     let backend: BackendKind = a.backend.parse()?;
-    let precision = if backend.supports_f64() { Precision::F64 } else { Precision::F32 };
+    let precision = if backend.supports_f64() {
+        Precision::F64
+    } else {
+        Precision::F32
+    };
     let dev = device(backend, precision)?;
-    let options = GradCheckOptions { points: a.points, parameters: a.params, seed: a.seed };
+    let options = GradCheckOptions {
+        points: a.points,
+        parameters: a.params,
+        seed: a.seed,
+    };
     let report = check(&config, &dev, &options);
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -48,9 +56,13 @@ pub fn run(a: &CheckGradArgs) -> Result<ExitCode> {
         println!("backend {backend}, {}", report.precision);
         let line = |name: &str, err: f64, tol: f64| {
             let verdict = if err < tol { "ok" } else { "FAILED" };
-            println!("  {name:<34} {err:>10.3e}  (tolerance {tol:.0e})  {verdict}");
+            println!("  {name:<40} {err:>10.3e}  (tolerance {tol:.0e})  {verdict}");
         };
-        line("grad_p f vs finite differences", report.input_gradient_error, report.input_tolerance);
+        line(
+            "grad_p f vs finite differences",
+            report.input_gradient_error,
+            report.input_tolerance,
+        );
         line(
             "grad_p' T(I(p')) vs finite differences",
             report.canonical_gradient_error,
@@ -62,5 +74,9 @@ pub fn run(a: &CheckGradArgs) -> Result<ExitCode> {
             report.parameter_tolerance,
         );
     }
-    Ok(if report.passed { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    Ok(if report.passed {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }

@@ -52,7 +52,10 @@ pub fn run(a: &ModelInfoArgs) -> Result<ExitCode> {
     for (name, n) in rows {
         println!("  {name:<28} {n:>12}");
     }
-    println!("  {:<28} {:>12}", "generated per sample", counts.generated_per_sample);
+    println!(
+        "  {:<28} {:>12}",
+        "generated per sample", counts.generated_per_sample
+    );
     println!("per point of one SDF evaluation");
     println!("  {:<28} {:>12}", "FLOPs (2 x multiply-adds)", cost.flops);
     println!("  {:<28} {:>12}", "sines and cosines", cost.sines);

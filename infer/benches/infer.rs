@@ -2,6 +2,7 @@
 //! imface-infer`). Meshing uses cheap analytic SDFs so that what is timed is
 //! the grid, marching cubes and normals, not a network; the counts of SDF
 //! evaluations are what a network would be asked for.
+use imface_infer::eval::{EvalOptions, Pair, evaluate_pair};
 use imface_infer::meshing::{MeshOptions, Strategy, mesh_sdf};
 use rayon::prelude::*;
 use std::time::Instant;
@@ -63,4 +64,34 @@ fn main() {
             );
         }
     }
+
+    // Eval of one pair: the height-field mesh as ground truth and a copy
+    // slightly moved (rotation ~1 degree, 1-2 mm) and bumped as the
+    // reconstruction; both from disk, 150k points each, ICP, metrics.
+    let opts = MeshOptions {
+        resolution: 256,
+        ..Default::default()
+    };
+    let (gt, _) = mesh_sdf(&opts, &mut |p| height_field(p), None).unwrap();
+    let mut pred = gt.clone();
+    let rot = glam::DQuat::from_euler(glam::EulerRot::XYZ, 0.01, -0.015, 0.005);
+    pred.map_vertices(|v| {
+        rot * v + glam::DVec3::new(0.01, -0.005, 0.02) + glam::DVec3::Z * 0.005 * (10.0 * v.x).sin()
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let pair = Pair {
+        id: "bench/pair".into(),
+        pred: dir.path().join("pred.obj"),
+        gt: dir.path().join("gt.obj"),
+    };
+    imface_data::io::write_mesh(&pair.pred, &pred).unwrap();
+    imface_data::io::write_mesh(&pair.gt, &gt).unwrap();
+    let (secs, r) = best_of(3, || evaluate_pair(&pair, &EvalOptions::default()).unwrap());
+    println!(
+        "eval one pair ({} triangles each, 150k points): {secs:.2} s; Chamfer {:.3} mm, F-score {:.2} %, {} ICP iterations",
+        gt.triangles.len(),
+        r.metrics.chamfer_mm,
+        r.metrics.fscore,
+        r.icp_iterations
+    );
 }

@@ -2,6 +2,7 @@
 //! SDF by marching cubes, the evaluation protocol of the paper (surface
 //! sampling, nearest neighbours, rigid ICP, Chamfer and F-score), software
 //! rendering with error heatmaps, and the linear PCA baseline.
+pub mod baseline;
 pub mod colormap;
 pub mod eval;
 pub mod grid;

@@ -1,7 +1,9 @@
 //! Command-line interface: one module per subcommand. Each returns an exit
 //! code: 0 success, 1 a fatal error (printed with its cause chain), 2 partial
 //! success (some scans failed; the others are finished).
+mod check_grad;
 mod demo;
+mod model_info;
 mod preprocess;
 mod synth;
 
@@ -30,6 +32,10 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Align, crop, clean and sample scans into SDF training data.
     Preprocess(preprocess::PreprocessArgs),
+    /// Parameter counts per part and FLOPs per point of a model config (also written as JSON).
+    ModelInfo(model_info::ModelInfoArgs),
+    /// Analytic input and parameter gradients of a random model against finite differences.
+    CheckGrad(check_grad::CheckGradArgs),
 }
 
 pub fn run() -> ExitCode {
@@ -46,6 +52,8 @@ pub fn run() -> ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Preprocess(a) => preprocess::run(a),
+        Command::ModelInfo(a) => model_info::run(a),
+        Command::CheckGrad(a) => check_grad::run(a),
     };
     match result {
         Ok(code) => code,

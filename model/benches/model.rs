@@ -18,6 +18,7 @@ use imface_model::complexity::PointCost;
 use imface_model::config::{LANDMARKS, ModelConfig};
 use imface_model::init::{normal, uniform};
 use imface_model::losses::{Batch, LossWeights, loss_terms};
+use imface_model::parallel::parts_for;
 use imface_model::{Embeddings, ImFace};
 use std::time::Instant;
 
@@ -49,6 +50,8 @@ fn cpu_seconds() -> f64 {
 struct Timing {
     ms: f64,
     cores: f64,
+    /// Process CPU time per step.
+    cpu_ms: f64,
 }
 
 /// Best of `reps` runs after one warm-up, and the mean cores busy over the timed runs.
@@ -63,10 +66,12 @@ fn time(reps: usize, device: &Device, mut f: impl FnMut()) -> Timing {
         device.sync().ok();
         best = best.min(t.elapsed().as_secs_f64());
     }
-    let cores = (cpu_seconds() - cpu0) / wall0.elapsed().as_secs_f64();
+    let cpu = cpu_seconds() - cpu0;
+    let cores = cpu / wall0.elapsed().as_secs_f64();
     Timing {
         ms: best * 1e3,
         cores,
+        cpu_ms: cpu * 1e3 / reps as f64,
     }
 }
 
@@ -96,12 +101,11 @@ fn main() {
         .parse()
         .expect("IMFACE_BENCH_BACKEND: flex, ndarray or wgpu");
     let plain = device(kind, Precision::F32).expect("backend");
-    let autodiff = plain.clone().autodiff();
     let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!("backend {kind}, f32, {cpus} CPUs, best of {reps} after a warm-up");
     println!(
-        "{:<6} {:<6} {:>2} {:>6} {:>10} {:>12} {:>9} {:>6}",
-        "config", "work", "B", "N", "ms/step", "points/s", "GFLOP/s", "cores"
+        "{:<6} {:<6} {:>2} {:>6} {:>10} {:>12} {:>9} {:>6} {:>10}",
+        "config", "work", "B", "N", "ms/step", "points/s", "GFLOP/s", "cores", "cpu ms"
     );
     let configs = [
         ("paper", ModelConfig::paper()),
@@ -126,11 +130,12 @@ fn main() {
             let row = |work: &str, t: Timing, flops_per_point: f64| {
                 let per_s = points / (t.ms / 1e3);
                 println!(
-                    "{name:<6} {work:<6} {b:>2} {n:>6} {:>10.1} {:>12.0} {:>9.2} {:>6.2}",
+                    "{name:<6} {work:<6} {b:>2} {n:>6} {:>10.1} {:>12.0} {:>9.2} {:>6.2} {:>10.0}",
                     t.ms,
                     per_s,
                     per_s * flops_per_point / 1e9,
-                    t.cores
+                    t.cores,
+                    t.cpu_ms
                 );
             };
             let wanted = |work: &str| {
@@ -165,12 +170,10 @@ fn main() {
                 row("jac", t, 4.0 * flops);
             }
             if wanted("train") {
-                let data = batch(b, n, &autodiff);
-                let threads = imface_model::parallel::threads();
-                let t = time(reps, &autodiff, || {
-                    // One part of the batch per core, forward and backward on its own thread;
-                    // each part's mean loss weighted by its share of the scans.
-                    let parts = data.split(threads);
+                let t = time(reps, &plain, || {
+                    // Parts of <= 16,384 points, one per core at a time, forward and backward on
+                    // its own thread; each part's mean loss weighted by its share of the scans.
+                    let parts = data.split(parts_for(b, n, 16384));
                     let (grads, _) =
                         imface_model::parallel::gradients(&trainable, parts, |m, (start, part)| {
                             let ids: Vec<usize> = (start..start + part.neutral.len()).collect();

@@ -14,8 +14,11 @@ pub fn threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// Gradients of sum_i loss(module, part_i), each part's forward and backward on its own thread.
-/// `loss` should already weight its part (e.g. by its share of the batch for a mean).
+/// Gradients of sum_i loss(module, part_i): each part's forward and backward on its own
+/// thread, at most `threads()` parts at a time (more parts than cores bound the memory that
+/// autodiff holds: a part's graph is freed by its backward before the next wave starts).
+/// `loss` should already weight its part (e.g. by its share of the batch for a mean). Data the
+/// parts read should live on the plain (non-autodiff) device, for the same reason as the leaves.
 /// Returns the gradients and the total loss.
 pub fn gradients<M, P, F>(module: &M, parts: Vec<P>, loss: F) -> (GradientsParams, f64)
 where
@@ -23,29 +26,81 @@ where
     P: Send,
     F: Fn(&M, P) -> Tensor<1> + Sync,
 {
-    let results: Vec<(GradientsParams, f64)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = parts
-            .into_iter()
-            .map(|part| {
-                let m = module.clone();
-                let loss = &loss;
-                scope.spawn(move || {
-                    let l = loss(&m, part);
-                    let value = l.clone().into_scalar::<f64>();
-                    (GradientsParams::from_grads(l.backward(), &m), value)
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("gradient thread panicked"))
-            .collect()
-    });
     let mut accumulator = GradientsAccumulator::<M>::new();
     let mut total = 0.0;
-    for (grads, value) in results {
-        accumulator.accumulate(module, grads);
-        total += value;
+    let mut parts = parts.into_iter().peekable();
+    while parts.peek().is_some() {
+        let wave: Vec<P> = parts.by_ref().take(threads()).collect();
+        let results: Vec<(GradientsParams, f64)> = std::thread::scope(|scope| {
+            let handles: Vec<_> = wave
+                .into_iter()
+                .map(|part| {
+                    // Fresh autodiff leaves per thread: parts sharing leaf nodes would share one
+                    // autodiff graph, whose backward runs under a single lock (burn-autodiff's
+                    // GraphMutexClient), serialising the threads.
+                    let m = module.valid().train();
+                    let loss = &loss;
+                    scope.spawn(move || {
+                        let l = loss(&m, part);
+                        let value = l.clone().into_scalar::<f64>();
+                        (GradientsParams::from_grads(l.backward(), &m), value)
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("gradient thread panicked"))
+                .collect()
+        });
+        for (grads, value) in results {
+            accumulator.accumulate(module, grads);
+            total += value;
+        }
     }
     (accumulator.grads(), total)
+}
+
+/// Parts for `gradients`: at least one per core, and few enough points per part
+/// (`max_points`) that autodiff's memory stays bounded.
+pub fn parts_for(scans: usize, points_per_scan: usize, max_points: usize) -> usize {
+    let by_memory = (scans * points_per_scan).div_ceil(max_points.max(1));
+    by_memory.max(threads()).min(scans.max(1))
+}
+
+/// f at many points of one batch of faces (`cond` for B = 1), `chunk` points per evaluation,
+/// the chunks spread over the threads: the no-Jacobian path for meshing. `points` are rows of
+/// (x, y, z); the result has one value per point.
+pub fn sdf_many(
+    model: &crate::ImFace,
+    cond: &crate::Conditioned,
+    points: &[[f32; 3]],
+    chunk: usize,
+    device: &burn::tensor::Device,
+) -> Vec<f32> {
+    use burn::tensor::TensorData;
+    let chunk = chunk.max(1);
+    let chunks: Vec<&[[f32; 3]]> = points.chunks(chunk).collect();
+    let threads = threads().min(chunks.len()).max(1);
+    let mut out = vec![0.0f32; points.len()];
+    std::thread::scope(|scope| {
+        let mut slots: Vec<&mut [f32]> = out.chunks_mut(chunk).collect();
+        // Thread t takes chunks t, t + threads, ...
+        let mut work: Vec<Vec<(&[[f32; 3]], &mut [f32])>> =
+            (0..threads).map(|_| Vec::new()).collect();
+        for (i, (c, slot)) in chunks.iter().zip(slots.drain(..)).enumerate() {
+            work[i % threads].push((c, slot));
+        }
+        for items in work {
+            scope.spawn(move || {
+                for (c, slot) in items {
+                    let flat: Vec<f32> = c.iter().flatten().copied().collect();
+                    let p = Tensor::<3>::from_data(TensorData::new(flat, [1, c.len(), 3]), device);
+                    let s = model.sdf_conditioned(cond, p);
+                    let values = s.try_into_vec_as::<f32>().expect("float data");
+                    slot.copy_from_slice(&values);
+                }
+            });
+        }
+    });
+    out
 }

@@ -85,8 +85,8 @@ pub fn sdf_many(
     std::thread::scope(|scope| {
         let mut slots: Vec<&mut [f32]> = out.chunks_mut(chunk).collect();
         // Thread t takes chunks t, t + threads, ...
-        let mut work: Vec<Vec<(&[[f32; 3]], &mut [f32])>> =
-            (0..threads).map(|_| Vec::new()).collect();
+        type Work<'a> = Vec<(&'a [[f32; 3]], &'a mut [f32])>;
+        let mut work: Vec<Work> = (0..threads).map(|_| Vec::new()).collect();
         for (i, (c, slot)) in chunks.iter().zip(slots.drain(..)).enumerate() {
             work[i % threads].push((c, slot));
         }

@@ -17,8 +17,8 @@ fn weights_round_trip_through_a_file() {
     let model = jitter(ImFace::new(&config, &device), 0.2, 0.02);
     let path = std::env::temp_dir().join(format!("imface-model-{}.bpk", std::process::id()));
     model.clone().save_file(&path).expect("save");
+    // Burn loads lazily: the file must outlive the first use of the loaded weights.
     let fresh = ImFace::new(&config, &device).load_file(&path);
-    std::fs::remove_file(&path).ok();
     let d = config.embeddings.dim;
     let (z_exp, z_id) = (
         normal::<2>([1, d], 0.3, &device),
@@ -28,6 +28,7 @@ fn weights_round_trip_through_a_file() {
     let a = model.sdf(p.clone(), z_exp.clone(), z_id.clone(), &[false]);
     let b = fresh.sdf(p, z_exp, z_id, &[false]);
     assert_eq!(to_vec(a), to_vec(b));
+    std::fs::remove_file(&path).ok();
 }
 
 #[test]

@@ -1,6 +1,26 @@
 //! The ImFace network (Zheng et al., CVPR 2022) on Burn: Neural Blend-Fields of landmark-local
 //! SIRENs, hypernet-generated ExpNet and IDNet, SE(3) warps, and input gradients carried forward
 //! as jets so that the normal and eikonal losses can be trained with first-order autodiff.
+//!
+//! Where things are: [`config`] (serde, paper defaults, `code()` preset), [`jet`] (value +
+//! Jacobian tensors and their layer rules), [`siren`], [`positional_encoding`], [`fusion`],
+//! [`blend_field`], [`hypernet`], [`se3`], [`exp_net`], [`id_net`], [`temp_net`],
+//! [`landmark_net`], [`embeddings`], [`imface`] (the whole model), [`losses`] (the seven terms),
+//! [`backend`] (flex | ndarray | wgpu at run time), [`parallel`] (batch parts on threads),
+//! [`complexity`] (parameter and FLOP counts), [`grad_check`] (finite-difference checks).
+//!
+//! Training use, for B scans of N points:
+//! ```ignore
+//! let device = backend::device(BackendKind::Flex, Precision::F32)?;
+//! let model = ImFace::new(&config, &device);          // .train() for autodiff
+//! let codes = Embeddings::new(&config, &device);
+//! let (z_exp, z_id) = codes.lookup(&expression_rows, &identity_rows);
+//! let terms = losses::loss_terms(&model, z_exp, z_id, &batch);  // forward with Jacobian
+//! let loss = terms.total(&LossWeights::default());
+//! ```
+//! `ImFace::forward` returns s, grad_p s, grad_p' T(I(p')), delta, p', p'' and the landmarks;
+//! `ImFace::sdf` (or `condition` + `sdf_conditioned`, or `parallel::sdf_many`) evaluates
+//! without the Jacobian for meshing; `ImFace::warp_points` maps landmarks through E and I.
 
 pub mod backend;
 pub mod blend_field;

@@ -1,7 +1,7 @@
 //! Warps of a point by a field: the SE(3) exponential map of the paper, or a translation.
 //!
 //! For a twist (w, v) with theta = |w|:
-//!   R = I + A [w]x + B [w]x^2,  t = (I + B [w]x + C [w]x^2) v,  x' = R x + t,
+//!   R = I + A \[w\]x + B \[w\]x^2,  t = (I + B \[w\]x + C \[w\]x^2) v,  x' = R x + t,
 //!   A = sin(theta)/theta, B = (1 - cos theta)/theta^2, C = (theta - sin theta)/theta^3.
 //! A, B, C are smooth functions of s = theta^2 = w.w. They are evaluated as power series in s for
 //! s < 1 and in closed form above (with s clamped to >= 1 in that branch, so neither branch can

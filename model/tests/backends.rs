@@ -112,3 +112,14 @@ fn wgpu_rejects_f64_and_unbuilt_backends_are_errors() {
     assert!("cuda".parse::<BackendKind>().is_err());
     assert_eq!("flex".parse::<BackendKind>().unwrap(), BackendKind::Flex);
 }
+
+#[test]
+fn wgpu_gradients_pass_the_f32_check() {
+    if !BackendKind::Wgpu.is_available() {
+        return;
+    }
+    let wgpu = device(BackendKind::Wgpu, Precision::F32).unwrap();
+    let options = imface_model::grad_check::GradCheckOptions::default();
+    let report = imface_model::grad_check::check(&ModelConfig::tiny(), &wgpu, &options);
+    assert!(report.passed, "{report:?}");
+}

@@ -26,6 +26,10 @@ pub struct CheckGradArgs {
     pub params: usize,
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// Compute in f32 even where the backend has f64 (wgpu always computes in f32). The paper
+    /// preset is too high-frequency for f32 finite differences: check it in f64.
+    #[arg(long)]
+    pub f32: bool,
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -38,7 +42,7 @@ pub fn run(a: &CheckGradArgs) -> Result<ExitCode> {
     config.embeddings.scans = config.embeddings.scans.min(2);
     config.embeddings.expressions = config.embeddings.expressions.min(2);
     let backend: BackendKind = a.backend.parse()?;
-    let precision = if backend.supports_f64() {
+    let precision = if backend.supports_f64() && !a.f32 {
         Precision::F64
     } else {
         Precision::F32

@@ -2,9 +2,12 @@
 //! code: 0 success, 1 a fatal error (printed with its cause chain), 2 partial
 //! success (some scans failed; the others are finished).
 mod check_grad;
+mod baseline;
 mod demo;
+mod eval;
 mod model_info;
 mod preprocess;
+mod render;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -32,6 +35,12 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Align, crop, clean and sample scans into SDF training data.
     Preprocess(preprocess::PreprocessArgs),
+    /// Chamfer distance and F-score of reconstructions against the preprocessed ground truth.
+    Eval(eval::EvalArgs),
+    /// Shaded PNG renders of meshes, or per-vertex error heatmaps against a ground truth.
+    Render(render::RenderArgs),
+    /// The linear PCA morphable-model baseline: build it, fit it to scans.
+    Baseline(baseline::BaselineArgs),
     /// Parameter counts per part and FLOPs per point of a model config (also written as JSON).
     ModelInfo(model_info::ModelInfoArgs),
     /// Analytic input and parameter gradients of a random model against finite differences.
@@ -52,6 +61,9 @@ pub fn run() -> ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Preprocess(a) => preprocess::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Render(a) => render::run(a),
+        Command::Baseline(a) => baseline::run(a),
         Command::ModelInfo(a) => model_info::run(a),
         Command::CheckGrad(a) => check_grad::run(a),
     };

@@ -20,6 +20,7 @@ use imface_data::preprocess::bvh::Bvh;
 use imface_data::preprocess::crop::crop_to_sphere;
 use rayon::prelude::*;
 use serde::Serialize;
+use std::path::Path;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct FitOptions {
@@ -29,22 +30,32 @@ pub struct FitOptions {
     pub vertices: usize,
     pub landmark_weight: f64,
     pub regularisation: f64,
-    /// Pairs farther apart are ignored (normalised units; 0.05 = 5 mm).
+    /// Pairs farther apart are ignored (normalised units; 0.05 = 5 mm) in
+    /// the last iterations; the first allow 4x this, shrinking geometrically
+    /// over the first half (far pairs pull a poor start in, near ones then
+    /// keep the scan's borders and holes from dragging the fit).
     pub max_distance: f64,
     /// Crop the fitted mesh to the sphere of this radius (the ground
     /// truth's crop), `None` to keep it whole.
     pub crop_radius: Option<f64>,
+    /// Then make it the height field the ground truth is (the hidden-surface
+    /// removal and x-y re-triangulation of `imface preprocess`, default
+    /// settings): otherwise eye sockets, nostrils and lip insides the
+    /// preprocessed truth does not have count as error, about 0.8 mm
+    /// Chamfer on a perfectly fitted ICT face.
+    pub height_field: bool,
 }
 
 impl Default for FitOptions {
     fn default() -> Self {
         Self {
-            iterations: 10,
+            iterations: 20,
             vertices: 3000,
             landmark_weight: 1.0,
             regularisation: 1e-6,
             max_distance: 0.05,
             crop_radius: Some(1.0),
+            height_field: true,
         }
     }
 }
@@ -191,13 +202,15 @@ pub fn fit_scan(
         let mut rhs = vec![0.0; k];
         landmarks.accumulate(&lm_targets, opts.landmark_weight / 5.0, &mut a, &mut rhs);
         if it > 0 {
+            let half = (opts.iterations / 2).max(1) as f64;
+            let shrink = ((it - 1) as f64 / half).min(1.0);
+            let max_distance = opts.max_distance * 4f64.powf(1.0 - shrink);
             let targets: Vec<Option<DVec3>> = (0..surface.vertices.len())
                 .into_par_iter()
                 .map(|i| {
                     let x = surface.position(i, &c);
                     let q = bvh.closest(x)?;
-                    (q.distance_squared <= opts.max_distance * opts.max_distance
-                        && x.length() <= 1.0)
+                    (q.distance_squared <= max_distance * max_distance && x.length() <= 1.0)
                         .then_some(q.point)
                 })
                 .collect();
@@ -230,8 +243,78 @@ pub fn fit_scan(
     if let Some(r) = opts.crop_radius {
         mesh = crop_to_sphere(&mesh, r);
         mesh.remove_unused_vertices();
+        if opts.height_field {
+            let cfg = imface_data::preprocess::PreprocessConfig::default();
+            let mut visible = mesh.clone();
+            imface_data::preprocess::hidden::remove_hidden(&mut visible, &cfg.hidden);
+            let (watertight, _) = imface_data::preprocess::retriangulate::retriangulate(
+                &visible,
+                &mesh,
+                &cfg.retriangulate,
+            )
+            .map_err(|e| anyhow!("re-triangulating the fitted mesh: {e}"))?;
+            mesh = watertight;
+        }
     }
     result.mesh = mesh;
     result.coefficients = c;
     Ok(result)
+}
+
+/// Fits every preprocessed scan under `gt` (`<id>/<expr>/mesh.obj` with its
+/// `landmarks.txt`; only `identities` when not empty), in parallel with a
+/// progress bar, writing `<out>/<id>/<expr>/mesh.obj` and `fit.json`.
+/// Returns each scan's id and result (an error names its file).
+pub fn fit_directory(
+    model: &PcaModel,
+    gt: &Path,
+    out: &Path,
+    identities: &[String],
+    opts: &FitOptions,
+) -> Result<Vec<(String, Result<FitResult>)>> {
+    let scans: Vec<(String, std::path::PathBuf)> = crate::eval::scan_meshes(gt)?
+        .into_iter()
+        .filter(|(id, _)| {
+            identities.is_empty()
+                || identities
+                    .iter()
+                    .any(|i| id.split('/').next() == Some(i.as_str()))
+        })
+        .collect();
+    ensure!(
+        !scans.is_empty(),
+        "{}: no preprocessed scans to fit",
+        gt.display()
+    );
+    let bar = indicatif::ProgressBar::new(scans.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "fit {bar:40} {pos}/{len} scans [{elapsed_precise} < {eta}]",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let fit_one = |mesh_path: &Path, dir: &Path| -> Result<FitResult> {
+        let target = imface_data::io::read_mesh(mesh_path)?;
+        let lm_path = mesh_path.with_file_name("landmarks.txt");
+        let five = imface_data::Landmarks::read_coordinates(&lm_path)?.five(&lm_path)?;
+        let r = fit_scan(model, &target, &five, opts)
+            .map_err(|e| anyhow!("{}: {e:#}", mesh_path.display()))?;
+        imface_data::io::write_mesh(&dir.join("mesh.obj"), &r.mesh)?;
+        imface_data::io::atomic::write_json(&dir.join("fit.json"), &r)?;
+        Ok(r)
+    };
+    let results = scans
+        .par_iter()
+        .map(|(id, path)| {
+            let r = fit_one(path, &out.join(id));
+            match &r {
+                Ok(f) => tracing::debug!(%id, surface_rms_mm = f.surface_rms, "fitted"),
+                Err(e) => tracing::warn!("{id}: {e:#}"),
+            }
+            bar.inc(1);
+            (id.clone(), r)
+        })
+        .collect();
+    bar.finish_and_clear();
+    Ok(results)
 }

@@ -1,0 +1,71 @@
+//! `imface eval`: the paper's metrics of reconstructions against the
+//! preprocessed ground truth (Chamfer in mm, F-score at 1 mm).
+use anyhow::Result;
+use imface_infer::eval::{CSV, EvalOptions, JSON, MARKDOWN, evaluate, pair_up, write_report};
+use imface_infer::icp::IcpOptions;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// Reconstructions: <pred>/<identity>/<expression>/mesh.obj (or .ply).
+    #[arg(long)]
+    pub pred: PathBuf,
+    /// Ground truth: the output of `imface preprocess` (its mesh.obj files).
+    #[arg(long)]
+    pub gt: PathBuf,
+    /// Where metrics.csv, metrics.md and metrics.json go (default: --pred).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Points sampled on each mesh.
+    #[arg(long, default_value_t = 150_000)]
+    pub points: usize,
+    /// F-score threshold in mm.
+    #[arg(long, default_value_t = 1.0)]
+    pub threshold_mm: f64,
+    /// Millimetres per unit of the meshes (100 for preprocessed data).
+    #[arg(long, default_value_t = 100.0)]
+    pub mm_per_unit: f64,
+    /// Measure as given, without rigid ICP.
+    #[arg(long)]
+    pub no_icp: bool,
+    /// Evaluate the scans present in both directories instead of failing
+    /// when the sets differ.
+    #[arg(long)]
+    pub allow_missing: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+pub fn run(a: &EvalArgs) -> Result<ExitCode> {
+    let pairs = pair_up(&a.pred, &a.gt, a.allow_missing)?;
+    tracing::info!("evaluating {} scans", pairs.len());
+    let opts = EvalOptions {
+        points: a.points,
+        seed: a.seed,
+        threshold_mm: a.threshold_mm,
+        mm_per_unit: a.mm_per_unit,
+        icp: (!a.no_icp).then(IcpOptions::default),
+    };
+    let report = evaluate(&pairs, &opts);
+    let out = a.out.clone().unwrap_or_else(|| a.pred.clone());
+    write_report(&out, &report)?;
+    if let Some(m) = &report.mean {
+        println!(
+            "{} scans: Chamfer {:.3} mm, F-score@{} mm {:.2} %",
+            report.scans.len(),
+            m.chamfer_mm,
+            a.threshold_mm,
+            m.fscore
+        );
+    }
+    println!("wrote {}, {}, {} in {}", CSV, MARKDOWN, JSON, out.display());
+    for f in &report.failed {
+        eprintln!("failed {}: {}", f.id, f.error);
+    }
+    Ok(match (report.scans.is_empty(), report.failed.is_empty()) {
+        (_, true) => ExitCode::SUCCESS,
+        (true, false) => ExitCode::FAILURE,
+        (false, false) => ExitCode::from(2),
+    })
+}

@@ -1,0 +1,82 @@
+//! `imface render`: shaded pictures of meshes side by side, or with
+//! `--error-to GT` their per-vertex error heatmaps with a colour bar in mm.
+use anyhow::{Context, Result};
+use imface_data::io::read_mesh;
+use imface_infer::heatmap::{HeatmapOptions, error_heatmap};
+use imface_infer::icp::IcpOptions;
+use imface_infer::render::{RenderOptions, render_panels};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    /// Meshes (OBJ or PLY), one panel each.
+    #[arg(required = true)]
+    pub meshes: Vec<PathBuf>,
+    /// The PNG to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Colour each mesh by its distance to this ground-truth mesh (after
+    /// rigid ICP, as `imface eval` measures).
+    #[arg(long)]
+    pub error_to: Option<PathBuf>,
+    /// Top of the colour scale in mm (default: the 99th percentile of the
+    /// errors of all meshes).
+    #[arg(long)]
+    pub max_mm: Option<f64>,
+    /// Millimetres per mesh unit (100 for preprocessed data).
+    #[arg(long, default_value_t = 100.0)]
+    pub mm_per_unit: f64,
+    /// Heatmaps without aligning the meshes first.
+    #[arg(long)]
+    pub no_icp: bool,
+    /// Pixels per panel.
+    #[arg(long, default_value_t = 512)]
+    pub size: u32,
+}
+
+pub fn run(a: &RenderArgs) -> Result<ExitCode> {
+    let mut meshes = Vec::new();
+    for p in &a.meshes {
+        meshes.push(read_mesh(p)?);
+    }
+    let opts = RenderOptions {
+        width: a.size,
+        height: a.size,
+        ..Default::default()
+    };
+    let bar = match &a.error_to {
+        None => None,
+        Some(gt_path) => {
+            let gt = read_mesh(gt_path)?;
+            let mut h = HeatmapOptions {
+                mm_per_unit: a.mm_per_unit,
+                max_mm: a.max_mm,
+                icp: (!a.no_icp).then(IcpOptions::default),
+                ..Default::default()
+            };
+            // One scale for all panels: the largest of their own tops.
+            if h.max_mm.is_none() {
+                let mut top = 0.0f64;
+                for (m, p) in meshes.iter().zip(&a.meshes) {
+                    let (_, _, max) =
+                        error_heatmap(m, &gt, &h).with_context(|| p.display().to_string())?;
+                    top = top.max(max);
+                }
+                h.max_mm = Some(top);
+            }
+            for (m, p) in meshes.iter_mut().zip(&a.meshes) {
+                let (coloured, errors, _) =
+                    error_heatmap(m, &gt, &h).with_context(|| p.display().to_string())?;
+                let mean = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
+                tracing::info!("{}: mean vertex error {mean:.3} mm", p.display());
+                *m = coloured;
+            }
+            h.max_mm
+        }
+    };
+    let img = render_panels(&meshes, &opts, bar)?;
+    img.write_png(&a.out)?;
+    println!("wrote {} ({}x{})", a.out.display(), img.width, img.height);
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,8 +1,8 @@
 //! Command-line interface: one module per subcommand. Each returns an exit
 //! code: 0 success, 1 a fatal error (printed with its cause chain), 2 partial
 //! success (some scans failed; the others are finished).
-mod check_grad;
 mod baseline;
+mod check_grad;
 mod demo;
 mod eval;
 mod model_info;

@@ -265,6 +265,12 @@ pub fn render_panels(
     bar_mm: Option<f64>,
 ) -> Result<Image> {
     ensure!(!meshes.is_empty(), "nothing to render");
+    ensure!(
+        opts.width >= 32 && opts.height >= 32,
+        "panels of {}x{} pixels are too small (at least 32x32)",
+        opts.width,
+        opts.height
+    );
     let refs: Vec<&TriMesh> = meshes.iter().collect();
     let view = View::fit(&refs).ok_or_else(|| anyhow::anyhow!("the meshes have no vertices"))?;
     let panels: Vec<Image> = meshes.par_iter().map(|m| render(m, &view, opts)).collect();

@@ -9,6 +9,7 @@ mod model_info;
 mod preprocess;
 mod render;
 mod synth;
+mod train;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -35,16 +36,18 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Align, crop, clean and sample scans into SDF training data.
     Preprocess(preprocess::PreprocessArgs),
+    /// Parameter counts per part and FLOPs per point of a model config (also written as JSON).
+    ModelInfo(model_info::ModelInfoArgs),
+    /// Analytic input and parameter gradients of a random model against finite differences.
+    CheckGrad(check_grad::CheckGradArgs),
     /// Chamfer distance and F-score of reconstructions against the preprocessed ground truth.
     Eval(eval::EvalArgs),
     /// Shaded PNG renders of meshes, or per-vertex error heatmaps against a ground truth.
     Render(render::RenderArgs),
     /// The linear PCA morphable-model baseline: build it, fit it to scans.
     Baseline(baseline::BaselineArgs),
-    /// Parameter counts per part and FLOPs per point of a model config (also written as JSON).
-    ModelInfo(model_info::ModelInfoArgs),
-    /// Analytic input and parameter gradients of a random model against finite differences.
-    CheckGrad(check_grad::CheckGradArgs),
+    /// Train an ImFace model on preprocessed scans (configs/*.toml).
+    Train(train::TrainArgs),
 }
 
 pub fn run() -> ExitCode {
@@ -61,11 +64,12 @@ pub fn run() -> ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Preprocess(a) => preprocess::run(a),
+        Command::ModelInfo(a) => model_info::run(a),
+        Command::CheckGrad(a) => check_grad::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Render(a) => render::run(a),
         Command::Baseline(a) => baseline::run(a),
-        Command::ModelInfo(a) => model_info::run(a),
-        Command::CheckGrad(a) => check_grad::run(a),
+        Command::Train(a) => train::run(a),
     };
     match result {
         Ok(code) => code,

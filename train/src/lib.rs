@@ -1,1 +1,24 @@
-//! Training (filled by the training issue).
+//! Training of ImFace on preprocessed scans: the run configuration, the
+//! training set and its batcher, the learning-rate schedule, checkpoints
+//! that survive a kill, per-epoch metrics with a PNG plot, and the loop.
+//!
+//! The loop is written here rather than on burn-train's `Learner`: the
+//! auto-decoder codes (one z_exp per scan, one z_id per identity) are
+//! parameters indexed by the batch, the batches mix two sample pools per
+//! scan, and an exactly reproducible resume needs the batcher's random
+//! state tied to the epoch. burn-train's data loaders and checkpointer do
+//! not give the last one, and its dashboards cost build time on 2 cores.
+//! Burn's own optimiser (Adam), its records (burnpack) and its autodiff are
+//! used as they are.
+pub mod batcher;
+pub mod checkpoint;
+pub mod config;
+pub mod dataset;
+pub mod metrics;
+pub mod plot;
+pub mod schedule;
+pub mod trainable;
+pub mod trainer;
+
+pub use config::TrainConfig;
+pub use trainer::{TrainOptions, TrainSummary, train};

@@ -1,0 +1,72 @@
+//! `imface train`: train an ImFace model from a run config.
+use anyhow::{Result, bail};
+use imface_train::{TrainConfig, TrainOptions, train};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// The run config (configs/*.toml). Not needed with --resume.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Preprocessed data directory (overrides data.dir).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Run directory (overrides output.dir).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Epochs (overrides optim.epochs; with --resume, extends the run).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// flex, ndarray or wgpu (overrides backend.kind).
+    #[arg(long)]
+    pub backend: Option<String>,
+    /// Continue the run in this directory from its last checkpoint.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+    /// Any key: --set section.key=value (repeatable).
+    #[arg(long = "set")]
+    pub set: Vec<String>,
+}
+
+pub fn run(a: &TrainArgs) -> Result<ExitCode> {
+    let mut overrides = a.set.clone();
+    let path = match (&a.resume, &a.config) {
+        (Some(run), _) => {
+            overrides.push(format!("output.dir={:?}", run.display().to_string()));
+            run.join(imface_train::trainer::CONFIG)
+        }
+        (None, Some(c)) => c.clone(),
+        (None, None) => bail!("give --config FILE (or --resume RUN_DIR)"),
+    };
+    if let Some(d) = &a.data {
+        overrides.push(format!("data.dir={:?}", d.display().to_string()));
+    }
+    if let (Some(o), None) = (&a.out, &a.resume) {
+        overrides.push(format!("output.dir={:?}", o.display().to_string()));
+    }
+    if let Some(e) = a.epochs {
+        overrides.push(format!("optim.epochs={e}"));
+    }
+    if let Some(b) = &a.backend {
+        overrides.push(format!("backend.kind={b:?}"));
+    }
+    let cfg = TrainConfig::load(&path, &overrides)?;
+    let summary = train(
+        &cfg,
+        &TrainOptions {
+            resume: a.resume.is_some(),
+            progress: true,
+        },
+    )?;
+    println!(
+        "trained {} epochs ({} steps) in {:.1} s, {:.0} points/s; final loss {:.4e}; run in {}",
+        summary.epochs,
+        summary.steps,
+        summary.seconds,
+        summary.points_per_second,
+        summary.final_total,
+        cfg.output.dir.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,132 @@
+//! Checkpoints that survive a kill. Each is a directory
+//! `<run>/checkpoints/epoch-NNNNNN/` holding `model.bpk` (network + codes,
+//! burnpack), `optim.bpk` (Adam's state) and `state.json` (epoch, step,
+//! seconds, the metrics so far). It is written under a temporary name and
+//! renamed when complete; only then does `latest.json` (itself replaced
+//! atomically) point at it. A kill at any moment leaves the previous
+//! checkpoint in force, and a half-written one is never taken for a good
+//! one. The two newest checkpoints are kept.
+use crate::metrics::EpochMetrics;
+use anyhow::{Context, Result, bail};
+use burn::tensor::Bytes;
+use imface_data::io::atomic;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+pub const DIR: &str = "checkpoints";
+pub const LATEST: &str = "latest.json";
+const KEEP: usize = 2;
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TrainState {
+    /// Epochs completed.
+    pub epochs_done: usize,
+    pub steps: usize,
+    pub seconds: f64,
+    pub history: Vec<EpochMetrics>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Latest {
+    dir: String,
+    epochs_done: usize,
+}
+
+pub struct Checkpoint {
+    pub model: Bytes,
+    pub optim: Bytes,
+    pub state: TrainState,
+    pub dir: PathBuf,
+}
+
+fn name(epochs: usize) -> String {
+    format!("epoch-{epochs:06}")
+}
+
+/// Writes a checkpoint of `epochs_done` epochs.
+pub fn save(run: &Path, model: &[u8], optim: &[u8], state: &TrainState) -> Result<PathBuf> {
+    let root = run.join(DIR);
+    std::fs::create_dir_all(&root).with_context(|| format!("cannot create {}", root.display()))?;
+    let final_dir = root.join(name(state.epochs_done));
+    let tmp = root.join(format!(".{}.partial", name(state.epochs_done)));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).ok();
+    }
+    std::fs::create_dir_all(&tmp)?;
+    atomic::write_bytes(&tmp.join("model.bpk"), model)?;
+    atomic::write_bytes(&tmp.join("optim.bpk"), optim)?;
+    atomic::write_json(&tmp.join("state.json"), state)?;
+    if final_dir.exists() {
+        std::fs::remove_dir_all(&final_dir)
+            .with_context(|| format!("cannot replace {}", final_dir.display()))?;
+    }
+    std::fs::rename(&tmp, &final_dir)
+        .with_context(|| format!("cannot finish checkpoint {}", final_dir.display()))?;
+    let latest = Latest {
+        dir: name(state.epochs_done),
+        epochs_done: state.epochs_done,
+    };
+    atomic::write_json(&root.join(LATEST), &latest)?;
+    prune(&root, state.epochs_done);
+    Ok(final_dir)
+}
+
+fn prune(root: &Path, newest: usize) {
+    let Ok(entries) = std::fs::read_dir(root) else {
+        return;
+    };
+    let mut done: Vec<(usize, PathBuf)> = entries
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            let n = e
+                .file_name()
+                .to_string_lossy()
+                .strip_prefix("epoch-")?
+                .parse()
+                .ok()?;
+            Some((n, e.path()))
+        })
+        .filter(|(n, _)| *n <= newest)
+        .collect();
+    done.sort();
+    let excess = done.len().saturating_sub(KEEP);
+    for (_, p) in done.into_iter().take(excess) {
+        std::fs::remove_dir_all(p).ok();
+    }
+}
+
+/// The checkpoint `latest.json` points at.
+pub fn load_latest(run: &Path) -> Result<Checkpoint> {
+    let root = run.join(DIR);
+    let latest_path = root.join(LATEST);
+    let text = std::fs::read_to_string(&latest_path).with_context(|| {
+        format!(
+            "{} has no checkpoint ({} missing)",
+            run.display(),
+            latest_path.display()
+        )
+    })?;
+    let latest: Latest = serde_json::from_str(&text)
+        .with_context(|| format!("{}: corrupt checkpoint pointer", latest_path.display()))?;
+    let dir = root.join(&latest.dir);
+    let read = |f: &str| -> Result<Vec<u8>> {
+        let p = dir.join(f);
+        std::fs::read(&p).with_context(|| format!("cannot read checkpoint file {}", p.display()))
+    };
+    let state: TrainState = serde_json::from_slice(&read("state.json")?)
+        .with_context(|| format!("{}: corrupt state.json", dir.display()))?;
+    if state.epochs_done != latest.epochs_done {
+        bail!(
+            "{}: state.json says {} epochs, latest.json {}",
+            dir.display(),
+            state.epochs_done,
+            latest.epochs_done
+        );
+    }
+    Ok(Checkpoint {
+        model: Bytes::from_bytes_vec(read("model.bpk")?),
+        optim: Bytes::from_bytes_vec(read("optim.bpk")?),
+        state,
+        dir,
+    })
+}

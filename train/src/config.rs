@@ -1,0 +1,215 @@
+//! One TOML file describes a training run (`configs/*.toml`): data, model,
+//! losses, optimisation, output and backend. Unknown keys are errors that
+//! name the key and the file; `--set section.key=value` overrides any key.
+use crate::schedule::StepDecay;
+use anyhow::{Context, Result, bail};
+use imface_model::ModelConfig;
+use imface_model::losses::LossWeights;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub data: DataConfig,
+    #[serde(default)]
+    pub model: ModelConfig,
+    #[serde(default)]
+    pub losses: LossWeights,
+    pub optim: OptimConfig,
+    pub output: OutputConfig,
+    #[serde(default)]
+    pub backend: BackendConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataConfig {
+    /// A directory written by `imface preprocess`.
+    pub dir: PathBuf,
+    /// Identities to train on (empty: all).
+    #[serde(default)]
+    pub identities: Vec<String>,
+    /// Expressions to train on (empty: all).
+    #[serde(default)]
+    pub expressions: Vec<String>,
+    /// Points drawn (with replacement) from each scan per batch.
+    pub points_per_scan: usize,
+    /// Share of those drawn from the surface samples; the rest are free.
+    pub surface_fraction: f64,
+    /// Keep at most this many surface samples per scan in memory (0: all).
+    #[serde(default)]
+    pub max_surface_per_scan: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptimConfig {
+    pub lr: f64,
+    /// Epoch (0-based) of the first decay.
+    pub decay_start: usize,
+    pub decay_every: usize,
+    pub decay_factor: f64,
+    pub epochs: usize,
+    /// Scans per batch.
+    pub batch_scans: usize,
+    pub seed: u64,
+    /// Save a checkpoint every this many epochs (and at the end).
+    pub checkpoint_every: usize,
+}
+
+impl OptimConfig {
+    pub fn schedule(&self) -> StepDecay {
+        StepDecay {
+            lr: self.lr,
+            start: self.decay_start,
+            every: self.decay_every,
+            factor: self.decay_factor,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    /// The run directory.
+    pub dir: PathBuf,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BackendConfig {
+    /// `flex`, `ndarray` or `wgpu`.
+    pub kind: String,
+}
+
+impl Default for BackendConfig {
+    fn default() -> Self {
+        Self {
+            kind: "flex".into(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Reads `path` and applies `overrides` (`section.key=value`, the value
+    /// in TOML syntax, bare words taken as strings).
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read config {}", path.display()))?;
+        Self::parse(&text, &path.display().to_string(), overrides)
+    }
+
+    pub fn parse(text: &str, origin: &str, overrides: &[String]) -> Result<Self> {
+        let mut table: toml::Table =
+            toml::from_str(text).with_context(|| format!("invalid config {origin}"))?;
+        for o in overrides {
+            apply_override(&mut table, o).with_context(|| format!("bad --set '{o}'"))?;
+        }
+        let config: Self = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| {
+                anyhow::anyhow!("invalid config {origin}: {}", e.message())
+            })?;
+        config
+            .model
+            .validate()
+            .map_err(|m| anyhow::anyhow!("invalid config {origin}: [model] {m}"))?;
+        config
+            .check()
+            .map_err(|m| anyhow::anyhow!("invalid config {origin}: {m}"))?;
+        Ok(config)
+    }
+
+    fn check(&self) -> std::result::Result<(), String> {
+        if self.data.points_per_scan == 0 {
+            return Err("data.points_per_scan must be at least 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.data.surface_fraction) {
+            return Err("data.surface_fraction must be in [0, 1]".into());
+        }
+        if self.optim.batch_scans == 0 {
+            return Err("optim.batch_scans must be at least 1".into());
+        }
+        if self.optim.checkpoint_every == 0 {
+            return Err("optim.checkpoint_every must be at least 1".into());
+        }
+        if !(self.optim.lr > 0.0) {
+            return Err("optim.lr must be positive".into());
+        }
+        Ok(())
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a train config always serialises")
+    }
+}
+
+fn apply_override(table: &mut toml::Table, o: &str) -> Result<()> {
+    let Some((key, value)) = o.split_once('=') else {
+        bail!("expected section.key=value");
+    };
+    let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(value.to_string()));
+    let parts: Vec<&str> = key.trim().split('.').collect();
+    let (last, sections) = parts.split_last().expect("split yields one part");
+    let mut t = table;
+    for s in sections {
+        t = t
+            .entry(s.to_string())
+            .or_insert_with(|| toml::Value::Table(Default::default()))
+            .as_table_mut()
+            .with_context(|| format!("{s} is not a section"))?;
+    }
+    t.insert(last.to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MIN: &str = r#"
+[data]
+dir = "x"
+points_per_scan = 16
+surface_fraction = 0.5
+[optim]
+lr = 1e-4
+decay_start = 200
+decay_every = 10
+decay_factor = 0.95
+epochs = 3
+batch_scans = 2
+seed = 0
+checkpoint_every = 1
+[output]
+dir = "run"
+"#;
+
+    #[test]
+    fn overrides_and_typos() {
+        let c = TrainConfig::parse(
+            MIN,
+            "t.toml",
+            &["optim.epochs=7".into(), "data.dir=elsewhere".into()],
+        )
+        .unwrap();
+        assert_eq!(c.optim.epochs, 7);
+        assert_eq!(c.data.dir, PathBuf::from("elsewhere"));
+        assert_eq!(c.model, ModelConfig::paper());
+        let err = TrainConfig::parse(&MIN.replace("batch_scans", "batch_scan"), "t.toml", &[])
+            .unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(
+            msg.contains("t.toml") && msg.contains("batch_scan"),
+            "{msg}"
+        );
+        let err = TrainConfig::parse(MIN, "t.toml", &["model.siren.widht=3".into()]).unwrap_err();
+        assert!(format!("{err:#}").contains("widht"), "{err:#}");
+        let back = TrainConfig::parse(&c.to_toml(), "again", &[]).unwrap();
+        assert_eq!(back, c);
+    }
+}

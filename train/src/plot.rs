@@ -1,0 +1,181 @@
+//! `loss.png`: the loss curves of a run, one line per term (each divided by
+//! its first value, log scale, so terms of any size share one axis), with a
+//! legend. Drawn by hand into an RGB buffer and written with `png`: a
+//! plotting crate would cost far more build time than these few lines.
+use crate::metrics::{EpochMetrics, TERMS};
+use anyhow::Result;
+use std::path::Path;
+
+const W: usize = 720;
+const H: usize = 420;
+const LEFT: usize = 50;
+const RIGHT: usize = 190;
+const TOP: usize = 20;
+const BOTTOM: usize = 30;
+const COLORS: [[u8; 3]; 9] = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
+    [127, 127, 127],
+    [0, 0, 0],
+];
+
+/// 3x5 glyphs, rows top to bottom, 3 bits a row (MSB left).
+fn glyph(c: char) -> [u8; 5] {
+    match c {
+        'a' => [0b010, 0b101, 0b111, 0b101, 0b101],
+        'b' => [0b110, 0b101, 0b110, 0b101, 0b110],
+        'c' => [0b011, 0b100, 0b100, 0b100, 0b011],
+        'd' => [0b110, 0b101, 0b101, 0b101, 0b110],
+        'e' => [0b111, 0b100, 0b110, 0b100, 0b111],
+        'f' => [0b111, 0b100, 0b110, 0b100, 0b100],
+        'g' => [0b011, 0b100, 0b101, 0b101, 0b011],
+        'h' => [0b101, 0b101, 0b111, 0b101, 0b101],
+        'i' => [0b111, 0b010, 0b010, 0b010, 0b111],
+        'k' => [0b101, 0b110, 0b100, 0b110, 0b101],
+        'l' => [0b100, 0b100, 0b100, 0b100, 0b111],
+        'm' => [0b101, 0b111, 0b111, 0b101, 0b101],
+        'n' => [0b110, 0b101, 0b101, 0b101, 0b101],
+        'o' => [0b010, 0b101, 0b101, 0b101, 0b010],
+        'p' => [0b110, 0b101, 0b110, 0b100, 0b100],
+        'r' => [0b110, 0b101, 0b110, 0b101, 0b101],
+        's' => [0b011, 0b100, 0b010, 0b001, 0b110],
+        't' => [0b111, 0b010, 0b010, 0b010, 0b010],
+        'u' => [0b101, 0b101, 0b101, 0b101, 0b111],
+        'x' => [0b101, 0b101, 0b010, 0b101, 0b101],
+        'y' => [0b101, 0b101, 0b010, 0b010, 0b010],
+        '0' => [0b111, 0b101, 0b101, 0b101, 0b111],
+        '1' => [0b010, 0b110, 0b010, 0b010, 0b111],
+        '2' => [0b110, 0b001, 0b010, 0b100, 0b111],
+        '3' => [0b110, 0b001, 0b010, 0b001, 0b110],
+        '4' => [0b101, 0b101, 0b111, 0b001, 0b001],
+        '5' => [0b111, 0b100, 0b110, 0b001, 0b110],
+        '6' => [0b011, 0b100, 0b111, 0b101, 0b111],
+        '7' => [0b111, 0b001, 0b010, 0b010, 0b010],
+        '8' => [0b111, 0b101, 0b111, 0b101, 0b111],
+        '9' => [0b111, 0b101, 0b111, 0b001, 0b110],
+        '-' => [0, 0, 0b111, 0, 0],
+        '.' => [0, 0, 0, 0, 0b010],
+        '_' => [0, 0, 0, 0, 0b111],
+        _ => [0; 5],
+    }
+}
+
+struct Canvas(Vec<u8>);
+
+impl Canvas {
+    fn set(&mut self, x: i64, y: i64, c: [u8; 3]) {
+        if x >= 0 && y >= 0 && (x as usize) < W && (y as usize) < H {
+            let i = 3 * (y as usize * W + x as usize);
+            self.0[i..i + 3].copy_from_slice(&c);
+        }
+    }
+    fn line(&mut self, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3]) {
+        let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
+        for k in 0..=n {
+            let t = k as f64 / n as f64;
+            let (x, y) = (x0 + t * (x1 - x0), y0 + t * (y1 - y0));
+            self.set(x.round() as i64, y.round() as i64, c);
+            self.set(x.round() as i64, y.round() as i64 + 1, c);
+        }
+    }
+    fn text(&mut self, x: usize, y: usize, s: &str, c: [u8; 3]) {
+        for (k, ch) in s.chars().enumerate() {
+            for (r, bits) in glyph(ch).iter().enumerate() {
+                for col in 0..3 {
+                    if bits & (4 >> col) != 0 {
+                        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                            self.set(
+                                (x + 8 * k + 2 * col + dx) as i64,
+                                (y + 2 * r + dy) as i64,
+                                c,
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Renders the curves of `history` (total and every term) to RGB pixels.
+pub fn render(history: &[EpochMetrics]) -> Vec<u8> {
+    let mut cv = Canvas(vec![255; W * H * 3]);
+    let (pw, ph) = ((W - LEFT - RIGHT) as f64, (H - TOP - BOTTOM) as f64);
+    let mut series: Vec<(&str, Vec<f64>)> =
+        vec![("total", history.iter().map(|m| m.total).collect())];
+    for (k, t) in TERMS.iter().enumerate() {
+        series.push((t, history.iter().map(|m| m.terms[k]).collect()));
+    }
+    // Relative to the first epoch, log10.
+    let rel: Vec<Vec<f64>> = series
+        .iter()
+        .map(|(_, v)| {
+            let first = v.first().copied().unwrap_or(1.0).abs().max(1e-30);
+            v.iter()
+                .map(|x| (x.abs().max(1e-30) / first).log10())
+                .collect()
+        })
+        .collect();
+    let lo = rel.iter().flatten().copied().fold(0.0f64, f64::min).floor();
+    let hi = rel
+        .iter()
+        .flatten()
+        .copied()
+        .fold(0.0f64, f64::max)
+        .ceil()
+        .max(lo + 1.0);
+    let n = history.len().max(2) - 1;
+    let px = |i: usize| LEFT as f64 + pw * i as f64 / n as f64;
+    let py = |v: f64| TOP as f64 + ph * (hi - v) / (hi - lo);
+    let grey = [200, 200, 200];
+    for d in (lo as i64)..=(hi as i64) {
+        cv.line(
+            (LEFT as f64, py(d as f64)),
+            ((W - RIGHT) as f64, py(d as f64)),
+            grey,
+        );
+        cv.text(4, py(d as f64) as usize - 5, &format!("1e{d}"), [0, 0, 0]);
+    }
+    cv.line(
+        (LEFT as f64, TOP as f64),
+        (LEFT as f64, (H - BOTTOM) as f64),
+        [0, 0, 0],
+    );
+    cv.text(LEFT, H - BOTTOM + 8, "epoch 1", [0, 0, 0]);
+    let last = format!("{}", history.len());
+    cv.text(W - RIGHT - 8 * last.len(), H - BOTTOM + 8, &last, [0, 0, 0]);
+    for (s, (name, _)) in series.iter().enumerate() {
+        let c = COLORS[(s + COLORS.len() - 1) % COLORS.len()];
+        for i in 1..rel[s].len() {
+            cv.line((px(i - 1), py(rel[s][i - 1])), (px(i), py(rel[s][i])), c);
+        }
+        let y = TOP + 14 * s;
+        cv.line(
+            ((W - RIGHT + 10) as f64, (y + 4) as f64),
+            ((W - RIGHT + 30) as f64, (y + 4) as f64),
+            c,
+        );
+        cv.text(W - RIGHT + 36, y, name, [0, 0, 0]);
+    }
+    cv.0
+}
+
+/// Writes `loss.png` atomically.
+pub fn write(path: &Path, history: &[EpochMetrics]) -> Result<()> {
+    let pixels = render(history);
+    let mut bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut bytes, W as u32, H as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header()?;
+        w.write_image_data(&pixels)?;
+    }
+    imface_data::io::atomic::write_bytes(path, &bytes)?;
+    Ok(())
+}

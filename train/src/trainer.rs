@@ -1,0 +1,282 @@
+//! The training loop: per epoch, batches of B scans x N points, the seven
+//! losses of the paper with exact input gradients, backward, Adam; metrics,
+//! plot and checkpoints at epoch boundaries; the self-contained run
+//! directory at the end.
+//!
+//! Run directory:
+//! - `config.toml`: the resolved run config (code counts filled in);
+//! - `codes.json`: which identity / scan / expression each code row is;
+//! - `template_landmarks.json`: l'' (mean neutral landmarks of the training set);
+//! - `model.bpk`: the trained network and codes (burnpack), at the end;
+//! - `metrics.jsonl`, `loss.png`: per-epoch losses;
+//! - `checkpoints/`: see [`crate::checkpoint`];
+//! - `summary.json`: steps, seconds, final losses, points/s.
+use crate::batcher::Batcher;
+use crate::checkpoint::{self, TrainState};
+use crate::config::TrainConfig;
+use crate::dataset::TrainingSet;
+use crate::metrics::{EpochMetrics, TERMS};
+use crate::trainable::Trainable;
+use anyhow::{Context, Result, bail};
+use burn::module::Module;
+use burn::optim::AdamConfig;
+use burn::store::ModuleRecord;
+use imface_data::io::atomic;
+use imface_model::backend::{BackendKind, Precision, device};
+use imface_model::losses::loss_terms;
+use imface_model::parallel::{gradients, parts_for};
+use imface_model::{Embeddings, ImFace};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::Instant;
+
+pub const CONFIG: &str = "config.toml";
+pub const CODES: &str = "codes.json";
+pub const TEMPLATE_LANDMARKS: &str = "template_landmarks.json";
+pub const MODEL: &str = "model.bpk";
+pub const METRICS: &str = "metrics.jsonl";
+pub const PLOT: &str = "loss.png";
+pub const SUMMARY: &str = "summary.json";
+/// Points per part of a batch: bounds the memory autodiff holds per thread.
+const PART_POINTS: usize = 16_384;
+
+#[derive(Debug, Clone, Default)]
+pub struct TrainOptions {
+    /// Continue from the run directory's last checkpoint.
+    pub resume: bool,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainSummary {
+    pub epochs: usize,
+    pub steps: usize,
+    pub seconds: f64,
+    pub points_per_second: f64,
+    pub scans: usize,
+    pub identities: usize,
+    pub final_total: f64,
+    pub final_losses: serde_json::Map<String, serde_json::Value>,
+    pub history: Vec<EpochMetrics>,
+}
+
+/// Trains (or, with `opts.resume`, continues) the run `cfg` describes.
+pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
+    let run = cfg.output.dir.as_path();
+    let has_checkpoint = run.join(checkpoint::DIR).join(checkpoint::LATEST).is_file();
+    if !opts.resume && (has_checkpoint || run.join(MODEL).is_file()) {
+        bail!(
+            "{} already holds a training run; continue it with --resume {0} or choose another --out",
+            run.display()
+        );
+    }
+    let set = TrainingSet::load(&cfg.data)?;
+    let mut model_cfg = cfg.model.clone();
+    model_cfg.embeddings.identities = set.names.identities.len();
+    model_cfg.embeddings.scans = set.scans.len();
+    model_cfg.embeddings.expressions = set.names.expressions.len();
+    let mut resolved = cfg.clone();
+    resolved.model = model_cfg.clone();
+
+    imface_model::backend::tune_allocator();
+    let kind: BackendKind = cfg.backend.kind.parse()?;
+    let plain = device(kind, Precision::F32)?;
+    plain.seed(cfg.optim.seed);
+    let dev = plain.clone().autodiff();
+    let net = ImFace::new(&model_cfg, &dev).set_template_landmarks(set.template_landmarks());
+    let codes = Embeddings::new(&model_cfg, &dev);
+    let mut model = Trainable { net, codes }.train();
+    let mut optim = AdamConfig::new().init();
+    let mut state = TrainState {
+        epochs_done: 0,
+        steps: 0,
+        seconds: 0.0,
+        history: vec![],
+    };
+
+    if opts.resume {
+        let ck = checkpoint::load_latest(run)?;
+        let record = ModuleRecord::from_bytes(ck.model)
+            .with_context(|| format!("{}: unreadable model.bpk (truncated?)", ck.dir.display()))?;
+        model = model
+            .try_load_record(record)
+            .with_context(|| format!("{}: model.bpk does not fit this config", ck.dir.display()))?;
+        optim = optim
+            .from_bytes(ck.optim)
+            .with_context(|| format!("{}: unreadable optim.bpk (truncated?)", ck.dir.display()))?;
+        state = ck.state;
+        tracing::info!(
+            epochs_done = state.epochs_done,
+            "resumed from {}",
+            ck.dir.display()
+        );
+    } else {
+        std::fs::create_dir_all(run).with_context(|| format!("cannot create {}", run.display()))?;
+        atomic::write_bytes(&run.join(CONFIG), resolved.to_toml().as_bytes())?;
+        atomic::write_json(&run.join(CODES), &set.names)?;
+        atomic::write_json(&run.join(TEMPLATE_LANDMARKS), &set.template_landmarks())?;
+    }
+
+    let batcher = Batcher {
+        set: &set,
+        batch_scans: cfg.optim.batch_scans,
+        points_per_scan: cfg.data.points_per_scan,
+        surface_fraction: cfg.data.surface_fraction,
+        seed: cfg.optim.seed,
+    };
+    let schedule = cfg.optim.schedule();
+    let epochs = cfg.optim.epochs;
+    let steps_per_epoch = batcher.epoch_plan(0).len();
+    let bar = if opts.progress {
+        ProgressBar::new((epochs.saturating_sub(state.epochs_done) * steps_per_epoch) as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("train {bar:30} {pos}/{len} steps {elapsed}/{duration} {msg}")
+            .expect("valid template"),
+    );
+    for epoch in state.epochs_done..epochs {
+        let start = Instant::now();
+        let lr = schedule.at(epoch);
+        let mut sums = [0f64; TERMS.len()];
+        let mut total_sum = 0.0;
+        let mut points = 0usize;
+        for (index, scans) in batcher.epoch_plan(epoch).iter().enumerate() {
+            // Batch data on the plain device; the parts of the batch run forward and
+            // backward on their own threads (see imface_model::parallel).
+            let ib = batcher.batch(epoch, index, scans, &plain);
+            let exp_rows: Vec<usize> = ib
+                .scans
+                .iter()
+                .zip(&ib.expressions)
+                .map(|(s, c)| model.codes.expression_index(*s, *c))
+                .collect();
+            let b = scans.len();
+            let parts = ib
+                .batch
+                .split(parts_for(b, cfg.data.points_per_scan, PART_POINTS));
+            let term_sums = Mutex::new([0f64; TERMS.len()]);
+            let (grads, total_value) = gradients(&model, parts, |m, (first, part)| {
+                let rows = first..first + part.neutral.len();
+                let (z_exp, z_id) = m
+                    .codes
+                    .lookup(&exp_rows[rows.clone()], &ib.identities[rows]);
+                let terms = loss_terms(&m.net, z_exp, z_id, &part);
+                let share = part.neutral.len() as f64 / b as f64;
+                let values = [
+                    &terms.sdf,
+                    &terms.normal,
+                    &terms.eikonal,
+                    &terms.eikonal_canonical,
+                    &terms.embedding,
+                    &terms.landmark_generation,
+                    &terms.landmark_consistency,
+                    &terms.residual,
+                ]
+                .map(|t| t.clone().into_scalar::<f32>() as f64 * share);
+                let mut sums = term_sums.lock().expect("no thread panicked");
+                for (s, v) in sums.iter_mut().zip(values) {
+                    *s += v;
+                }
+                terms.total(&cfg.losses).mul_scalar(share)
+            });
+            if !total_value.is_finite() {
+                bail!(
+                    "the loss became {total_value} at epoch {} step {index}; lower optim.lr",
+                    epoch + 1
+                );
+            }
+            let w = b as f64;
+            for (s, v) in sums
+                .iter_mut()
+                .zip(term_sums.into_inner().expect("no thread panicked"))
+            {
+                *s += w * v;
+            }
+            total_sum += w * total_value;
+            points += b * cfg.data.points_per_scan;
+            model = optim.step(lr, model, grads);
+            state.steps += 1;
+            bar.inc(1);
+            bar.set_message(format!("epoch {} loss {total_value:.4e}", epoch + 1));
+        }
+        let seconds = start.elapsed().as_secs_f64();
+        let n = set.scans.len() as f64;
+        let m = EpochMetrics {
+            epoch: epoch + 1,
+            lr,
+            total: total_sum / n,
+            terms: sums.iter().map(|s| s / n).collect(),
+            seconds,
+            points_per_second: points as f64 / seconds,
+        };
+        tracing::debug!(epoch = epoch + 1, total = m.total, "epoch done");
+        state.history.push(m);
+        state.epochs_done = epoch + 1;
+        state.seconds += seconds;
+        let lines: String = state.history.iter().map(|m| m.json_line() + "\n").collect();
+        atomic::write_bytes(&run.join(METRICS), lines.as_bytes())?;
+        if state.epochs_done % cfg.optim.checkpoint_every == 0 || state.epochs_done == epochs {
+            let model_bytes = model.clone().into_record().into_bytes()?;
+            let optim_bytes = optim.into_bytes()?;
+            checkpoint::save(run, &model_bytes, &optim_bytes, &state)?;
+            crate::plot::write(&run.join(PLOT), &state.history)?;
+        }
+    }
+    bar.finish_and_clear();
+    let bytes = model.clone().into_record().into_bytes()?;
+    atomic::write_bytes(&run.join(MODEL), &bytes)?;
+    crate::plot::write(&run.join(PLOT), &state.history)?;
+    let last = state.history.last().cloned();
+    let total_points: f64 = state
+        .history
+        .iter()
+        .map(|m| m.points_per_second * m.seconds)
+        .sum();
+    let summary = TrainSummary {
+        epochs: state.epochs_done,
+        steps: state.steps,
+        seconds: state.seconds,
+        points_per_second: total_points / state.seconds.max(1e-12),
+        scans: set.scans.len(),
+        identities: set.names.identities.len(),
+        final_total: last.as_ref().map_or(f64::NAN, |m| m.total),
+        final_losses: last
+            .as_ref()
+            .map(|m| {
+                TERMS
+                    .iter()
+                    .map(|t| (t.to_string(), m.term(t).into()))
+                    .collect()
+            })
+            .unwrap_or_default(),
+        history: state.history,
+    };
+    atomic::write_json(&run.join(SUMMARY), &summary)?;
+    Ok(summary)
+}
+
+/// The trained module of a finished run, on `dev`.
+pub fn load_trained(run: &Path, dev: &burn::tensor::Device) -> Result<(TrainConfig, Trainable)> {
+    let cfg = TrainConfig::load(&run.join(CONFIG), &[])?;
+    let net = ImFace::new(&cfg.model, dev);
+    let codes = Embeddings::new(&cfg.model, dev);
+    let path = run.join(MODEL);
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+        .with_context(|| format!("{}: not a model record (truncated?)", path.display()))?;
+    let model = Trainable { net, codes }
+        .try_load_record(record)
+        .with_context(|| {
+            format!(
+                "{}: does not fit {}",
+                path.display(),
+                run.join(CONFIG).display()
+            )
+        })?;
+    Ok((cfg, model))
+}

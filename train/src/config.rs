@@ -8,6 +8,9 @@ use imface_model::losses::LossWeights;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// `configs/demo.toml`, embedded so that `imface demo` runs from any directory.
+pub const DEMO_CONFIG: &str = include_str!("../../configs/demo.toml");
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {

@@ -9,7 +9,7 @@ use std::path::Path;
 const W: usize = 720;
 const H: usize = 420;
 const LEFT: usize = 50;
-const RIGHT: usize = 190;
+const RIGHT: usize = 240;
 const TOP: usize = 20;
 const BOTTOM: usize = 30;
 const COLORS: [[u8; 3]; 9] = [

@@ -5,9 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn kit() -> PathBuf {
-    std::env::var_os("IMFACE_ICT")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/ict-facekit"))
+    imface_data::ict::workspace_kit_dir()
 }
 
 fn imface(args: &[&str]) -> Output {

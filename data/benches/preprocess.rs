@@ -16,15 +16,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
-    let kit_dir = std::env::var_os("IMFACE_ICT")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/../../shared/ict-facekit"
-            ))
-        });
-    let kit = IctKit::load(&kit_dir).unwrap_or_else(|e| panic!("{e} (set IMFACE_ICT)"));
+    let kit_dir = imface_data::ict::workspace_kit_dir();
     let dir = tempfile::tempdir().unwrap();
     let opts = SynthOptions {
         identities: 1,

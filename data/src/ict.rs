@@ -65,6 +65,14 @@ pub fn locate(explicit: Option<&Path>) -> Result<PathBuf> {
     ))
 }
 
+/// The kit for this workspace's own tests and benchmarks: `$IMFACE_ICT`,
+/// else `../shared/ict-facekit` beside the checkout (where CI lays it).
+pub fn workspace_kit_dir() -> PathBuf {
+    std::env::var_os(ENV_VAR)
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/ict-facekit"))
+}
+
 /// `<user data dir>/imface/ict-facekit`.
 pub fn default_dir() -> PathBuf {
     dirs::data_dir()

@@ -10,17 +10,13 @@ use imface_data::preprocess::{PreprocessConfig, RunOptions, preprocess_scan, run
 use imface_data::sources::ict_synth::{SynthManifest, SynthOptions, regenerate, synthesize};
 use imface_data::sources::{LandmarkSource, ScanRecord, discover};
 use imface_data::{Landmarks, TriMesh};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::OnceLock;
 
 fn kit() -> &'static IctKit {
     static KIT: OnceLock<IctKit> = OnceLock::new();
     KIT.get_or_init(|| {
-        let dir = std::env::var_os("IMFACE_ICT")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| {
-                Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/ict-facekit")
-            });
+        let dir = imface_data::ict::workspace_kit_dir();
         IctKit::load(&dir).unwrap_or_else(|e| panic!("these tests need the kit: {e}"))
     })
 }

@@ -13,15 +13,7 @@ use imface_train::{TrainConfig, TrainOptions, train};
 use std::path::PathBuf;
 
 fn main() {
-    let kit_dir = std::env::var_os("IMFACE_ICT")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/../../shared/ict-facekit"
-            ))
-        });
-    let kit = IctKit::load(&kit_dir).unwrap_or_else(|e| panic!("{e} (set IMFACE_ICT)"));
+    let kit_dir = imface_data::ict::workspace_kit_dir();
     let dir = tempfile::tempdir().unwrap();
     let opts = SynthOptions {
         identities: 2,

@@ -12,18 +12,14 @@ use imface_model::{ImFace, ModelConfig};
 use imface_train::metrics::TERMS;
 use imface_train::trainer::load_trained;
 use imface_train::{TrainConfig, TrainOptions, train};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::OnceLock;
 
 /// Preprocessed data shared by the tests: 2 identities x 3 expressions.
 fn data() -> &'static Path {
     static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
     DIR.get_or_init(|| {
-        let kit_dir = std::env::var_os("IMFACE_ICT")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| {
-                Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/ict-facekit")
-            });
+        let kit_dir = imface_data::ict::workspace_kit_dir();
         let kit =
             IctKit::load(&kit_dir).unwrap_or_else(|e| panic!("these tests need the kit: {e}"));
         let dir = tempfile::tempdir().unwrap();

@@ -7,7 +7,6 @@ use imface_data::ict::IctKit;
 use imface_data::preprocess::{PreprocessConfig, preprocess_scan};
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_data::sources::{ScanRecord, discover};
-use std::path::PathBuf;
 use std::time::Instant;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -17,6 +16,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn main() {
     let kit_dir = imface_data::ict::workspace_kit_dir();
+    let kit = IctKit::load(&kit_dir).unwrap_or_else(|e| panic!("{e} (set IMFACE_ICT)"));
     let dir = tempfile::tempdir().unwrap();
     let opts = SynthOptions {
         identities: 1,

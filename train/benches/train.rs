@@ -10,10 +10,10 @@ use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_train::config::DEMO_CONFIG;
 use imface_train::{TrainConfig, TrainOptions, train};
-use std::path::PathBuf;
 
 fn main() {
     let kit_dir = imface_data::ict::workspace_kit_dir();
+    let kit = IctKit::load(&kit_dir).unwrap_or_else(|e| panic!("{e} (set IMFACE_ICT)"));
     let dir = tempfile::tempdir().unwrap();
     let opts = SynthOptions {
         identities: 2,

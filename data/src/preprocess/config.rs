@@ -79,13 +79,13 @@ impl PreprocessConfig {
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let c: Self = toml::from_str(text).map_err(|e| DataError::invalid(path, e.to_string()))?;
         let bad = |m: &str| Err(DataError::invalid(path, m.to_string()));
-        if !(c.crop.radius_mm > 0.0) {
+        if c.crop.radius_mm.is_nan() || c.crop.radius_mm <= 0.0 {
             return bad("crop.radius_mm must be positive");
         }
         if c.samples.surface == 0 {
             return bad("samples.surface must be at least 1");
         }
-        if !(c.retriangulate.max_edge_factor > 0.0) {
+        if c.retriangulate.max_edge_factor.is_nan() || c.retriangulate.max_edge_factor <= 0.0 {
             return bad("retriangulate.max_edge_factor must be positive");
         }
         Ok(c)

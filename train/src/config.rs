@@ -137,7 +137,7 @@ impl TrainConfig {
         if self.optim.checkpoint_every == 0 {
             return Err("optim.checkpoint_every must be at least 1".into());
         }
-        if !(self.optim.lr > 0.0) {
+        if self.optim.lr.is_nan() || self.optim.lr <= 0.0 {
             return Err("optim.lr must be positive".into());
         }
         Ok(())

@@ -220,7 +220,9 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
         state.seconds += seconds;
         let lines: String = state.history.iter().map(|m| m.json_line() + "\n").collect();
         atomic::write_bytes(&run.join(METRICS), lines.as_bytes())?;
-        if state.epochs_done % cfg.optim.checkpoint_every == 0 || state.epochs_done == epochs {
+        if state.epochs_done.is_multiple_of(cfg.optim.checkpoint_every)
+            || state.epochs_done == epochs
+        {
             let model_bytes = model.clone().into_record().into_bytes()?;
             let optim_bytes = optim.into_bytes()?;
             checkpoint::save(run, &model_bytes, &optim_bytes, &state)?;

@@ -286,8 +286,3 @@ pub fn seed(points: Tensor<3>, with_derivatives: bool) -> Jet<4> {
         with_derivatives.then(|| Tensor::<2>::eye(3, &value.device()).reshape([1, 3, 1, 3]));
     Jet::new(value, derivatives)
 }
-
-/// Derivatives `[B, 3, N, C]` reordered as `[B, N, 3, C]`: per point, the Jacobian's rows.
-pub fn points_major(derivatives: Tensor<4>) -> Tensor<4> {
-    derivatives.swap_dims(1, 2)
-}

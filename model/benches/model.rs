@@ -3,7 +3,8 @@
 //!
 //! cargo bench -p imface-model --bench model [-- FILTER...]
 //!
-//! FILTER words select rows by substring (e.g. `paper`, `train`, `16384`). Environment:
+//! FILTER words select rows by substring (e.g. `paper`, `train`, `16384`). Rows: sdf (one
+//! call), mesh (`parallel::sdf_many`, one face, chunks on all cores), jac, train. Environment:
 //! IMFACE_BENCH_REPS (timed repetitions, default 3), IMFACE_BENCH_BACKEND (flex | ndarray | wgpu).
 //!
 //! GFLOP/s counts 2 x multiply-adds of the linear layers per point (`PointCost`, F): F for the SDF,
@@ -155,6 +156,20 @@ fn main() {
                     let _ = s.into_data();
                 });
                 row("sdf", t, flops);
+            }
+            if wanted("mesh") {
+                // Meshing: one face, B N points in chunks of 16,384 spread over the threads.
+                let cond = model.condition(
+                    z_exp.clone().narrow(0, 1, 1),
+                    z_id.clone().narrow(0, 1, 1),
+                    &[false],
+                );
+                let pts: Vec<f32> = data.points.clone().try_into_vec_as::<f32>().expect("f32");
+                let pts: Vec<[f32; 3]> = pts.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+                let t = time(reps, &plain, || {
+                    let _ = imface_model::parallel::sdf_many(&model, &cond, &pts, 16384, &plain);
+                });
+                row("mesh", t, flops);
             }
             if wanted("jac") {
                 let t = time(reps, &plain, || {

@@ -5,6 +5,7 @@ mod baseline;
 mod check_grad;
 mod demo;
 mod eval;
+mod mesh;
 mod model_info;
 mod preprocess;
 mod render;
@@ -48,6 +49,8 @@ enum Command {
     Baseline(baseline::BaselineArgs),
     /// Train an ImFace model on preprocessed scans (configs/*.toml).
     Train(train::TrainArgs),
+    /// Marching cubes of a trained model's SDF for one of its training scans.
+    Mesh(mesh::MeshArgs),
 }
 
 pub fn run() -> ExitCode {
@@ -70,6 +73,7 @@ pub fn run() -> ExitCode {
         Command::Render(a) => render::run(a),
         Command::Baseline(a) => baseline::run(a),
         Command::Train(a) => train::run(a),
+        Command::Mesh(a) => mesh::run(a),
     };
     match result {
         Ok(code) => code,

@@ -1,32 +1,10 @@
 //! End-to-end tests of `imface synth`, `imface preprocess` and `imface demo`
 //! through the real binary. The kit comes from $IMFACE_ICT or
 //! ../shared/ict-facekit.
+mod common;
+
+use common::{imface, json, kit, text};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn kit() -> PathBuf {
-    imface_data::ict::workspace_kit_dir()
-}
-
-fn imface(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_imface"))
-        .args(args)
-        .env_remove("IMFACE_ICT")
-        .output()
-        .expect("the imface binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
 
 fn small_config(dir: &Path) -> PathBuf {
     let cfg = std::fs::read_to_string(

@@ -1,28 +1,10 @@
 //! End-to-end tests of `imface baseline`, `imface eval` and `imface render`
 //! through the real binary, on ICT-FaceKit synth scans (the kit comes from
 //! $IMFACE_ICT or ../shared/ict-facekit).
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn kit() -> PathBuf {
-    imface_data::ict::workspace_kit_dir()
-}
-
-fn imface(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_imface"))
-        .args(args)
-        .env_remove("IMFACE_ICT")
-        .output()
-        .expect("the imface binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use common::{imface, kit, text};
+use std::path::Path;
 
 fn ok(args: &[&str]) -> String {
     let o = imface(args);

@@ -1,0 +1,31 @@
+//! Helpers shared by the end-to-end tests: the kit, and running the binary.
+#![allow(dead_code)] // each test file uses its own subset
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub fn kit() -> PathBuf {
+    imface_data::ict::workspace_kit_dir()
+}
+
+/// Runs `imface` with `args`, without the caller's $IMFACE_ICT (tests pass `--ict`).
+pub fn imface(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_imface"))
+        .args(args)
+        .env_remove("IMFACE_ICT")
+        .output()
+        .expect("the imface binary runs")
+}
+
+/// stdout then stderr.
+pub fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+pub fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}

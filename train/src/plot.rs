@@ -147,6 +147,7 @@ pub fn render(history: &[EpochMetrics]) -> Vec<u8> {
         [0, 0, 0],
     );
     cv.text(LEFT, H - BOTTOM + 8, "epoch 1", [0, 0, 0]);
+    cv.text(LEFT + 8, 4, "each term relative to epoch 1", [0, 0, 0]);
     let last = format!("{}", history.len());
     cv.text(W - RIGHT - 8 * last.len(), H - BOTTOM + 8, &last, [0, 0, 0]);
     for (s, (name, _)) in series.iter().enumerate() {

@@ -1,0 +1,119 @@
+//! End-to-end tests of `imface train` and `imface mesh` through the binary.
+mod common;
+
+use common::{imface, json, kit, text};
+
+#[test]
+fn train_resume_and_mesh_through_the_cli() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |s: &str| dir.path().join(s).to_string_lossy().into_owned();
+    let kit = kit();
+    let o = imface(&[
+        "synth",
+        "--ict",
+        kit.to_str().unwrap(),
+        "--identities",
+        "1",
+        "--expressions",
+        "neutral,smile",
+        "--out",
+        &p("scans"),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = imface(&["preprocess", "--input", &p("scans"), "--out", &p("samples")]);
+    assert!(o.status.success(), "{}", text(&o));
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/demo.toml");
+    let train = |extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--set",
+            "data.points_per_scan=64",
+            "--set",
+            "optim.checkpoint_every=1",
+        ];
+        args.extend_from_slice(extra);
+        imface(&args)
+    };
+    let o = train(&[
+        "--config",
+        config,
+        "--data",
+        &p("samples"),
+        "--out",
+        &p("run"),
+        "--epochs",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(json(&dir.path().join("run/summary.json"))["epochs"], 1);
+    // Training again into the finished run is refused; --resume extends it.
+    let o = train(&[
+        "--config",
+        config,
+        "--data",
+        &p("samples"),
+        "--out",
+        &p("run"),
+        "--epochs",
+        "1",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("already holds a training run"),
+        "{}",
+        text(&o)
+    );
+    let o = train(&["--resume", &p("run"), "--epochs", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(json(&dir.path().join("run/summary.json"))["epochs"], 2);
+    // A typo in --set is named.
+    let o = train(&[
+        "--config",
+        config,
+        "--out",
+        &p("typo"),
+        "--set",
+        "optim.epoch=3",
+    ]);
+    assert!(text(&o).contains("epoch"), "{}", text(&o));
+    assert_eq!(o.status.code(), Some(1));
+
+    let o = imface(&[
+        "mesh",
+        "--model",
+        &p("run"),
+        "--scan",
+        "001/smile",
+        "--out",
+        &p("m.ply"),
+        "--resolution",
+        "32",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(imface_data::io::read_mesh(&dir.path().join("m.ply")).is_ok());
+    let o = imface(&[
+        "mesh",
+        "--model",
+        &p("run"),
+        "--scan",
+        "001/grin",
+        "--out",
+        &p("x.ply"),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("codes.json: no training scan '001/grin'"),
+        "{}",
+        text(&o)
+    );
+    let o = imface(&[
+        "mesh",
+        "--model",
+        &p("nowhere"),
+        "--scan",
+        "001/smile",
+        "--out",
+        &p("x.ply"),
+    ]);
+    assert!(text(&o).contains("nowhere"), "{}", text(&o));
+}

@@ -63,6 +63,19 @@ pub struct TrainSummary {
     pub history: Vec<EpochMetrics>,
 }
 
+/// Burn's random generator belongs to the device and is shared by every
+/// thread of the process: seeding it and drawing initial weights happen under
+/// this lock, so that runs started concurrently in one process (the tests)
+/// each get exactly the weights their seed gives.
+static INIT_LOCK: Mutex<()> = Mutex::new(());
+
+/// Runs `init` right after seeding `device`'s generator, holding [`INIT_LOCK`].
+pub fn seeded<T>(device: &burn::tensor::Device, seed: u64, init: impl FnOnce() -> T) -> T {
+    let _guard = INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    device.seed(seed);
+    init()
+}
+
 /// Trains (or, with `opts.resume`, continues) the run `cfg` describes.
 pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
     let run = cfg.output.dir.as_path();
@@ -84,11 +97,13 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
     imface_model::backend::tune_allocator();
     let kind: BackendKind = cfg.backend.kind.parse()?;
     let plain = device(kind, Precision::F32)?;
-    plain.seed(cfg.optim.seed);
     let dev = plain.clone().autodiff();
-    let net = ImFace::new(&model_cfg, &dev).set_template_landmarks(set.template_landmarks());
-    let codes = Embeddings::new(&model_cfg, &dev);
-    let mut model = Trainable { net, codes }.train();
+    let mut model = seeded(&plain, cfg.optim.seed, || {
+        let net = ImFace::new(&model_cfg, &dev).set_template_landmarks(set.template_landmarks());
+        let codes = Embeddings::new(&model_cfg, &dev);
+        Trainable { net, codes }
+    })
+    .train();
     let mut optim = AdamConfig::new().init();
     let mut state = TrainState {
         epochs_done: 0,
@@ -265,8 +280,14 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
 /// The trained module of a finished run, on `dev`.
 pub fn load_trained(run: &Path, dev: &burn::tensor::Device) -> Result<(TrainConfig, Trainable)> {
     let cfg = TrainConfig::load(&run.join(CONFIG), &[])?;
-    let net = ImFace::new(&cfg.model, dev);
-    let codes = Embeddings::new(&cfg.model, dev);
+    // The initial draw is overwritten by the record; the lock keeps it from
+    // consuming a concurrent run's seeded draws.
+    let (net, codes) = seeded(dev, 0, || {
+        (
+            ImFace::new(&cfg.model, dev),
+            Embeddings::new(&cfg.model, dev),
+        )
+    });
     let path = run.join(MODEL);
     let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
     let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))

@@ -10,7 +10,7 @@ use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::{ImFace, ModelConfig};
 use imface_train::metrics::TERMS;
-use imface_train::trainer::load_trained;
+use imface_train::trainer::{load_trained, seeded};
 use imface_train::{TrainConfig, TrainOptions, train};
 use std::path::Path;
 use std::sync::OnceLock;
@@ -123,7 +123,8 @@ fn a_tiny_run_lowers_the_losses_and_writes_a_self_contained_run() {
     // The trained SDF vanishes on the training surface, unlike a fresh network's.
     let dev = device(BackendKind::Flex, Precision::F32).unwrap();
     let (cfg, trained) = load_trained(&run_dir, &dev).unwrap();
-    let fresh = ImFace::new(&cfg.model, &dev);
+    // Drawn under the trainer's lock, so as not to disturb a run starting on another thread.
+    let fresh = seeded(&dev, 99, || ImFace::new(&cfg.model, &dev));
     let codes: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("codes.json")).unwrap())
             .unwrap();

@@ -9,6 +9,7 @@ pub mod io;
 pub mod landmarks;
 pub mod mesh;
 pub mod preprocess;
+pub mod seed;
 pub mod sources;
 
 pub use error::DataError;

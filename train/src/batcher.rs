@@ -6,6 +6,7 @@
 //! run would.
 use crate::dataset::TrainingSet;
 use burn::tensor::{Device, Tensor, TensorData};
+use imface_data::seed::mix;
 use imface_model::losses::Batch;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -25,14 +26,6 @@ pub struct IndexedBatch {
     pub scans: Vec<usize>,
     pub identities: Vec<usize>,
     pub expressions: Vec<usize>,
-}
-
-fn mix(seed: u64, a: u64, b: u64) -> u64 {
-    let mut z =
-        seed ^ a.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.wrapping_mul(0xD1B5_4A32_D192_ED03);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 impl Batcher<'_> {

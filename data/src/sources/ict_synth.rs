@@ -70,13 +70,7 @@ impl SynthManifest {
 
 /// A seed for one random stream of the run.
 fn stream_seed(seed: u64, identity: usize, expression: usize) -> u64 {
-    // SplitMix64 over the three numbers: well-mixed, stable across versions.
-    let mut z = seed
-        ^ (identity as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (expression as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    crate::seed::mix(seed, identity as u64, expression as u64)
 }
 
 fn identity_coefficients(seed: u64, identity: usize, n: usize) -> Vec<f64> {

@@ -3,7 +3,7 @@
 //! ../shared/ict-facekit.
 mod common;
 
-use common::{imface, json, kit, text};
+use common::{imface, json, kit, synth, text};
 use std::path::{Path, PathBuf};
 
 fn small_config(dir: &Path) -> PathBuf {
@@ -142,19 +142,7 @@ fn a_bad_scan_fails_by_name_while_the_others_finish_with_exit_status_2() {
     std::fs::create_dir_all(&scans).unwrap();
     // A generic directory: one good scan with sidecar landmarks, one broken.
     let src = dir.path().join("src");
-    let kit = kit();
-    let o = imface(&[
-        "synth",
-        "--ict",
-        kit.to_str().unwrap(),
-        "--identities",
-        "1",
-        "--expressions",
-        "neutral",
-        "--out",
-        src.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
+    synth(&src, "1", "neutral");
     std::fs::copy(
         src.join("001/models_reg/1_neutral.obj"),
         scans.join("ann_neutral.obj"),

@@ -1,25 +1,13 @@
 //! End-to-end tests of `imface train` and `imface mesh` through the binary.
 mod common;
 
-use common::{imface, json, kit, text};
+use common::{imface, json, synth, text};
 
 #[test]
 fn train_resume_and_mesh_through_the_cli() {
     let dir = tempfile::tempdir().unwrap();
     let p = |s: &str| dir.path().join(s).to_string_lossy().into_owned();
-    let kit = kit();
-    let o = imface(&[
-        "synth",
-        "--ict",
-        kit.to_str().unwrap(),
-        "--identities",
-        "1",
-        "--expressions",
-        "neutral,smile",
-        "--out",
-        &p("scans"),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
+    synth(&dir.path().join("scans"), "1", "neutral,smile");
     let o = imface(&["preprocess", "--input", &p("scans"), "--out", &p("samples")]);
     assert!(o.status.success(), "{}", text(&o));
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/demo.toml");

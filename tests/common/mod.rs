@@ -29,3 +29,20 @@ pub fn text(o: &Output) -> String {
 pub fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
+
+/// `imface synth` of the kit into `out`, asserting that it succeeds.
+pub fn synth(out: &Path, identities: &str, expressions: &str) {
+    let kit = kit();
+    let o = imface(&[
+        "synth",
+        "--ict",
+        kit.to_str().unwrap(),
+        "--identities",
+        identities,
+        "--expressions",
+        expressions,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+}

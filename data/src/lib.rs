@@ -4,6 +4,7 @@
 //! SDF samples.
 pub mod error;
 pub mod expressions;
+pub mod fingerprint;
 pub mod ict;
 pub mod io;
 pub mod landmarks;

@@ -17,8 +17,11 @@
 //! assert!(stats.sdf_evaluations < stats.corners_in_ball);
 //! ```
 pub mod baseline;
+pub mod codes;
 pub mod colormap;
 pub mod eval;
+pub mod face_mesh;
+pub mod fit;
 pub mod grid;
 pub mod heatmap;
 pub mod icp;
@@ -28,5 +31,6 @@ pub mod metrics;
 pub mod nearest;
 pub mod render;
 pub mod sampling;
+pub mod trained;
 
 pub use meshing::{MeshOptions, MeshStats, Strategy, mesh_sdf};

@@ -105,6 +105,12 @@ pub struct LandmarkNetConfig {
     pub width: usize,
     /// Negative slope of the LeakyReLUs between them.
     pub leaky_slope: f64,
+    /// Predict offsets from the template landmarks l'' instead of absolute positions: the same
+    /// functions, but training starts with every local field where a face's landmarks are
+    /// instead of at the origin (the absolute form needs hundreds of Adam steps just to move
+    /// its outputs 40 mm). Absent in runs made before it existed, which read it as false.
+    #[serde(default)]
+    pub around_template: bool,
 }
 
 impl Default for LandmarkNetConfig {
@@ -112,6 +118,7 @@ impl Default for LandmarkNetConfig {
         Self {
             width: 128,
             leaky_slope: 0.01,
+            around_template: true,
         }
     }
 }
@@ -249,7 +256,7 @@ impl ModelConfig {
             },
             landmark_net: LandmarkNetConfig {
                 width: 8,
-                leaky_slope: 0.01,
+                ..LandmarkNetConfig::default()
             },
             embeddings: EmbeddingConfig {
                 dim: 4,

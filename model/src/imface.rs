@@ -114,22 +114,24 @@ impl ImFace {
         let b = z_id.dims()[0];
         assert_eq!(neutral.len(), b, "one neutral flag per scan");
         let both = Tensor::cat(vec![z_exp.clone(), z_id.clone()], 1);
-        let landmarks = self.landmark_net.forward(both.clone());
+        let template_landmarks = self
+            .template_landmarks
+            .val()
+            .unsqueeze_dim::<3>(0)
+            .repeat_dim(0, b);
+        let landmarks = self
+            .landmark_net
+            .forward(both.clone(), &template_landmarks);
         let landmarks_neutral = self
             .neutral_landmark_net
             .as_ref()
-            .map(|n| n.forward(z_id.clone()));
+            .map(|n| n.forward(z_id.clone(), &template_landmarks));
         let all_neutral = neutral.iter().all(|&n| n);
         let exp_params = match &self.exp_net {
             Some(exp) if !all_neutral => Some(exp.generate(z_exp)),
             _ => None,
         };
         let id_code = if self.config.disentangle { z_id } else { both };
-        let template_landmarks = self
-            .template_landmarks
-            .val()
-            .unsqueeze_dim::<3>(0)
-            .repeat_dim(0, b);
         Conditioned {
             landmarks,
             landmarks_neutral,

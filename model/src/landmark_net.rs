@@ -12,6 +12,9 @@ pub struct LandmarkNet {
     pub linears: Vec<Linear>,
     #[module(skip)]
     pub leaky_slope: f64,
+    /// Outputs are offsets from the template landmarks (`LandmarkNetConfig::around_template`).
+    #[module(skip)]
+    pub around_template: bool,
 }
 
 impl LandmarkNet {
@@ -24,11 +27,13 @@ impl LandmarkNet {
                 .map(|&(i, o)| Linear::new(i, o, device))
                 .collect(),
             leaky_slope: config.leaky_slope,
+            around_template: config.around_template,
         }
     }
 
-    /// `code [B, in]` to landmarks `[B, 5, 3]`.
-    pub fn forward(&self, code: Tensor<2>) -> Tensor<3> {
+    /// `code [B, in]` to landmarks `[B, 5, 3]`; `template [B, 5, 3]` is l'', the origin of the
+    /// outputs when they are offsets.
+    pub fn forward(&self, code: Tensor<2>, template: &Tensor<3>) -> Tensor<3> {
         let b = code.dims()[0];
         let last = self.linears.len() - 1;
         let mut x = code;
@@ -38,7 +43,12 @@ impl LandmarkNet {
                 x = leaky_relu(x, self.leaky_slope);
             }
         }
-        x.reshape([b, LANDMARKS, 3])
+        let x = x.reshape([b, LANDMARKS, 3]);
+        if self.around_template {
+            x + template.clone()
+        } else {
+            x
+        }
     }
 
     pub fn parameters(config: &LandmarkNetConfig, inputs: usize) -> usize {

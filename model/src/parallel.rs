@@ -77,26 +77,56 @@ pub fn sdf_many(
     chunk: usize,
     device: &burn::tensor::Device,
 ) -> Vec<f32> {
+    map_chunks(points, chunk, 1, device, |p| model.sdf_conditioned(cond, p).reshape([-1]))
+}
+
+/// grad_p f at many points (`cond` for B = 1), like [`sdf_many`] but through the forward with
+/// Jacobian: the analytic normals of a mesh.
+pub fn sdf_gradient_many(
+    model: &crate::ImFace,
+    cond: &crate::Conditioned,
+    points: &[[f32; 3]],
+    chunk: usize,
+    device: &burn::tensor::Device,
+) -> Vec<[f32; 3]> {
+    let flat = map_chunks(points, chunk, 3, device, |p| {
+        model.forward_conditioned(cond, p).grad_sdf.reshape([-1])
+    });
+    flat.chunks_exact(3).map(|g| [g[0], g[1], g[2]]).collect()
+}
+
+/// `f` on chunks of `points` (as `[1, n, 3]` tensors), `width` outputs per point, the chunks
+/// spread over the threads.
+fn map_chunks<F>(
+    points: &[[f32; 3]],
+    chunk: usize,
+    width: usize,
+    device: &burn::tensor::Device,
+    f: F,
+) -> Vec<f32>
+where
+    F: Fn(Tensor<3>) -> Tensor<1> + Sync,
+{
     use burn::tensor::TensorData;
     let chunk = chunk.max(1);
     let chunks: Vec<&[[f32; 3]]> = points.chunks(chunk).collect();
     let threads = threads().min(chunks.len()).max(1);
-    let mut out = vec![0.0f32; points.len()];
+    let mut out = vec![0.0f32; points.len() * width];
     std::thread::scope(|scope| {
-        let mut slots: Vec<&mut [f32]> = out.chunks_mut(chunk).collect();
+        let mut slots: Vec<&mut [f32]> = out.chunks_mut(chunk * width).collect();
         // Thread t takes chunks t, t + threads, ...
         type Work<'a> = Vec<(&'a [[f32; 3]], &'a mut [f32])>;
         let mut work: Vec<Work> = (0..threads).map(|_| Vec::new()).collect();
         for (i, (c, slot)) in chunks.iter().zip(slots.drain(..)).enumerate() {
             work[i % threads].push((c, slot));
         }
+        let f = &f;
         for items in work {
             scope.spawn(move || {
                 for (c, slot) in items {
                     let flat: Vec<f32> = c.iter().flatten().copied().collect();
                     let p = Tensor::<3>::from_data(TensorData::new(flat, [1, c.len(), 3]), device);
-                    let s = model.sdf_conditioned(cond, p);
-                    let values = s.try_into_vec_as::<f32>().expect("float data");
+                    let values = f(p).try_into_vec_as::<f32>().expect("float data");
                     slot.copy_from_slice(&values);
                 }
             });

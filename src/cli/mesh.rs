@@ -1,82 +1,88 @@
-//! `imface mesh`: marching cubes of a trained model's SDF for the codes of
-//! one of its training scans, evaluated only near the surface (coarse to
-//! fine), with the network spread over the cores.
-use anyhow::{Context, Result};
+//! `imface mesh`: marching cubes of a trained model's SDF for given codes
+//! (a codes file, a directory of them, or a training scan's name), evaluated
+//! only near the surface (coarse to fine), vertex normals from the analytic
+//! gradient.
+use anyhow::{Context, Result, bail};
 use imface_data::io::write_mesh;
-use imface_infer::{MeshOptions, mesh_sdf};
+use imface_infer::MeshOptions;
+use imface_infer::codes::resolve;
+use imface_infer::face_mesh::mesh_face;
+use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
-use imface_model::parallel::sdf_many;
-use imface_train::dataset::{CodeNames, NEUTRAL};
-use imface_train::trainer::{CODES, load_trained};
-use std::path::PathBuf;
+use indicatif::ProgressBar;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+pub const MESH_FILE: &str = "mesh.obj";
 
 #[derive(clap::Args)]
 pub struct MeshArgs {
     /// A training run directory (`imface train --out`).
     #[arg(long)]
     pub model: PathBuf,
-    /// The training scan whose codes to mesh, `<identity>/<expression>` as in codes.json.
-    #[arg(long)]
-    pub scan: String,
-    /// Output mesh (.obj or .ply).
+    /// A codes file, a directory of `<name>/codes.json` (an `imface fit` output),
+    /// or a training scan `<identity>/<expression>` as in the run's codes.json.
+    #[arg(long, alias = "scan")]
+    pub codes: PathBuf,
+    /// Output mesh (.obj or .ply); for a directory of codes, the directory
+    /// that receives `<name>/mesh.obj`.
     #[arg(long)]
     pub out: PathBuf,
+    /// Cells per axis over [-1, 1].
     #[arg(long, default_value_t = 256)]
     pub resolution: u32,
+    #[arg(long, default_value = "flex")]
+    pub backend: String,
 }
 
 pub fn run(a: &MeshArgs) -> Result<ExitCode> {
-    let dev = device(BackendKind::Flex, Precision::F32)?;
-    let (_, model) = load_trained(&a.model, &dev)?;
-    let codes_path = a.model.join(CODES);
-    let names: CodeNames = serde_json::from_str(
-        &std::fs::read_to_string(&codes_path)
-            .with_context(|| format!("cannot read {}", codes_path.display()))?,
-    )
-    .with_context(|| format!("{}: not a code table", codes_path.display()))?;
-    let scan = names
-        .scans
-        .iter()
-        .position(|s| *s == a.scan)
-        .with_context(|| {
-            format!(
-                "{}: no training scan '{}' (e.g. {})",
-                codes_path.display(),
-                a.scan,
-                names.scans[0]
-            )
-        })?;
-    let (identity, expression) = a
-        .scan
-        .split_once('/')
-        .context("scan names are <identity>/<expression>")?;
-    let id = names
-        .identities
-        .iter()
-        .position(|i| i == identity)
-        .context("identity not in codes.json")?;
-    let category = names
-        .expressions
-        .iter()
-        .position(|e| e == expression)
-        .context("expression not in codes.json")?;
-    let row = model.codes.expression_index(scan, category);
-    let (z_exp, z_id) = model.codes.lookup(&[row], &[id]);
-    let cond = model.net.condition(z_exp, z_id, &[expression == NEUTRAL]);
+    let kind: BackendKind = a.backend.parse()?;
+    let model = TrainedModel::load(&a.model, &device(kind, Precision::F32)?)?;
+    let faces = resolve(&a.codes, &model)?;
     let opts = MeshOptions {
         resolution: a.resolution,
         ..MeshOptions::default()
     };
-    let mut sdf = |points: &[[f32; 3]]| sdf_many(&model.net, &cond, points, 16_384, &dev);
-    let (mesh, stats) = mesh_sdf(&opts, &mut sdf, None)?;
-    write_mesh(&a.out, &mesh)?;
+    let batch = a.codes.is_dir();
+    if batch && a.out.extension().is_some() {
+        bail!(
+            "--codes {} is a directory: --out must be a directory too, not {}",
+            a.codes.display(),
+            a.out.display()
+        );
+    }
+    let bar = if batch {
+        ProgressBar::new(faces.len() as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    for (_, codes) in &faces {
+        let out = if batch {
+            a.out.join(&codes.name).join(MESH_FILE)
+        } else {
+            a.out.clone()
+        };
+        let (mesh, stats) = mesh_face(&model, codes, &opts)
+            .with_context(|| format!("meshing {}", codes.name))?;
+        if mesh.triangles.is_empty() {
+            bail!("{}: the SDF has no zero crossing in the unit sphere", codes.name);
+        }
+        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+        write_mesh(&out, &mesh)?;
+        bar.inc(1);
+        bar.suspend(|| report(&codes.name, &mesh, stats.sdf_evaluations, &out));
+    }
+    bar.finish_and_clear();
+    Ok(ExitCode::SUCCESS)
+}
+
+fn report(name: &str, mesh: &imface_data::TriMesh, evaluations: usize, out: &Path) {
     println!(
-        "{} vertices, {} triangles from {} SDF evaluations -> {}",
+        "{name}: {} vertices, {} triangles from {evaluations} SDF evaluations -> {}",
         mesh.vertices.len(),
         mesh.triangles.len(),
-        stats.sdf_evaluations,
-        a.out.display()
+        out.display()
     );
-    Ok(ExitCode::SUCCESS)
 }

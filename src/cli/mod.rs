@@ -5,6 +5,7 @@ mod baseline;
 mod check_grad;
 mod demo;
 mod eval;
+mod fit;
 mod mesh;
 mod model_info;
 mod preprocess;
@@ -49,8 +50,10 @@ enum Command {
     Baseline(baseline::BaselineArgs),
     /// Train an ImFace model on preprocessed scans (configs/*.toml).
     Train(train::TrainArgs),
-    /// Marching cubes of a trained model's SDF for one of its training scans.
+    /// Marching cubes of a trained model's SDF for given codes (or a training scan).
     Mesh(mesh::MeshArgs),
+    /// Fit new scans (raw, preprocessed or point clouds): fresh codes, the network frozen.
+    Fit(fit::FitArgs),
 }
 
 pub fn run() -> ExitCode {
@@ -74,6 +77,7 @@ pub fn run() -> ExitCode {
         Command::Baseline(a) => baseline::run(a),
         Command::Train(a) => train::run(a),
         Command::Mesh(a) => mesh::run(a),
+        Command::Fit(a) => fit::run(a),
     };
     match result {
         Ok(code) => code,

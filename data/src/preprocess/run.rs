@@ -100,23 +100,13 @@ fn path_component(s: &str) -> String {
     }
 }
 
-/// FNV-1a, stable across runs and platforms (std's hasher is not).
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-    })
-}
-
 pub fn config_hash(cfg: &PreprocessConfig) -> String {
-    format!(
-        "{:016x}",
-        fnv1a(serde_json::to_string(cfg).unwrap_or_default().as_bytes())
-    )
+    crate::fingerprint::hex(serde_json::to_string(cfg).unwrap_or_default().as_bytes())
 }
 
 /// The sample seed of a scan: the configured seed mixed with its name.
 pub fn scan_seed(cfg: &PreprocessConfig, record: &ScanRecord) -> u64 {
-    cfg.samples.seed ^ fnv1a(record.id().as_bytes())
+    cfg.samples.seed ^ crate::fingerprint::fnv1a(record.id().as_bytes())
 }
 
 fn finished(dir: &Path, hash: &str) -> Option<ScanSummary> {

@@ -1,0 +1,166 @@
+//! Codes files: the latent codes (z_exp, z_id) of one face, as JSON, tied to
+//! the weights they belong to by the model's fingerprint. `imface fit`,
+//! `edit` and `sample` write them; `mesh`, `correspond` and `edit` read them.
+//! A codes file of another model is refused with both fingerprints named:
+//! its numbers would silently mesh some other face.
+use crate::trained::TrainedModel;
+use anyhow::{Context, Result, bail};
+use imface_data::io::atomic;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+pub const FORMAT: &str = "imface-codes/1";
+/// A fitted face's codes file in an output directory `<identity>/<expression>/`.
+pub const CODES_FILE: &str = "codes.json";
+
+/// Where a face's codes came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Origin {
+    Training,
+    Fit,
+    Edit,
+    Sample,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaceCodes {
+    pub format: String,
+    /// Fingerprint of the model's weights (`TrainedModel::fingerprint`).
+    pub model: String,
+    /// The face, `<identity>/<expression>` for scans.
+    pub name: String,
+    /// Neutral faces bypass ExpNet (E(p) = p).
+    pub neutral: bool,
+    pub origin: Origin,
+    pub z_exp: Vec<f32>,
+    pub z_id: Vec<f32>,
+}
+
+impl FaceCodes {
+    pub fn new(
+        model: &TrainedModel,
+        name: &str,
+        neutral: bool,
+        z_exp: Vec<f32>,
+        z_id: Vec<f32>,
+        origin: Origin,
+    ) -> Self {
+        Self {
+            format: FORMAT.into(),
+            model: model.fingerprint.clone(),
+            name: name.into(),
+            neutral,
+            origin,
+            z_exp,
+            z_id,
+        }
+    }
+
+    /// Reads a codes file and checks it belongs to `model`.
+    pub fn read(path: &Path, model: &TrainedModel) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read codes file {}", path.display()))?;
+        let codes: FaceCodes = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not an imface codes file", path.display()))?;
+        if codes.format != FORMAT {
+            bail!(
+                "{}: format '{}', expected '{FORMAT}'",
+                path.display(),
+                codes.format
+            );
+        }
+        if codes.model != model.fingerprint {
+            bail!(
+                "{}: codes of another model (weights {}); {} has weights {}. Fit the scan with this model first",
+                path.display(),
+                codes.model,
+                model.run.display(),
+                model.fingerprint
+            );
+        }
+        let d = model.code_dim();
+        if codes.z_exp.len() != d || codes.z_id.len() != d {
+            bail!(
+                "{}: codes of length {}/{}, the model's are {d}",
+                path.display(),
+                codes.z_exp.len(),
+                codes.z_id.len()
+            );
+        }
+        if let Some(bad) = codes
+            .z_exp
+            .iter()
+            .chain(&codes.z_id)
+            .position(|x| !x.is_finite())
+        {
+            bail!("{}: code entry {bad} is not finite", path.display());
+        }
+        Ok(codes)
+    }
+
+    pub fn write(&self, path: &Path) -> Result<()> {
+        Ok(atomic::write_json(path, self)?)
+    }
+}
+
+/// Codes named on a command line: a codes file, a directory of
+/// `<identity>/<expression>/codes.json` (a fit's output), or the name of one
+/// of the model's training scans (`<identity>/<expression>`).
+pub fn resolve(spec: &Path, model: &TrainedModel) -> Result<Vec<(PathBuf, FaceCodes)>> {
+    if spec.is_file() {
+        return Ok(vec![(spec.to_path_buf(), FaceCodes::read(spec, model)?)]);
+    }
+    if spec.is_dir() {
+        let files = codes_files(spec)?;
+        if files.is_empty() {
+            bail!(
+                "{}: no {CODES_FILE} files under it (<identity>/<expression>/{CODES_FILE})",
+                spec.display()
+            );
+        }
+        return files
+            .into_iter()
+            .map(|f| FaceCodes::read(&f, model).map(|c| (f, c)))
+            .collect();
+    }
+    let name = spec.to_string_lossy();
+    if model.names.scans.iter().any(|s| *s == name) {
+        return Ok(vec![(spec.to_path_buf(), model.training_codes(&name)?)]);
+    }
+    bail!(
+        "{}: neither a codes file, a directory of them, nor a training scan of {}",
+        spec.display(),
+        model.run.display()
+    )
+}
+
+/// `<dir>/<a>/<b>/codes.json` and `<dir>/<a>/codes.json`, sorted.
+pub fn codes_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = vec![];
+    let direct = dir.join(CODES_FILE);
+    if direct.is_file() {
+        out.push(direct);
+    }
+    let mut stack = vec![(dir.to_path_buf(), 0)];
+    while let Some((d, depth)) = stack.pop() {
+        if depth == 2 {
+            continue;
+        }
+        for entry in
+            std::fs::read_dir(&d).with_context(|| format!("{}: cannot list", d.display()))?
+        {
+            let p = entry?.path();
+            if p.is_dir() {
+                if p.join(CODES_FILE).is_file() {
+                    out.push(p.join(CODES_FILE));
+                }
+                stack.push((p, depth + 1));
+            }
+        }
+    }
+    out.sort();
+    out.dedup();
+    Ok(out)
+}

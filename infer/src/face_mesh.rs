@@ -1,0 +1,28 @@
+//! Meshing one face of a trained model: its codes condition the network once,
+//! the sparse marching cubes of [`crate::meshing`] evaluate the SDF near the
+//! surface only (spread over the cores), and the vertex normals are the
+//! network's analytic gradient.
+use crate::codes::FaceCodes;
+use crate::meshing::{MeshOptions, MeshStats, mesh_sdf};
+use crate::trained::TrainedModel;
+use anyhow::Result;
+use imface_data::TriMesh;
+use imface_model::parallel::{sdf_gradient_many, sdf_many};
+
+/// Points per network evaluation (one chunk per thread at a time).
+const CHUNK: usize = 16_384;
+/// Points per analytic-gradient evaluation (the Jacobian forward holds more per point).
+const GRADIENT_CHUNK: usize = 4_096;
+
+/// The zero level set of `codes`' SDF; `model` on a plain (non-autodiff) device.
+pub fn mesh_face(
+    model: &TrainedModel,
+    codes: &FaceCodes,
+    opts: &MeshOptions,
+) -> Result<(TriMesh, MeshStats)> {
+    let cond = model.condition(&[codes]);
+    let dev = &model.device;
+    let mut sdf = |p: &[[f32; 3]]| sdf_many(&model.net, &cond, p, CHUNK, dev);
+    let mut gradient = |p: &[[f32; 3]]| sdf_gradient_many(&model.net, &cond, p, GRADIENT_CHUNK, dev);
+    mesh_sdf(opts, &mut sdf, Some(&mut gradient))
+}

@@ -1,0 +1,468 @@
+//! Test-time fitting (paper Sec. 3.4): the network frozen, fresh codes
+//! (z_exp, z_id) per scan, minimising sdf + eikonal + embedding, plus the
+//! normal term where normals are known and the landmark term where landmarks
+//! are, with Adam.
+//!
+//! Scans are fitted in groups that share each step: every scan of a group
+//! has its own codes and its own loss, and the group's objective is the sum
+//! of the scans' losses, so each scan's gradient (and Adam's per-entry step)
+//! is exactly what fitting it alone would give. The parts of a group run
+//! forward and backward on their own threads (`imface_model::parallel`);
+//! the network's parameters require no gradient, so backward only runs
+//! through the paths that reach the codes.
+pub mod run;
+pub mod targets;
+
+pub use run::{FitRunOptions, FitRunSummary, fit_run};
+pub use targets::{FitTarget, InputKind, load_targets};
+
+use crate::codes::{FaceCodes, Origin};
+use crate::trained::{TrainedModel, to_vec};
+use anyhow::{Context, Result, bail};
+use burn::module::{Module, Param};
+use burn::optim::AdamConfig;
+use burn::tensor::{Device, Tensor, TensorData};
+use imface_data::seed::mix;
+use imface_model::parallel::{gradients, threads};
+use indicatif::ProgressBar;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// The embedded default, `configs/fit.toml`.
+pub const DEFAULT_CONFIG: &str = include_str!("../../../configs/fit.toml");
+
+/// The weights of the fitting terms (the training lambdas by default: the
+/// network learnt to be read with them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitWeights {
+    pub sdf: f64,
+    pub normal: f64,
+    /// Each of the two eikonal terms (observed and canonical space).
+    pub eikonal: f64,
+    pub embedding: f64,
+    /// L1 between the generated landmarks eta(z) and the scan's.
+    pub landmark: f64,
+    pub residual: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitConfig {
+    pub steps: usize,
+    /// Adam's initial learning rate.
+    pub lr: f64,
+    /// The learning rate decays geometrically to `lr * final_lr_fraction` at the last step.
+    pub final_lr_fraction: f64,
+    /// Points drawn per scan per step.
+    pub points_per_scan: usize,
+    /// Share of them on the surface (the rest from the free samples, or,
+    /// for a point cloud, uniform in the unit ball for the eikonal term).
+    pub surface_fraction: f64,
+    /// Scans optimised together (bounds memory; results do not depend on it).
+    pub scans_per_group: usize,
+    /// Std of the fresh codes, N(0, std^2) as in training.
+    pub init_std: f64,
+    pub seed: u64,
+    /// None: the model's training weights.
+    pub weights: Option<FitWeights>,
+}
+
+impl FitConfig {
+    /// A TOML text (`source` names it in errors) with `key=value` overrides.
+    pub fn parse(text: &str, source: &str, overrides: &[String]) -> Result<Self> {
+        let mut doc: toml::Table =
+            toml::from_str(text).with_context(|| format!("{source}: not valid TOML"))?;
+        for o in overrides {
+            let (key, value) = o
+                .split_once('=')
+                .with_context(|| format!("--set {o}: expected key=value"))?;
+            let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
+                .map(|mut t| t.remove("v").expect("parsed"))
+                .unwrap_or_else(|_| toml::Value::String(value.to_string()));
+            let mut table = &mut doc;
+            let parts: Vec<&str> = key.split('.').collect();
+            for p in &parts[..parts.len() - 1] {
+                table = table
+                    .entry(p.to_string())
+                    .or_insert_with(|| toml::Value::Table(Default::default()))
+                    .as_table_mut()
+                    .with_context(|| format!("--set {o}: {p} is not a table"))?;
+            }
+            table.insert(parts[parts.len() - 1].to_string(), value);
+        }
+        let cfg: FitConfig = doc
+            .try_into()
+            .with_context(|| format!("{source}: invalid fitting config"))?;
+        cfg.validate().with_context(|| source.to_string())?;
+        Ok(cfg)
+    }
+
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        Self::parse(&text, &path.display().to_string(), overrides)
+    }
+
+    fn validate(&self) -> Result<()> {
+        if self.steps == 0 || self.points_per_scan == 0 || self.scans_per_group == 0 {
+            bail!("steps, points_per_scan and scans_per_group must be positive");
+        }
+        if !(self.lr > 0.0 && self.final_lr_fraction > 0.0 && self.final_lr_fraction <= 1.0) {
+            bail!("lr must be positive and final_lr_fraction in (0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.surface_fraction) {
+            bail!("surface_fraction must be in [0, 1]");
+        }
+        Ok(())
+    }
+
+    /// The learning rate of step `k`.
+    pub fn lr_at(&self, k: usize) -> f64 {
+        let t = k as f64 / (self.steps.max(2) - 1) as f64;
+        self.lr * self.final_lr_fraction.powf(t)
+    }
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        Self::parse(DEFAULT_CONFIG, "configs/fit.toml", &[]).expect("the embedded config is valid")
+    }
+}
+
+/// The fitting terms of one scan (unweighted) at the last step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct FitTerms {
+    pub sdf: f64,
+    pub normal: f64,
+    pub eikonal: f64,
+    pub embedding: f64,
+    pub landmark: f64,
+    pub residual: f64,
+}
+
+const TERMS: usize = 6;
+
+impl FitTerms {
+    fn from_row(r: &[f32]) -> Self {
+        Self {
+            sdf: r[0] as f64,
+            normal: r[1] as f64,
+            eikonal: r[2] as f64,
+            embedding: r[3] as f64,
+            landmark: r[4] as f64,
+            residual: r[5] as f64,
+        }
+    }
+}
+
+/// One fitted scan.
+#[derive(Debug, Clone)]
+pub struct FitOutcome {
+    pub codes: FaceCodes,
+    /// The weighted loss at the last step.
+    pub loss: f64,
+    pub terms: FitTerms,
+    /// The weighted loss at the first step.
+    pub initial_loss: f64,
+    /// This scan's share of its group's time.
+    pub seconds: f64,
+}
+
+/// The codes being fitted, one row per scan of a group.
+#[derive(Module, Debug)]
+struct FitCodes {
+    z_exp: Param<Tensor<2>>,
+    z_id: Param<Tensor<2>>,
+}
+
+/// One step's data for a group, on the plain device.
+struct StepBatch {
+    points: Tensor<3>,
+    sdf: Tensor<2>,
+    sdf_weight: Tensor<2>,
+    normals: Tensor<3>,
+    normal_weight: Tensor<2>,
+    landmarks: Tensor<3>,
+    landmark_weight: Tensor<2>,
+}
+
+impl StepBatch {
+    fn scans(&self, first: usize, len: usize) -> StepBatch {
+        StepBatch {
+            points: self.points.clone().narrow(0, first, len),
+            sdf: self.sdf.clone().narrow(0, first, len),
+            sdf_weight: self.sdf_weight.clone().narrow(0, first, len),
+            normals: self.normals.clone().narrow(0, first, len),
+            normal_weight: self.normal_weight.clone().narrow(0, first, len),
+            landmarks: self.landmarks.clone().narrow(0, first, len),
+            landmark_weight: self.landmark_weight.clone().narrow(0, first, len),
+        }
+    }
+}
+
+/// Fresh N(0, std^2) codes of a scan, seeded by its name: the same scan gets
+/// the same start whatever group it is fitted in.
+fn initial_code(name: &str, which: u64, dim: usize, cfg: &FitConfig) -> Vec<f32> {
+    let seed = mix(cfg.seed, imface_data::fingerprint::fnv1a(name.as_bytes()), which);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, cfg.init_std).expect("a valid std");
+    (0..dim).map(|_| normal.sample(&mut rng) as f32).collect()
+}
+
+/// Draws step `step`'s points for every scan of `group`.
+fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> StepBatch {
+    let (s, n) = (group.len(), cfg.points_per_scan);
+    let n_surface = ((n as f64) * cfg.surface_fraction).round() as usize;
+    let mut points = Vec::with_capacity(s * n * 3);
+    let mut sdf = Vec::with_capacity(s * n);
+    let mut sdf_w = Vec::with_capacity(s * n);
+    let mut normals = Vec::with_capacity(s * n * 3);
+    let mut normal_w = Vec::with_capacity(s * n);
+    let mut landmarks = Vec::with_capacity(s * 15);
+    let mut landmark_w = Vec::with_capacity(s);
+    for t in group {
+        let seed = mix(
+            cfg.seed ^ 0x5eed,
+            imface_data::fingerprint::fnv1a(t.name.as_bytes()),
+            step as u64,
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        for k in 0..n {
+            if k < n_surface && t.surface.rows > 0 {
+                let row = t.surface.row(rng.random_range(0..t.surface.rows));
+                points.extend_from_slice(&row[..3]);
+                sdf.push(0.0);
+                sdf_w.push(1.0);
+                if t.surface.cols >= 6 {
+                    normals.extend_from_slice(&row[3..6]);
+                    normal_w.push(1.0);
+                } else {
+                    normals.extend_from_slice(&[0.0, 0.0, 1.0]);
+                    normal_w.push(0.0);
+                }
+            } else if let Some(free) = t.free.as_ref().filter(|f| f.rows > 0) {
+                let row = free.row(rng.random_range(0..free.rows));
+                points.extend_from_slice(&row[..3]);
+                sdf.push(row[3]);
+                sdf_w.push(1.0);
+                normals.extend_from_slice(&row[4..7]);
+                normal_w.push(1.0);
+            } else {
+                // Uniform in the unit ball: only the eikonal terms see it.
+                let p = loop {
+                    let p: [f32; 3] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+                    if p.iter().map(|x| x * x).sum::<f32>() <= 1.0 {
+                        break p;
+                    }
+                };
+                points.extend_from_slice(&p);
+                sdf.push(0.0);
+                sdf_w.push(0.0);
+                normals.extend_from_slice(&[0.0, 0.0, 1.0]);
+                normal_w.push(0.0);
+            }
+        }
+        match &t.landmarks {
+            Some(lm) => {
+                landmarks.extend(lm.iter().flatten());
+                landmark_w.push(1.0);
+            }
+            None => {
+                landmarks.extend([0.0; 15]);
+                landmark_w.push(0.0);
+            }
+        }
+    }
+    let t2 = |v: Vec<f32>, d: [usize; 2]| Tensor::<2>::from_data(TensorData::new(v, d), device);
+    let t3 = |v: Vec<f32>, d: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v, d), device);
+    StepBatch {
+        points: t3(points, [s, n, 3]),
+        sdf: t2(sdf, [s, n]),
+        sdf_weight: t2(sdf_w, [s, n]),
+        normals: t3(normals, [s, n, 3]),
+        normal_weight: t2(normal_w, [s, n]),
+        landmarks: t3(landmarks, [s, 5, 3]),
+        landmark_weight: t2(landmark_w, [s, 1]),
+    }
+}
+
+fn norm3(v: Tensor<3>) -> Tensor<3> {
+    v.square().sum_dim(2).add_scalar(1e-12).sqrt()
+}
+
+/// Per-scan terms `[S, 6]` (sdf, normal, eikonal, embedding, landmark, residual).
+fn scan_terms(
+    net: &imface_model::ImFace,
+    z_exp: Tensor<2>,
+    z_id: Tensor<2>,
+    neutral: &[bool],
+    b: &StepBatch,
+) -> Tensor<2> {
+    let s = neutral.len();
+    let cond = net.condition(z_exp.clone(), z_id.clone(), neutral);
+    let out = net.forward_conditioned(&cond, b.points.clone());
+    let weighted_mean = |v: Tensor<2>, w: Tensor<2>| {
+        (v * w.clone()).sum_dim(1) / w.sum_dim(1).clamp_min(1.0)
+    };
+    let sdf = weighted_mean((out.sdf - b.sdf.clone()).abs(), b.sdf_weight.clone());
+    let dot = (out.grad_sdf.clone() * b.normals.clone()).sum_dim(2);
+    let cos = dot / (norm3(out.grad_sdf.clone()) * norm3(b.normals.clone()));
+    let cos: Tensor<2> = cos.squeeze_dim(2);
+    let normal = weighted_mean(cos.neg().add_scalar(1.0), b.normal_weight.clone());
+    let eik = |g: Tensor<3>| -> Tensor<2> {
+        norm3(g).sub_scalar(1.0).abs().squeeze_dim::<2>(2).mean_dim(1)
+    };
+    let eikonal = eik(out.grad_sdf) + eik(out.grad_canonical);
+    let embedding = z_exp.square().mean_dim(1) + z_id.square().mean_dim(1);
+    let landmark = (out.landmarks - b.landmarks.clone())
+        .abs()
+        .reshape([s, 15])
+        .mean_dim(1)
+        * b.landmark_weight.clone();
+    let residual = out.delta.abs().mean_dim(1);
+    Tensor::cat(
+        vec![sdf, normal, eikonal, embedding, landmark, residual],
+        1,
+    )
+}
+
+fn weight_row(w: &FitWeights) -> [f64; TERMS] {
+    [w.sdf, w.normal, w.eikonal, w.embedding, w.landmark, w.residual]
+}
+
+/// The weights in effect: the config's, else the model's training lambdas.
+pub fn weights(model: &TrainedModel, cfg: &FitConfig) -> FitWeights {
+    cfg.weights.clone().unwrap_or_else(|| {
+        let l = &model.config.losses;
+        FitWeights {
+            sdf: l.sdf,
+            normal: l.normal,
+            eikonal: l.eikonal,
+            embedding: l.embedding,
+            landmark: l.landmark_generation,
+            residual: l.residual,
+        }
+    })
+}
+
+/// Fits every target; `model` on a plain (non-autodiff) device. `bar`
+/// advances one tick per scan per step.
+pub fn fit(
+    model: &TrainedModel,
+    targets: &[FitTarget],
+    cfg: &FitConfig,
+    bar: &ProgressBar,
+) -> Result<Vec<FitOutcome>> {
+    let w = weight_row(&weights(model, cfg));
+    let plain = model.device.clone();
+    let ad = plain.clone().autodiff();
+    // Frozen weights: no gradient is computed for them, only through them.
+    let net = model.net.clone().no_grad();
+    let d = model.code_dim();
+    let mut out = Vec::with_capacity(targets.len());
+    for group in targets.chunks(cfg.scans_per_group) {
+        let start = Instant::now();
+        let group: Vec<&FitTarget> = group.iter().collect();
+        let s = group.len();
+        let neutral: Vec<bool> = group.iter().map(|t| t.neutral).collect();
+        let init = |which: u64| {
+            let data: Vec<f32> = group
+                .iter()
+                .flat_map(|t| initial_code(&t.name, which, d, cfg))
+                .collect();
+            Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), &ad))
+        };
+        let mut codes = FitCodes {
+            z_exp: init(0),
+            z_id: init(1),
+        }
+        .train();
+        let mut optim = AdamConfig::new().init();
+        let mut first_loss = vec![f64::NAN; s];
+        let mut last_terms = vec![[0f32; TERMS]; s];
+        let parts = threads().min(s);
+        for step in 0..cfg.steps {
+            let batch = draw(&group, step, cfg, &plain);
+            let split: Vec<(usize, usize)> = {
+                let mut first = 0;
+                (0..parts)
+                    .map(|i| {
+                        let len = s / parts + usize::from(i < s % parts);
+                        let r = (first, len);
+                        first += len;
+                        r
+                    })
+                    .collect()
+            };
+            let rows = Mutex::new(vec![[0f32; TERMS]; s]);
+            let (grads, total) = gradients(&codes, split, |m: &FitCodes, (first, len)| {
+                let local = net.clone().train();
+                let z_exp = m.z_exp.val().narrow(0, first, len);
+                let z_id = m.z_id.val().narrow(0, first, len);
+                let terms = scan_terms(
+                    &local,
+                    z_exp,
+                    z_id,
+                    &neutral[first..first + len],
+                    &batch.scans(first, len),
+                );
+                let values = terms.clone().try_into_vec_as::<f32>().expect("float data");
+                let mut rows = rows.lock().expect("no thread panicked");
+                for (i, r) in values.chunks(TERMS).enumerate() {
+                    rows[first + i].copy_from_slice(r);
+                }
+                let wt = Tensor::<2>::from_data(
+                    TensorData::new(w.map(|x| x as f32).to_vec(), [1, TERMS]),
+                    &terms.device(),
+                );
+                (terms * wt).sum()
+            });
+            if !total.is_finite() {
+                bail!(
+                    "the fitting loss became {total} at step {step}; lower the fitting lr (--set lr=...)"
+                );
+            }
+            let rows = rows.into_inner().expect("no thread panicked");
+            if step == 0 {
+                for (f, r) in first_loss.iter_mut().zip(&rows) {
+                    *f = r.iter().zip(&w).map(|(v, w)| *v as f64 * w).sum();
+                }
+            }
+            last_terms = rows;
+            codes = optim.step(cfg.lr_at(step), codes, grads);
+            bar.inc(s as u64);
+            bar.set_message(format!("loss {:.4e}", total / s as f64));
+        }
+        let seconds = start.elapsed().as_secs_f64() / s as f64;
+        let z_exp = to_vec(codes.z_exp.val());
+        let z_id = to_vec(codes.z_id.val());
+        for (i, t) in group.iter().enumerate() {
+            let terms = FitTerms::from_row(&last_terms[i]);
+            out.push(FitOutcome {
+                codes: FaceCodes::new(
+                    model,
+                    &t.name,
+                    t.neutral,
+                    z_exp[i * d..(i + 1) * d].to_vec(),
+                    z_id[i * d..(i + 1) * d].to_vec(),
+                    Origin::Fit,
+                ),
+                loss: last_terms[i]
+                    .iter()
+                    .zip(&w)
+                    .map(|(v, w)| *v as f64 * w)
+                    .sum(),
+                terms,
+                initial_loss: first_loss[i],
+                seconds,
+            });
+        }
+    }
+    Ok(out)
+}

@@ -1,0 +1,189 @@
+//! `imface fit` over a whole input: read the targets, skip the scans a
+//! previous run with the same model and settings finished, fit the rest group
+//! by group (each group's results are written before the next starts, so an
+//! interrupted run keeps them), and summarise.
+//!
+//! Output: `<out>/<name>/codes.json` (the codes), `<out>/<name>/fit.json`
+//! (losses, settings fingerprint) and `<out>/summary.json`; raw input scans
+//! are preprocessed into `<out>/preprocessed/` (their ground-truth meshes).
+use super::targets::{FitTarget, InputKind, load_targets};
+use super::{FitConfig, FitTerms, fit, weights};
+use crate::codes::CODES_FILE;
+use crate::trained::TrainedModel;
+use anyhow::{Context, Result};
+use imface_data::io::atomic;
+use imface_data::preprocess::PreprocessConfig;
+use imface_data::preprocess::run::{RunSummary, SUMMARY};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+pub const FIT_FILE: &str = "fit.json";
+pub const PREPROCESSED: &str = "preprocessed";
+
+#[derive(Debug, Clone, Default)]
+pub struct FitRunOptions {
+    pub kind: InputKind,
+    /// Refit scans that are already finished.
+    pub force: bool,
+    pub progress: bool,
+    /// Settings for raw scans; default: those of the model's training data.
+    pub preprocess: Option<PreprocessConfig>,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FitStatus {
+    Ok,
+    Skipped,
+    Failed,
+}
+
+/// One scan of a fitting run (also its `fit.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FittedScan {
+    pub name: String,
+    pub status: FitStatus,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    pub source: PathBuf,
+    /// Model fingerprint and fitting settings; a finished scan is refitted when it changes.
+    pub settings: String,
+    pub initial_loss: f64,
+    pub loss: f64,
+    pub terms: FitTerms,
+    pub seconds: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FitRunSummary {
+    pub model: PathBuf,
+    pub model_fingerprint: String,
+    pub config: FitConfig,
+    pub scans_ok: usize,
+    pub scans_skipped: usize,
+    pub scans_failed: usize,
+    pub seconds: f64,
+    pub scans: Vec<FittedScan>,
+}
+
+/// The preprocessing settings the model's training data was made with, if its summary is still there.
+pub fn training_preprocess_config(model: &TrainedModel) -> PreprocessConfig {
+    let path = model.config.data.dir.join(SUMMARY);
+    std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<RunSummary>(&t).ok())
+        .map(|s| s.config)
+        .unwrap_or_default()
+}
+
+fn finished(dir: &Path, settings: &str) -> Option<FittedScan> {
+    if !dir.join(CODES_FILE).is_file() {
+        return None;
+    }
+    let text = std::fs::read_to_string(dir.join(FIT_FILE)).ok()?;
+    let s: FittedScan = serde_json::from_str(&text).ok()?;
+    (s.status == FitStatus::Ok && s.settings == settings).then_some(s)
+}
+
+/// Fits every scan of `input` with `model` (on a plain device) into `out`.
+pub fn fit_run(
+    model: &TrainedModel,
+    input: &Path,
+    out: &Path,
+    cfg: &FitConfig,
+    opts: &FitRunOptions,
+) -> Result<FitRunSummary> {
+    let start = Instant::now();
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let pre = opts
+        .preprocess
+        .clone()
+        .unwrap_or_else(|| training_preprocess_config(model));
+    let (targets, unreadable) = load_targets(input, opts.kind, &out.join(PREPROCESSED), &pre)?;
+    let mut effective = cfg.clone();
+    effective.weights = Some(weights(model, cfg));
+    let settings = imface_data::fingerprint::hex(
+        format!(
+            "{}{}",
+            model.fingerprint,
+            serde_json::to_string(&effective).unwrap_or_default()
+        )
+        .as_bytes(),
+    );
+    let mut scans: Vec<FittedScan> = unreadable
+        .into_iter()
+        .map(|(name, error)| {
+            tracing::warn!(scan = %name, "cannot fit: {error}");
+            FittedScan {
+                name,
+                status: FitStatus::Failed,
+                error: Some(error),
+                source: input.to_path_buf(),
+                settings: settings.clone(),
+                initial_loss: f64::NAN,
+                loss: f64::NAN,
+                terms: FitTerms::default(),
+                seconds: 0.0,
+            }
+        })
+        .collect();
+    let mut todo: Vec<FitTarget> = vec![];
+    for t in targets {
+        match finished(&out.join(&t.name), &settings).filter(|_| !opts.force) {
+            Some(mut done) => {
+                done.status = FitStatus::Skipped;
+                scans.push(done);
+            }
+            None => todo.push(t),
+        }
+    }
+    let bar = if opts.progress {
+        ProgressBar::new((todo.len() * cfg.steps) as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("fit {bar:30} {pos}/{len} scan-steps {elapsed}/{duration} {msg}")
+            .expect("valid template"),
+    );
+    for group in todo.chunks(cfg.scans_per_group) {
+        let outcomes = fit(model, group, cfg, &bar)?;
+        for (t, o) in group.iter().zip(outcomes) {
+            let dir = out.join(&t.name);
+            std::fs::create_dir_all(&dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+            o.codes.write(&dir.join(CODES_FILE))?;
+            let scan = FittedScan {
+                name: t.name.clone(),
+                status: FitStatus::Ok,
+                error: None,
+                source: t.source.clone(),
+                settings: settings.clone(),
+                initial_loss: o.initial_loss,
+                loss: o.loss,
+                terms: o.terms,
+                seconds: o.seconds,
+            };
+            atomic::write_json(&dir.join(FIT_FILE), &scan)?;
+            tracing::debug!(scan = %t.name, loss = o.loss, "fitted");
+            scans.push(scan);
+        }
+    }
+    bar.finish_and_clear();
+    scans.sort_by(|a, b| a.name.cmp(&b.name));
+    let count = |s: FitStatus| scans.iter().filter(|x| x.status == s).count();
+    let summary = FitRunSummary {
+        model: model.run.clone(),
+        model_fingerprint: model.fingerprint.clone(),
+        config: effective,
+        scans_ok: count(FitStatus::Ok),
+        scans_skipped: count(FitStatus::Skipped),
+        scans_failed: count(FitStatus::Failed),
+        seconds: start.elapsed().as_secs_f64(),
+        scans,
+    };
+    atomic::write_json(&out.join(SUMMARY), &summary)?;
+    Ok(summary)
+}

@@ -1,0 +1,290 @@
+//! What `imface fit` fits: the scans of an input, read into [`FitTarget`]s.
+//!
+//! - preprocessed scans (`imface preprocess` output, or one scan directory of
+//!   it): their surface and free SDF samples and landmarks;
+//! - raw scans with landmarks (any layout `imface preprocess` reads): they go
+//!   through the same pipeline first, with the settings the model's training
+//!   data was made with;
+//! - point clouds (`.ply`, `.obj`, `.xyz`; a file or a directory of them):
+//!   s = 0 at every point (with the normal term when the file has normals)
+//!   plus the eikonal terms at points uniform in the unit ball. A sidecar
+//!   `<stem>.landmarks.txt` (5 or 68 `x y z` lines, the cloud's units) aligns
+//!   the cloud like a scan and adds the landmark term; without one the cloud
+//!   must already be in the model's normalised frame.
+use anyhow::{Context, Result, bail};
+use glam::DVec3;
+use imface_data::Landmarks;
+use imface_data::io::npy::{Array2, read_npy};
+use imface_data::io::read_mesh;
+use imface_data::preprocess::run::{RunOptions, RunSummary, SUMMARY, Status, run as preprocess};
+use imface_data::preprocess::scan::normalising_transform;
+use imface_data::preprocess::PreprocessConfig;
+use imface_data::sources::discover;
+use std::path::{Path, PathBuf};
+
+/// A scan to fit, in the model's normalised frame.
+#[derive(Debug, Clone)]
+pub struct FitTarget {
+    /// `<identity>/<expression>` (preprocessed and raw scans) or the file stem (point clouds).
+    pub name: String,
+    /// Neutral scans bypass ExpNet, as in training.
+    pub neutral: bool,
+    /// `n x 6` (x y z nx ny nz) or `n x 3` (no normals).
+    pub surface: Array2,
+    /// `m x 7` (x y z sdf gx gy gz), when known.
+    pub free: Option<Array2>,
+    pub landmarks: Option<[[f32; 3]; 5]>,
+    /// Where it was read from.
+    pub source: PathBuf,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum InputKind {
+    /// Decide from what the path holds.
+    #[default]
+    Auto,
+    Raw,
+    Preprocessed,
+    Points,
+}
+
+impl std::str::FromStr for InputKind {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Ok(match s {
+            "auto" => Self::Auto,
+            "raw" => Self::Raw,
+            "preprocessed" => Self::Preprocessed,
+            "points" => Self::Points,
+            _ => bail!("unknown input kind '{s}' (auto, raw, preprocessed, points)"),
+        })
+    }
+}
+
+/// Targets read from `input`, and the scans that could not be read
+/// (name, reason). Raw scans are preprocessed into `work` first.
+pub fn load_targets(
+    input: &Path,
+    kind: InputKind,
+    work: &Path,
+    preprocess_cfg: &PreprocessConfig,
+) -> Result<(Vec<FitTarget>, Vec<(String, String)>)> {
+    if !input.exists() {
+        bail!("input {}: no such file or directory", input.display());
+    }
+    let kind = match kind {
+        InputKind::Auto => detect(input)?,
+        k => k,
+    };
+    match kind {
+        InputKind::Preprocessed => read_preprocessed(input),
+        InputKind::Raw => {
+            let records = discover(input)?;
+            if records.is_empty() {
+                bail!("{}: no scans found", input.display());
+            }
+            let summary = preprocess(records.as_slice(), work, preprocess_cfg, &RunOptions::default())?;
+            tracing::info!(ok = summary.scans_ok, failed = summary.scans_failed, "preprocessed the input scans into {}", work.display());
+            read_preprocessed(work)
+        }
+        InputKind::Points => {
+            let files = if input.is_file() {
+                vec![input.to_path_buf()]
+            } else {
+                point_files(input)?
+            };
+            if files.is_empty() {
+                bail!("{}: no point clouds (.ply, .obj, .xyz)", input.display());
+            }
+            let mut targets = vec![];
+            let mut failed = vec![];
+            for f in files {
+                match read_points(&f, preprocess_cfg) {
+                    Ok(t) => targets.push(t),
+                    Err(e) => failed.push((stem(&f), format!("{e:#}"))),
+                }
+            }
+            Ok((targets, failed))
+        }
+        InputKind::Auto => unreachable!("detected above"),
+    }
+}
+
+fn detect(input: &Path) -> Result<InputKind> {
+    if input.is_file() {
+        return Ok(InputKind::Points);
+    }
+    if input.join(SUMMARY).is_file() || input.join("surface.npy").is_file() {
+        return Ok(InputKind::Preprocessed);
+    }
+    if !point_files(input)?.is_empty() {
+        return Ok(InputKind::Points);
+    }
+    Ok(InputKind::Raw)
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem()
+        .unwrap_or_default()
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn point_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot list", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_file()
+                && matches!(
+                    p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(),
+                    Some("ply" | "xyz")
+                )
+        })
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+fn read_landmarks(path: &Path) -> Result<[[f32; 3]; 5]> {
+    let five = Landmarks::read_coordinates(path)?.five(path)?;
+    Ok(five.map(|p| [p.x as f32, p.y as f32, p.z as f32]))
+}
+
+/// One preprocessed scan directory (`surface.npy`, `free.npy`, `landmarks.txt`).
+pub fn read_scan_dir(dir: &Path, name: &str, neutral: bool) -> Result<FitTarget> {
+    let surface = read_npy(&dir.join("surface.npy"))?;
+    let free = read_npy(&dir.join("free.npy"))?;
+    if surface.cols != 6 || free.cols != 7 || surface.rows == 0 {
+        bail!("{}: sample arrays have unexpected shapes", dir.display());
+    }
+    let lm = dir.join("landmarks.txt");
+    Ok(FitTarget {
+        name: name.to_string(),
+        neutral,
+        surface,
+        free: Some(free),
+        landmarks: if lm.is_file() { Some(read_landmarks(&lm)?) } else { None },
+        source: dir.to_path_buf(),
+    })
+}
+
+fn read_preprocessed(dir: &Path) -> Result<(Vec<FitTarget>, Vec<(String, String)>)> {
+    if dir.join("surface.npy").is_file() {
+        let expr = stem(dir);
+        let id = dir.parent().map(stem).unwrap_or_default();
+        let name = format!("{id}/{expr}");
+        return Ok((vec![read_scan_dir(dir, &name, expr == imface_train::dataset::NEUTRAL)?], vec![]));
+    }
+    let path = dir.join(SUMMARY);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let summary: RunSummary = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a preprocessing summary", path.display()))?;
+    let mut targets = vec![];
+    let mut failed = vec![];
+    for s in &summary.scans {
+        if s.status != Status::Ok {
+            failed.push((s.id.clone(), s.error.clone().unwrap_or_else(|| "preprocessing failed".into())));
+            continue;
+        }
+        let sdir = dir.join(&s.identity).join(&s.expression);
+        match read_scan_dir(&sdir, &s.id, s.expression == imface_train::dataset::NEUTRAL) {
+            Ok(t) => targets.push(t),
+            Err(e) => failed.push((s.id.clone(), format!("{e:#}"))),
+        }
+    }
+    Ok((targets, failed))
+}
+
+/// Points of a `.xyz` text file (`x y z` or `x y z nx ny nz` per line).
+fn read_xyz(path: &Path) -> Result<(Vec<DVec3>, Option<Vec<DVec3>>)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut points = vec![];
+    let mut normals = vec![];
+    for (i, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let v: Vec<f64> = line
+            .split_whitespace()
+            .map(str::parse)
+            .collect::<std::result::Result<_, _>>()
+            .with_context(|| format!("{}:{}: not numbers", path.display(), i + 1))?;
+        match v.len() {
+            3 => points.push(DVec3::new(v[0], v[1], v[2])),
+            6 => {
+                points.push(DVec3::new(v[0], v[1], v[2]));
+                normals.push(DVec3::new(v[3], v[4], v[5]));
+            }
+            n => bail!("{}:{}: expected 3 or 6 numbers, found {n}", path.display(), i + 1),
+        }
+    }
+    let normals = (normals.len() == points.len() && !normals.is_empty()).then_some(normals);
+    Ok((points, normals))
+}
+
+/// A point cloud, aligned by its landmark sidecar when there is one.
+pub fn read_points(path: &Path, cfg: &PreprocessConfig) -> Result<FitTarget> {
+    let is_xyz = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("xyz"));
+    let (points, normals) = if is_xyz {
+        read_xyz(path)?
+    } else {
+        let m = read_mesh(path)?;
+        (m.vertices, m.normals)
+    };
+    if let Some(i) = points.iter().position(|p| !p.is_finite()) {
+        bail!("{}: point {i} is not finite", path.display());
+    }
+    let sidecar = path.with_extension("landmarks.txt");
+    let (transform, landmarks) = if sidecar.is_file() {
+        let lm = Landmarks::read_coordinates(&sidecar)?;
+        let five = lm.five(&sidecar)?;
+        let t = normalising_transform(&five, cfg);
+        let lm = five.map(|p| {
+            let q = t.apply(p);
+            [q.x as f32, q.y as f32, q.z as f32]
+        });
+        (Some(t), Some(lm))
+    } else {
+        (None, None)
+    };
+    let mut data = vec![];
+    let cols = if normals.is_some() { 6 } else { 3 };
+    for (i, p) in points.iter().enumerate() {
+        let q = transform.as_ref().map_or(*p, |t| t.apply(*p));
+        if q.length() > 1.0 {
+            continue;
+        }
+        data.extend([q.x as f32, q.y as f32, q.z as f32]);
+        if let Some(n) = &normals {
+            let n = transform.as_ref().map_or(n[i], |t| t.rotation * n[i]).normalize_or_zero();
+            data.extend([n.x as f32, n.y as f32, n.z as f32]);
+        }
+    }
+    let rows = data.len() / cols;
+    if rows == 0 {
+        bail!(
+            "{}: none of its {} points lies in the unit sphere of the model's frame{}",
+            path.display(),
+            points.len(),
+            if transform.is_none() {
+                format!("; give its landmarks in {} to align it", sidecar.display())
+            } else {
+                String::new()
+            }
+        );
+    }
+    Ok(FitTarget {
+        name: stem(path),
+        neutral: false,
+        surface: Array2::new(rows, cols, data),
+        free: None,
+        landmarks,
+        source: path.to_path_buf(),
+    })
+}

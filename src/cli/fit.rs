@@ -1,0 +1,114 @@
+//! `imface fit`: fresh codes for new scans with the network frozen (paper
+//! Sec. 3.4). Raw scans with landmarks, preprocessed scans or point clouds;
+//! a whole directory at once. Writes `<out>/<name>/codes.json` (what
+//! `imface mesh --codes` reads) and `<out>/summary.json`; with `--mesh`
+//! also `<out>/<name>/mesh.obj`.
+use anyhow::{Context, Result};
+use imface_data::io::write_mesh;
+use imface_infer::MeshOptions;
+use imface_infer::codes::{CODES_FILE, FaceCodes};
+use imface_infer::face_mesh::mesh_face;
+use imface_infer::fit::run::{FitStatus, FitRunOptions, fit_run};
+use imface_infer::fit::{DEFAULT_CONFIG, FitConfig, InputKind};
+use imface_infer::trained::TrainedModel;
+use imface_model::backend::{BackendKind, Precision, device};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub struct FitArgs {
+    /// A training run directory (`imface train --out`).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Scans to fit: raw scans with landmarks (any layout `imface preprocess`
+    /// reads), preprocessed scans (`imface preprocess` output or one scan
+    /// directory of it), or point clouds (.ply/.xyz, a file or a directory).
+    #[arg(long)]
+    pub input: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// What --input holds: auto, raw, preprocessed, points.
+    #[arg(long, default_value = "auto")]
+    pub kind: String,
+    /// Fitting settings (default: the embedded configs/fit.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override a setting: --set key=value (repeatable), e.g. --set steps=400.
+    #[arg(long = "set")]
+    pub set: Vec<String>,
+    #[arg(long)]
+    pub steps: Option<usize>,
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Refit scans that a previous run finished.
+    #[arg(long)]
+    pub force: bool,
+    /// Also mesh every fitted scan at this resolution (mesh.obj next to its codes).
+    #[arg(long)]
+    pub mesh: Option<u32>,
+    #[arg(long, default_value = "flex")]
+    pub backend: String,
+}
+
+pub fn run(a: &FitArgs) -> Result<ExitCode> {
+    let mut overrides = a.set.clone();
+    if let Some(s) = a.steps {
+        overrides.push(format!("steps={s}"));
+    }
+    if let Some(lr) = a.lr {
+        overrides.push(format!("lr={lr}"));
+    }
+    let cfg = match &a.config {
+        Some(p) => FitConfig::load(p, &overrides)?,
+        None => FitConfig::parse(DEFAULT_CONFIG, "configs/fit.toml", &overrides)?,
+    };
+    let kind: InputKind = a.kind.parse()?;
+    imface_model::backend::tune_allocator();
+    let backend: BackendKind = a.backend.parse()?;
+    let model = TrainedModel::load(&a.model, &device(backend, Precision::F32)?)?;
+    let summary = fit_run(
+        &model,
+        &a.input,
+        &a.out,
+        &cfg,
+        &FitRunOptions {
+            kind,
+            force: a.force,
+            progress: true,
+            preprocess: None,
+        },
+    )?;
+    for s in summary.scans.iter().filter(|s| s.status == FitStatus::Failed) {
+        eprintln!("failed {}: {}", s.name, s.error.as_deref().unwrap_or(""));
+    }
+    if let Some(resolution) = a.mesh {
+        let opts = MeshOptions {
+            resolution,
+            ..MeshOptions::default()
+        };
+        for s in summary.scans.iter().filter(|s| s.status != FitStatus::Failed) {
+            let dir = a.out.join(&s.name);
+            let mesh_path = dir.join(super::mesh::MESH_FILE);
+            if s.status == FitStatus::Skipped && mesh_path.is_file() {
+                continue;
+            }
+            let codes = FaceCodes::read(&dir.join(CODES_FILE), &model)?;
+            let (mesh, _) =
+                mesh_face(&model, &codes, &opts).with_context(|| format!("meshing {}", s.name))?;
+            write_mesh(&mesh_path, &mesh)?;
+        }
+    }
+    println!(
+        "fit: {} scans fitted, {} already done, {} failed in {:.1} s -> {}",
+        summary.scans_ok,
+        summary.scans_skipped,
+        summary.scans_failed,
+        summary.seconds,
+        a.out.display()
+    );
+    Ok(if summary.scans_failed > 0 {
+        ExitCode::from(2)
+    } else {
+        ExitCode::SUCCESS
+    })
+}

@@ -5,6 +5,7 @@
 pub mod error;
 pub mod expressions;
 pub mod fingerprint;
+pub mod font;
 pub mod ict;
 pub mod io;
 pub mod landmarks;

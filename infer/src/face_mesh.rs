@@ -26,3 +26,25 @@ pub fn mesh_face(
     let mut gradient = |p: &[[f32; 3]]| sdf_gradient_many(&model.net, &cond, p, GRADIENT_CHUNK, dev);
     mesh_sdf(opts, &mut sdf, Some(&mut gradient))
 }
+
+/// Meshes `codes` and writes `<dir>/codes.json` and `<dir>/mesh.obj` (each
+/// atomically); returns the mesh.
+pub fn write_face(
+    model: &TrainedModel,
+    codes: &FaceCodes,
+    dir: &std::path::Path,
+    opts: &MeshOptions,
+) -> Result<TriMesh> {
+    use anyhow::Context;
+    let (mesh, _) = mesh_face(model, codes, opts).with_context(|| format!("meshing {}", codes.name))?;
+    if mesh.triangles.is_empty() {
+        anyhow::bail!("{}: the SDF has no zero crossing in the unit sphere", codes.name);
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    codes.write(&dir.join(crate::codes::CODES_FILE))?;
+    imface_data::io::write_mesh(&dir.join(MESH_FILE), &mesh)?;
+    Ok(mesh)
+}
+
+/// A face's mesh file in an output directory `<name>/`.
+pub const MESH_FILE: &str = "mesh.obj";

@@ -19,6 +19,8 @@
 pub mod baseline;
 pub mod codes;
 pub mod colormap;
+pub mod correspond;
+pub mod edit;
 pub mod eval;
 pub mod face_mesh;
 pub mod fit;
@@ -30,6 +32,7 @@ pub mod meshing;
 pub mod metrics;
 pub mod nearest;
 pub mod render;
+pub mod sample;
 pub mod sampling;
 pub mod trained;
 

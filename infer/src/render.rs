@@ -186,31 +186,11 @@ pub fn render(mesh: &TriMesh, view: &View, opts: &RenderOptions) -> Image {
     img
 }
 
-/// Glyphs of the 3x5 font: rows top to bottom, bit 2 = left column.
-fn glyph(c: char) -> Option<[u8; 5]> {
-    Some(match c {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 7, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 1, 1],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        '.' => [0, 0, 0, 0, 2],
-        'm' => [0, 6, 7, 5, 5],
-        ' ' => [0; 5],
-        _ => return None,
-    })
-}
-
 /// Draws `text` with its top-left at (x, y), `px` pixels per font pixel.
 pub fn draw_text(img: &mut Image, text: &str, x: u32, y: u32, px: u32, color: [u8; 3]) {
     let mut cx = x;
     for ch in text.chars() {
-        if let Some(g) = glyph(ch) {
+        if let Some(g) = imface_data::font::glyph(ch) {
             for (row, bits) in g.iter().enumerate() {
                 for col in 0..3 {
                     if bits >> (2 - col) & 1 == 1 {
@@ -284,6 +264,29 @@ pub fn render_panels(
         img.blit(b, opts.width * meshes.len() as u32, 0);
     }
     Ok(img)
+}
+
+/// Rows of panels stacked top to bottom, each with its label on the left;
+/// `header` labels the columns above the first row.
+pub fn stack_rows(rows: &[Image], labels: &[String], header: &[String], column_width: u32) -> Image {
+    let px = 3;
+    let label_w = labels.iter().map(|l| l.len() as u32 * 4 * px + 2 * px).max().unwrap_or(0);
+    let header_h = if header.is_empty() { 0 } else { 7 * px };
+    let width = label_w + rows.iter().map(|r| r.width).max().unwrap_or(0);
+    let height = header_h + rows.iter().map(|r| r.height).sum::<u32>();
+    let mut img = Image::new(width, height, [255, 255, 255]);
+    for (i, h) in header.iter().enumerate() {
+        draw_text(&mut img, h, label_w + i as u32 * column_width + px, px, px, [0, 0, 0]);
+    }
+    let mut y = header_h;
+    for (r, label) in rows.iter().zip(labels.iter().map(Some).chain(std::iter::repeat(None))) {
+        img.blit(r, label_w, y);
+        if let Some(l) = label {
+            draw_text(&mut img, l, px, y + r.height / 2, px, [0, 0, 0]);
+        }
+        y += r.height;
+    }
+    img
 }
 
 #[cfg(test)]

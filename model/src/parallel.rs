@@ -95,6 +95,21 @@ pub fn sdf_gradient_many(
     flat.chunks_exact(3).map(|g| [g[0], g[1], g[2]]).collect()
 }
 
+/// p'' = I(E(p)) of many points (`cond` for B = 1): where each point lands in the template
+/// space, for dense correspondence.
+pub fn template_many(
+    model: &crate::ImFace,
+    cond: &crate::Conditioned,
+    points: &[[f32; 3]],
+    chunk: usize,
+    device: &burn::tensor::Device,
+) -> Vec<[f32; 3]> {
+    let flat = map_chunks(points, chunk, 3, device, |p| {
+        model.warp_points(cond, p).1.reshape([-1])
+    });
+    flat.chunks_exact(3).map(|g| [g[0], g[1], g[2]]).collect()
+}
+
 /// `f` on chunks of `points` (as `[1, n, 3]` tensors), `width` outputs per point, the chunks
 /// spread over the threads.
 fn map_chunks<F>(

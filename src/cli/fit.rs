@@ -88,7 +88,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
         };
         for s in summary.scans.iter().filter(|s| s.status != FitStatus::Failed) {
             let dir = a.out.join(&s.name);
-            let mesh_path = dir.join(super::mesh::MESH_FILE);
+            let mesh_path = dir.join(imface_infer::face_mesh::MESH_FILE);
             if s.status == FitStatus::Skipped && mesh_path.is_file() {
                 continue;
             }

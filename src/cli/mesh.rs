@@ -6,14 +6,14 @@ use anyhow::{Context, Result, bail};
 use imface_data::io::write_mesh;
 use imface_infer::MeshOptions;
 use imface_infer::codes::resolve;
-use imface_infer::face_mesh::mesh_face;
+use imface_infer::face_mesh::{MESH_FILE, mesh_face};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-pub const MESH_FILE: &str = "mesh.obj";
+
 
 #[derive(clap::Args)]
 pub struct MeshArgs {

@@ -3,13 +3,16 @@
 //! success (some scans failed; the others are finished).
 mod baseline;
 mod check_grad;
+mod correspond;
 mod demo;
+mod edit;
 mod eval;
 mod fit;
 mod mesh;
 mod model_info;
 mod preprocess;
 mod render;
+mod sample;
 mod synth;
 mod train;
 
@@ -54,6 +57,12 @@ enum Command {
     Mesh(mesh::MeshArgs),
     /// Fit new scans (raw, preprocessed or point clouds): fresh codes, the network frozen.
     Fit(fit::FitArgs),
+    /// Dense correspondence of two faces through the template space (colour transfer).
+    Correspond(correspond::CorrespondArgs),
+    /// Give a face another's expression, or interpolate between two faces.
+    Edit(edit::EditArgs),
+    /// New faces from the learnt code distributions; principal components as a grid.
+    Sample(sample::SampleArgs),
 }
 
 pub fn run() -> ExitCode {
@@ -78,6 +87,9 @@ pub fn run() -> ExitCode {
         Command::Train(a) => train::run(a),
         Command::Mesh(a) => mesh::run(a),
         Command::Fit(a) => fit::run(a),
+        Command::Correspond(a) => correspond::run(a),
+        Command::Edit(a) => edit::run(a),
+        Command::Sample(a) => sample::run(a),
     };
     match result {
         Ok(code) => code,

@@ -108,8 +108,7 @@ pub struct LandmarkNetConfig {
     /// Predict offsets from the template landmarks l'' instead of absolute positions: the same
     /// functions, but training starts with every local field where a face's landmarks are
     /// instead of at the origin (the absolute form needs hundreds of Adam steps just to move
-    /// its outputs 40 mm). Absent in runs made before it existed, which read it as false.
-    #[serde(default)]
+    /// its outputs 40 mm).
     pub around_template: bool,
 }
 
@@ -165,6 +164,12 @@ pub struct ModelConfig {
     pub disentangle: bool,
     /// One z_exp per scan (true) or, the ablation, one per expression category.
     pub extended_expressions: bool,
+    /// The template SDF is a sphere fitted to the training surfaces plus the template field
+    /// (true), or the field alone, which starts at zero everywhere (false). The field can
+    /// represent the same shapes either way; the sphere gives the first steps a surface with
+    /// the right orientation and |grad| = 1, where the zero start gives the normal and eikonal
+    /// terms nothing to work with (a short run never recovers from it).
+    pub template_sphere: bool,
     /// Hidden width of the vanilla SIREN of `blend = false`; absent: chosen so that it has about
     /// as many parameters as the blend field it replaces.
     pub vanilla_width: Option<usize>,
@@ -204,6 +209,7 @@ impl ModelConfig {
             blend: true,
             disentangle: true,
             extended_expressions: true,
+            template_sphere: true,
             vanilla_width: None,
             siren: SirenConfig::default(),
             fusion: FusionConfig::default(),

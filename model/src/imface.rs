@@ -108,6 +108,13 @@ impl ImFace {
         self
     }
 
+    /// Replaces the template's base sphere (cx, cy, cz, r), e.g. by one fitted to the training
+    /// scans' surfaces; no effect without `template_sphere`.
+    pub fn set_template_sphere(mut self, sphere: [f64; 4]) -> Self {
+        self.temp_net = self.temp_net.set_sphere(sphere);
+        self
+    }
+
     /// Landmarks and generated weights for codes `z_exp, z_id [B, D]`; `neutral[b]`: scan b is
     /// neutral (its ExpNet is skipped: E(p) = p).
     pub fn condition(&self, z_exp: Tensor<2>, z_id: Tensor<2>, neutral: &[bool]) -> Conditioned {

@@ -7,7 +7,7 @@ use crate::init::{siren_bound, uniform};
 use crate::jet::Jet;
 use crate::siren::LayerParams;
 use burn::module::{Module, Param};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
 
 /// One layer of the G template mini-nets: `[1, G, in, out]`, broadcast over the samples.
 #[derive(Module, Debug)]
@@ -20,7 +20,14 @@ pub struct TempLayer {
 pub struct TempNet {
     pub layers: Vec<TempLayer>,
     pub field: BlendField,
+    /// (cx, cy, cz, r) of the template's base sphere (`ModelConfig::template_sphere`): fixed,
+    /// fitted to the training surfaces (`ImFace::set_template_sphere`).
+    pub sphere: Option<Param<Tensor<1>>>,
 }
+
+/// A sphere through the default template landmarks' eye corners and nose tip (centre on the
+/// z axis): the base before a training set gives a fitted one.
+pub const DEFAULT_SPHERE: [f64; 4] = [0.0, 0.0, -0.239, 0.639];
 
 impl TempNet {
     /// SIREN initialisation, last layer zero (as in the authors' code): the template starts as
@@ -56,7 +63,22 @@ impl TempNet {
                 }
             })
             .collect();
-        Self { layers, field }
+        let sphere = config
+            .template_sphere
+            .then(|| sphere_param(DEFAULT_SPHERE, device));
+        Self {
+            layers,
+            field,
+            sphere,
+        }
+    }
+
+    /// Replaces the base sphere (no effect without `template_sphere`).
+    pub fn set_sphere(mut self, sphere: [f64; 4]) -> Self {
+        if let Some(old) = &self.sphere {
+            self.sphere = Some(sphere_param(sphere, &old.device()));
+        }
+        self
     }
 
     /// s0 `[B, N, R, 1]` at `p'' [B, N, R, 3]`; `landmarks`: l'' broadcast to `[B, 5, 3]`.
@@ -69,6 +91,27 @@ impl TempNet {
                 bias: l.bias.val(),
             })
             .collect();
-        self.field.forward(template, landmarks, &params)
+        let field = self.field.forward(template.clone(), landmarks, &params);
+        match &self.sphere {
+            Some(sphere) => field + sphere_sdf(template, sphere.val()),
+            None => field,
+        }
     }
+}
+
+fn sphere_param(sphere: [f64; 4], device: &Device) -> Param<Tensor<1>> {
+    let t = Tensor::<1>::from_data(TensorData::new(sphere.to_vec(), [4]), device);
+    Param::from_tensor(t).set_require_grad(false)
+}
+
+/// |p - c| - r as a jet, at points `[.., 3]`, to `[.., 1]`.
+fn sphere_sdf(points: Jet<4>, sphere: Tensor<1>) -> Jet<4> {
+    let centre = sphere.clone().narrow(0, 0, 3).reshape([1, 1, 1, 3]);
+    let radius = sphere.narrow(0, 3, 1).reshape([1, 1, 1, 1]);
+    let d = points - Jet::constant(centre);
+    let distance = d.clone().dot(d).map(|u| {
+        let root = u.add_scalar(1e-12).sqrt();
+        (root.clone(), root.recip().mul_scalar(0.5))
+    });
+    distance - Jet::constant(radius)
 }

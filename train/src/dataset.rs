@@ -155,6 +155,26 @@ impl TrainingSet {
         })
     }
 
+    /// The template's base sphere (cx, cy, cz, r): the least-squares sphere through the surface
+    /// samples of the neutral scans (of all scans when there are none), at most 50,000 points.
+    pub fn template_sphere(&self) -> Option<[f64; 4]> {
+        let neutral: Vec<&TrainScan> = self.scans.iter().filter(|s| s.neutral).collect();
+        let scans = if neutral.is_empty() {
+            self.scans.iter().collect()
+        } else {
+            neutral
+        };
+        let total: usize = scans.iter().map(|s| s.surface.rows).sum();
+        let stride = total.div_ceil(50_000).max(1);
+        let points = scans.iter().flat_map(|s| {
+            (0..s.surface.rows).step_by(stride).map(|r| {
+                let p = s.surface.row(r);
+                [p[0] as f64, p[1] as f64, p[2] as f64]
+            })
+        });
+        fit_sphere(points)
+    }
+
     /// l'': the mean of the neutral landmarks over the training identities.
     pub fn template_landmarks(&self) -> [[f64; 3]; 5] {
         let mut m = [[0f64; 3]; 5];
@@ -167,5 +187,85 @@ impl TrainingSet {
             }
         }
         m
+    }
+}
+
+/// The algebraic least-squares sphere through `points`: |p|^2 = 2 c.p + k with
+/// k = r^2 - |c|^2, linear in (c, k). None for fewer than 4 points or a
+/// degenerate (e.g. planar) set.
+pub fn fit_sphere(points: impl Iterator<Item = [f64; 3]>) -> Option<[f64; 4]> {
+    // Normal equations A^T A x = A^T b with rows (2x, 2y, 2z, 1) and b = |p|^2.
+    let mut ata = [[0f64; 4]; 4];
+    let mut atb = [0f64; 4];
+    let mut n = 0usize;
+    for p in points {
+        let row = [2.0 * p[0], 2.0 * p[1], 2.0 * p[2], 1.0];
+        let b = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
+        for i in 0..4 {
+            for j in 0..4 {
+                ata[i][j] += row[i] * row[j];
+            }
+            atb[i] += row[i] * b;
+        }
+        n += 1;
+    }
+    if n < 4 {
+        return None;
+    }
+    let x = solve4(ata, atb)?;
+    let r2 = x[3] + x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+    (r2 > 0.0).then(|| [x[0], x[1], x[2], r2.sqrt()])
+}
+
+/// Gaussian elimination with partial pivoting; None when (nearly) singular.
+fn solve4(mut a: [[f64; 4]; 4], mut b: [f64; 4]) -> Option<[f64; 4]> {
+    let scale = a.iter().flatten().fold(0f64, |m, x| m.max(x.abs())).max(1e-300);
+    for col in 0..4 {
+        let pivot = (col..4).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[pivot][col].abs() < 1e-12 * scale {
+            return None;
+        }
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        for row in col + 1..4 {
+            let f = a[row][col] / a[col][col];
+            for k in col..4 {
+                a[row][k] -= f * a[col][k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0f64; 4];
+    for row in (0..4).rev() {
+        let s: f64 = (row + 1..4).map(|k| a[row][k] * x[k]).sum();
+        x[row] = (b[row] - s) / a[row][row];
+    }
+    Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fit_sphere;
+
+    #[test]
+    fn fits_a_sphere_cap_and_refuses_a_plane() {
+        // A cap (a third of the sphere) of centre (0.1, -0.2, -0.3) and radius 0.7.
+        let (c, r) = ([0.1, -0.2, -0.3], 0.7);
+        let pts: Vec<[f64; 3]> = (0..400)
+            .map(|i| {
+                let t = 0.9 * (i as f64 / 400.0).sqrt();
+                let phi = i as f64 * 2.399_963;
+                let (st, ct) = t.sin_cos();
+                [c[0] + r * st * phi.cos(), c[1] + r * st * phi.sin(), c[2] + r * ct]
+            })
+            .collect();
+        let s = fit_sphere(pts.iter().copied()).unwrap();
+        for k in 0..3 {
+            assert!((s[k] - c[k]).abs() < 1e-9, "{s:?}");
+        }
+        assert!((s[3] - r).abs() < 1e-9);
+        let plane = (0..100).map(|i| [i as f64 * 0.01, (i * 7 % 13) as f64 * 0.05, 0.2]);
+        assert!(fit_sphere(plane).is_none());
+        assert!(fit_sphere(pts[..3].iter().copied()).is_none());
     }
 }

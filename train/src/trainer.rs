@@ -99,7 +99,11 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
     let plain = device(kind, Precision::F32)?;
     let dev = plain.clone().autodiff();
     let mut model = seeded(&plain, cfg.optim.seed, || {
-        let net = ImFace::new(&model_cfg, &dev).set_template_landmarks(set.template_landmarks());
+        let mut net =
+            ImFace::new(&model_cfg, &dev).set_template_landmarks(set.template_landmarks());
+        if let Some(sphere) = set.template_sphere() {
+            net = net.set_template_sphere(sphere);
+        }
         let codes = Embeddings::new(&model_cfg, &dev);
         Trainable { net, codes }
     })

@@ -1,0 +1,181 @@
+//! The demo's comparison report: ImFace against the linear PCA baseline on
+//! the same held-out scans, per expression and overall, as Markdown
+//! (`report.md`) and JSON (`metrics.json`).
+use crate::eval::EvalReport;
+use crate::metrics::{Metrics, mean_metrics};
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+/// Mean metrics per expression (the part of a scan id after the `/`).
+pub fn per_expression(report: &EvalReport) -> BTreeMap<String, Metrics> {
+    let mut groups: BTreeMap<String, Vec<Metrics>> = BTreeMap::new();
+    for s in &report.scans {
+        let expr = s.id.split_once('/').map_or(s.id.as_str(), |(_, e)| e);
+        groups.entry(expr.to_string()).or_default().push(s.metrics);
+    }
+    groups
+        .into_iter()
+        .filter_map(|(k, v)| mean_metrics(&v).map(|m| (k, m)))
+        .collect()
+}
+
+/// What the report says besides the numbers.
+pub struct ReportContext {
+    /// (stage, seconds).
+    pub timings: Vec<(String, f64)>,
+    /// (caption, relative path of a PNG).
+    pub pictures: Vec<(String, String)>,
+    /// Lines of facts about the run (data, model, budget).
+    pub facts: Vec<String>,
+    /// The target mean Chamfer, mm.
+    pub target_chamfer_mm: f64,
+}
+
+fn cell(m: Option<&Metrics>) -> String {
+    m.map_or("-".into(), |m| format!("{:.3} | {:.2}", m.chamfer_mm, m.fscore))
+}
+
+/// `report.md`.
+pub fn markdown(imface: &EvalReport, pca: &EvalReport, ctx: &ReportContext) -> String {
+    let mut s = String::from("# imface demo report\n\n");
+    for f in &ctx.facts {
+        let _ = writeln!(s, "- {f}");
+    }
+    let (a, b) = (per_expression(imface), per_expression(pca));
+    s.push_str("\n## Held-out scans: ImFace vs PCA\n\n");
+    s.push_str("Chamfer in mm (lower is better), F-score at 1 mm in % (higher is better); the authors' protocol (`imface eval`).\n\n");
+    s.push_str("| expression | ImFace Chamfer | ImFace F@1mm | PCA Chamfer | PCA F@1mm |\n|---|---:|---:|---:|---:|\n");
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    for k in keys {
+        let _ = writeln!(s, "| {k} | {} | {} |", cell(a.get(k)), cell(b.get(k)));
+    }
+    let _ = writeln!(
+        s,
+        "| **mean** ({} / {} scans) | {} | {} |",
+        imface.scans.len(),
+        pca.scans.len(),
+        cell(imface.mean.as_ref()),
+        cell(pca.mean.as_ref())
+    );
+    if let (Some(i), Some(p)) = (&imface.mean, &pca.mean) {
+        let verdict = |ok: bool| if ok { "met" } else { "not met" };
+        let _ = writeln!(
+            s,
+            "\nTargets: mean Chamfer <= {:.2} mm: **{}** ({:.3} mm); below the PCA baseline: **{}** ({:.3} vs {:.3} mm).",
+            ctx.target_chamfer_mm,
+            verdict(i.chamfer_mm <= ctx.target_chamfer_mm),
+            i.chamfer_mm,
+            verdict(i.chamfer_mm < p.chamfer_mm),
+            i.chamfer_mm,
+            p.chamfer_mm
+        );
+    }
+    for (name, r) in [("ImFace", imface), ("PCA", pca)] {
+        for f in &r.failed {
+            let _ = writeln!(s, "\n{name} could not be evaluated on {}: {}", f.id, f.error);
+        }
+    }
+    if !ctx.pictures.is_empty() {
+        s.push_str("\n## Pictures\n\n");
+        for (caption, path) in &ctx.pictures {
+            let _ = writeln!(s, "{caption}\n\n![{caption}]({path})\n");
+        }
+    }
+    s.push_str("## Timings\n\n| stage | seconds |\n|---|---:|\n");
+    for (stage, secs) in &ctx.timings {
+        let _ = writeln!(s, "| {stage} | {secs:.1} |");
+    }
+    let total: f64 = ctx.timings.iter().map(|(_, t)| t).sum();
+    let _ = writeln!(s, "| **total** | {total:.1} |");
+    s
+}
+
+/// `metrics.json`: `imface.chamfer_mm`, `imface.fscore`, `pca.chamfer_mm`,
+/// `pca.fscore`, per expression, and the timings.
+pub fn metrics_json(imface: &EvalReport, pca: &EvalReport, ctx: &ReportContext) -> Value {
+    let method = |r: &EvalReport| {
+        json!({
+            "chamfer_mm": r.mean.map(|m| m.chamfer_mm),
+            "fscore": r.mean.map(|m| m.fscore),
+            "scans": r.scans.len(),
+            "failed": r.failed.len(),
+            "per_expression": per_expression(r),
+        })
+    };
+    json!({
+        "imface": method(imface),
+        "pca": method(pca),
+        "target_chamfer_mm": ctx.target_chamfer_mm,
+        "timings_s": ctx.timings.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+        "total_s": ctx.timings.iter().map(|(_, t)| t).sum::<f64>(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::{EvalOptions, ScanResult};
+    use std::path::PathBuf;
+
+    fn scan(id: &str, chamfer: f64, fscore: f64) -> ScanResult {
+        ScanResult {
+            id: id.into(),
+            pred: PathBuf::new(),
+            gt: PathBuf::new(),
+            metrics: Metrics {
+                chamfer_mm: chamfer,
+                gt_to_rec_mm: chamfer,
+                rec_to_gt_mm: chamfer,
+                precision: fscore,
+                recall: fscore,
+                fscore,
+            },
+            icp_iterations: 0,
+            icp_rms_before_mm: 0.0,
+            icp_rms_after_mm: 0.0,
+            seconds: 0.0,
+        }
+    }
+
+    fn report(scans: Vec<ScanResult>) -> EvalReport {
+        let mean = mean_metrics(&scans.iter().map(|s| s.metrics).collect::<Vec<_>>());
+        EvalReport {
+            options: EvalOptions::default(),
+            icp: true,
+            mean,
+            scans,
+            failed: vec![],
+        }
+    }
+
+    #[test]
+    fn groups_by_expression_and_judges_the_targets() {
+        let imface = report(vec![
+            scan("a/smile", 0.5, 90.0),
+            scan("b/smile", 0.7, 80.0),
+            scan("a/neutral", 0.9, 70.0),
+        ]);
+        let pca = report(vec![scan("a/smile", 1.0, 60.0), scan("a/neutral", 2.0, 50.0)]);
+        let g = per_expression(&imface);
+        assert!((g["smile"].chamfer_mm - 0.6).abs() < 1e-12);
+        assert!((g["smile"].fscore - 85.0).abs() < 1e-12);
+        let ctx = ReportContext {
+            timings: vec![("fit".into(), 1.5), ("train".into(), 2.0)],
+            pictures: vec![],
+            facts: vec![],
+            target_chamfer_mm: 1.0,
+        };
+        let md = markdown(&imface, &pca, &ctx);
+        assert!(md.contains("| smile | 0.600 | 85.00 | 1.000 | 60.00 |"), "{md}");
+        assert!(md.contains("mean Chamfer <= 1.00 mm: **met** (0.700 mm)"), "{md}");
+        assert!(md.contains("below the PCA baseline: **met**"), "{md}");
+        assert!(md.contains("| **total** | 3.5 |"));
+        let j = metrics_json(&imface, &pca, &ctx);
+        assert!((j["imface"]["chamfer_mm"].as_f64().unwrap() - 0.7).abs() < 1e-12);
+        assert!((j["pca"]["fscore"].as_f64().unwrap() - 55.0).abs() < 1e-12);
+        assert_eq!(j["total_s"].as_f64(), Some(3.5));
+    }
+}

@@ -81,13 +81,20 @@ pub fn correspond(
     let (mut mesh_b, _) = mesh_face(model, b, opts)?;
     for (m, c) in [(&mesh_a, a), (&mesh_b, b)] {
         if m.vertices.is_empty() {
-            bail!("{}: the SDF has no zero crossing in the unit sphere", c.name);
+            bail!(
+                "{}: the SDF has no zero crossing in the unit sphere",
+                c.name
+            );
         }
     }
     let ta = to_template(model, a, &mesh_a);
     let tb = to_template(model, b, &mesh_b);
     let (b_to_a, template_distance) = match_vertices(&ta, &tb);
-    let colors_a: Vec<[u8; 3]> = mesh_a.vertices.iter().map(|p| pattern(*p, square)).collect();
+    let colors_a: Vec<[u8; 3]> = mesh_a
+        .vertices
+        .iter()
+        .map(|p| pattern(*p, square))
+        .collect();
     mesh_b.colors = Some(b_to_a.iter().map(|&i| colors_a[i as usize]).collect());
     mesh_a.colors = Some(colors_a);
     Ok(Correspondence {

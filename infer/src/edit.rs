@@ -32,7 +32,10 @@ pub fn interpolate(a: &FaceCodes, b: &FaceCodes, t: f32) -> Result<FaceCodes> {
         b.name
     );
     let mix = |x: &[f32], y: &[f32]| -> Vec<f32> {
-        x.iter().zip(y).map(|(x, y)| (1.0 - t) * x + t * y).collect()
+        x.iter()
+            .zip(y)
+            .map(|(x, y)| (1.0 - t) * x + t * y)
+            .collect()
     };
     let neutral = match (a.neutral, b.neutral) {
         (true, true) => true,

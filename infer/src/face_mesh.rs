@@ -23,7 +23,8 @@ pub fn mesh_face(
     let cond = model.condition(&[codes]);
     let dev = &model.device;
     let mut sdf = |p: &[[f32; 3]]| sdf_many(&model.net, &cond, p, CHUNK, dev);
-    let mut gradient = |p: &[[f32; 3]]| sdf_gradient_many(&model.net, &cond, p, GRADIENT_CHUNK, dev);
+    let mut gradient =
+        |p: &[[f32; 3]]| sdf_gradient_many(&model.net, &cond, p, GRADIENT_CHUNK, dev);
     mesh_sdf(opts, &mut sdf, Some(&mut gradient))
 }
 
@@ -36,9 +37,13 @@ pub fn write_face(
     opts: &MeshOptions,
 ) -> Result<TriMesh> {
     use anyhow::Context;
-    let (mesh, _) = mesh_face(model, codes, opts).with_context(|| format!("meshing {}", codes.name))?;
+    let (mesh, _) =
+        mesh_face(model, codes, opts).with_context(|| format!("meshing {}", codes.name))?;
     if mesh.triangles.is_empty() {
-        anyhow::bail!("{}: the SDF has no zero crossing in the unit sphere", codes.name);
+        anyhow::bail!(
+            "{}: the SDF has no zero crossing in the unit sphere",
+            codes.name
+        );
     }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     codes.write(&dir.join(crate::codes::CODES_FILE))?;

@@ -268,18 +268,37 @@ pub fn render_panels(
 
 /// Rows of panels stacked top to bottom, each with its label on the left;
 /// `header` labels the columns above the first row.
-pub fn stack_rows(rows: &[Image], labels: &[String], header: &[String], column_width: u32) -> Image {
+pub fn stack_rows(
+    rows: &[Image],
+    labels: &[String],
+    header: &[String],
+    column_width: u32,
+) -> Image {
     let px = 3;
-    let label_w = labels.iter().map(|l| l.len() as u32 * 4 * px + 2 * px).max().unwrap_or(0);
+    let label_w = labels
+        .iter()
+        .map(|l| l.len() as u32 * 4 * px + 2 * px)
+        .max()
+        .unwrap_or(0);
     let header_h = if header.is_empty() { 0 } else { 7 * px };
     let width = label_w + rows.iter().map(|r| r.width).max().unwrap_or(0);
     let height = header_h + rows.iter().map(|r| r.height).sum::<u32>();
     let mut img = Image::new(width, height, [255, 255, 255]);
     for (i, h) in header.iter().enumerate() {
-        draw_text(&mut img, h, label_w + i as u32 * column_width + px, px, px, [0, 0, 0]);
+        draw_text(
+            &mut img,
+            h,
+            label_w + i as u32 * column_width + px,
+            px,
+            px,
+            [0, 0, 0],
+        );
     }
     let mut y = header_h;
-    for (r, label) in rows.iter().zip(labels.iter().map(Some).chain(std::iter::repeat(None))) {
+    for (r, label) in rows
+        .iter()
+        .zip(labels.iter().map(Some).chain(std::iter::repeat(None)))
+    {
         img.blit(r, label_w, y);
         if let Some(l) = label {
             draw_text(&mut img, l, px, y + r.height / 2, px, [0, 0, 0]);

@@ -33,7 +33,9 @@ pub struct ReportContext {
 }
 
 fn cell(m: Option<&Metrics>) -> String {
-    m.map_or("-".into(), |m| format!("{:.3} | {:.2}", m.chamfer_mm, m.fscore))
+    m.map_or("-".into(), |m| {
+        format!("{:.3} | {:.2}", m.chamfer_mm, m.fscore)
+    })
 }
 
 /// `report.md`.
@@ -75,7 +77,11 @@ pub fn markdown(imface: &EvalReport, pca: &EvalReport, ctx: &ReportContext) -> S
     }
     for (name, r) in [("ImFace", imface), ("PCA", pca)] {
         for f in &r.failed {
-            let _ = writeln!(s, "\n{name} could not be evaluated on {}: {}", f.id, f.error);
+            let _ = writeln!(
+                s,
+                "\n{name} could not be evaluated on {}: {}",
+                f.id, f.error
+            );
         }
     }
     if !ctx.pictures.is_empty() {
@@ -158,7 +164,10 @@ mod tests {
             scan("b/smile", 0.7, 80.0),
             scan("a/neutral", 0.9, 70.0),
         ]);
-        let pca = report(vec![scan("a/smile", 1.0, 60.0), scan("a/neutral", 2.0, 50.0)]);
+        let pca = report(vec![
+            scan("a/smile", 1.0, 60.0),
+            scan("a/neutral", 2.0, 50.0),
+        ]);
         let g = per_expression(&imface);
         assert!((g["smile"].chamfer_mm - 0.6).abs() < 1e-12);
         assert!((g["smile"].fscore - 85.0).abs() < 1e-12);
@@ -169,8 +178,14 @@ mod tests {
             target_chamfer_mm: 1.0,
         };
         let md = markdown(&imface, &pca, &ctx);
-        assert!(md.contains("| smile | 0.600 | 85.00 | 1.000 | 60.00 |"), "{md}");
-        assert!(md.contains("mean Chamfer <= 1.00 mm: **met** (0.700 mm)"), "{md}");
+        assert!(
+            md.contains("| smile | 0.600 | 85.00 | 1.000 | 60.00 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("mean Chamfer <= 1.00 mm: **met** (0.700 mm)"),
+            "{md}"
+        );
         assert!(md.contains("below the PCA baseline: **met**"), "{md}");
         assert!(md.contains("| **total** | 3.5 |"));
         let j = metrics_json(&imface, &pca, &ctx);

@@ -122,9 +122,8 @@ impl CodeSpace {
         Ok(Self {
             identity: CodeGaussian::fit(&ids)
                 .map_err(|e| anyhow::anyhow!("identity codes of {}: {e}", model.run.display()))?,
-            expression: CodeGaussian::fit(&exps).map_err(|e| {
-                anyhow::anyhow!("expression codes of {}: {e}", model.run.display())
-            })?,
+            expression: CodeGaussian::fit(&exps)
+                .map_err(|e| anyhow::anyhow!("expression codes of {}: {e}", model.run.display()))?,
         })
     }
 
@@ -153,7 +152,14 @@ impl CodeSpace {
             .map(|i| {
                 let z_id = self.identity.sample(&mut rng);
                 let z_exp = self.expression.sample(&mut rng);
-                FaceCodes::new(model, &format!("sample_{i:03}"), false, z_exp, z_id, Origin::Sample)
+                FaceCodes::new(
+                    model,
+                    &format!("sample_{i:03}"),
+                    false,
+                    z_exp,
+                    z_id,
+                    Origin::Sample,
+                )
             })
             .collect()
     }
@@ -173,7 +179,11 @@ mod tests {
         let coeffs = [(-3.0, 1.0), (3.0, 1.0), (-3.0, -1.0), (3.0, -1.0)];
         let codes: Vec<Vec<f32>> = coeffs
             .iter()
-            .map(|(a, b)| (0..d).map(|k| (mean[k] + a * u1[k] + b * u2[k]) as f32).collect())
+            .map(|(a, b)| {
+                (0..d)
+                    .map(|k| (mean[k] + a * u1[k] + b * u2[k]) as f32)
+                    .collect()
+            })
             .collect();
         let g = CodeGaussian::fit(&codes).unwrap();
         assert_eq!(g.components.len(), 2);

@@ -27,7 +27,10 @@ impl TrainedModel {
     /// Loads the run directory `run` (`imface train --out`) onto `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
         if !run.is_dir() {
-            bail!("model {}: no such directory (a run of `imface train`)", run.display());
+            bail!(
+                "model {}: no such directory (a run of `imface train`)",
+                run.display()
+            );
         }
         for file in [CONFIG, CODES, MODEL] {
             if !run.join(file).is_file() {

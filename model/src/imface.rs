@@ -126,9 +126,7 @@ impl ImFace {
             .val()
             .unsqueeze_dim::<3>(0)
             .repeat_dim(0, b);
-        let landmarks = self
-            .landmark_net
-            .forward(both.clone(), &template_landmarks);
+        let landmarks = self.landmark_net.forward(both.clone(), &template_landmarks);
         let landmarks_neutral = self
             .neutral_landmark_net
             .as_ref()

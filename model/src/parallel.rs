@@ -77,7 +77,9 @@ pub fn sdf_many(
     chunk: usize,
     device: &burn::tensor::Device,
 ) -> Vec<f32> {
-    map_chunks(points, chunk, 1, device, |p| model.sdf_conditioned(cond, p).reshape([-1]))
+    map_chunks(points, chunk, 1, device, |p| {
+        model.sdf_conditioned(cond, p).reshape([-1])
+    })
 }
 
 /// grad_p f at many points (`cond` for B = 1), like [`sdf_many`] but through the forward with

@@ -37,7 +37,11 @@ pub fn run(a: &CorrespondArgs) -> Result<ExitCode> {
     for spec in &a.codes {
         let mut v = resolve(spec, &model)?;
         if v.len() != 1 {
-            bail!("{}: holds {} faces; name one codes file", spec.display(), v.len());
+            bail!(
+                "{}: holds {} faces; name one codes file",
+                spec.display(),
+                v.len()
+            );
         }
         faces.push(v.remove(0).1);
     }

@@ -57,7 +57,10 @@ pub struct DemoArgs {
     pub held_out: usize,
     /// Expressions of the held-out identities (`all`, `train` or a list);
     /// the default mixes training expressions with unseen ones.
-    #[arg(long, default_value = "neutral,smile,mouth_stretch,anger,jaw_left,eye_closed")]
+    #[arg(
+        long,
+        default_value = "neutral,smile,mouth_stretch,anger,jaw_left,eye_closed"
+    )]
     pub test_expressions: String,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -103,11 +106,24 @@ pub fn run(a: &DemoArgs) -> Result<ExitCode> {
     };
     let splits = [
         ("train", a.identities, 1, "train"),
-        ("test", a.held_out, a.identities + 1, a.test_expressions.as_str()),
+        (
+            "test",
+            a.held_out,
+            a.identities + 1,
+            a.test_expressions.as_str(),
+        ),
     ];
     for (split, identities, first_identity, expressions) in splits {
         stages.time(&format!("synth + preprocess {split}"), || {
-            synth_and_preprocess(a, &kit, &pre, split, identities, first_identity, expressions)
+            synth_and_preprocess(
+                a,
+                &kit,
+                &pre,
+                split,
+                identities,
+                first_identity,
+                expressions,
+            )
         })?;
     }
     let run = a.out.join("run");
@@ -134,11 +150,17 @@ pub fn run(a: &DemoArgs) -> Result<ExitCode> {
             s.scans_ok, s.scans_skipped, s.scans_failed, s.seconds
         );
         if s.scans_failed > 0 {
-            bail!("{} held-out scans could not be fitted; see {}", s.scans_failed, fitted.join("summary.json").display());
+            bail!(
+                "{} held-out scans could not be fitted; see {}",
+                s.scans_failed,
+                fitted.join("summary.json").display()
+            );
         }
         Ok(())
     })?;
-    stages.time("mesh (ImFace)", || mesh_fitted(&model, &fitted, a.resolution))?;
+    stages.time("mesh (ImFace)", || {
+        mesh_fitted(&model, &fitted, a.resolution)
+    })?;
     let eval_opts = EvalOptions {
         points: a.eval_points,
         icp: Some(IcpOptions::default()),
@@ -148,7 +170,9 @@ pub fn run(a: &DemoArgs) -> Result<ExitCode> {
         evaluate_into(&fitted, &gt, &a.out.join("eval").join("imface"), &eval_opts)
     })?;
     let pca_fit = a.out.join("pca").join("fit");
-    stages.time("PCA baseline (build + fit)", || pca_stage(a, &pre, &gt, &pca_fit))?;
+    stages.time("PCA baseline (build + fit)", || {
+        pca_stage(a, &pre, &gt, &pca_fit)
+    })?;
     let pca_eval = stages.time("eval (PCA)", || {
         evaluate_into(&pca_fit, &gt, &a.out.join("eval").join("pca"), &eval_opts)
     })?;
@@ -182,8 +206,14 @@ pub fn run(a: &DemoArgs) -> Result<ExitCode> {
         ],
         target_chamfer_mm: TARGET_CHAMFER_MM,
     };
-    atomic::write_bytes(&a.out.join("report.md"), markdown(&imface_eval, &pca_eval, &ctx).as_bytes())?;
-    atomic::write_json(&a.out.join("metrics.json"), &metrics_json(&imface_eval, &pca_eval, &ctx))?;
+    atomic::write_bytes(
+        &a.out.join("report.md"),
+        markdown(&imface_eval, &pca_eval, &ctx).as_bytes(),
+    )?;
+    atomic::write_json(
+        &a.out.join("metrics.json"),
+        &metrics_json(&imface_eval, &pca_eval, &ctx),
+    )?;
     if let (Some(i), Some(p)) = (&imface_eval.mean, &pca_eval.mean) {
         println!(
             "held-out: ImFace Chamfer {:.3} mm, F@1mm {:.2} %; PCA {:.3} mm, {:.2} %",
@@ -245,7 +275,10 @@ fn train_stage(a: &DemoArgs, run: &Path) -> Result<()> {
         None => TrainConfig::parse(DEMO_CONFIG, "configs/demo.toml", &overrides)?,
     };
     if run.join(imface_train::trainer::MODEL).is_file() {
-        println!("train: {} is finished; delete it to train again", run.display());
+        println!(
+            "train: {} is finished; delete it to train again",
+            run.display()
+        );
         return Ok(());
     }
     let resume = run.join("checkpoints").join("latest.json").is_file();
@@ -319,9 +352,18 @@ fn pca_stage(a: &DemoArgs, pre: &PreprocessConfig, gt: &Path, fit_out: &Path) ->
         .filter_map(|(id, r)| r.as_ref().err().map(|e| format!("{id}: {e:#}")))
         .collect();
     if !failed.is_empty() {
-        bail!("the PCA fit failed on {} scans: {}", failed.len(), failed.join("; "));
+        bail!(
+            "the PCA fit failed on {} scans: {}",
+            failed.len(),
+            failed.join("; ")
+        );
     }
-    println!("PCA: {} identity + {} expression components, fitted to {} scans", model.identity.len(), model.expression.len(), results.len());
+    println!(
+        "PCA: {} identity + {} expression components, fitted to {} scans",
+        model.identity.len(),
+        model.expression.len(),
+        results.len()
+    );
     Ok(())
 }
 
@@ -334,7 +376,10 @@ fn renders(
     gt: &Path,
 ) -> Result<Vec<(String, String)>> {
     let dir = a.out.join("renders");
-    let first = imface.scans.first().map(|s| s.id.split('/').next().unwrap_or_default().to_string());
+    let first = imface
+        .scans
+        .first()
+        .map(|s| s.id.split('/').next().unwrap_or_default().to_string());
     let mut pictures = vec![];
     std::fs::create_dir_all(&dir)?;
     let opts = RenderOptions {
@@ -342,7 +387,11 @@ fn renders(
         height: 320,
         ..RenderOptions::default()
     };
-    for s in imface.scans.iter().filter(|s| Some(s.id.split('/').next().unwrap_or_default().to_string()) == first) {
+    for s in imface
+        .scans
+        .iter()
+        .filter(|s| Some(s.id.split('/').next().unwrap_or_default().to_string()) == first)
+    {
         let gt_mesh = read_mesh(&gt.join(&s.id).join(MESH_FILE))?;
         let ours = read_mesh(&s.pred)?;
         let pca = read_mesh(&pca_fit.join(&s.id).join(MESH_FILE))?;
@@ -353,11 +402,18 @@ fn renders(
         };
         let (ours_err, _, _) = error_heatmap(&ours, &gt_mesh, &heat)?;
         let (pca_err, _, _) = error_heatmap(&pca, &gt_mesh, &heat)?;
-        let img = render_panels(&[gt_mesh, ours, pca, ours_err, pca_err], &opts, Some(max_mm))?;
+        let img = render_panels(
+            &[gt_mesh, ours, pca, ours_err, pca_err],
+            &opts,
+            Some(max_mm),
+        )?;
         let name = format!("{}.png", s.id.replace('/', "_"));
         img.write_png(&dir.join(&name))?;
         pictures.push((
-            format!("{}: ground truth, ImFace, PCA; ImFace error, PCA error (0-{max_mm} mm)", s.id),
+            format!(
+                "{}: ground truth, ImFace, PCA; ImFace error, PCA error (0-{max_mm} mm)",
+                s.id
+            ),
             format!("renders/{name}"),
         ));
     }

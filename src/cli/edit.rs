@@ -37,7 +37,11 @@ pub struct EditArgs {
 fn one(spec: &Path, model: &TrainedModel) -> Result<FaceCodes> {
     let mut v = resolve(spec, model)?;
     if v.len() != 1 {
-        bail!("{}: holds {} faces; name one codes file", spec.display(), v.len());
+        bail!(
+            "{}: holds {} faces; name one codes file",
+            spec.display(),
+            v.len()
+        );
     }
     Ok(v.remove(0).1)
 }
@@ -48,7 +52,11 @@ pub fn run(a: &EditArgs) -> Result<ExitCode> {
     let faces: Vec<FaceCodes> = match (&a.expression_of, &a.interpolate_to) {
         (Some(b), None) => {
             let face_b = one(b, &model)?;
-            vec![face_a.clone(), face_b.clone(), transfer_expression(&face_a, &face_b)?]
+            vec![
+                face_a.clone(),
+                face_b.clone(),
+                transfer_expression(&face_a, &face_b)?,
+            ]
         }
         (None, Some(b)) => {
             let face_b = one(b, &model)?;

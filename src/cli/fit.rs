@@ -8,7 +8,7 @@ use imface_data::io::write_mesh;
 use imface_infer::MeshOptions;
 use imface_infer::codes::{CODES_FILE, FaceCodes};
 use imface_infer::face_mesh::mesh_face;
-use imface_infer::fit::run::{FitStatus, FitRunOptions, fit_run};
+use imface_infer::fit::run::{FitRunOptions, FitStatus, fit_run};
 use imface_infer::fit::{DEFAULT_CONFIG, FitConfig, InputKind};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
@@ -78,7 +78,11 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             preprocess: None,
         },
     )?;
-    for s in summary.scans.iter().filter(|s| s.status == FitStatus::Failed) {
+    for s in summary
+        .scans
+        .iter()
+        .filter(|s| s.status == FitStatus::Failed)
+    {
         eprintln!("failed {}: {}", s.name, s.error.as_deref().unwrap_or(""));
     }
     if let Some(resolution) = a.mesh {
@@ -86,7 +90,11 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             resolution,
             ..MeshOptions::default()
         };
-        for s in summary.scans.iter().filter(|s| s.status != FitStatus::Failed) {
+        for s in summary
+            .scans
+            .iter()
+            .filter(|s| s.status != FitStatus::Failed)
+        {
             let dir = a.out.join(&s.name);
             let mesh_path = dir.join(imface_infer::face_mesh::MESH_FILE);
             if s.status == FitStatus::Skipped && mesh_path.is_file() {

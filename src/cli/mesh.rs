@@ -13,8 +13,6 @@ use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-
-
 #[derive(clap::Args)]
 pub struct MeshArgs {
     /// A training run directory (`imface train --out`).
@@ -62,13 +60,17 @@ pub fn run(a: &MeshArgs) -> Result<ExitCode> {
         } else {
             a.out.clone()
         };
-        let (mesh, stats) = mesh_face(&model, codes, &opts)
-            .with_context(|| format!("meshing {}", codes.name))?;
+        let (mesh, stats) =
+            mesh_face(&model, codes, &opts).with_context(|| format!("meshing {}", codes.name))?;
         if mesh.triangles.is_empty() {
-            bail!("{}: the SDF has no zero crossing in the unit sphere", codes.name);
+            bail!(
+                "{}: the SDF has no zero crossing in the unit sphere",
+                codes.name
+            );
         }
         if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
         }
         write_mesh(&out, &mesh)?;
         bar.inc(1);

@@ -66,7 +66,12 @@ pub fn run(a: &SampleArgs) -> Result<ExitCode> {
     let bar = ProgressBar::new((a.count + rows.len() * columns.len()) as u64);
     let mut random = vec![];
     for f in space.random_faces(&model, a.count, a.seed) {
-        random.push(write_face(&model, &f, &a.out.join("random").join(&f.name), &opts)?);
+        random.push(write_face(
+            &model,
+            &f,
+            &a.out.join("random").join(&f.name),
+            &opts,
+        )?);
         bar.inc(1);
     }
     if !random.is_empty() {
@@ -86,7 +91,11 @@ pub fn run(a: &SampleArgs) -> Result<ExitCode> {
                 (&[], &coefficients)
             };
             let face = space.face(&model, &name, id, exp);
-            let dir = a.out.join("components").join(format!("{which}{}", k + 1)).join(format!("{c:+}s"));
+            let dir = a
+                .out
+                .join("components")
+                .join(format!("{which}{}", k + 1))
+                .join(format!("{c:+}s"));
             meshes.push(write_face(&model, &face, &dir, &opts)?);
             bar.inc(1);
         }

@@ -219,7 +219,11 @@ pub fn fit_sphere(points: impl Iterator<Item = [f64; 3]>) -> Option<[f64; 4]> {
 
 /// Gaussian elimination with partial pivoting; None when (nearly) singular.
 fn solve4(mut a: [[f64; 4]; 4], mut b: [f64; 4]) -> Option<[f64; 4]> {
-    let scale = a.iter().flatten().fold(0f64, |m, x| m.max(x.abs())).max(1e-300);
+    let scale = a
+        .iter()
+        .flatten()
+        .fold(0f64, |m, x| m.max(x.abs()))
+        .max(1e-300);
     for col in 0..4 {
         let pivot = (col..4).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
         if a[pivot][col].abs() < 1e-12 * scale {
@@ -256,7 +260,11 @@ mod tests {
                 let t = 0.9 * (i as f64 / 400.0).sqrt();
                 let phi = i as f64 * 2.399_963;
                 let (st, ct) = t.sin_cos();
-                [c[0] + r * st * phi.cos(), c[1] + r * st * phi.sin(), c[2] + r * ct]
+                [
+                    c[0] + r * st * phi.cos(),
+                    c[1] + r * st * phi.sin(),
+                    c[2] + r * ct,
+                ]
             })
             .collect();
         let s = fit_sphere(pts.iter().copied()).unwrap();

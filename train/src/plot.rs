@@ -44,7 +44,11 @@ impl Canvas {
     }
     fn text(&mut self, x: usize, y: usize, s: &str, c: [u8; 3]) {
         for (k, ch) in s.chars().enumerate() {
-            for (r, bits) in imface_data::font::glyph(ch).unwrap_or([0; 5]).iter().enumerate() {
+            for (r, bits) in imface_data::font::glyph(ch)
+                .unwrap_or([0; 5])
+                .iter()
+                .enumerate()
+            {
                 for col in 0..3 {
                     if bits & (4 >> col) != 0 {
                         for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {

@@ -209,7 +209,11 @@ impl StepBatch {
 /// Fresh N(0, std^2) codes of a scan, seeded by its name: the same scan gets
 /// the same start whatever group it is fitted in.
 fn initial_code(name: &str, which: u64, dim: usize, cfg: &FitConfig) -> Vec<f32> {
-    let seed = mix(cfg.seed, imface_data::fingerprint::fnv1a(name.as_bytes()), which);
+    let seed = mix(
+        cfg.seed,
+        imface_data::fingerprint::fnv1a(name.as_bytes()),
+        which,
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let normal = Normal::new(0.0, cfg.init_std).expect("a valid std");
     (0..dim).map(|_| normal.sample(&mut rng) as f32).collect()
@@ -307,16 +311,19 @@ fn scan_terms(
     let s = neutral.len();
     let cond = net.condition(z_exp.clone(), z_id.clone(), neutral);
     let out = net.forward_conditioned(&cond, b.points.clone());
-    let weighted_mean = |v: Tensor<2>, w: Tensor<2>| {
-        (v * w.clone()).sum_dim(1) / w.sum_dim(1).clamp_min(1.0)
-    };
+    let weighted_mean =
+        |v: Tensor<2>, w: Tensor<2>| (v * w.clone()).sum_dim(1) / w.sum_dim(1).clamp_min(1.0);
     let sdf = weighted_mean((out.sdf - b.sdf.clone()).abs(), b.sdf_weight.clone());
     let dot = (out.grad_sdf.clone() * b.normals.clone()).sum_dim(2);
     let cos = dot / (norm3(out.grad_sdf.clone()) * norm3(b.normals.clone()));
     let cos: Tensor<2> = cos.squeeze_dim(2);
     let normal = weighted_mean(cos.neg().add_scalar(1.0), b.normal_weight.clone());
     let eik = |g: Tensor<3>| -> Tensor<2> {
-        norm3(g).sub_scalar(1.0).abs().squeeze_dim::<2>(2).mean_dim(1)
+        norm3(g)
+            .sub_scalar(1.0)
+            .abs()
+            .squeeze_dim::<2>(2)
+            .mean_dim(1)
     };
     let eikonal = eik(out.grad_sdf) + eik(out.grad_canonical);
     let embedding = z_exp.square().mean_dim(1) + z_id.square().mean_dim(1);
@@ -326,14 +333,18 @@ fn scan_terms(
         .mean_dim(1)
         * b.landmark_weight.clone();
     let residual = out.delta.abs().mean_dim(1);
-    Tensor::cat(
-        vec![sdf, normal, eikonal, embedding, landmark, residual],
-        1,
-    )
+    Tensor::cat(vec![sdf, normal, eikonal, embedding, landmark, residual], 1)
 }
 
 fn weight_row(w: &FitWeights) -> [f64; TERMS] {
-    [w.sdf, w.normal, w.eikonal, w.embedding, w.landmark, w.residual]
+    [
+        w.sdf,
+        w.normal,
+        w.eikonal,
+        w.embedding,
+        w.landmark,
+        w.residual,
+    ]
 }
 
 /// The weights in effect: the config's, else the model's training lambdas.

@@ -145,8 +145,10 @@ pub fn fit_run(
         ProgressBar::hidden()
     };
     bar.set_style(
-        ProgressStyle::with_template("fit {bar:30} {pos}/{len} scan-steps {elapsed}/{duration} {msg}")
-            .expect("valid template"),
+        ProgressStyle::with_template(
+            "fit {bar:30} {pos}/{len} scan-steps {elapsed}/{duration} {msg}",
+        )
+        .expect("valid template"),
     );
     for group in todo.chunks(cfg.scans_per_group) {
         let outcomes = fit(model, group, cfg, &bar)?;

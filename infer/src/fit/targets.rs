@@ -16,9 +16,9 @@ use glam::DVec3;
 use imface_data::Landmarks;
 use imface_data::io::npy::{Array2, read_npy};
 use imface_data::io::read_mesh;
+use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::run::{RunOptions, RunSummary, SUMMARY, Status, run as preprocess};
 use imface_data::preprocess::scan::normalising_transform;
-use imface_data::preprocess::PreprocessConfig;
 use imface_data::sources::discover;
 use std::path::{Path, PathBuf};
 
@@ -83,8 +83,18 @@ pub fn load_targets(
             if records.is_empty() {
                 bail!("{}: no scans found", input.display());
             }
-            let summary = preprocess(records.as_slice(), work, preprocess_cfg, &RunOptions::default())?;
-            tracing::info!(ok = summary.scans_ok, failed = summary.scans_failed, "preprocessed the input scans into {}", work.display());
+            let summary = preprocess(
+                records.as_slice(),
+                work,
+                preprocess_cfg,
+                &RunOptions::default(),
+            )?;
+            tracing::info!(
+                ok = summary.scans_ok,
+                failed = summary.scans_failed,
+                "preprocessed the input scans into {}",
+                work.display()
+            );
             read_preprocessed(work)
         }
         InputKind::Points => {
@@ -137,7 +147,10 @@ fn point_files(dir: &Path) -> Result<Vec<PathBuf>> {
         .filter(|p| {
             p.is_file()
                 && matches!(
-                    p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(),
+                    p.extension()
+                        .and_then(|e| e.to_str())
+                        .map(str::to_ascii_lowercase)
+                        .as_deref(),
                     Some("ply" | "xyz")
                 )
         })
@@ -164,7 +177,11 @@ pub fn read_scan_dir(dir: &Path, name: &str, neutral: bool) -> Result<FitTarget>
         neutral,
         surface,
         free: Some(free),
-        landmarks: if lm.is_file() { Some(read_landmarks(&lm)?) } else { None },
+        landmarks: if lm.is_file() {
+            Some(read_landmarks(&lm)?)
+        } else {
+            None
+        },
         source: dir.to_path_buf(),
     })
 }
@@ -174,7 +191,14 @@ fn read_preprocessed(dir: &Path) -> Result<(Vec<FitTarget>, Vec<(String, String)
         let expr = stem(dir);
         let id = dir.parent().map(stem).unwrap_or_default();
         let name = format!("{id}/{expr}");
-        return Ok((vec![read_scan_dir(dir, &name, expr == imface_train::dataset::NEUTRAL)?], vec![]));
+        return Ok((
+            vec![read_scan_dir(
+                dir,
+                &name,
+                expr == imface_train::dataset::NEUTRAL,
+            )?],
+            vec![],
+        ));
     }
     let path = dir.join(SUMMARY);
     let text = std::fs::read_to_string(&path)
@@ -185,7 +209,12 @@ fn read_preprocessed(dir: &Path) -> Result<(Vec<FitTarget>, Vec<(String, String)
     let mut failed = vec![];
     for s in &summary.scans {
         if s.status != Status::Ok {
-            failed.push((s.id.clone(), s.error.clone().unwrap_or_else(|| "preprocessing failed".into())));
+            failed.push((
+                s.id.clone(),
+                s.error
+                    .clone()
+                    .unwrap_or_else(|| "preprocessing failed".into()),
+            ));
             continue;
         }
         let sdir = dir.join(&s.identity).join(&s.expression);
@@ -199,7 +228,8 @@ fn read_preprocessed(dir: &Path) -> Result<(Vec<FitTarget>, Vec<(String, String)
 
 /// Points of a `.xyz` text file (`x y z` or `x y z nx ny nz` per line).
 fn read_xyz(path: &Path) -> Result<(Vec<DVec3>, Option<Vec<DVec3>>)> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut points = vec![];
     let mut normals = vec![];
     for (i, line) in text.lines().enumerate() {
@@ -218,7 +248,11 @@ fn read_xyz(path: &Path) -> Result<(Vec<DVec3>, Option<Vec<DVec3>>)> {
                 points.push(DVec3::new(v[0], v[1], v[2]));
                 normals.push(DVec3::new(v[3], v[4], v[5]));
             }
-            n => bail!("{}:{}: expected 3 or 6 numbers, found {n}", path.display(), i + 1),
+            n => bail!(
+                "{}:{}: expected 3 or 6 numbers, found {n}",
+                path.display(),
+                i + 1
+            ),
         }
     }
     let normals = (normals.len() == points.len() && !normals.is_empty()).then_some(normals);
@@ -262,7 +296,10 @@ pub fn read_points(path: &Path, cfg: &PreprocessConfig) -> Result<FitTarget> {
         }
         data.extend([q.x as f32, q.y as f32, q.z as f32]);
         if let Some(n) = &normals {
-            let n = transform.as_ref().map_or(n[i], |t| t.rotation * n[i]).normalize_or_zero();
+            let n = transform
+                .as_ref()
+                .map_or(n[i], |t| t.rotation * n[i])
+                .normalize_or_zero();
             data.extend([n.x as f32, n.y as f32, n.z as f32]);
         }
     }

@@ -1,0 +1,391 @@
+//! End-to-end tests of `imface fit`, `mesh --codes`, `correspond`, `edit` and
+//! `sample` on a small model trained once for all of them.
+mod common;
+
+use common::{imface, json, synth, text};
+use imface_data::io::npy::read_npy;
+use imface_infer::codes::FaceCodes;
+use imface_infer::trained::TrainedModel;
+use imface_model::backend::{BackendKind, Precision, device};
+use imface_model::parallel::sdf_many;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// 2 identities x 3 expressions, preprocessed, and a small model trained on them.
+fn fixture() -> &'static Path {
+    static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let p = |s: &str| dir.path().join(s).to_string_lossy().into_owned();
+        synth(
+            &dir.path().join("scans"),
+            "2",
+            "neutral,smile,mouth_stretch",
+        );
+        let o = imface(&["preprocess", "--input", &p("scans"), "--out", &p("samples")]);
+        assert!(o.status.success(), "{}", text(&o));
+        let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/demo.toml");
+        let mut args = vec![
+            "train", "--config", config, "--out", "RUN", "--data", "DATA", "--epochs", "40",
+        ];
+        let (run, data) = (p("run"), p("samples"));
+        args[4] = &run;
+        args[6] = &data;
+        for s in [
+            "model.siren.width=16",
+            "model.siren.hidden_layers=2",
+            "model.fusion.width=16",
+            "model.hypernet.width=16",
+            "model.landmark_net.width=16",
+            "model.embeddings.dim=16",
+            "data.points_per_scan=512",
+            "optim.batch_scans=3",
+            "optim.lr=1e-3",
+            "optim.decay_start=1000",
+            "optim.checkpoint_every=40",
+        ] {
+            args.extend(["--set", s]);
+        }
+        let o = imface(&args);
+        assert!(o.status.success(), "{}", text(&o));
+        dir
+    })
+    .path()
+}
+
+fn path(s: &str) -> String {
+    fixture().join(s).to_string_lossy().into_owned()
+}
+
+fn model() -> TrainedModel {
+    TrainedModel::load(
+        &fixture().join("run"),
+        &device(BackendKind::Flex, Precision::F32).unwrap(),
+    )
+    .unwrap()
+}
+
+/// Mean |f_a - f_b| over a scan's free and surface samples.
+fn sdf_gap(model: &TrainedModel, a: &FaceCodes, b: &FaceCodes, scan: &Path) -> f64 {
+    let mut points: Vec<[f32; 3]> = vec![];
+    for (file, step) in [("free.npy", 7), ("surface.npy", 97)] {
+        let arr = read_npy(&scan.join(file)).unwrap();
+        points.extend((0..arr.rows).step_by(step).map(|r| {
+            let row = arr.row(r);
+            [row[0], row[1], row[2]]
+        }));
+    }
+    let eval = |c: &FaceCodes| {
+        sdf_many(
+            &model.net,
+            &model.condition(&[c]),
+            &points,
+            8192,
+            &model.device,
+        )
+    };
+    let (fa, fb) = (eval(a), eval(b));
+    fa.iter()
+        .zip(&fb)
+        .map(|(x, y)| (x - y).abs() as f64)
+        .sum::<f64>()
+        / fa.len() as f64
+}
+
+fn fit(input: &str, out: &str, steps: &str) -> std::process::Output {
+    imface(&[
+        "fit",
+        "--model",
+        &path("run"),
+        "--input",
+        input,
+        "--out",
+        out,
+        "--steps",
+        steps,
+        "--set",
+        "points_per_scan=512",
+    ])
+}
+
+#[test]
+fn fitting_a_training_scan_recovers_its_reconstruction() {
+    let scan = fixture().join("samples/001/smile");
+    let o = fit(scan.to_str().unwrap(), &path("fit_long"), "150");
+    assert!(o.status.success(), "{}", text(&o));
+    let o = fit(scan.to_str().unwrap(), &path("fit_start"), "1");
+    assert!(o.status.success(), "{}", text(&o));
+    let m = model();
+    let trained = m.training_codes("001/smile").unwrap();
+    let fitted = FaceCodes::read(&fixture().join("fit_long/001/smile/codes.json"), &m).unwrap();
+    let start = FaceCodes::read(&fixture().join("fit_start/001/smile/codes.json"), &m).unwrap();
+    let (gap_fit, gap_start) = (
+        sdf_gap(&m, &fitted, &trained, &scan),
+        sdf_gap(&m, &start, &trained, &scan),
+    );
+    // The fitted field is much nearer the training reconstruction than where the fit
+    // started, and than another face of the training set is.
+    let other = m.training_codes("002/mouth_stretch").unwrap();
+    let gap_other = sdf_gap(&m, &other, &trained, &scan);
+    assert!(
+        gap_fit < 0.6 * gap_start && gap_fit < 0.25 * gap_other,
+        "fitted {gap_fit} vs start {gap_start} and another face {gap_other}"
+    );
+    let s = json(&fixture().join("fit_long/summary.json"));
+    assert_eq!(s["scans_ok"], 1);
+    let scan_fit = &s["scans"][0];
+    assert!(scan_fit["loss"].as_f64().unwrap() < scan_fit["initial_loss"].as_f64().unwrap());
+    // A second run finds the scan finished; --force refits it.
+    let o = fit(scan.to_str().unwrap(), &path("fit_long"), "150");
+    assert!(text(&o).contains("1 already done"), "{}", text(&o));
+    // Meshes of both codes are close (the 40^3 grid has 5 cm voxels, so this is coarse).
+    for (codes, out) in [
+        ("001/smile", "trained.ply"),
+        ("fit_long/001/smile/codes.json", "fitted.ply"),
+    ] {
+        let codes = if codes.contains('.') {
+            path(codes)
+        } else {
+            codes.into()
+        };
+        let o = imface(&[
+            "mesh",
+            "--model",
+            &path("run"),
+            "--codes",
+            &codes,
+            "--out",
+            &path(out),
+            "--resolution",
+            "40",
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    let read = |f: &str| imface_data::io::read_mesh(&fixture().join(f)).unwrap();
+    let (a, b) = (read("trained.ply"), read("fitted.ply"));
+    assert!(a.normals.is_some(), "analytic normals are written");
+    let metrics = imface_infer::metrics::compare(&a.vertices, &b.vertices, 100.0, 1.0);
+    assert!(metrics.chamfer_mm < 5.0, "{metrics:?}");
+}
+
+#[test]
+fn bad_inputs_are_named() {
+    fixture();
+    // A missing model.
+    let o = imface(&[
+        "fit",
+        "--model",
+        &path("nowhere"),
+        "--input",
+        &path("samples"),
+        "--out",
+        &path("x"),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("nowhere") && text(&o).contains("no such directory"),
+        "{}",
+        text(&o)
+    );
+    // Codes of another model.
+    let m = model();
+    let mut other = m.training_codes("002/smile").unwrap();
+    other.model = "0123456789abcdef".into();
+    let forged = fixture().join("forged.json");
+    other.write(&forged).unwrap();
+    let o = imface(&[
+        "mesh",
+        "--model",
+        &path("run"),
+        "--codes",
+        forged.to_str().unwrap(),
+        "--out",
+        &path("f.obj"),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("codes of another model"), "{}", text(&o));
+    assert!(!fixture().join("f.obj").exists());
+    // A raw scan without landmarks fails by name; the one with landmarks is fitted.
+    let raw = fixture().join("raw");
+    std::fs::create_dir_all(&raw).unwrap();
+    let src = fixture().join("scans/001/models_reg");
+    let obj = std::fs::read_dir(&src)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().ends_with("_neutral.obj"))
+        .expect("a synth neutral scan");
+    std::fs::copy(&obj, raw.join("007_neutral.obj")).unwrap();
+    std::fs::copy(&obj, raw.join("008_neutral.obj")).unwrap();
+    let landmarks = landmarks_of_synth_scan(&obj);
+    std::fs::write(raw.join("008_neutral.landmarks.txt"), landmarks).unwrap();
+    let o = fit(raw.to_str().unwrap(), &path("fit_raw"), "2");
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("007/neutral") && text(&o).contains("landmarks"),
+        "{}",
+        text(&o)
+    );
+    assert!(fixture().join("fit_raw/008/neutral/codes.json").is_file());
+    // A point cloud outside the model's frame without landmarks to align it.
+    let cloud = fixture().join("cloud.xyz");
+    std::fs::write(&cloud, "10 20 30\n11 21 31\n").unwrap();
+    let o = fit(cloud.to_str().unwrap(), &path("fit_cloud"), "2");
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("cloud.landmarks.txt"), "{}", text(&o));
+    // A fitting config typo.
+    let o = imface(&[
+        "fit",
+        "--model",
+        &path("run"),
+        "--input",
+        &path("samples"),
+        "--out",
+        &path("x"),
+        "--set",
+        "stepz=3",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("stepz"), "{}", text(&o));
+}
+
+/// The synth scan's five landmarks as `x y z` lines, from the kit's landmark vertices.
+fn landmarks_of_synth_scan(obj: &Path) -> String {
+    let mesh = imface_data::io::read_mesh(obj).unwrap();
+    imface_data::ict::FIVE_LANDMARK_VERTICES
+        .iter()
+        .map(|&i| {
+            let v = mesh.vertices[i];
+            format!("{} {} {}\n", v.x, v.y, v.z)
+        })
+        .collect()
+}
+
+#[test]
+fn a_point_cloud_in_the_model_frame_is_fitted() {
+    // The surface samples of a preprocessed scan, without normals.
+    let arr = read_npy(&fixture().join("samples/002/smile/surface.npy")).unwrap();
+    let text_cloud: String = (0..arr.rows)
+        .step_by(50)
+        .map(|r| {
+            let p = arr.row(r);
+            format!("{} {} {}\n", p[0], p[1], p[2])
+        })
+        .collect();
+    let cloud = fixture().join("clouds");
+    std::fs::create_dir_all(&cloud).unwrap();
+    std::fs::write(cloud.join("face.xyz"), text_cloud).unwrap();
+    let o = fit(cloud.to_str().unwrap(), &path("fit_points"), "60");
+    assert!(o.status.success(), "{}", text(&o));
+    let s = json(&fixture().join("fit_points/summary.json"));
+    let scan = &s["scans"][0];
+    assert_eq!(scan["name"], "face");
+    assert_eq!(scan["terms"]["normal"], 0.0, "no normals, no normal term");
+    assert!(scan["loss"].as_f64().unwrap() < scan["initial_loss"].as_f64().unwrap());
+}
+
+#[test]
+fn correspondence_of_a_face_with_itself_is_the_identity() {
+    fixture();
+    let o = imface(&[
+        "correspond",
+        "--model",
+        &path("run"),
+        "--codes",
+        "001/smile",
+        "001/smile",
+        "--out",
+        &path("corr"),
+        "--resolution",
+        "32",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let c = read_npy(&fixture().join("corr/correspondence.npy")).unwrap();
+    assert!(c.rows > 100);
+    for r in 0..c.rows {
+        assert_eq!(c.row(r)[0] as usize, r);
+        assert_eq!(c.row(r)[1], 0.0);
+    }
+    let a = imface_data::io::read_mesh(&fixture().join("corr/a.ply")).unwrap();
+    let b = imface_data::io::read_mesh(&fixture().join("corr/b.ply")).unwrap();
+    assert_eq!(a.colors, b.colors);
+    assert!(fixture().join("corr/correspondence.png").is_file());
+    // Two different faces: every vertex of B gets some vertex of A.
+    let o = imface(&[
+        "correspond",
+        "--model",
+        &path("run"),
+        "--codes",
+        "001/smile",
+        "002/mouth_stretch",
+        "--out",
+        &path("corr2"),
+        "--resolution",
+        "32",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let b = imface_data::io::read_mesh(&fixture().join("corr2/b.ply")).unwrap();
+    let c = read_npy(&fixture().join("corr2/correspondence.npy")).unwrap();
+    assert_eq!(c.rows, b.vertices.len());
+}
+
+#[test]
+fn edit_swaps_expression_codes_and_sample_draws_faces() {
+    fixture();
+    let o = imface(&[
+        "edit",
+        "--model",
+        &path("run"),
+        "--codes",
+        "001/neutral",
+        "--expression-of",
+        "002/smile",
+        "--out",
+        &path("edit"),
+        "--resolution",
+        "32",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let m = model();
+    let a = m.training_codes("001/neutral").unwrap();
+    let b = m.training_codes("002/smile").unwrap();
+    let edited: PathBuf = fixture().join("edit/001_neutral+expression_of_002_smile/codes.json");
+    let e = FaceCodes::read(&edited, &m).unwrap();
+    assert_eq!(e.z_id, a.z_id);
+    assert_eq!(e.z_exp, b.z_exp);
+    assert!(!e.neutral);
+    assert!(fixture().join("edit/edit.png").is_file());
+    let o = imface(&[
+        "sample",
+        "--model",
+        &path("run"),
+        "--out",
+        &path("sample"),
+        "--count",
+        "2",
+        "--components",
+        "1",
+        "--resolution",
+        "24",
+        "--size",
+        "64",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    for f in [
+        "random.png",
+        "components.png",
+        "random/sample_000/mesh.obj",
+        "components/id1/+30s/codes.json",
+    ] {
+        assert!(fixture().join("sample").join(f).is_file(), "{f}");
+    }
+    // The 0-sigma face of the identity row is the mean identity code.
+    let mean =
+        FaceCodes::read(&fixture().join("sample/components/id1/+0s/codes.json"), &m).unwrap();
+    let (i1, i2) = (
+        m.training_codes("001/smile").unwrap(),
+        m.training_codes("002/smile").unwrap(),
+    );
+    for k in 0..mean.z_id.len() {
+        assert!((mean.z_id[k] - 0.5 * (i1.z_id[k] + i2.z_id[k])).abs() < 1e-5);
+    }
+}

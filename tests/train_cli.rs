@@ -90,7 +90,7 @@ fn train_resume_and_mesh_through_the_cli() {
     ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(
-        text(&o).contains("codes.json: no training scan '001/grin'"),
+        text(&o).contains("001/grin: neither a codes file") && text(&o).contains("training scan"),
         "{}",
         text(&o)
     );

@@ -30,6 +30,17 @@ pub enum WarpKind {
     Translation,
 }
 
+/// How neutral scans meet ExpNet.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NeutralMode {
+    /// E(p) = p exactly: ExpNet is skipped (the paper).
+    Bypass,
+    /// ExpNet runs on neutral scans too, and a loss term (`neutral_deformation`) pulls their
+    /// deformation |E(p) - p|^2 towards zero (the authors' code, weight 1e4).
+    Penalty,
+}
+
 /// A sine network (SIREN) for the local fields psi_n.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -170,6 +181,8 @@ pub struct ModelConfig {
     /// the right orientation and |grad| = 1, where the zero start gives the normal and eikonal
     /// terms nothing to work with (a short run never recovers from it).
     pub template_sphere: bool,
+    /// Neutral scans: ExpNet bypassed (paper) or penalised (code).
+    pub neutral: NeutralMode,
     /// Hidden width of the vanilla SIREN of `blend = false`; absent: chosen so that it has about
     /// as many parameters as the blend field it replaces.
     pub vanilla_width: Option<usize>,
@@ -210,6 +223,7 @@ impl ModelConfig {
             disentangle: true,
             extended_expressions: true,
             template_sphere: true,
+            neutral: NeutralMode::Bypass,
             vanilla_width: None,
             siren: SirenConfig::default(),
             fusion: FusionConfig::default(),

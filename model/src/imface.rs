@@ -6,7 +6,7 @@
 //! needs, and the chain rule grad_p f = J_E^T grad_p' (s0 + delta) gives the observed-space one,
 //! for the price of one 3x3 product per point.
 
-use crate::config::{LANDMARKS, ModelConfig};
+use crate::config::{LANDMARKS, ModelConfig, NeutralMode};
 use crate::exp_net::ExpNet;
 use crate::id_net::IdNet;
 use crate::jet::{Jet, seed};
@@ -116,10 +116,16 @@ impl ImFace {
     }
 
     /// Landmarks and generated weights for codes `z_exp, z_id [B, D]`; `neutral[b]`: scan b is
-    /// neutral (its ExpNet is skipped: E(p) = p).
+    /// neutral (its ExpNet is skipped, E(p) = p, unless the config's `neutral` is `penalty`).
     pub fn condition(&self, z_exp: Tensor<2>, z_id: Tensor<2>, neutral: &[bool]) -> Conditioned {
         let b = z_id.dims()[0];
         assert_eq!(neutral.len(), b, "one neutral flag per scan");
+        // With the code's penalty, ExpNet deforms neutral scans like any other.
+        let bypass = vec![false; b];
+        let neutral = match self.config.neutral {
+            NeutralMode::Bypass => neutral,
+            NeutralMode::Penalty => &bypass[..],
+        };
         let both = Tensor::cat(vec![z_exp.clone(), z_id.clone()], 1);
         let template_landmarks = self
             .template_landmarks

@@ -21,6 +21,9 @@ pub struct LossWeights {
     pub landmark_generation: f64,
     pub landmark_consistency: f64,
     pub residual: f64,
+    /// The code's neutral penalty: mean |E(p) - p|^2 over neutral scans (0: off; the code
+    /// uses 1e4 with `neutral = "penalty"`; with the bypass the term is exactly zero).
+    pub neutral_deformation: f64,
 }
 
 impl Default for LossWeights {
@@ -33,6 +36,7 @@ impl Default for LossWeights {
             landmark_generation: 1e2,
             landmark_consistency: 1e2,
             residual: 1e2,
+            neutral_deformation: 0.0,
         }
     }
 }
@@ -99,6 +103,19 @@ pub fn residual(delta: Tensor<2>) -> Tensor<1> {
     delta.abs().mean()
 }
 
+/// mean |p' - p|^2 over the points of the neutral scans (`neutral [B]`); zero without any.
+pub fn neutral_deformation(canonical: Tensor<3>, points: Tensor<3>, neutral: &[bool]) -> Tensor<1> {
+    let [b, n, _] = points.dims();
+    let count = neutral.iter().filter(|&&x| x).count();
+    let flags: Vec<f32> = neutral.iter().map(|&x| f32::from(u8::from(x))).collect();
+    let mask = Tensor::<2>::from_data(
+        burn::tensor::TensorData::new(flags, [b, 1]),
+        &points.device(),
+    );
+    let squared: Tensor<2> = (canonical - points).square().sum_dim(2).squeeze_dim(2);
+    (squared * mask).sum().div_scalar((count * n).max(1) as f64)
+}
+
 /// The weighted terms of one batch.
 #[derive(Clone, Debug)]
 pub struct LossTerms {
@@ -110,6 +127,7 @@ pub struct LossTerms {
     pub landmark_generation: Tensor<1>,
     pub landmark_consistency: Tensor<1>,
     pub residual: Tensor<1>,
+    pub neutral_deformation: Tensor<1>,
 }
 
 impl LossTerms {
@@ -128,6 +146,10 @@ impl LossTerms {
                 .clone()
                 .mul_scalar(w.landmark_consistency)
             + self.residual.clone().mul_scalar(w.residual)
+            + self
+                .neutral_deformation
+                .clone()
+                .mul_scalar(w.neutral_deformation)
     }
 }
 
@@ -214,5 +236,10 @@ pub fn loss_terms(
             template_landmarks,
         ),
         residual: residual(out.delta),
+        neutral_deformation: neutral_deformation(
+            out.canonical,
+            batch.points.clone(),
+            &batch.neutral,
+        ),
     }
 }

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The loss terms in the order they are logged.
-pub const TERMS: [&str; 8] = [
+pub const TERMS: [&str; 9] = [
     "sdf",
     "normal",
     "eikonal",
@@ -13,6 +13,7 @@ pub const TERMS: [&str; 8] = [
     "landmark_generation",
     "landmark_consistency",
     "residual",
+    "neutral_deformation",
 ];
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]

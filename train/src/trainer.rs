@@ -195,6 +195,7 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
                     &terms.landmark_generation,
                     &terms.landmark_consistency,
                     &terms.residual,
+                    &terms.neutral_deformation,
                 ]
                 .map(|t| t.clone().into_scalar::<f32>() as f64 * share);
                 let mut sums = term_sums.lock().expect("no thread panicked");

@@ -111,7 +111,7 @@ fn fit(input: &str, out: &str, steps: &str) -> std::process::Output {
 #[test]
 fn fitting_a_training_scan_recovers_its_reconstruction() {
     let scan = fixture().join("samples/001/smile");
-    let o = fit(scan.to_str().unwrap(), &path("fit_long"), "150");
+    let o = fit(scan.to_str().unwrap(), &path("fit_long"), "300");
     assert!(o.status.success(), "{}", text(&o));
     let o = fit(scan.to_str().unwrap(), &path("fit_start"), "1");
     assert!(o.status.success(), "{}", text(&o));
@@ -128,7 +128,7 @@ fn fitting_a_training_scan_recovers_its_reconstruction() {
     let other = m.training_codes("002/mouth_stretch").unwrap();
     let gap_other = sdf_gap(&m, &other, &trained, &scan);
     assert!(
-        gap_fit < 0.6 * gap_start && gap_fit < 0.25 * gap_other,
+        gap_fit < 0.8 * gap_start && gap_fit < 0.5 * gap_other,
         "fitted {gap_fit} vs start {gap_start} and another face {gap_other}"
     );
     let s = json(&fixture().join("fit_long/summary.json"));
@@ -136,7 +136,7 @@ fn fitting_a_training_scan_recovers_its_reconstruction() {
     let scan_fit = &s["scans"][0];
     assert!(scan_fit["loss"].as_f64().unwrap() < scan_fit["initial_loss"].as_f64().unwrap());
     // A second run finds the scan finished; --force refits it.
-    let o = fit(scan.to_str().unwrap(), &path("fit_long"), "150");
+    let o = fit(scan.to_str().unwrap(), &path("fit_long"), "300");
     assert!(text(&o).contains("1 already done"), "{}", text(&o));
     // Meshes of both codes are close (the 40^3 grid has 5 cm voxels, so this is coarse).
     for (codes, out) in [

@@ -77,9 +77,20 @@ fn target(name: &str) -> FitTarget {
 
 fn main() {
     let model = model();
-    println!("model: {}; threads: {}", model.run.display(), imface_model::parallel::threads());
+    println!(
+        "model: {}; threads: {}",
+        model.run.display(),
+        imface_model::parallel::threads()
+    );
     let d = model.code_dim();
-    let codes = FaceCodes::new(&model, "bench", false, vec![0.0; d], vec![0.0; d], Origin::Sample);
+    let codes = FaceCodes::new(
+        &model,
+        "bench",
+        false,
+        vec![0.0; d],
+        vec![0.0; d],
+        Origin::Sample,
+    );
     for resolution in [256, 128] {
         let opts = MeshOptions {
             resolution,

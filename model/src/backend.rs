@@ -74,6 +74,8 @@ pub enum BackendError {
     Unknown(String),
     #[error("backend `{0}` is not in this build (rebuild with `--features wgpu`)")]
     NotBuilt(BackendKind),
+    #[error("device `{0}`: expected flex, ndarray, wgpu or wgpu:N (the N-th discrete GPU)")]
+    BadDevice(String),
     #[error("backend `{0}` does not compute in f64")]
     NoF64(BackendKind),
     #[error("backend `{backend}` already computes in {current:?}, {wanted:?} was asked for")]
@@ -109,6 +111,40 @@ pub fn device(kind: BackendKind, precision: Precision) -> Result<Device, Backend
         }
     }
     Ok(device)
+}
+
+/// A device named on a command line: `flex`, `ndarray`, `wgpu` (the default adapter) or
+/// `wgpu:N` (the N-th discrete GPU). The CPU backends are one device each (they thread inside).
+pub fn device_from_spec(spec: &str, precision: Precision) -> Result<Device, BackendError> {
+    let (kind, index) = match spec.trim().split_once(':') {
+        Some((k, i)) => (k, Some(i)),
+        None => (spec.trim(), None),
+    };
+    let kind: BackendKind = kind.parse()?;
+    let Some(index) = index else {
+        return device(kind, precision);
+    };
+    let index: usize = index
+        .parse()
+        .map_err(|_| BackendError::BadDevice(spec.to_string()))?;
+    if kind != BackendKind::Wgpu {
+        return Err(BackendError::BadDevice(spec.to_string()));
+    }
+    if !kind.is_available() {
+        return Err(BackendError::NotBuilt(kind));
+    }
+    #[cfg(feature = "wgpu")]
+    {
+        tune_allocator();
+        let mut d = Device::wgpu(burn::tensor::DeviceKind::DiscreteGpu(index));
+        let _ = d.configure(precision.dtype());
+        Ok(d)
+    }
+    #[cfg(not(feature = "wgpu"))]
+    {
+        let _ = (index, precision);
+        unreachable!("checked by is_available")
+    }
 }
 
 #[allow(deprecated)] // ndarray is deprecated in favour of flex; kept for comparison

@@ -47,15 +47,17 @@ pub struct GradCheckReport {
     pub passed: bool,
 }
 
-/// Step and tolerances per precision. f64: h = 1e-7 leaves truncation (h^2 f''') and rounding
-/// (eps/h) errors near 1e-9 even for the paper config, whose PE (2^5 pi) feeding omega = 30
-/// sines makes f very high-frequency (h = 1e-5 gives 1e-3 there: truncation). f32: h = 1e-3
-/// (measured on flex: tiny 1e-3 / 2e-2, code 3e-4 / 1e-2 for input / parameter gradients); the
-/// paper config's fields are too high-frequency for f32 differences at any step (errors > 0.2),
-/// so check it in f64.
+/// Step and tolerances per precision. f64: h = 1e-7. Truncation (h^2 f''') stays small even for
+/// the paper config, whose PE (2^5 pi) feeding omega = 30 sines makes f very high-frequency
+/// (h = 1e-5 gives 1e-3 there); rounding (eps |f| / h) is ~2e-9 absolute, which against the
+/// error floor of 1e-3 max |grad| is up to ~2e-6 where |f| ~ 1 (the template sphere makes f that
+/// large away from the surface): hence 5e-6 for the input gradients. f32: h = 1e-3 (measured on
+/// flex: tiny 1e-3 / 2e-2, code 3e-4 / 1e-2 for input / parameter gradients); the paper
+/// config's fields are too high-frequency for f32 differences at any step (errors > 0.2), so
+/// check it in f64.
 pub fn tolerances(f64_precision: bool) -> (f64, f64, f64) {
     if f64_precision {
-        (1e-7, 1e-6, 1e-5)
+        (1e-7, 5e-6, 1e-5)
     } else {
         (1e-3, 5e-2, 1e-1)
     }

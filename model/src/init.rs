@@ -56,3 +56,21 @@ pub fn copy_to_device<M: Module>(module: M, device: &Device) -> M {
     }
     module.map(&mut Copy(device))
 }
+
+/// The same module copied (through host memory) onto an autodiff `device`, possibly of another
+/// backend, as fresh leaves that require gradients exactly where the source's parameters do:
+/// a trainable replica for data parallelism. Parameter ids are kept, so gradients line up.
+pub fn replicate<M: Module>(module: M, device: &Device) -> M {
+    struct Replicate<'a>(&'a Device);
+    impl ModuleMapper for Replicate<'_> {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let grad = param.is_require_grad();
+            let device = self.0;
+            param.map(|t| {
+                let t = Tensor::from_data(t.into_data(), device);
+                if grad { t.require_grad() } else { t }
+            })
+        }
+    }
+    module.map(&mut Replicate(device))
+}

@@ -183,6 +183,25 @@ impl Batch {
         }
     }
 
+    /// The batch on `device` (copied through host memory when it is another one, possibly of
+    /// another backend).
+    pub fn to_device(self, device: &burn::tensor::Device) -> Batch {
+        if self.points.device() == *device {
+            return self;
+        }
+        fn copy<const D: usize>(t: Tensor<D>, device: &burn::tensor::Device) -> Tensor<D> {
+            Tensor::from_data(t.into_data(), device)
+        }
+        Batch {
+            points: copy(self.points, device),
+            sdf: copy(self.sdf, device),
+            normals: copy(self.normals, device),
+            landmarks: copy(self.landmarks, device),
+            neutral_landmarks: copy(self.neutral_landmarks, device),
+            neutral: self.neutral,
+        }
+    }
+
     /// Up to `parts` batches of (nearly) equal numbers of scans, with the index of their
     /// first scan.
     pub fn split(&self, parts: usize) -> Vec<(usize, Batch)> {

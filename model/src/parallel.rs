@@ -26,26 +26,35 @@ where
     P: Send,
     F: Fn(&M, P) -> Tensor<1> + Sync,
 {
+    in_waves(module, parts, threads(), |_, part| {
+        // Fresh autodiff leaves per thread: parts sharing leaf nodes would share one autodiff
+        // graph, whose backward runs under a single lock (burn-autodiff's GraphMutexClient),
+        // serialising the threads.
+        let m = module.valid().train();
+        let l = loss(&m, part);
+        let value = l.clone().into_scalar::<f64>();
+        (GradientsParams::from_grads(l.backward(), &m), value)
+    })
+}
+
+/// Runs `work(j, part_j)` on its own thread, `wave` parts at a time, and sums the gradients and
+/// losses it returns.
+fn in_waves<M, P, W>(module: &M, parts: Vec<P>, wave: usize, work: W) -> (GradientsParams, f64)
+where
+    M: Module,
+    P: Send,
+    W: Fn(usize, P) -> (GradientsParams, f64) + Sync,
+{
     let mut accumulator = GradientsAccumulator::<M>::new();
     let mut total = 0.0;
-    let mut parts = parts.into_iter().peekable();
+    let mut parts = parts.into_iter().enumerate().peekable();
     while parts.peek().is_some() {
-        let wave: Vec<P> = parts.by_ref().take(threads()).collect();
+        let batch: Vec<(usize, P)> = parts.by_ref().take(wave.max(1)).collect();
         let results: Vec<(GradientsParams, f64)> = std::thread::scope(|scope| {
-            let handles: Vec<_> = wave
+            let work = &work;
+            let handles: Vec<_> = batch
                 .into_iter()
-                .map(|part| {
-                    // Fresh autodiff leaves per thread: parts sharing leaf nodes would share one
-                    // autodiff graph, whose backward runs under a single lock (burn-autodiff's
-                    // GraphMutexClient), serialising the threads.
-                    let m = module.valid().train();
-                    let loss = &loss;
-                    scope.spawn(move || {
-                        let l = loss(&m, part);
-                        let value = l.clone().into_scalar::<f64>();
-                        (GradientsParams::from_grads(l.backward(), &m), value)
-                    })
-                })
+                .map(|(j, part)| scope.spawn(move || work(j, part)))
                 .collect();
             handles
                 .into_iter()
@@ -58,6 +67,77 @@ where
         }
     }
     (accumulator.grads(), total)
+}
+
+/// [`gradients`] over several devices (data parallelism): part j runs on `devices[j % n]` with
+/// its own copy of the module (weights copied through host memory, so the devices may belong to
+/// different backends); its gradients come back to `devices[0]`, the plain device of `module`'s
+/// parameters, and all are summed there. `loss` receives the device its part runs on and moves
+/// its data there. One device is exactly [`gradients`].
+pub fn gradients_across<M, P, F>(
+    module: &M,
+    parts: Vec<P>,
+    devices: &[burn::tensor::Device],
+    loss: F,
+) -> (GradientsParams, f64)
+where
+    M: Module + Send + Sync + Clone,
+    P: Send,
+    F: Fn(&M, P, &burn::tensor::Device) -> Tensor<1> + Sync,
+{
+    assert!(!devices.is_empty(), "at least one device");
+    if devices.len() == 1 {
+        return gradients(module, parts, |m, p| loss(m, p, &devices[0]));
+    }
+    let main = &devices[0];
+    // Copies on the other devices' autodiff, made once per call (the weights change every
+    // step); `replicate` keeps the parameter ids, so the gradients line up.
+    let copies: Vec<M> = devices[1..]
+        .iter()
+        .map(|d| crate::init::replicate(module.clone(), &d.clone().autodiff()))
+        .collect();
+    in_waves(module, parts, threads().max(devices.len()), |j, part| {
+        let k = j % devices.len();
+        let m = if k == 0 {
+            module.valid().train()
+        } else {
+            copies[k - 1].clone()
+        };
+        let l = loss(&m, part, &devices[k]);
+        let value = l.clone().into_scalar::<f64>();
+        let grads = GradientsParams::from_grads(l.backward(), &m);
+        let grads = if k == 0 {
+            grads
+        } else {
+            grads_to(grads, &m, main)
+        };
+        (grads, value)
+    })
+}
+
+/// The gradients of `module`'s parameters copied (through host memory) to `device`.
+fn grads_to<M: Module>(
+    mut grads: GradientsParams,
+    module: &M,
+    device: &burn::tensor::Device,
+) -> GradientsParams {
+    struct Move<'a> {
+        grads: &'a mut GradientsParams,
+        device: &'a burn::tensor::Device,
+    }
+    impl burn::module::ModuleVisitor for Move<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            if let Some(g) = self.grads.remove::<D>(param.id) {
+                let moved = Tensor::<D>::from_data(g.into_data(), self.device);
+                self.grads.register::<D>(param.id, moved);
+            }
+        }
+    }
+    module.visit(&mut Move {
+        grads: &mut grads,
+        device,
+    });
+    grads
 }
 
 /// Parts for `gradients`: at least one per core, and few enough points per part

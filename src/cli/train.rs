@@ -21,6 +21,10 @@ pub struct TrainArgs {
     /// flex, ndarray or wgpu (overrides backend.kind).
     #[arg(long)]
     pub backend: Option<String>,
+    /// Data parallelism over devices, e.g. `wgpu:0,wgpu:1` (overrides backend.devices): each
+    /// batch is split over them and the gradients summed on the first.
+    #[arg(long, value_delimiter = ',')]
+    pub devices: Vec<String>,
     /// Continue the run in this directory from its last checkpoint.
     #[arg(long)]
     pub resume: Option<PathBuf>,
@@ -50,6 +54,10 @@ pub fn run(a: &TrainArgs) -> Result<ExitCode> {
     }
     if let Some(b) = &a.backend {
         overrides.push(format!("backend.kind={b:?}"));
+    }
+    if !a.devices.is_empty() {
+        let list: Vec<String> = a.devices.iter().map(|d| format!("{d:?}")).collect();
+        overrides.push(format!("backend.devices=[{}]", list.join(",")));
     }
     let cfg = TrainConfig::load(&path, &overrides)?;
     let summary = train(

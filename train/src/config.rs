@@ -80,16 +80,21 @@ pub struct OutputConfig {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct BackendConfig {
     /// `flex`, `ndarray` or `wgpu`.
     pub kind: String,
+    /// Data parallelism over several devices (`wgpu:0`, `wgpu:1`, ...; the CPU backends are one
+    /// device each and thread inside it): each batch's parts are spread over them and their
+    /// gradients summed on the first. Empty: the one device of `kind`.
+    pub devices: Vec<String>,
 }
 
 impl Default for BackendConfig {
     fn default() -> Self {
         Self {
             kind: "flex".into(),
+            devices: vec![],
         }
     }
 }

@@ -22,9 +22,9 @@ use burn::module::Module;
 use burn::optim::AdamConfig;
 use burn::store::ModuleRecord;
 use imface_data::io::atomic;
-use imface_model::backend::{BackendKind, Precision, device};
+use imface_model::backend::{BackendKind, Precision, device, device_from_spec};
 use imface_model::losses::loss_terms;
-use imface_model::parallel::{gradients, parts_for};
+use imface_model::parallel::{gradients_across, parts_for};
 use imface_model::{Embeddings, ImFace};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -96,7 +96,16 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
 
     imface_model::backend::tune_allocator();
     let kind: BackendKind = cfg.backend.kind.parse()?;
-    let plain = device(kind, Precision::F32)?;
+    let devices: Vec<burn::tensor::Device> = if cfg.backend.devices.is_empty() {
+        vec![device(kind, Precision::F32)?]
+    } else {
+        cfg.backend
+            .devices
+            .iter()
+            .map(|d| device_from_spec(d, Precision::F32))
+            .collect::<Result<_, _>>()?
+    };
+    let plain = devices[0].clone();
     let dev = plain.clone().autodiff();
     let mut model = seeded(&plain, cfg.optim.seed, || {
         let mut net =
@@ -177,33 +186,35 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
             let b = scans.len();
             let parts = ib
                 .batch
-                .split(parts_for(b, cfg.data.points_per_scan, PART_POINTS));
+                .split(parts_for(b, cfg.data.points_per_scan, PART_POINTS).max(devices.len()));
             let term_sums = Mutex::new([0f64; TERMS.len()]);
-            let (grads, total_value) = gradients(&model, parts, |m, (first, part)| {
-                let rows = first..first + part.neutral.len();
-                let (z_exp, z_id) = m
-                    .codes
-                    .lookup(&exp_rows[rows.clone()], &ib.identities[rows]);
-                let terms = loss_terms(&m.net, z_exp, z_id, &part);
-                let share = part.neutral.len() as f64 / b as f64;
-                let values = [
-                    &terms.sdf,
-                    &terms.normal,
-                    &terms.eikonal,
-                    &terms.eikonal_canonical,
-                    &terms.embedding,
-                    &terms.landmark_generation,
-                    &terms.landmark_consistency,
-                    &terms.residual,
-                    &terms.neutral_deformation,
-                ]
-                .map(|t| t.clone().into_scalar::<f32>() as f64 * share);
-                let mut sums = term_sums.lock().expect("no thread panicked");
-                for (s, v) in sums.iter_mut().zip(values) {
-                    *s += v;
-                }
-                terms.total(&cfg.losses).mul_scalar(share)
-            });
+            let (grads, total_value) =
+                gradients_across(&model, parts, &devices, |m, (first, part), dev| {
+                    let part = part.to_device(dev);
+                    let rows = first..first + part.neutral.len();
+                    let (z_exp, z_id) = m
+                        .codes
+                        .lookup(&exp_rows[rows.clone()], &ib.identities[rows]);
+                    let terms = loss_terms(&m.net, z_exp, z_id, &part);
+                    let share = part.neutral.len() as f64 / b as f64;
+                    let values = [
+                        &terms.sdf,
+                        &terms.normal,
+                        &terms.eikonal,
+                        &terms.eikonal_canonical,
+                        &terms.embedding,
+                        &terms.landmark_generation,
+                        &terms.landmark_consistency,
+                        &terms.residual,
+                        &terms.neutral_deformation,
+                    ]
+                    .map(|t| t.clone().into_scalar::<f32>() as f64 * share);
+                    let mut sums = term_sums.lock().expect("no thread panicked");
+                    for (s, v) in sums.iter_mut().zip(values) {
+                        *s += v;
+                    }
+                    terms.total(&cfg.losses).mul_scalar(share)
+                });
             if !total_value.is_finite() {
                 bail!(
                     "the loss became {total_value} at epoch {} step {index}; lower optim.lr",

@@ -237,3 +237,33 @@ fn a_missing_data_directory_is_named() {
         "{err}"
     );
 }
+
+#[test]
+fn two_devices_train_like_one() {
+    // Data parallelism over flex and ndarray (two backends standing in for two GPUs): each
+    // batch's parts are spread over both and the gradients summed on the first, so the loss
+    // sequence is the one-device sequence up to float rounding.
+    let out = tempfile::tempdir().unwrap();
+    let one = train(
+        &config(&out.path().join("one"), 3),
+        &TrainOptions::default(),
+    )
+    .unwrap();
+    let mut cfg = config(&out.path().join("two"), 3);
+    cfg.backend.devices = vec!["flex".into(), "ndarray".into()];
+    let two = train(&cfg, &TrainOptions::default()).unwrap();
+    for (a, b) in one.history.iter().zip(&two.history) {
+        let rel = (a.total - b.total).abs() / a.total.abs();
+        assert!(
+            rel < 1e-4,
+            "epoch {}: {} vs {} ({rel})",
+            a.epoch,
+            a.total,
+            b.total
+        );
+    }
+    let mut bad = config(&out.path().join("bad"), 1);
+    bad.backend.devices = vec!["flex:3".into()];
+    let e = train(&bad, &TrainOptions::default()).unwrap_err();
+    assert!(format!("{e:#}").contains("flex:3"), "{e:#}");
+}

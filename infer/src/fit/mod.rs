@@ -192,16 +192,67 @@ struct StepBatch {
     landmark_weight: Tensor<2>,
 }
 
+/// One part of a step, run on its own thread: scans `first..first + len`, points
+/// `p0..p0 + plen` of each, its terms weighted by `weight` (its share of the points).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Part {
+    first: usize,
+    len: usize,
+    p0: usize,
+    plen: usize,
+    weight: f64,
+}
+
+/// At least as many parts as threads: by scans when there are enough, else each scan's points
+/// split into pieces (one scan alone still uses every core).
+fn plan_parts(scans: usize, points: usize, threads: usize) -> Vec<Part> {
+    if scans >= threads {
+        let mut first = 0;
+        return (0..threads)
+            .map(|i| {
+                let len = scans / threads + usize::from(i < scans % threads);
+                let p = Part {
+                    first,
+                    len,
+                    p0: 0,
+                    plen: points,
+                    weight: 1.0,
+                };
+                first += len;
+                p
+            })
+            .collect();
+    }
+    let pieces = (threads / scans.max(1)).clamp(1, points.max(1));
+    (0..scans)
+        .flat_map(|i| {
+            (0..pieces).map(move |k| {
+                let p0 = k * points / pieces;
+                let plen = (k + 1) * points / pieces - p0;
+                Part {
+                    first: i,
+                    len: 1,
+                    p0,
+                    plen,
+                    weight: plen as f64 / points as f64,
+                }
+            })
+        })
+        .collect()
+}
+
 impl StepBatch {
-    fn scans(&self, first: usize, len: usize) -> StepBatch {
+    fn part(&self, p: &Part) -> StepBatch {
+        let pts = |t: Tensor<3>| t.narrow(0, p.first, p.len).narrow(1, p.p0, p.plen);
+        let per_point = |t: Tensor<2>| t.narrow(0, p.first, p.len).narrow(1, p.p0, p.plen);
         StepBatch {
-            points: self.points.clone().narrow(0, first, len),
-            sdf: self.sdf.clone().narrow(0, first, len),
-            sdf_weight: self.sdf_weight.clone().narrow(0, first, len),
-            normals: self.normals.clone().narrow(0, first, len),
-            normal_weight: self.normal_weight.clone().narrow(0, first, len),
-            landmarks: self.landmarks.clone().narrow(0, first, len),
-            landmark_weight: self.landmark_weight.clone().narrow(0, first, len),
+            points: pts(self.points.clone()),
+            sdf: per_point(self.sdf.clone()),
+            sdf_weight: per_point(self.sdf_weight.clone()),
+            normals: pts(self.normals.clone()),
+            normal_weight: per_point(self.normal_weight.clone()),
+            landmarks: self.landmarks.clone().narrow(0, p.first, p.len),
+            landmark_weight: self.landmark_weight.clone().narrow(0, p.first, p.len),
         }
     }
 }
@@ -397,39 +448,30 @@ pub fn fit(
         let mut optim = AdamConfig::new().init();
         let mut first_loss = vec![f64::NAN; s];
         let mut last_terms = vec![[0f32; TERMS]; s];
-        let parts = threads().min(s);
+        let parts = plan_parts(s, cfg.points_per_scan, threads());
         for step in 0..cfg.steps {
             let batch = draw(&group, step, cfg, &plain);
-            let split: Vec<(usize, usize)> = {
-                let mut first = 0;
-                (0..parts)
-                    .map(|i| {
-                        let len = s / parts + usize::from(i < s % parts);
-                        let r = (first, len);
-                        first += len;
-                        r
-                    })
-                    .collect()
-            };
             let rows = Mutex::new(vec![[0f32; TERMS]; s]);
-            let (grads, total) = gradients(&codes, split, |m: &FitCodes, (first, len)| {
+            let (grads, total) = gradients(&codes, parts.clone(), |m: &FitCodes, part: Part| {
                 let local = net.clone().train();
-                let z_exp = m.z_exp.val().narrow(0, first, len);
-                let z_id = m.z_id.val().narrow(0, first, len);
+                let z_exp = m.z_exp.val().narrow(0, part.first, part.len);
+                let z_id = m.z_id.val().narrow(0, part.first, part.len);
                 let terms = scan_terms(
                     &local,
                     z_exp,
                     z_id,
-                    &neutral[first..first + len],
-                    &batch.scans(first, len),
+                    &neutral[part.first..part.first + part.len],
+                    &batch.part(&part),
                 );
                 let values = terms.clone().try_into_vec_as::<f32>().expect("float data");
                 let mut rows = rows.lock().expect("no thread panicked");
                 for (i, r) in values.chunks(TERMS).enumerate() {
-                    rows[first + i].copy_from_slice(r);
+                    for (acc, v) in rows[part.first + i].iter_mut().zip(r) {
+                        *acc += part.weight as f32 * v;
+                    }
                 }
                 let wt = Tensor::<2>::from_data(
-                    TensorData::new(w.map(|x| x as f32).to_vec(), [1, TERMS]),
+                    TensorData::new(w.map(|x| (x * part.weight) as f32).to_vec(), [1, TERMS]),
                     &terms.device(),
                 );
                 (terms * wt).sum()
@@ -476,4 +518,36 @@ pub fn fit(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::plan_parts;
+
+    #[test]
+    fn parts_cover_every_scan_and_point_once() {
+        for (scans, points, threads) in [
+            (1, 1024, 2),
+            (1, 1000, 3),
+            (3, 64, 2),
+            (5, 10, 8),
+            (2, 7, 16),
+        ] {
+            let parts = plan_parts(scans, points, threads);
+            assert!(parts.len() >= threads.min(scans));
+            let mut covered = vec![0u32; scans * points];
+            for p in &parts {
+                for s in p.first..p.first + p.len {
+                    for k in p.p0..p.p0 + p.plen {
+                        covered[s * points + k] += 1;
+                    }
+                }
+                assert!((p.weight - p.plen as f64 / points as f64).abs() < 1e-12);
+            }
+            assert!(
+                covered.iter().all(|&c| c == 1),
+                "{scans} {points} {threads}"
+            );
+        }
+    }
 }

@@ -61,6 +61,9 @@ impl std::str::FromStr for InputKind {
     }
 }
 
+/// The targets read, and the scans that could not be read: (name, reason).
+pub type Targets = (Vec<FitTarget>, Vec<(String, String)>);
+
 /// Targets read from `input`, and the scans that could not be read
 /// (name, reason). Raw scans are preprocessed into `work` first.
 pub fn load_targets(
@@ -68,7 +71,7 @@ pub fn load_targets(
     kind: InputKind,
     work: &Path,
     preprocess_cfg: &PreprocessConfig,
-) -> Result<(Vec<FitTarget>, Vec<(String, String)>)> {
+) -> Result<Targets> {
     if !input.exists() {
         bail!("input {}: no such file or directory", input.display());
     }
@@ -186,7 +189,7 @@ pub fn read_scan_dir(dir: &Path, name: &str, neutral: bool) -> Result<FitTarget>
     })
 }
 
-fn read_preprocessed(dir: &Path) -> Result<(Vec<FitTarget>, Vec<(String, String)>)> {
+fn read_preprocessed(dir: &Path) -> Result<Targets> {
     if dir.join("surface.npy").is_file() {
         let expr = stem(dir);
         let id = dir.parent().map(stem).unwrap_or_default();

@@ -93,10 +93,15 @@ fn sdf_gap(model: &TrainedModel, a: &FaceCodes, b: &FaceCodes, scan: &Path) -> f
 }
 
 fn fit(input: &str, out: &str, steps: &str) -> std::process::Output {
-    imface(&[
+    fit_with(input, out, steps, &[])
+}
+
+fn fit_with(input: &str, out: &str, steps: &str, extra: &[&str]) -> std::process::Output {
+    let run = path("run");
+    let mut args = vec![
         "fit",
         "--model",
-        &path("run"),
+        &run,
         "--input",
         input,
         "--out",
@@ -105,15 +110,31 @@ fn fit(input: &str, out: &str, steps: &str) -> std::process::Output {
         steps,
         "--set",
         "points_per_scan=512",
-    ])
+    ];
+    args.extend_from_slice(extra);
+    imface(&args)
 }
+
+/// The training objective's embedding prior (configs/fit.toml weakens it for held-out faces):
+/// with the same objective as training, a training scan's fit should land on its training codes.
+const TRAINING_PRIOR: [&str; 2] = ["--set", "weights.embedding=1e6"];
 
 #[test]
 fn fitting_a_training_scan_recovers_its_reconstruction() {
     let scan = fixture().join("samples/001/smile");
-    let o = fit(scan.to_str().unwrap(), &path("fit_long"), "300");
+    let o = fit_with(
+        scan.to_str().unwrap(),
+        &path("fit_long"),
+        "300",
+        &TRAINING_PRIOR,
+    );
     assert!(o.status.success(), "{}", text(&o));
-    let o = fit(scan.to_str().unwrap(), &path("fit_start"), "1");
+    let o = fit_with(
+        scan.to_str().unwrap(),
+        &path("fit_start"),
+        "1",
+        &TRAINING_PRIOR,
+    );
     assert!(o.status.success(), "{}", text(&o));
     let m = model();
     let trained = m.training_codes("001/smile").unwrap();
@@ -136,7 +157,12 @@ fn fitting_a_training_scan_recovers_its_reconstruction() {
     let scan_fit = &s["scans"][0];
     assert!(scan_fit["loss"].as_f64().unwrap() < scan_fit["initial_loss"].as_f64().unwrap());
     // A second run finds the scan finished; --force refits it.
-    let o = fit(scan.to_str().unwrap(), &path("fit_long"), "300");
+    let o = fit_with(
+        scan.to_str().unwrap(),
+        &path("fit_long"),
+        "300",
+        &TRAINING_PRIOR,
+    );
     assert!(text(&o).contains("1 already done"), "{}", text(&o));
     // Meshes of both codes are close (the 40^3 grid has 5 cm voxels, so this is coarse).
     for (codes, out) in [

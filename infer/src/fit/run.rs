@@ -4,7 +4,8 @@
 //! interrupted run keeps them), and summarise.
 //!
 //! Output: `<out>/<name>/codes.json` (the codes), `<out>/<name>/fit.json`
-//! (losses, settings fingerprint) and `<out>/summary.json`; raw input scans
+//! (losses, settings fingerprint) and `<out>/summary.json` (a refit removes
+//! the scan's `mesh.obj`, made from its old codes); raw input scans
 //! are preprocessed into `<out>/preprocessed/` (their ground-truth meshes).
 use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitTerms, fit, weights};
@@ -156,6 +157,12 @@ pub fn fit_run(
             let dir = out.join(&t.name);
             std::fs::create_dir_all(&dir)
                 .with_context(|| format!("cannot create {}", dir.display()))?;
+            // A mesh of the scan's previous codes no longer belongs to it.
+            let stale = dir.join(crate::face_mesh::MESH_FILE);
+            if stale.is_file() {
+                std::fs::remove_file(&stale)
+                    .with_context(|| format!("cannot remove the stale {}", stale.display()))?;
+            }
             o.codes.write(&dir.join(CODES_FILE))?;
             let scan = FittedScan {
                 name: t.name.clone(),

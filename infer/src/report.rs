@@ -90,7 +90,7 @@ pub fn markdown(imface: &EvalReport, pca: &EvalReport, ctx: &ReportContext) -> S
             let _ = writeln!(s, "{caption}\n\n![{caption}]({path})\n");
         }
     }
-    s.push_str("## Timings\n\n| stage | seconds |\n|---|---:|\n");
+    s.push_str("## Timings\n\nWall time of each stage in this invocation (a stage found finished takes ~0 s).\n\n| stage | seconds |\n|---|---:|\n");
     for (stage, secs) in &ctx.timings {
         let _ = writeln!(s, "| {stage} | {secs:.1} |");
     }

@@ -53,3 +53,28 @@ pub fn write_face(
 
 /// A face's mesh file in an output directory `<name>/`.
 pub const MESH_FILE: &str = "mesh.obj";
+
+/// Meshes each codes file of `codes_files` that has no `mesh.obj` beside it yet (a refit
+/// removes the old one), writing it there; a progress bar counts them. Returns how many were
+/// meshed.
+pub fn mesh_missing(
+    model: &TrainedModel,
+    codes_files: &[std::path::PathBuf],
+    opts: &MeshOptions,
+) -> Result<usize> {
+    use anyhow::Context;
+    let todo: Vec<&std::path::PathBuf> = codes_files
+        .iter()
+        .filter(|f| !f.with_file_name(MESH_FILE).is_file())
+        .collect();
+    let bar = indicatif::ProgressBar::new(todo.len() as u64);
+    for f in &todo {
+        let codes = FaceCodes::read(f, model)?;
+        let (mesh, _) =
+            mesh_face(model, &codes, opts).with_context(|| format!("meshing {}", codes.name))?;
+        imface_data::io::write_mesh(&f.with_file_name(MESH_FILE), &mesh)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(todo.len())
+}

@@ -9,7 +9,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use imface_model::{Conditioned, Embeddings, ImFace};
 use imface_train::TrainConfig;
 use imface_train::dataset::{CodeNames, NEUTRAL};
-use imface_train::trainer::{CODES, CONFIG, MODEL, load_trained};
+use imface_train::trainer::{CODES, CONFIG, MODEL, load_trained_from};
 use std::path::{Path, PathBuf};
 
 pub struct TrainedModel {
@@ -43,8 +43,7 @@ impl TrainedModel {
         let bytes = std::fs::read(run.join(MODEL))
             .with_context(|| format!("cannot read {}", run.join(MODEL).display()))?;
         let fingerprint = imface_data::fingerprint::hex(&bytes);
-        drop(bytes);
-        let (config, trained) = load_trained(run, device)?;
+        let (config, trained) = load_trained_from(run, bytes, device)?;
         let names_path = run.join(CODES);
         let names: CodeNames = serde_json::from_str(
             &std::fs::read_to_string(&names_path)

@@ -243,3 +243,55 @@ pub fn check(config: &ModelConfig, device: &Device, options: &GradCheckOptions) 
         passed,
     }
 }
+
+/// How two sets of parameter gradients of `module` differ (e.g. computed on two devices).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GradientDifference {
+    /// max over parameters and entries of |a - b| / max |a| of that parameter.
+    pub worst_relative: f64,
+    /// Parameters present in both sets.
+    pub compared: usize,
+    /// Parameters present in only one of them.
+    pub one_sided: usize,
+}
+
+/// Compares the gradients `a` and `b` of `module`'s float parameters.
+pub fn gradient_difference<M: Module>(
+    module: &M,
+    a: &burn::optim::GradientsParams,
+    b: &burn::optim::GradientsParams,
+) -> GradientDifference {
+    struct Compare<'a> {
+        a: &'a burn::optim::GradientsParams,
+        b: &'a burn::optim::GradientsParams,
+        out: GradientDifference,
+    }
+    impl burn::module::ModuleVisitor for Compare<'_> {
+        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+            match (self.a.get::<D>(p.id), self.b.get::<D>(p.id)) {
+                (Some(x), Some(y)) => {
+                    let (x, y) = (to_vec(x), to_vec(y));
+                    let scale = x.iter().map(|v| v.abs()).fold(1e-12, f64::max);
+                    for (u, v) in x.iter().zip(&y) {
+                        self.out.worst_relative =
+                            self.out.worst_relative.max((u - v).abs() / scale);
+                    }
+                    self.out.compared += 1;
+                }
+                (None, None) => {}
+                _ => self.out.one_sided += 1,
+            }
+        }
+    }
+    let mut c = Compare {
+        a,
+        b,
+        out: GradientDifference {
+            worst_relative: 0.0,
+            compared: 0,
+            one_sided: 0,
+        },
+    };
+    module.visit(&mut c);
+    c.out
+}

@@ -171,10 +171,9 @@ pub fn sdf_gradient_many(
     chunk: usize,
     device: &burn::tensor::Device,
 ) -> Vec<[f32; 3]> {
-    let flat = map_chunks(points, chunk, 3, device, |p| {
-        model.forward_conditioned(cond, p).grad_sdf.reshape([-1])
-    });
-    flat.chunks_exact(3).map(|g| [g[0], g[1], g[2]]).collect()
+    map_vectors(points, chunk, device, |p| {
+        model.forward_conditioned(cond, p).grad_sdf
+    })
 }
 
 /// p'' = I(E(p)) of many points (`cond` for B = 1): where each point lands in the template
@@ -186,9 +185,20 @@ pub fn template_many(
     chunk: usize,
     device: &burn::tensor::Device,
 ) -> Vec<[f32; 3]> {
-    let flat = map_chunks(points, chunk, 3, device, |p| {
-        model.warp_points(cond, p).1.reshape([-1])
-    });
+    map_vectors(points, chunk, device, |p| model.warp_points(cond, p).1)
+}
+
+/// [`map_chunks`] for a 3-vector per point (`f` returns `[1, n, 3]`).
+fn map_vectors<F>(
+    points: &[[f32; 3]],
+    chunk: usize,
+    device: &burn::tensor::Device,
+    f: F,
+) -> Vec<[f32; 3]>
+where
+    F: Fn(Tensor<3>) -> Tensor<3> + Sync,
+{
+    let flat = map_chunks(points, chunk, 3, device, |p| f(p).reshape([-1]));
     flat.chunks_exact(3).map(|g| [g[0], g[1], g[2]]).collect()
 }
 

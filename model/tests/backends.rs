@@ -138,7 +138,7 @@ fn wgpu_gradients_pass_the_f32_check() {
 #[test]
 #[ignore = "wgpu parameter gradients through the template sphere disagree with flex"]
 fn wgpu_parameter_gradients_match_flex() {
-    use burn::module::{Module, ModuleVisitor, Param};
+    use burn::module::Module;
     use burn::optim::GradientsParams;
     use burn::tensor::{Tensor, TensorData};
     use imface_model::losses::{Batch, LossWeights, loss_terms};
@@ -188,32 +188,11 @@ fn wgpu_parameter_gradients_match_flex() {
         GradientsParams::from_grads(loss.backward(), m)
     };
     let (a, g) = (grads(&net, &flex), grads(&on_wgpu, &wgpu_plain));
-    struct Compare<'a> {
-        a: &'a GradientsParams,
-        b: &'a GradientsParams,
-        worst: f64,
-        count: usize,
-    }
-    impl ModuleVisitor for Compare<'_> {
-        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            let (Some(x), Some(y)) = (self.a.get::<D>(p.id), self.b.get::<D>(p.id)) else {
-                return;
-            };
-            let (x, y) = (to_vec(x), to_vec(y));
-            let scale = x.iter().map(|v| v.abs()).fold(1e-12f32, f32::max) as f64;
-            for (u, v) in x.iter().zip(&y) {
-                self.worst = self.worst.max((u - v).abs() as f64 / scale);
-            }
-            self.count += 1;
-        }
-    }
-    let mut c = Compare {
-        a: &a,
-        b: &g,
-        worst: 0.0,
-        count: 0,
-    };
-    net.visit(&mut c);
-    assert!(c.count > 10, "{} parameters compared", c.count);
-    assert!(c.worst < 1e-3, "worst relative difference {:.2e}", c.worst);
+    let c = imface_model::grad_check::gradient_difference(&net, &a, &g);
+    assert!(c.compared > 10, "{} parameters compared", c.compared);
+    assert!(
+        c.worst_relative < 1e-3,
+        "worst relative difference {:.2e}",
+        c.worst_relative
+    );
 }

@@ -2,7 +2,6 @@
 //! backends (flex and ndarray here; GPUs in practice) give the same summed gradient as the whole
 //! batch on one device.
 use burn::module::Module;
-use burn::optim::GradientsParams;
 use burn::tensor::{Tensor, TensorData};
 use imface_model::backend::{Precision, device_from_spec};
 use imface_model::losses::{Batch, LossWeights, loss_terms};
@@ -64,36 +63,17 @@ fn two_devices_sum_to_the_one_device_gradient() {
         "{total_one} vs {total_two}"
     );
     // Compare every parameter's gradient.
-    struct Compare<'a> {
-        a: &'a GradientsParams,
-        b: &'a GradientsParams,
-        worst: f64,
-        count: usize,
-    }
-    impl burn::module::ModuleVisitor for Compare<'_> {
-        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
-            let (Some(x), Some(y)) = (self.a.get::<D>(p.id), self.b.get::<D>(p.id)) else {
-                assert!(self.a.get::<D>(p.id).is_none() && self.b.get::<D>(p.id).is_none());
-                return;
-            };
-            let x = x.try_into_vec_as::<f64>().unwrap();
-            let y = y.try_into_vec_as::<f64>().unwrap();
-            let scale = x.iter().map(|v| v.abs()).fold(1e-12, f64::max);
-            for (u, v) in x.iter().zip(&y) {
-                self.worst = self.worst.max((u - v).abs() / scale);
-            }
-            self.count += 1;
-        }
-    }
-    let mut c = Compare {
-        a: &whole,
-        b: &split,
-        worst: 0.0,
-        count: 0,
-    };
-    module.visit(&mut c);
-    assert!(c.count > 10, "{} parameters compared", c.count);
-    assert!(c.worst < 1e-9, "worst relative difference {}", c.worst);
+    let diff = imface_model::grad_check::gradient_difference(&module, &whole, &split);
+    assert_eq!(
+        diff.one_sided, 0,
+        "a parameter has a gradient on one side only"
+    );
+    assert!(diff.compared > 10, "{} parameters compared", diff.compared);
+    assert!(
+        diff.worst_relative < 1e-9,
+        "worst relative difference {}",
+        diff.worst_relative
+    );
     assert!(device_from_spec("flex:1", Precision::F64).is_err());
     assert!(device_from_spec("tpu", Precision::F64).is_err());
 }

@@ -21,9 +21,8 @@ use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_infer::MeshOptions;
 use imface_infer::baseline::fit::fit_directory;
 use imface_infer::baseline::{BuildOptions, FitOptions, PcaModel, build_model};
-use imface_infer::codes::FaceCodes;
 use imface_infer::eval::{EvalOptions, EvalReport, evaluate, pair_up, write_report};
-use imface_infer::face_mesh::{MESH_FILE, mesh_face};
+use imface_infer::face_mesh::{MESH_FILE, mesh_missing};
 use imface_infer::fit::run::{FitRunOptions, fit_run};
 use imface_infer::fit::{DEFAULT_CONFIG as FIT_CONFIG, FitConfig};
 use imface_infer::heatmap::{HeatmapOptions, error_heatmap};
@@ -34,7 +33,6 @@ use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_train::config::DEMO_CONFIG;
 use imface_train::{TrainConfig, TrainOptions, train};
-use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -303,23 +301,11 @@ fn train_stage(a: &DemoArgs, run: &Path) -> Result<()> {
 
 /// Meshes every fitted scan that has no mesh yet.
 fn mesh_fitted(model: &TrainedModel, fitted: &Path, resolution: u32) -> Result<()> {
-    let files = imface_infer::codes::codes_files(fitted)?;
-    let todo: Vec<&PathBuf> = files
-        .iter()
-        .filter(|f| !f.with_file_name(MESH_FILE).is_file())
-        .collect();
     let opts = MeshOptions {
         resolution,
         ..MeshOptions::default()
     };
-    let bar = ProgressBar::new(todo.len() as u64);
-    for f in todo {
-        let codes = FaceCodes::read(f, model)?;
-        let (mesh, _) = mesh_face(model, &codes, &opts)?;
-        imface_data::io::write_mesh(&f.with_file_name(MESH_FILE), &mesh)?;
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
+    mesh_missing(model, &imface_infer::codes::codes_files(fitted)?, &opts)?;
     Ok(())
 }
 

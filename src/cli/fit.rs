@@ -3,11 +3,10 @@
 //! a whole directory at once. Writes `<out>/<name>/codes.json` (what
 //! `imface mesh --codes` reads) and `<out>/summary.json`; with `--mesh`
 //! also `<out>/<name>/mesh.obj`.
-use anyhow::{Context, Result};
-use imface_data::io::write_mesh;
+use anyhow::Result;
 use imface_infer::MeshOptions;
-use imface_infer::codes::{CODES_FILE, FaceCodes};
-use imface_infer::face_mesh::mesh_face;
+use imface_infer::codes::CODES_FILE;
+use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::run::{FitRunOptions, FitStatus, fit_run};
 use imface_infer::fit::{DEFAULT_CONFIG, FitConfig, InputKind};
 use imface_infer::trained::TrainedModel;
@@ -90,21 +89,13 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             resolution,
             ..MeshOptions::default()
         };
-        for s in summary
+        let files: Vec<PathBuf> = summary
             .scans
             .iter()
             .filter(|s| s.status != FitStatus::Failed)
-        {
-            let dir = a.out.join(&s.name);
-            let mesh_path = dir.join(imface_infer::face_mesh::MESH_FILE);
-            if s.status == FitStatus::Skipped && mesh_path.is_file() {
-                continue;
-            }
-            let codes = FaceCodes::read(&dir.join(CODES_FILE), &model)?;
-            let (mesh, _) =
-                mesh_face(&model, &codes, &opts).with_context(|| format!("meshing {}", s.name))?;
-            write_mesh(&mesh_path, &mesh)?;
-        }
+            .map(|s| a.out.join(&s.name).join(CODES_FILE))
+            .collect();
+        mesh_missing(&model, &files, &opts)?;
     }
     println!(
         "fit: {} scans fitted, {} already done, {} failed in {:.1} s -> {}",

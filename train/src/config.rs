@@ -153,7 +153,9 @@ impl TrainConfig {
     }
 }
 
-fn apply_override(table: &mut toml::Table, o: &str) -> Result<()> {
+/// Applies one `--set section.key=value` to a parsed TOML document: the value as TOML
+/// (numbers, booleans, arrays), else as a string; missing sections are created.
+pub fn apply_override(table: &mut toml::Table, o: &str) -> Result<()> {
     let Some((key, value)) = o.split_once('=') else {
         bail!("expected section.key=value");
     };

@@ -295,6 +295,18 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
 
 /// The trained module of a finished run, on `dev`.
 pub fn load_trained(run: &Path, dev: &burn::tensor::Device) -> Result<(TrainConfig, Trainable)> {
+    let path = run.join(MODEL);
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    load_trained_from(run, bytes, dev)
+}
+
+/// [`load_trained`] with the bytes of the run's `model.bpk` already read (by a caller that also
+/// fingerprints them).
+pub fn load_trained_from(
+    run: &Path,
+    bytes: Vec<u8>,
+    dev: &burn::tensor::Device,
+) -> Result<(TrainConfig, Trainable)> {
     let cfg = TrainConfig::load(&run.join(CONFIG), &[])?;
     // The initial draw is overwritten by the record; the lock keeps it from
     // consuming a concurrent run's seeded draws.
@@ -305,7 +317,6 @@ pub fn load_trained(run: &Path, dev: &burn::tensor::Device) -> Result<(TrainConf
         )
     });
     let path = run.join(MODEL);
-    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
     let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
         .with_context(|| format!("{}: not a model record (truncated?)", path.display()))?;
     let model = Trainable { net, codes }

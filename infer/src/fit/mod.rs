@@ -79,22 +79,8 @@ impl FitConfig {
         let mut doc: toml::Table =
             toml::from_str(text).with_context(|| format!("{source}: not valid TOML"))?;
         for o in overrides {
-            let (key, value) = o
-                .split_once('=')
-                .with_context(|| format!("--set {o}: expected key=value"))?;
-            let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
-                .map(|mut t| t.remove("v").expect("parsed"))
-                .unwrap_or_else(|_| toml::Value::String(value.to_string()));
-            let mut table = &mut doc;
-            let parts: Vec<&str> = key.split('.').collect();
-            for p in &parts[..parts.len() - 1] {
-                table = table
-                    .entry(p.to_string())
-                    .or_insert_with(|| toml::Value::Table(Default::default()))
-                    .as_table_mut()
-                    .with_context(|| format!("--set {o}: {p} is not a table"))?;
-            }
-            table.insert(parts[parts.len() - 1].to_string(), value);
+            imface_train::config::apply_override(&mut doc, o)
+                .with_context(|| format!("bad --set '{o}'"))?;
         }
         let cfg: FitConfig = doc
             .try_into()

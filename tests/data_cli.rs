@@ -239,3 +239,62 @@ fn configuration_and_kit_errors_are_clear() {
         text(&o)
     );
 }
+
+/// The binary reads a relative `--ict` or `$IMFACE_ICT` against the directory it runs in, and
+/// a miss names the absolute path it tried (issue 14).
+#[test]
+fn relative_kit_paths_are_read_from_the_current_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let kit = kit().canonicalize().unwrap();
+    // A working directory whose relative path to the kit is known: the kit's parent.
+    let parent = kit.parent().unwrap();
+    let name = kit.file_name().unwrap().to_str().unwrap();
+    let run = |args: &[&str], env: Option<&str>| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_imface"));
+        c.args(args).current_dir(parent).env_remove("IMFACE_ICT");
+        if let Some(v) = env {
+            c.env("IMFACE_ICT", v);
+        }
+        c.output().unwrap()
+    };
+    let out = dir.path().join("a");
+    let o = run(
+        &[
+            "synth",
+            "--identities",
+            "1",
+            "--expressions",
+            "neutral",
+            "--ict",
+            name,
+            "--out",
+        ]
+        .iter()
+        .copied()
+        .chain([out.to_str().unwrap()])
+        .collect::<Vec<_>>(),
+        None,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let out = dir.path().join("b");
+    let o = run(
+        &[
+            "synth",
+            "--identities",
+            "1",
+            "--expressions",
+            "neutral",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Some(name),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let o = run(
+        &["synth", "--identities", "1", "--out", out.to_str().unwrap()],
+        Some("no-such-kit"),
+    );
+    assert_eq!(o.status.code(), Some(1));
+    let tried = parent.join("no-such-kit");
+    assert!(text(&o).contains(tried.to_str().unwrap()), "{}", text(&o));
+}

@@ -42,7 +42,9 @@ struct VertexIndices {
 pub const ENV_VAR: &str = "IMFACE_ICT";
 
 /// Finds the kit: `explicit` (a `--ict` flag), else `$IMFACE_ICT`, else
-/// `<user data dir>/imface/ict-facekit`. The error says how to get it.
+/// `<user data dir>/imface/ict-facekit`. A relative path means relative to where the user
+/// typed it, the current directory; the returned path is absolute, and so is the one the
+/// error names, with how to get the kit.
 pub fn locate(explicit: Option<&Path>) -> Result<PathBuf> {
     let (dir, origin) = if let Some(d) = explicit {
         (d.to_path_buf(), "--ict")
@@ -51,6 +53,7 @@ pub fn locate(explicit: Option<&Path>) -> Result<PathBuf> {
     } else {
         (default_dir(), "the default location")
     };
+    let dir = absolute(&dir);
     if model_dir(&dir).is_some() {
         return Ok(dir);
     }
@@ -65,12 +68,37 @@ pub fn locate(explicit: Option<&Path>) -> Result<PathBuf> {
     ))
 }
 
-/// The kit for this workspace's own tests and benchmarks: `$IMFACE_ICT`,
-/// else `../shared/ict-facekit` beside the checkout (where CI lays it).
+/// `path` made absolute against the current directory (unchanged if that cannot be read).
+fn absolute(path: &Path) -> PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
+/// The workspace root of this source tree (the `data` crate sits one level below it).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+}
+
+/// The kit for this workspace's own tests and benchmarks: `$IMFACE_ICT`, else
+/// `../shared/ict-facekit` beside the checkout (where CI lays it). Cargo runs each test binary
+/// in its own package's directory, so a relative `$IMFACE_ICT` is taken relative to the
+/// workspace root, where `cargo test` is typed, not to that directory.
 pub fn workspace_kit_dir() -> PathBuf {
-    std::env::var_os(ENV_VAR)
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/ict-facekit"))
+    kit_dir_from(
+        std::env::var_os(ENV_VAR).map(PathBuf::from),
+        &workspace_root(),
+    )
+}
+
+/// [`workspace_kit_dir`] for a given `$IMFACE_ICT` value and workspace root.
+pub fn kit_dir_from(env: Option<PathBuf>, root: &Path) -> PathBuf {
+    let dir = env.unwrap_or_else(|| PathBuf::from("../shared/ict-facekit"));
+    if dir.is_relative() {
+        root.join(dir)
+    } else {
+        dir
+    }
 }
 
 /// `<user data dir>/imface/ict-facekit`.

@@ -293,3 +293,53 @@ fn bad_scans_fail_with_their_file_and_reason_and_the_rest_finish() {
     assert_eq!(written["scans_failed"], 5);
     assert_eq!(written["scans_ok"], 1);
 }
+
+/// Cargo runs this binary in `data/`: a relative `$IMFACE_ICT` typed at the workspace root
+/// must still find the kit (issue 14), not be read against `data/`.
+#[test]
+fn relative_kit_variable_resolves_from_the_workspace_root() {
+    use imface_data::ict::{kit_dir_from, model_dir, workspace_root};
+    let cwd = std::env::current_dir().unwrap();
+    assert_ne!(
+        cwd.canonicalize().unwrap(),
+        workspace_root().canonicalize().unwrap(),
+        "the test runs in the package directory, as cargo runs it"
+    );
+    // The same relative path the README types, measured from where the kit actually is.
+    let kit = imface_data::ict::workspace_kit_dir()
+        .canonicalize()
+        .unwrap();
+    let relative = pathdiff(&kit, &workspace_root().canonicalize().unwrap());
+    assert!(relative.is_relative());
+    let resolved = kit_dir_from(Some(relative.clone()), &workspace_root());
+    assert!(
+        model_dir(&resolved).is_some(),
+        "{} has no kit",
+        resolved.display()
+    );
+    assert!(
+        model_dir(&cwd.join(&relative)).is_none(),
+        "read against the package directory the path must miss, or this test proves nothing"
+    );
+    // Absolute values pass unchanged.
+    assert_eq!(
+        kit_dir_from(Some(kit.clone()), Path::new("/elsewhere")),
+        kit
+    );
+}
+
+/// `path` relative to `base` (both absolute, canonical): `../` for every component of `base`
+/// past their common prefix.
+fn pathdiff(path: &Path, base: &Path) -> std::path::PathBuf {
+    let p: Vec<_> = path.components().collect();
+    let b: Vec<_> = base.components().collect();
+    let common = p.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let mut out = std::path::PathBuf::new();
+    for _ in common..b.len() {
+        out.push("..");
+    }
+    for c in &p[common..] {
+        out.push(c);
+    }
+    out
+}

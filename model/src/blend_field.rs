@@ -30,6 +30,8 @@ pub struct BlendSpec {
     pub layout: Layout,
     pub pe_frequencies: usize,
     pub omega: f64,
+    /// Sine activations by the fused op (`ModelConfig::fused_kernels`).
+    pub fused: bool,
     /// The shape of one SIREN of the group.
     pub siren: SirenShape,
     pub outputs: usize,
@@ -54,6 +56,7 @@ impl BlendSpec {
                 layout,
                 pe_frequencies: pe,
                 omega: s.omega,
+                fused: config.fused_kernels,
                 siren,
                 outputs,
             }
@@ -83,6 +86,7 @@ impl BlendSpec {
             layout: Layout::Vanilla,
             pe_frequencies: pe,
             omega: s.omega,
+            fused: config.fused_kernels,
             siren: shape(width),
             outputs,
         }
@@ -143,14 +147,14 @@ impl BlendField {
         match self.spec.layout {
             Layout::Vanilla => {
                 let input = encode(x.map_parts(|t, _| t.unsqueeze_dim::<5>(1)), pe);
-                let v = siren::forward(input, params, omega);
+                let v = siren::forward(input, params, omega, self.spec.fused);
                 v.map_parts(|t, _| t.squeeze_dim::<4>(1))
             }
             Layout::PerLandmark => {
                 // x - l_n for every landmark: [B, K, R, N, 3]; landmarks do not depend on x.
                 let l = Jet::constant(landmarks.clone().reshape([b, k, 1, 1, 3]));
                 let offsets = x.clone().map_parts(|t, _| t.unsqueeze_dim::<5>(1)) - l;
-                let psi = siren::forward(encode(offsets, pe), params, omega);
+                let psi = siren::forward(encode(offsets, pe), params, omega, self.spec.fused);
                 // [B, K, R, N, out] -> [B, R, N, K, out]
                 self.blend(x, psi.map_parts(|t, _| t.permute([0, 2, 3, 1, 4])))
             }
@@ -158,7 +162,7 @@ impl BlendField {
                 let l = Jet::constant(landmarks.clone().reshape([b, 1, 1, 3 * k]));
                 let offsets = x.clone().map_parts(|t, _| t.repeat_dim(3, k)) - l;
                 let input = encode(offsets, pe).map_parts(|t, _| t.unsqueeze_dim::<5>(1));
-                let psi = siren::forward(input, params, omega);
+                let psi = siren::forward(input, params, omega, self.spec.fused);
                 // Five heads: [B, 1, R, N, K out] -> [B, R, N, K, out].
                 self.blend(x, psi.map_parts(|t, r| t.reshape([b, r, n, k, out])))
             }

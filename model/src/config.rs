@@ -41,6 +41,20 @@ pub enum NeutralMode {
     Penalty,
 }
 
+/// How the input gradients grad_p f and grad_p' T(I(p')) that the normal and eikonal losses
+/// need are computed. Both are exact and give the same numbers (tested to 1e-10 in f64).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputGradients {
+    /// A hand-written backward sweep (vector-Jacobian products as tensor ops) after a plain
+    /// forward: one cotangent row through TempNet and ExpNet, two through IDNet, where the
+    /// forward jets push three. The default: measured faster (BENCHMARKS.md).
+    Reverse,
+    /// Forward-mode jets (`jet`): three derivative rows through every layer. The reference the
+    /// reverse sweep is tested against.
+    Forward,
+}
+
 /// A sine network (SIREN) for the local fields psi_n.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -183,6 +197,13 @@ pub struct ModelConfig {
     pub template_sphere: bool,
     /// Neutral scans: ExpNet bypassed (paper) or penalised (code).
     pub neutral: NeutralMode,
+    /// Reverse sweep (default) or forward jets for the input gradients: the same function,
+    /// two ways of computing its derivative.
+    pub input_gradients: InputGradients,
+    /// The SIREN activations by the fused sin/cos op ([`crate::sine`]: vectorised and
+    /// threaded on flex, the backward reusing the forward's values), or by Burn's `sin` and
+    /// `cos` (false). The same function; f32 results differ by rounding only.
+    pub fused_kernels: bool,
     /// Hidden width of the vanilla SIREN of `blend = false`; absent: chosen so that it has about
     /// as many parameters as the blend field it replaces.
     pub vanilla_width: Option<usize>,
@@ -224,6 +245,8 @@ impl ModelConfig {
             extended_expressions: true,
             template_sphere: true,
             neutral: NeutralMode::Bypass,
+            input_gradients: InputGradients::Reverse,
+            fused_kernels: true,
             vanilla_width: None,
             siren: SirenConfig::default(),
             fusion: FusionConfig::default(),

@@ -10,7 +10,7 @@ use burn::module::{Module, Param};
 use burn::tensor::{Device, Tensor};
 
 /// LayerNorm's epsilon (PyTorch's default).
-const LAYER_NORM_EPS: f64 = 1e-5;
+pub(crate) const LAYER_NORM_EPS: f64 = 1e-5;
 
 /// A LayerNorm's gain and offset.
 #[derive(Module, Debug)]

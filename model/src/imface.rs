@@ -6,7 +6,7 @@
 //! needs, and the chain rule grad_p f = J_E^T grad_p' (s0 + delta) gives the observed-space one,
 //! for the price of one 3x3 product per point.
 
-use crate::config::{LANDMARKS, ModelConfig, NeutralMode};
+use crate::config::{InputGradients, LANDMARKS, ModelConfig, NeutralMode};
 use crate::exp_net::ExpNet;
 use crate::id_net::IdNet;
 use crate::jet::{Jet, seed};
@@ -54,11 +54,11 @@ pub struct ImFaceOutput {
 pub struct Conditioned {
     pub landmarks: Tensor<3>,
     pub landmarks_neutral: Option<Tensor<3>>,
-    template_landmarks: Tensor<3>,
-    exp_params: Option<Vec<LayerParams>>,
-    id_params: Vec<LayerParams>,
+    pub(crate) template_landmarks: Tensor<3>,
+    pub(crate) exp_params: Option<Vec<LayerParams>>,
+    pub(crate) id_params: Vec<LayerParams>,
     /// Neutral scans (E(p) = p), as given.
-    neutral: Vec<bool>,
+    pub(crate) neutral: Vec<bool>,
 }
 
 #[derive(Module, Debug)]
@@ -166,7 +166,17 @@ impl ImFace {
         self.forward_conditioned(&cond, points)
     }
 
+    /// [`ImFace::forward`] for conditioned codes, the input gradients computed as the config's
+    /// `input_gradients` says: by the reverse sweep ([`crate::reverse`]) or forward jets.
     pub fn forward_conditioned(&self, cond: &Conditioned, points: Tensor<3>) -> ImFaceOutput {
+        match self.config.input_gradients {
+            InputGradients::Reverse => crate::reverse::forward(self, cond, points),
+            InputGradients::Forward => self.forward_jets(cond, points),
+        }
+    }
+
+    /// [`ImFace::forward_conditioned`] by forward-mode jets: the reference implementation.
+    pub fn forward_jets(&self, cond: &Conditioned, points: Tensor<3>) -> ImFaceOutput {
         let [b, n, _] = points.dims();
         let (canonical, jac_e) = self.expression_warp(cond, points, true);
         let (template, delta, s0) = self.identity_and_template(cond, canonical.clone(), true);
@@ -279,7 +289,7 @@ impl ImFace {
 }
 
 /// `[B, 1, 1, 1]`: true for neutral scans.
-fn neutral_mask(neutral: &[bool], device: &Device) -> Tensor<4, Bool> {
+pub(crate) fn neutral_mask(neutral: &[bool], device: &Device) -> Tensor<4, Bool> {
     let b = neutral.len();
     let flags: Vec<f32> = neutral.iter().map(|&x| f32::from(u8::from(x))).collect();
     Tensor::<4>::from_data(TensorData::new(flags, [b, 1, 1, 1]), device).greater_elem(0.5)

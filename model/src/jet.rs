@@ -92,6 +92,20 @@ impl<const D: usize> Jet<D> {
         }
     }
 
+    /// sin(omega u) by the fused op ([`crate::sine`]) or, `fused = false`, Burn's sin and cos.
+    pub fn sine_with(self, omega: f64, fused: bool) -> Self {
+        if !fused {
+            return self.sine(omega);
+        }
+        let scaled = if omega == 1.0 {
+            self
+        } else {
+            self.scale(omega)
+        };
+        // d sin(omega u) = cos(omega u) d(omega u): the scaled jet carries d(omega u).
+        scaled.map_lazy(crate::sine::sine, crate::sine::sine_and_cosine)
+    }
+
     /// sin(omega u): the SIREN activation. sin and cos are computed once, on the value only.
     pub fn sine(self, omega: f64) -> Self {
         if omega == 1.0 {

@@ -1,9 +1,12 @@
 //! The ImFace network (Zheng et al., CVPR 2022) on Burn: Neural Blend-Fields of landmark-local
-//! SIRENs, hypernet-generated ExpNet and IDNet, SE(3) warps, and input gradients carried forward
-//! as jets so that the normal and eikonal losses can be trained with first-order autodiff.
+//! SIRENs, hypernet-generated ExpNet and IDNet, SE(3) warps, and exact input gradients as
+//! ordinary tensor ops, so that the normal and eikonal losses can be trained with first-order
+//! autodiff: by a hand-written reverse sweep ([`reverse`], the default) or forward jets
+//! ([`jet`], the reference), chosen by `ModelConfig::input_gradients`.
 //!
 //! Where things are: [`config`] (serde, paper defaults, `code()` preset), [`jet`] (value +
-//! Jacobian tensors and their layer rules), [`siren`], [`positional_encoding`], [`fusion`],
+//! Jacobian tensors and their layer rules), [`reverse`] (forward with tape, and the adjoint
+//! of every block), [`sine`] (the fused, vectorised sin/cos op and its backward), [`siren`], [`positional_encoding`], [`fusion`],
 //! [`blend_field`], [`hypernet`], [`se3`], [`exp_net`], [`id_net`], [`temp_net`],
 //! [`landmark_net`], [`embeddings`], [`imface`] (the whole model), [`losses`] (the seven terms),
 //! [`backend`] (flex | ndarray | wgpu at run time), [`parallel`] (batch parts on threads),
@@ -40,7 +43,9 @@ pub mod linear;
 pub mod losses;
 pub mod parallel;
 pub mod positional_encoding;
+pub mod reverse;
 pub mod se3;
+pub mod sine;
 pub mod siren;
 pub mod temp_net;
 

@@ -18,7 +18,7 @@ const SERIES_TERMS: usize = 7;
 
 /// Which of A, B, C: series coefficients (-1)^k / (2k + offset)!.
 #[derive(Clone, Copy)]
-enum Coefficient {
+pub(crate) enum Coefficient {
     A = 1,
     B = 2,
     C = 3,
@@ -75,7 +75,7 @@ impl Coefficient {
     }
 
     /// (f(s), f'(s)) on the whole range.
-    fn eval<const D: usize>(self, s: Tensor<D>) -> (Tensor<D>, Tensor<D>) {
+    pub(crate) fn eval<const D: usize>(self, s: Tensor<D>) -> (Tensor<D>, Tensor<D>) {
         let small = s.clone().lower_elem(SERIES_LIMIT);
         let (series, series_slope) = self.series(s.clone());
         let (closed, closed_slope) = self.closed(s.clamp_min(SERIES_LIMIT));

@@ -71,7 +71,8 @@ pub fn linear(x: Jet<5>, layer: &LayerParams) -> Jet<5> {
 /// The whole SIREN: sin(omega (x W + b)) after every layer but the last. omega is folded into
 /// the (small) weights and biases rather than multiplied into the (large) activations:
 /// d sin(omega u) = cos(omega u) omega du is then cos(u') du' with u' = x (omega W) + omega b.
-pub fn forward(mut x: Jet<5>, layers: &[LayerParams], omega: f64) -> Jet<5> {
+/// `fused`: the sines by the fused op ([`crate::sine`]).
+pub fn forward(mut x: Jet<5>, layers: &[LayerParams], omega: f64, fused: bool) -> Jet<5> {
     let last = layers.len() - 1;
     for (i, layer) in layers.iter().enumerate() {
         if i < last {
@@ -79,7 +80,7 @@ pub fn forward(mut x: Jet<5>, layers: &[LayerParams], omega: f64) -> Jet<5> {
                 weight: layer.weight.clone().mul_scalar(omega),
                 bias: layer.bias.clone().mul_scalar(omega),
             };
-            x = linear(x, &scaled).sine(1.0);
+            x = linear(x, &scaled).sine_with(1.0, fused);
         } else {
             x = linear(x, layer);
         }

@@ -5,7 +5,7 @@ mod common;
 use burn::tensor::Tensor;
 use common::{TOL, f64_device, jet_error, points, to_vec};
 use imface_model::blend_field::BlendField;
-use imface_model::config::{MiniNetKind, ModelConfig, WarpKind};
+use imface_model::config::{InputGradients, MiniNetKind, ModelConfig, WarpKind};
 use imface_model::exp_net::ExpNet;
 use imface_model::fusion::Fusion;
 use imface_model::grad_check::{GradCheckOptions, check};
@@ -247,8 +247,14 @@ fn exp_id_and_temp_nets() {
 fn whole_model_every_variant_inputs_and_parameters() {
     let device = f64_device();
     for (name, config) in variants() {
-        let report = check(&config, &device, &GradCheckOptions::default());
-        assert!(report.passed, "{name}: {report:?}");
+        for mode in [InputGradients::Reverse, InputGradients::Forward] {
+            let config = ModelConfig {
+                input_gradients: mode,
+                ..config.clone()
+            };
+            let report = check(&config, &device, &GradCheckOptions::default());
+            assert!(report.passed, "{name}, {mode:?}: {report:?}");
+        }
     }
 }
 

@@ -1,0 +1,349 @@
+//! sin and cos of the SIREN pre-activations as one fused, vectorised op: the network's
+//! largest elementwise cost.
+//!
+//! Why a kernel of its own: every sine neuron needs sin(u) (its value) and cos(u) (its slope,
+//! in the jets and in the reverse sweep), and Burn's autodiff then recomputes cos(u) in the
+//! backward of `sin` and sin(u) in the backward of `cos`: four scalar libm calls per neuron and
+//! step, on one core (flex runs elementwise ops single-threaded). Here
+//! - the flex kernel computes sin and cos together by one range reduction and two short
+//!   polynomials, vectorised (AVX-512 or AVX2 + FMA, chosen at run time) and split over the
+//!   cores with rayon;
+//! - [`sine`] and [`cosine`] are differentiable ops whose autodiff backward reuses the other
+//!   function's value saved by the forward (d sin u = cos u du, d cos u = -sin u du) instead of
+//!   evaluating any trigonometric function again.
+//!
+//! Other backends (ndarray, wgpu) and f64 compose Burn's own `sin`/`cos`: the same values, so
+//! f64 checks stay exact; on wgpu the composed ops are fused by Burn already.
+//!
+//! Accuracy of the f32 kernel: Cody-Waite reduction by pi/2 in three parts and Cephes'
+//! minimax polynomials on [-pi/4, pi/4]; within 2 ulp for |u| <= 4096 (tested against f64), and
+//! chunks holding a larger or non-finite |u| are computed by libm itself.
+
+// The extension macro names NdArray, deprecated in favour of flex and kept for comparison.
+#![allow(deprecated)]
+
+use burn::backend::autodiff::Autodiff;
+use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
+use burn::backend::ops::FloatTensorOps;
+use burn::backend::{Backend, Dispatch, backend_extension, tensor::FloatTensor};
+use burn::tensor::Tensor;
+
+/// The fused trigonometric ops, per backend.
+#[backend_extension(Flex, NdArray, Cube: cfg(feature = "wgpu"), Autodiff)]
+pub trait SineBackend: Backend {
+    /// (sin u, cos u), not differentiable (backends' own use).
+    fn sin_cos(u: FloatTensor<Self>) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        (Self::float_sin(u.clone()), Self::float_cos(u))
+    }
+
+    /// sin u; under autodiff its backward multiplies by the cos u of the forward.
+    fn sine(u: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::float_sin(u)
+    }
+
+    /// cos u; under autodiff its backward multiplies by the -sin u of the forward.
+    fn cosine(u: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::float_cos(u)
+    }
+}
+
+impl SineBackend for burn::backend::NdArray {}
+
+#[cfg(feature = "wgpu")]
+impl SineBackend for burn::backend::Cube {}
+
+impl SineBackend for burn::backend::Flex {
+    fn sin_cos(u: FloatTensor<Self>) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        match flex::sin_cos(&u, true, true) {
+            Some((s, c)) => (s.expect("asked for sin"), c.expect("asked for cos")),
+            None => (Self::float_sin(u.clone()), Self::float_cos(u)),
+        }
+    }
+
+    fn sine(u: FloatTensor<Self>) -> FloatTensor<Self> {
+        match flex::sin_cos(&u, true, false) {
+            Some((s, _)) => s.expect("asked for sin"),
+            None => Self::float_sin(u),
+        }
+    }
+
+    fn cosine(u: FloatTensor<Self>) -> FloatTensor<Self> {
+        match flex::sin_cos(&u, false, true) {
+            Some((_, c)) => c.expect("asked for cos"),
+            None => Self::float_cos(u),
+        }
+    }
+}
+
+/// Which of the two functions an autodiff op computes.
+#[derive(Debug, Clone, Copy)]
+enum Which {
+    Sin,
+    Cos,
+}
+
+/// The backward of sin (state cos u) or cos (state sin u, negated here).
+#[derive(Debug)]
+struct TrigBackward(Which);
+
+impl<B: Backend> Backward<B, 1> for TrigBackward {
+    type State = FloatTensor<B>;
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let other = ops.state;
+        unary::<B, _>(ops.parents, ops.node, grads, |grad| match self.0 {
+            Which::Sin => B::float_mul(grad, other),
+            Which::Cos => B::float_neg(B::float_mul(grad, other)),
+        });
+    }
+}
+
+/// sin or cos under autodiff: the inner backend's fused kernel gives both, the forward keeps
+/// the one the backward needs.
+fn trig<B: SineBackend, C: CheckpointStrategy>(
+    u: FloatTensor<Autodiff<B, C>>,
+    which: Which,
+) -> FloatTensor<Autodiff<B, C>> {
+    let (primitive, node) = u.into_parts();
+    match TrigBackward(which)
+        .prepare::<C>([node])
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(prep) => {
+            let (s, c) = B::sin_cos(primitive);
+            match which {
+                Which::Sin => prep.finish(c, s),
+                Which::Cos => prep.finish(s, c),
+            }
+        }
+        OpsKind::UnTracked(prep) => prep.finish(match which {
+            Which::Sin => B::sine(primitive),
+            Which::Cos => B::cosine(primitive),
+        }),
+    }
+}
+
+impl<B: SineBackend, C: CheckpointStrategy> SineBackend for Autodiff<B, C> {
+    fn sine(u: FloatTensor<Self>) -> FloatTensor<Self> {
+        trig::<B, C>(u, Which::Sin)
+    }
+
+    fn cosine(u: FloatTensor<Self>) -> FloatTensor<Self> {
+        trig::<B, C>(u, Which::Cos)
+    }
+}
+
+/// sin u, elementwise, by the fused kernel where there is one.
+pub fn sine<const D: usize>(u: Tensor<D>) -> Tensor<D> {
+    Tensor::from_dispatch(<Dispatch as SineBackend>::sine(u.into_dispatch()))
+}
+
+/// cos u, elementwise, by the fused kernel where there is one.
+pub fn cosine<const D: usize>(u: Tensor<D>) -> Tensor<D> {
+    Tensor::from_dispatch(<Dispatch as SineBackend>::cosine(u.into_dispatch()))
+}
+
+/// (sin u, cos u): one op each, so that both are differentiable.
+pub fn sine_and_cosine<const D: usize>(u: Tensor<D>) -> (Tensor<D>, Tensor<D>) {
+    (sine(u.clone()), cosine(u))
+}
+
+/// The flex kernel.
+mod flex {
+    use burn::backend::flex::FlexTensor;
+    use burn::tensor::{DType, TensorData};
+    use rayon::prelude::*;
+
+    /// Elements per task: large enough that rayon's overhead vanishes, small enough that both
+    /// cores get work from a layer of a few thousand points.
+    const CHUNK: usize = 1 << 14;
+
+    /// sin and/or cos of an f32 tensor, contiguous outputs of its shape; None for other
+    /// dtypes (the caller composes Burn's ops).
+    #[allow(clippy::type_complexity)]
+    pub fn sin_cos(
+        u: &FlexTensor,
+        want_sin: bool,
+        want_cos: bool,
+    ) -> Option<(Option<FlexTensor>, Option<FlexTensor>)> {
+        if u.dtype() != DType::F32 {
+            return None;
+        }
+        let contiguous;
+        let x: &[f32] = match u.as_slice::<f32>() {
+            Some(x) => x,
+            None => {
+                contiguous = u.to_contiguous();
+                contiguous.as_slice::<f32>()?
+            }
+        };
+        let shape = u.layout().shape().clone();
+        let n = x.len();
+        let mut s = if want_sin { vec![0f32; n] } else { Vec::new() };
+        let mut c = if want_cos { vec![0f32; n] } else { Vec::new() };
+        let chunks = n.div_ceil(CHUNK);
+        let sin_parts: Vec<Option<&mut [f32]>> = if want_sin {
+            s.chunks_mut(CHUNK).map(Some).collect()
+        } else {
+            (0..chunks).map(|_| None).collect()
+        };
+        let cos_parts: Vec<Option<&mut [f32]>> = if want_cos {
+            c.chunks_mut(CHUNK).map(Some).collect()
+        } else {
+            (0..chunks).map(|_| None).collect()
+        };
+        x.par_chunks(CHUNK)
+            .zip(sin_parts)
+            .zip(cos_parts)
+            .for_each(|((x, s), c)| super::kernel::sin_cos(x, s, c));
+        let tensor = |v: Vec<f32>| FlexTensor::from_data(TensorData::new(v, shape.clone()));
+        Some((want_sin.then(|| tensor(s)), want_cos.then(|| tensor(c))))
+    }
+}
+
+/// The f32 sin/cos kernel on slices.
+pub mod kernel {
+    /// Above this |x| (or for non-finite x) the chunk goes to libm: the three-part reduction
+    /// is exact to ~1 ulp only while j = round(x 2/pi) has few bits.
+    pub const REDUCTION_LIMIT: f32 = 4096.0;
+
+    /// sin and/or cos of every x, written to `sin` / `cos` (same length as `x`).
+    pub fn sin_cos(x: &[f32], sin: Option<&mut [f32]>, cos: Option<&mut [f32]>) {
+        let in_range = x.iter().all(|v| v.abs() <= REDUCTION_LIMIT);
+        if !in_range {
+            if let Some(s) = sin {
+                s.iter_mut().zip(x).for_each(|(o, v)| *o = v.sin());
+            }
+            if let Some(c) = cos {
+                c.iter_mut().zip(x).for_each(|(o, v)| *o = v.cos());
+            }
+            return;
+        }
+        match (sin, cos) {
+            (Some(s), Some(c)) => dispatch::<true, true>(x, s, c),
+            (Some(s), None) => dispatch::<true, false>(x, s, &mut []),
+            (None, Some(c)) => dispatch::<false, true>(x, &mut [], c),
+            (None, None) => {}
+        }
+    }
+
+    fn dispatch<const S: bool, const C: bool>(x: &[f32], s: &mut [f32], c: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F, checked just above.
+                return unsafe { avx512::<S, C>(x, s, c) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU has AVX2 and FMA, checked just above.
+                return unsafe { avx2::<S, C>(x, s, c) };
+            }
+        }
+        portable::<S, C>(x, s, c)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn avx512<const S: bool, const C: bool>(x: &[f32], s: &mut [f32], c: &mut [f32]) {
+        portable::<S, C>(x, s, c)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn avx2<const S: bool, const C: bool>(x: &[f32], s: &mut [f32], c: &mut [f32]) {
+        portable::<S, C>(x, s, c)
+    }
+
+    /// Branch-free per element, so that the compiler vectorises the loop for the enabled
+    /// instruction set.
+    #[inline(always)]
+    fn portable<const S: bool, const C: bool>(x: &[f32], s: &mut [f32], c: &mut [f32]) {
+        for (i, &v) in x.iter().enumerate() {
+            let (sv, cv) = sin_cos_one(v);
+            if S {
+                s[i] = sv;
+            }
+            if C {
+                c[i] = cv;
+            }
+        }
+    }
+
+    /// (sin x, cos x) for |x| <= [`REDUCTION_LIMIT`].
+    #[inline(always)]
+    pub fn sin_cos_one(x: f32) -> (f32, f32) {
+        // x = j pi/2 + r, |r| <= pi/4; pi/2 in three parts whose products with j are exact.
+        const P1: f32 = 1.570_312_5;
+        const P2: f32 = 4.837_512_969_970_703e-4; // 4058 / 2^23, exact
+        const P3: f32 = 7.549_789_954_891_882e-8;
+        let j = (x * std::f32::consts::FRAC_2_PI).round_ties_even();
+        let r = ((x - j * P1) - j * P2) - j * P3;
+        let z = r * r;
+        // Cephes sinf / cosf on [-pi/4, pi/4].
+        let sin_r = ((-1.951_529_6e-4 * z + 8.332_161e-3) * z - 1.666_665_5e-1) * z * r + r;
+        let cos_r =
+            ((2.443_315_7e-5 * z - 1.388_731_6e-3) * z + 4.166_664_6e-2) * z * z - 0.5 * z + 1.0;
+        let q = j as i32;
+        let swap = q & 1 != 0;
+        let (a, b) = if swap { (cos_r, sin_r) } else { (sin_r, cos_r) };
+        let sin_sign = if q & 2 != 0 { -1.0 } else { 1.0 };
+        let cos_sign = if (q + 1) & 2 != 0 { -1.0 } else { 1.0 };
+        (a * sin_sign, b * cos_sign)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::kernel::{REDUCTION_LIMIT, sin_cos};
+
+    /// Distance in units in the last place at the f64 value's magnitude (floored at 2^-24,
+    /// where f32 results near a zero of sin are limited by the reduction's absolute error).
+    fn ulps(a: f32, exact: f64) -> f64 {
+        let scale = exact.abs().max(1.0 / 16_777_216.0 * 8.0);
+        let ulp = scale * f64::from(f32::EPSILON);
+        (f64::from(a) - exact).abs() / ulp
+    }
+
+    #[test]
+    fn kernel_matches_f64_within_two_ulp() {
+        // A dense sweep near 0 and a spread one up to the reduction limit.
+        let mut xs: Vec<f32> = (-20_000..20_000).map(|i| i as f32 * 1.37e-4).collect();
+        xs.extend((-20_000..=20_000).map(|i| i as f32 * (REDUCTION_LIMIT / 20_000.0) * 0.9997));
+        let mut s = vec![0f32; xs.len()];
+        let mut c = vec![0f32; xs.len()];
+        sin_cos(&xs, Some(&mut s), Some(&mut c));
+        let mut worst = 0.0f64;
+        for ((&x, &sv), &cv) in xs.iter().zip(&s).zip(&c) {
+            let x64 = f64::from(x);
+            worst = worst.max(ulps(sv, x64.sin())).max(ulps(cv, x64.cos()));
+        }
+        assert!(worst <= 2.0, "worst error {worst:.2} ulp");
+    }
+
+    #[test]
+    fn out_of_range_and_special_values_follow_libm() {
+        let xs = [1e5f32, -3e7, f32::INFINITY, f32::NAN, 0.0, -0.0];
+        let mut s = vec![0f32; xs.len()];
+        let mut c = vec![0f32; xs.len()];
+        sin_cos(&xs, Some(&mut s), Some(&mut c));
+        for ((x, sv), cv) in xs.iter().zip(&s).zip(&c) {
+            assert!(sv.to_bits() == x.sin().to_bits() || (sv.is_nan() && x.sin().is_nan()));
+            assert!(cv.to_bits() == x.cos().to_bits() || (cv.is_nan() && x.cos().is_nan()));
+        }
+    }
+
+    #[test]
+    fn only_the_asked_outputs_are_written() {
+        let xs = [0.3f32, 1.1, -2.0];
+        let mut c = vec![7f32; 3];
+        sin_cos(&xs, None, Some(&mut c));
+        for (x, cv) in xs.iter().zip(&c) {
+            assert!((cv - x.cos()).abs() < 1e-6);
+        }
+    }
+}

@@ -259,24 +259,33 @@ pub mod kernel {
         portable::<S, C>(x, s, c)
     }
 
-    /// Branch-free per element, so that the compiler vectorises the loop for the enabled
-    /// instruction set.
+    /// Branch-free per element and free of bounds checks (zipped iterators), so that the
+    /// compiler vectorises each loop for the enabled instruction set.
     #[inline(always)]
     fn portable<const S: bool, const C: bool>(x: &[f32], s: &mut [f32], c: &mut [f32]) {
-        for (i, &v) in x.iter().enumerate() {
-            let (sv, cv) = sin_cos_one(v);
-            if S {
-                s[i] = sv;
+        match (S, C) {
+            (true, true) => {
+                for ((v, so), co) in x.iter().zip(s.iter_mut()).zip(c.iter_mut()) {
+                    (*so, *co) = sin_cos_one(*v);
+                }
             }
-            if C {
-                c[i] = cv;
+            (true, false) => {
+                for (v, so) in x.iter().zip(s.iter_mut()) {
+                    *so = sin_cos_one(*v).0;
+                }
             }
+            (false, true) => {
+                for (v, co) in x.iter().zip(c.iter_mut()) {
+                    *co = sin_cos_one(*v).1;
+                }
+            }
+            (false, false) => {}
         }
     }
 
-    /// (sin x, cos x) for |x| <= [`REDUCTION_LIMIT`].
+    /// (sin x, cos x) for |x| <= [`REDUCTION_LIMIT`], which the callers guarantee.
     #[inline(always)]
-    pub fn sin_cos_one(x: f32) -> (f32, f32) {
+    fn sin_cos_one(x: f32) -> (f32, f32) {
         // x = j pi/2 + r, |r| <= pi/4; pi/2 in three parts whose products with j are exact.
         const P1: f32 = 1.570_312_5;
         const P2: f32 = 4.837_512_969_970_703e-4; // 4058 / 2^23, exact
@@ -288,11 +297,13 @@ pub mod kernel {
         let sin_r = ((-1.951_529_6e-4 * z + 8.332_161e-3) * z - 1.666_665_5e-1) * z * r + r;
         let cos_r =
             ((2.443_315_7e-5 * z - 1.388_731_6e-3) * z + 4.166_664_6e-2) * z * z - 0.5 * z + 1.0;
-        let q = j as i32;
+        // SAFETY: |j| <= REDUCTION_LIMIT 2/pi + 1, far inside i32 (the callers check the
+        // range): the plain conversion, which vectorises where a saturating `as` does not.
+        let q: i32 = unsafe { j.to_int_unchecked() };
         let swap = q & 1 != 0;
         let (a, b) = if swap { (cos_r, sin_r) } else { (sin_r, cos_r) };
         let sin_sign = if q & 2 != 0 { -1.0 } else { 1.0 };
-        let cos_sign = if (q + 1) & 2 != 0 { -1.0 } else { 1.0 };
+        let cos_sign = if q.wrapping_add(1) & 2 != 0 { -1.0 } else { 1.0 };
         (a * sin_sign, b * cos_sign)
     }
 }

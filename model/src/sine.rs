@@ -127,6 +127,29 @@ fn trig<B: SineBackend, C: CheckpointStrategy>(
 }
 
 impl<B: SineBackend, C: CheckpointStrategy> SineBackend for Autodiff<B, C> {
+    /// Both as differentiable ops from one kernel call: sin's node keeps cos as its backward
+    /// state and cos's node keeps sin.
+    fn sin_cos(u: FloatTensor<Self>) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        let sin_node = TrigBackward(Which::Sin)
+            .prepare::<C>([u.node()])
+            .compute_bound()
+            .stateful();
+        let cos_node = TrigBackward(Which::Cos)
+            .prepare::<C>([u.node()])
+            .compute_bound()
+            .stateful();
+        let (s, c) = B::sin_cos(u.into_primitive());
+        let sin = match sin_node {
+            OpsKind::Tracked(prep) => prep.finish(c.clone(), s.clone()),
+            OpsKind::UnTracked(prep) => prep.finish(s.clone()),
+        };
+        let cos = match cos_node {
+            OpsKind::Tracked(prep) => prep.finish(s, c),
+            OpsKind::UnTracked(prep) => prep.finish(c),
+        };
+        (sin, cos)
+    }
+
     fn sine(u: FloatTensor<Self>) -> FloatTensor<Self> {
         trig::<B, C>(u, Which::Sin)
     }
@@ -146,9 +169,10 @@ pub fn cosine<const D: usize>(u: Tensor<D>) -> Tensor<D> {
     Tensor::from_dispatch(<Dispatch as SineBackend>::cosine(u.into_dispatch()))
 }
 
-/// (sin u, cos u): one op each, so that both are differentiable.
+/// (sin u, cos u), both differentiable, from one evaluation of the kernel.
 pub fn sine_and_cosine<const D: usize>(u: Tensor<D>) -> (Tensor<D>, Tensor<D>) {
-    (sine(u.clone()), cosine(u))
+    let (s, c) = <Dispatch as SineBackend>::sin_cos(u.into_dispatch());
+    (Tensor::from_dispatch(s), Tensor::from_dispatch(c))
 }
 
 /// The flex kernel.
@@ -156,13 +180,15 @@ mod flex {
     use burn::backend::flex::FlexTensor;
     use burn::tensor::{DType, TensorData};
     use rayon::prelude::*;
+    use std::mem::MaybeUninit;
 
     /// Elements per task: large enough that rayon's overhead vanishes, small enough that both
     /// cores get work from a layer of a few thousand points.
     const CHUNK: usize = 1 << 14;
 
     /// sin and/or cos of an f32 tensor, contiguous outputs of its shape; None for other
-    /// dtypes (the caller composes Burn's ops).
+    /// dtypes (the caller composes Burn's ops). The outputs are written once, never zeroed
+    /// first.
     #[allow(clippy::type_complexity)]
     pub fn sin_cos(
         u: &FlexTensor,
@@ -182,25 +208,45 @@ mod flex {
         };
         let shape = u.layout().shape().clone();
         let n = x.len();
-        let mut s = if want_sin { vec![0f32; n] } else { Vec::new() };
-        let mut c = if want_cos { vec![0f32; n] } else { Vec::new() };
+        let mut s: Vec<f32> = Vec::with_capacity(if want_sin { n } else { 0 });
+        let mut c: Vec<f32> = Vec::with_capacity(if want_cos { n } else { 0 });
         let chunks = n.div_ceil(CHUNK);
-        let sin_parts: Vec<Option<&mut [f32]>> = if want_sin {
-            s.chunks_mut(CHUNK).map(Some).collect()
-        } else {
-            (0..chunks).map(|_| None).collect()
-        };
-        let cos_parts: Vec<Option<&mut [f32]>> = if want_cos {
-            c.chunks_mut(CHUNK).map(Some).collect()
-        } else {
-            (0..chunks).map(|_| None).collect()
-        };
+        let sin_parts = parts(&mut s, want_sin, n, chunks);
+        let cos_parts = parts(&mut c, want_cos, n, chunks);
         x.par_chunks(CHUNK)
             .zip(sin_parts)
             .zip(cos_parts)
             .for_each(|((x, s), c)| super::kernel::sin_cos(x, s, c));
+        // SAFETY: every element of the wanted outputs was written by the kernel above (it
+        // writes each element of every slice it is given; the chunks cover 0..n).
+        unsafe {
+            if want_sin {
+                s.set_len(n);
+            }
+            if want_cos {
+                c.set_len(n);
+            }
+        }
         let tensor = |v: Vec<f32>| FlexTensor::from_data(TensorData::new(v, shape.clone()));
         Some((want_sin.then(|| tensor(s)), want_cos.then(|| tensor(c))))
+    }
+
+    /// The first `n` (allocated, uninitialised) elements of `v` in `chunks` slices of CHUNK,
+    /// or as many Nones when the output is not wanted.
+    fn parts(
+        v: &mut Vec<f32>,
+        wanted: bool,
+        n: usize,
+        chunks: usize,
+    ) -> Vec<Option<&mut [MaybeUninit<f32>]>> {
+        if wanted {
+            v.spare_capacity_mut()[..n]
+                .chunks_mut(CHUNK)
+                .map(Some)
+                .collect()
+        } else {
+            (0..chunks).map(|_| None).collect()
+        }
     }
 }
 
@@ -210,15 +256,26 @@ pub mod kernel {
     /// is exact to ~1 ulp only while j = round(x 2/pi) has few bits.
     pub const REDUCTION_LIMIT: f32 = 4096.0;
 
-    /// sin and/or cos of every x, written to `sin` / `cos` (same length as `x`).
-    pub fn sin_cos(x: &[f32], sin: Option<&mut [f32]>, cos: Option<&mut [f32]>) {
+    use std::mem::MaybeUninit;
+
+    /// sin and/or cos of every x, written to every element of `sin` / `cos` (same length as
+    /// `x`; they need not be initialised).
+    pub fn sin_cos(
+        x: &[f32],
+        sin: Option<&mut [MaybeUninit<f32>]>,
+        cos: Option<&mut [MaybeUninit<f32>]>,
+    ) {
         let in_range = x.iter().all(|v| v.abs() <= REDUCTION_LIMIT);
         if !in_range {
             if let Some(s) = sin {
-                s.iter_mut().zip(x).for_each(|(o, v)| *o = v.sin());
+                s.iter_mut().zip(x).for_each(|(o, v)| {
+                    o.write(v.sin());
+                });
             }
             if let Some(c) = cos {
-                c.iter_mut().zip(x).for_each(|(o, v)| *o = v.cos());
+                c.iter_mut().zip(x).for_each(|(o, v)| {
+                    o.write(v.cos());
+                });
             }
             return;
         }
@@ -230,7 +287,9 @@ pub mod kernel {
         }
     }
 
-    fn dispatch<const S: bool, const C: bool>(x: &[f32], s: &mut [f32], c: &mut [f32]) {
+    type Out<'a> = &'a mut [MaybeUninit<f32>];
+
+    fn dispatch<const S: bool, const C: bool>(x: &[f32], s: Out, c: Out) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
@@ -249,34 +308,36 @@ pub mod kernel {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    fn avx512<const S: bool, const C: bool>(x: &[f32], s: &mut [f32], c: &mut [f32]) {
+    fn avx512<const S: bool, const C: bool>(x: &[f32], s: Out, c: Out) {
         portable::<S, C>(x, s, c)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    fn avx2<const S: bool, const C: bool>(x: &[f32], s: &mut [f32], c: &mut [f32]) {
+    fn avx2<const S: bool, const C: bool>(x: &[f32], s: Out, c: Out) {
         portable::<S, C>(x, s, c)
     }
 
     /// Branch-free per element and free of bounds checks (zipped iterators), so that the
     /// compiler vectorises each loop for the enabled instruction set.
     #[inline(always)]
-    fn portable<const S: bool, const C: bool>(x: &[f32], s: &mut [f32], c: &mut [f32]) {
+    fn portable<const S: bool, const C: bool>(x: &[f32], s: Out, c: Out) {
         match (S, C) {
             (true, true) => {
                 for ((v, so), co) in x.iter().zip(s.iter_mut()).zip(c.iter_mut()) {
-                    (*so, *co) = sin_cos_one(*v);
+                    let (sv, cv) = sin_cos_one(*v);
+                    so.write(sv);
+                    co.write(cv);
                 }
             }
             (true, false) => {
                 for (v, so) in x.iter().zip(s.iter_mut()) {
-                    *so = sin_cos_one(*v).0;
+                    so.write(sin_cos_one(*v).0);
                 }
             }
             (false, true) => {
                 for (v, co) in x.iter().zip(c.iter_mut()) {
-                    *co = sin_cos_one(*v).1;
+                    co.write(sin_cos_one(*v).1);
                 }
             }
             (false, false) => {}
@@ -303,14 +364,28 @@ pub mod kernel {
         let swap = q & 1 != 0;
         let (a, b) = if swap { (cos_r, sin_r) } else { (sin_r, cos_r) };
         let sin_sign = if q & 2 != 0 { -1.0 } else { 1.0 };
-        let cos_sign = if q.wrapping_add(1) & 2 != 0 { -1.0 } else { 1.0 };
+        let cos_sign = if q.wrapping_add(1) & 2 != 0 {
+            -1.0
+        } else {
+            1.0
+        };
         (a * sin_sign, b * cos_sign)
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::kernel::{REDUCTION_LIMIT, sin_cos};
+    use super::kernel::REDUCTION_LIMIT;
+    use std::mem::MaybeUninit;
+
+    /// The kernel on plain slices (initialised outputs are valid uninitialised ones).
+    fn sin_cos(x: &[f32], sin: Option<&mut [f32]>, cos: Option<&mut [f32]>) {
+        let as_uninit = |s: &mut [f32]| -> &mut [MaybeUninit<f32>] {
+            // SAFETY: MaybeUninit<f32> has f32's layout; the kernel only writes.
+            unsafe { &mut *(s as *mut [f32] as *mut [MaybeUninit<f32>]) }
+        };
+        super::kernel::sin_cos(x, sin.map(as_uninit), cos.map(as_uninit));
+    }
 
     /// Distance in units in the last place at the f64 value's magnitude (floored at 2^-24,
     /// where f32 results near a zero of sin are limited by the reduction's absolute error).

@@ -1,9 +1,11 @@
-//! `imface check-grad`: the analytic input gradients (jets) and parameter gradients (autodiff)
-//! of a randomly initialised model against central finite differences.
+//! `imface check-grad`: the analytic input gradients (the reverse sweep and/or the forward
+//! jets) and parameter gradients (autodiff) of a randomly initialised model against central
+//! finite differences.
 use super::model_info::load_config;
 use anyhow::Result;
 use imface_model::backend::{BackendKind, Precision, device};
-use imface_model::grad_check::{GradCheckOptions, check};
+use imface_model::config::InputGradients;
+use imface_model::grad_check::{GradCheckOptions, GradCheckReport, check};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -33,6 +35,10 @@ pub struct CheckGradArgs {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Which input gradients to check: `reverse`, `forward` or `both` (default: both, whatever
+    /// the config's `input_gradients` says).
+    #[arg(long, default_value = "both")]
+    pub mode: String,
 }
 
 pub fn run(a: &CheckGradArgs) -> Result<ExitCode> {
@@ -53,34 +59,55 @@ pub fn run(a: &CheckGradArgs) -> Result<ExitCode> {
         parameters: a.params,
         seed: a.seed,
     };
-    let report = check(&config, &dev, &options);
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        println!("backend {backend}, {}", report.precision);
-        let line = |name: &str, err: f64, tol: f64| {
-            let verdict = if err < tol { "ok" } else { "FAILED" };
-            println!("  {name:<40} {err:>10.3e}  (tolerance {tol:.0e})  {verdict}");
-        };
-        line(
-            "grad_p f vs finite differences",
-            report.input_gradient_error,
-            report.input_tolerance,
-        );
-        line(
-            "grad_p' T(I(p')) vs finite differences",
-            report.canonical_gradient_error,
-            report.input_tolerance,
-        );
-        line(
-            &format!("d loss / d params ({} entries)", report.checked_parameters),
-            report.parameter_gradient_error,
-            report.parameter_tolerance,
-        );
+    let modes = match a.mode.as_str() {
+        "both" => vec![InputGradients::Reverse, InputGradients::Forward],
+        "reverse" => vec![InputGradients::Reverse],
+        "forward" => vec![InputGradients::Forward],
+        other => anyhow::bail!("unknown --mode `{other}` (expected reverse, forward or both)"),
+    };
+    let mut passed = true;
+    let mut reports = Vec::new();
+    for mode in modes {
+        config.input_gradients = mode;
+        let report = check(&config, &dev, &options);
+        passed &= report.passed;
+        if !a.json {
+            print_report(backend, mode, &report);
+        }
+        reports.push(serde_json::json!({ "input_gradients": mode, "report": report }));
     }
-    Ok(if report.passed {
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&reports)?);
+    }
+    Ok(if passed {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
     })
+}
+
+fn print_report(backend: BackendKind, mode: InputGradients, report: &GradCheckReport) {
+    println!(
+        "backend {backend}, {}, input gradients {mode:?}",
+        report.precision
+    );
+    let line = |name: &str, err: f64, tol: f64| {
+        let verdict = if err < tol { "ok" } else { "FAILED" };
+        println!("  {name:<40} {err:>10.3e}  (tolerance {tol:.0e})  {verdict}");
+    };
+    line(
+        "grad_p f vs finite differences",
+        report.input_gradient_error,
+        report.input_tolerance,
+    );
+    line(
+        "grad_p' T(I(p')) vs finite differences",
+        report.canonical_gradient_error,
+        report.input_tolerance,
+    );
+    line(
+        &format!("d loss / d params ({} entries)", report.checked_parameters),
+        report.parameter_gradient_error,
+        report.parameter_tolerance,
+    );
 }

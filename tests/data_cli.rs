@@ -257,43 +257,18 @@ fn relative_kit_paths_are_read_from_the_current_directory() {
         }
         c.output().unwrap()
     };
-    let out = dir.path().join("a");
-    let o = run(
-        &[
-            "synth",
-            "--identities",
-            "1",
-            "--expressions",
-            "neutral",
-            "--ict",
-            name,
-            "--out",
-        ]
-        .iter()
-        .copied()
-        .chain([out.to_str().unwrap()])
-        .collect::<Vec<_>>(),
-        None,
-    );
+    let synth = |out: &str, extra: &[&str], env: Option<&str>| {
+        let mut args = vec!["synth", "--identities", "1", "--expressions", "neutral"];
+        args.extend_from_slice(extra);
+        args.extend(["--out", out]);
+        run(&args, env)
+    };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let o = synth(a.to_str().unwrap(), &["--ict", name], None);
     assert!(o.status.success(), "{}", text(&o));
-    let out = dir.path().join("b");
-    let o = run(
-        &[
-            "synth",
-            "--identities",
-            "1",
-            "--expressions",
-            "neutral",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        Some(name),
-    );
+    let o = synth(b.to_str().unwrap(), &[], Some(name));
     assert!(o.status.success(), "{}", text(&o));
-    let o = run(
-        &["synth", "--identities", "1", "--out", out.to_str().unwrap()],
-        Some("no-such-kit"),
-    );
+    let o = synth(b.to_str().unwrap(), &[], Some("no-such-kit"));
     assert_eq!(o.status.code(), Some(1));
     let tried = parent.join("no-such-kit");
     assert!(text(&o).contains(tried.to_str().unwrap()), "{}", text(&o));

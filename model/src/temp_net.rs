@@ -81,16 +81,20 @@ impl TempNet {
         self
     }
 
-    /// s0 `[B, N, R, 1]` at `p'' [B, N, R, 3]`; `landmarks`: l'' broadcast to `[B, 5, 3]`.
-    pub fn forward(&self, template: Jet<4>, landmarks: &Tensor<3>) -> Jet<4> {
-        let params: Vec<LayerParams> = self
-            .layers
+    /// The mini-nets' weights as the blend field takes them (ordinary, broadcast over samples).
+    pub fn layer_params(&self) -> Vec<LayerParams> {
+        self.layers
             .iter()
             .map(|l| LayerParams {
                 weight: l.weight.val(),
                 bias: l.bias.val(),
             })
-            .collect();
+            .collect()
+    }
+
+    /// s0 `[B, N, R, 1]` at `p'' [B, N, R, 3]`; `landmarks`: l'' broadcast to `[B, 5, 3]`.
+    pub fn forward(&self, template: Jet<4>, landmarks: &Tensor<3>) -> Jet<4> {
+        let params = self.layer_params();
         let field = self.field.forward(template.clone(), landmarks, &params);
         match &self.sphere {
             Some(sphere) => field + sphere_sdf(template, sphere.val()),

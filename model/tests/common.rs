@@ -73,3 +73,39 @@ pub fn jet_error(f: &dyn Fn(Jet<4>) -> Jet<4>, points: Tensor<3>) -> f64 {
 pub fn points(b: usize, n: usize, device: &Device) -> Tensor<3> {
     imface_model::init::uniform([b, n, 3], 0.7, device)
 }
+
+/// Every variant of the network, small (the tiny preset): the layouts first (per landmark,
+/// shared, shared without PE, vanilla), then the other switches.
+pub fn variants() -> Vec<(&'static str, imface_model::ModelConfig)> {
+    use imface_model::ModelConfig;
+    use imface_model::config::{MiniNetKind, NeutralMode, WarpKind};
+    let tiny = ModelConfig::tiny();
+    let shared = ModelConfig {
+        mininet: MiniNetKind::Shared,
+        ..tiny.clone()
+    };
+    let mut shared_no_pe = shared.clone();
+    shared_no_pe.siren.pe_frequencies = 0;
+    let with = |f: &dyn Fn(&mut ModelConfig)| {
+        let mut c = tiny.clone();
+        f(&mut c);
+        c
+    };
+    vec![
+        ("per_landmark", tiny.clone()),
+        ("shared", shared),
+        ("shared without PE", shared_no_pe),
+        ("vanilla (blend = false)", with(&|c| c.blend = false)),
+        ("translation", with(&|c| c.warp = WarpKind::Translation)),
+        ("disentangle = false", with(&|c| c.disentangle = false)),
+        (
+            "extended_expressions = false",
+            with(&|c| c.extended_expressions = false),
+        ),
+        ("no template sphere", with(&|c| c.template_sphere = false)),
+        (
+            "neutral penalty",
+            with(&|c| c.neutral = NeutralMode::Penalty),
+        ),
+    ]
+}

@@ -3,9 +3,9 @@
 mod common;
 
 use burn::tensor::Tensor;
-use common::{TOL, f64_device, jet_error, points, to_vec};
+use common::{TOL, f64_device, jet_error, points, to_vec, variants};
 use imface_model::blend_field::BlendField;
-use imface_model::config::{InputGradients, MiniNetKind, ModelConfig, WarpKind};
+use imface_model::config::{InputGradients, ModelConfig};
 use imface_model::exp_net::ExpNet;
 use imface_model::fusion::Fusion;
 use imface_model::grad_check::{GradCheckOptions, check};
@@ -142,56 +142,6 @@ fn hyper_block_params(
         device,
     );
     hyper.generate(normal([2, config.embeddings.dim], 0.5, device))
-}
-
-fn variants() -> Vec<(&'static str, ModelConfig)> {
-    let tiny = ModelConfig::tiny();
-    vec![
-        ("per_landmark", tiny.clone()),
-        (
-            "shared",
-            ModelConfig {
-                mininet: MiniNetKind::Shared,
-                ..tiny.clone()
-            },
-        ),
-        ("shared without PE", {
-            let mut c = ModelConfig {
-                mininet: MiniNetKind::Shared,
-                ..tiny.clone()
-            };
-            c.siren.pe_frequencies = 0;
-            c
-        }),
-        (
-            "vanilla (blend = false)",
-            ModelConfig {
-                blend: false,
-                ..tiny.clone()
-            },
-        ),
-        (
-            "translation",
-            ModelConfig {
-                warp: WarpKind::Translation,
-                ..tiny.clone()
-            },
-        ),
-        (
-            "disentangle = false",
-            ModelConfig {
-                disentangle: false,
-                ..tiny.clone()
-            },
-        ),
-        (
-            "extended_expressions = false",
-            ModelConfig {
-                extended_expressions: false,
-                ..tiny
-            },
-        ),
-    ]
 }
 
 #[test]

@@ -6,9 +6,9 @@ mod common;
 
 use burn::module::Module;
 use burn::tensor::Tensor;
-use common::{f64_device, max_error, points, to_vec};
+use common::{f64_device, max_error, points, to_vec, variants};
 use imface_model::blend_field::BlendField;
-use imface_model::config::{InputGradients, LANDMARKS, MiniNetKind, ModelConfig, WarpKind};
+use imface_model::config::{InputGradients, LANDMARKS, ModelConfig, WarpKind};
 use imface_model::fusion::Fusion;
 use imface_model::grad_check::gradient_difference;
 use imface_model::hypernet::HyperNet;
@@ -147,56 +147,6 @@ fn warp_adjoint_is_the_transposed_jacobian() {
         );
         assert_small(&format!("{kind:?} warp at scale {scale}"), err);
     }
-}
-
-fn variants() -> Vec<(&'static str, ModelConfig)> {
-    let tiny = ModelConfig::tiny();
-    let shared = ModelConfig {
-        mininet: MiniNetKind::Shared,
-        ..tiny.clone()
-    };
-    let mut shared_no_pe = shared.clone();
-    shared_no_pe.siren.pe_frequencies = 0;
-    vec![
-        ("per_landmark", tiny.clone()),
-        ("shared", shared),
-        ("shared without PE", shared_no_pe),
-        (
-            "vanilla (blend = false)",
-            ModelConfig {
-                blend: false,
-                ..tiny.clone()
-            },
-        ),
-        (
-            "translation",
-            ModelConfig {
-                warp: WarpKind::Translation,
-                ..tiny.clone()
-            },
-        ),
-        (
-            "disentangle = false",
-            ModelConfig {
-                disentangle: false,
-                ..tiny.clone()
-            },
-        ),
-        (
-            "no template sphere",
-            ModelConfig {
-                template_sphere: false,
-                ..tiny.clone()
-            },
-        ),
-        (
-            "neutral penalty",
-            ModelConfig {
-                neutral: imface_model::config::NeutralMode::Penalty,
-                ..tiny
-            },
-        ),
-    ]
 }
 
 #[test]

@@ -48,7 +48,7 @@ pub struct DemoArgs {
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
     /// Training identities (the paper's 15 training expressions each).
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 12)]
     pub identities: usize,
     /// Held-out identities, fitted and evaluated.
     #[arg(long, default_value_t = 2)]

@@ -103,14 +103,7 @@ pub fn forward(model: &ImFace, cond: &Conditioned, points: Tensor<3>) -> ImFaceO
 
     // TempNet: s0 = T(p'').
     let temp = &model.temp_net;
-    let params: Vec<LayerParams> = temp
-        .layers
-        .iter()
-        .map(|l| LayerParams {
-            weight: l.weight.val(),
-            bias: l.bias.val(),
-        })
-        .collect();
+    let params = temp.layer_params();
     let template = identity.warped.clone();
     let (field_t, tape_t) = blend_field::forward(
         &temp.field,

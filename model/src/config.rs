@@ -48,7 +48,9 @@ pub enum NeutralMode {
 pub enum InputGradients {
     /// A hand-written backward sweep (vector-Jacobian products as tensor ops) after a plain
     /// forward: one cotangent row through TempNet and ExpNet, two through IDNet, where the
-    /// forward jets push three. The default: measured faster (BENCHMARKS.md).
+    /// forward jets push three. The default: measured faster (BENCHMARKS.md). On wgpu the jets
+    /// run instead: there the sweep's values disagree with the CPU backends' (under
+    /// investigation, see `ImFace::forward_conditioned`).
     Reverse,
     /// Forward-mode jets (`jet`): three derivative rows through every layer. The reference the
     /// reverse sweep is tested against.

@@ -170,8 +170,10 @@ impl ImFace {
     /// `input_gradients` says: by the reverse sweep ([`crate::reverse`]) or forward jets.
     pub fn forward_conditioned(&self, cond: &Conditioned, points: Tensor<3>) -> ImFaceOutput {
         match self.config.input_gradients {
-            InputGradients::Reverse => crate::reverse::forward(self, cond, points),
-            InputGradients::Forward => self.forward_jets(cond, points),
+            InputGradients::Reverse if reverse_sweep_runs_on(&points.device()) => {
+                crate::reverse::forward(self, cond, points)
+            }
+            _ => self.forward_jets(cond, points),
         }
     }
 
@@ -286,6 +288,22 @@ impl ImFace {
             .forward(template.clone(), &cond.template_landmarks);
         (template, delta, s0)
     }
+}
+
+/// Whether the reverse sweep runs on this device. Not on the cubecl backend (wgpu): there its
+/// input gradients disagree with flex's on the same weights (5.7e-2 relative on lavapipe, where
+/// the forward jets agree to 1e-4), the same family of wgpu disagreement as the template
+/// sphere's parameter gradients (`tests/backends.rs`). Until that is found, wgpu uses the jets.
+fn reverse_sweep_runs_on(device: &Device) -> bool {
+    #[cfg(feature = "wgpu")]
+    if matches!(
+        device.clone().inner().as_dispatch(),
+        burn::backend::DispatchDevice::Cube(_)
+    ) {
+        return false;
+    }
+    let _ = device;
+    true
 }
 
 /// `[B, 1, 1, 1]`: true for neutral scans.

@@ -349,8 +349,8 @@ pub mod kernel {
     fn sin_cos_one(x: f32) -> (f32, f32) {
         // x = j pi/2 + r, |r| <= pi/4; pi/2 in three parts whose products with j are exact.
         const P1: f32 = 1.570_312_5;
-        const P2: f32 = 4.837_512_969_970_703e-4; // 4058 / 2^23, exact
-        const P3: f32 = 7.549_789_954_891_882e-8;
+        const P2: f32 = 4.837_513e-4; // 4058 / 2^23, exactly representable
+        const P3: f32 = 7.549_79e-8;
         let j = (x * std::f32::consts::FRAC_2_PI).round_ties_even();
         let r = ((x - j * P1) - j * P2) - j * P3;
         let z = r * r;

@@ -10,6 +10,8 @@ use crate::se3::Coefficient;
 use burn::tensor::Tensor;
 
 /// What the adjoint needs of a forward pass (`[B, 1, N, 3]` vectors, `[B, 1, N, 1]` scalars).
+/// One tape per block and batch part: the size difference of the variants does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum WarpTape {
     Se3 {

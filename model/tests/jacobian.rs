@@ -3,13 +3,12 @@
 mod common;
 
 use burn::tensor::Tensor;
-use common::{TOL, f64_device, jet_error, points, to_vec, variants};
+use common::{TOL, f64_device, hyper_block_params, jet_error, points, to_vec, variants};
 use imface_model::blend_field::BlendField;
 use imface_model::config::{InputGradients, ModelConfig};
 use imface_model::exp_net::ExpNet;
 use imface_model::fusion::Fusion;
 use imface_model::grad_check::{GradCheckOptions, check};
-use imface_model::hypernet::HyperNet;
 use imface_model::id_net::IdNet;
 use imface_model::init::{jitter, normal, uniform};
 use imface_model::jet::Jet;
@@ -125,23 +124,6 @@ fn se3_jacobian_through_theta_zero() {
         se3_warp(x, twist)
     };
     assert_small("se3 at theta = 0", jet_error(&f, x0));
-}
-
-fn hyper_block_params(
-    config: &ModelConfig,
-    field: &BlendField,
-    device: &burn::tensor::Device,
-) -> Vec<imface_model::siren::LayerParams> {
-    let spec = field.spec;
-    let hyper = HyperNet::new(
-        &config.hypernet,
-        spec.groups(),
-        config.embeddings.dim,
-        spec.siren,
-        spec.omega,
-        device,
-    );
-    hyper.generate(normal([2, config.embeddings.dim], 0.5, device))
 }
 
 #[test]

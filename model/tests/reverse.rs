@@ -6,12 +6,11 @@ mod common;
 
 use burn::module::Module;
 use burn::tensor::Tensor;
-use common::{f64_device, max_error, points, to_vec, variants};
+use common::{f64_device, hyper_block_params, max_error, points, to_vec, variants};
 use imface_model::blend_field::BlendField;
 use imface_model::config::{InputGradients, LANDMARKS, ModelConfig, WarpKind};
 use imface_model::fusion::Fusion;
 use imface_model::grad_check::gradient_difference;
-use imface_model::hypernet::HyperNet;
 use imface_model::init::{jitter, normal, uniform};
 use imface_model::jet::{Jet, seed};
 use imface_model::linear::Linear;
@@ -155,16 +154,7 @@ fn blend_field_adjoint_every_layout() {
     device.seed(14);
     for (name, config) in variants().into_iter().take(4) {
         let field = jitter(BlendField::new(&config, 3, &device), 0.2, 0.02);
-        let spec = field.spec;
-        let hyper = HyperNet::new(
-            &config.hypernet,
-            spec.groups(),
-            config.embeddings.dim,
-            spec.siren,
-            spec.omega,
-            &device,
-        );
-        let params = hyper.generate(normal([2, config.embeddings.dim], 0.5, &device));
+        let params = hyper_block_params(&config, &field, &device);
         let landmarks = uniform([2, LANDMARKS, 3], 0.5, &device);
         let err = adjoint_error(
             &|x| field.forward(x, &landmarks, &params),

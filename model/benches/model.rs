@@ -281,7 +281,7 @@ fn bench_config(
             row("train", t, 6.0 * flops);
         }
         if wanted("fit", b, n) && b == 1 {
-            t_fit(&model, &data, d, reps, plain, &weights, |t| {
+            fit_row(&model, &data, d, reps, plain, &weights, |t| {
                 row("fit", t, 6.0 * flops)
             });
         }
@@ -297,7 +297,7 @@ struct FitCodes {
 
 /// One fitting step of one scan: the network frozen (no parameter gradients, only through it),
 /// the scan's points split over the cores, backward to the codes, Adam.
-fn t_fit(
+fn fit_row(
     model: &ImFace,
     data: &Batch,
     d: usize,

@@ -24,15 +24,8 @@ pub fn encode<const D: usize>(jet: Jet<D>, frequencies: usize) -> Jet<D> {
     }
     let c = jet.value.dims()[D - 1];
     // u = 2^i pi y for every frequency i: one broadcast product with the frequency row
-    // [pi, pi, pi, 2 pi, ...] against the input repeated L times along the channels.
-    let freqs: Vec<f64> = (0..frequencies)
-        .flat_map(|i| std::iter::repeat_n(std::f64::consts::PI * f64::from(1u32 << i), c))
-        .collect();
-    let mut shape = [1; D];
-    shape[D - 1] = frequencies * c;
-    let device = jet.value.device();
-    let freqs =
-        Tensor::<1>::from_data(TensorData::new(freqs, [frequencies * c]), &device).reshape(shape);
+    // against the input repeated L times along the channels.
+    let freqs = frequency_row::<D>(frequencies, c, &jet.value.device());
     let u = jet.value.repeat_dim(D - 1, frequencies) * freqs.clone();
     let (sin, cos) = (u.clone().sin(), u.cos());
     let derivatives = jet.derivatives.map(|d| {
@@ -40,4 +33,19 @@ pub fn encode<const D: usize>(jet: Jet<D>, frequencies: usize) -> Jet<D> {
         Tensor::cat(vec![du.clone() * cos.clone(), -(du * sin.clone())], D - 1)
     });
     Jet::new(Tensor::cat(vec![sin, cos], D - 1), derivatives)
+}
+
+/// The row [pi (C times), 2 pi (C times), ..., 2^(L-1) pi (C times)] as `[1, ..., 1, L C]`: the
+/// factors 2^i pi of the L frequencies for C channels, in the encoding's channel order.
+pub fn frequency_row<const D: usize>(
+    frequencies: usize,
+    channels: usize,
+    device: &burn::tensor::Device,
+) -> Tensor<D> {
+    let freqs: Vec<f64> = (0..frequencies)
+        .flat_map(|i| std::iter::repeat_n(std::f64::consts::PI * f64::from(1u32 << i), channels))
+        .collect();
+    let mut shape = [1; D];
+    shape[D - 1] = frequencies * channels;
+    Tensor::<1>::from_data(TensorData::new(freqs, [frequencies * channels]), device).reshape(shape)
 }

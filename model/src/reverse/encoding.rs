@@ -3,8 +3,8 @@
 //! d/dy of <e_sin, sin a> + <e_cos, cos a> = sum_i 2^i pi (e_sin cos a - e_cos sin a).
 
 use crate::jet::Jet;
-use crate::positional_encoding::encode;
-use burn::tensor::{Tensor, TensorData};
+use crate::positional_encoding::{encode, frequency_row};
+use burn::tensor::Tensor;
 
 /// gamma(y) `[..., 2 L C]` of `y [..., C]` (L = 0: y itself).
 pub fn forward<const D: usize>(y: Tensor<D>, frequencies: usize) -> Tensor<D> {
@@ -27,13 +27,7 @@ pub fn adjoint<const D: usize>(
     let cos = encoded.clone().narrow(D - 1, lc, lc);
     let e_sin = cotangent.clone().narrow(D - 1, 0, lc);
     let e_cos = cotangent.narrow(D - 1, lc, lc);
-    let freqs: Vec<f64> = (0..frequencies)
-        .flat_map(|i| std::iter::repeat_n(std::f64::consts::PI * f64::from(1u32 << i), c))
-        .collect();
-    let mut shape = [1; D];
-    shape[D - 1] = lc;
-    let freqs =
-        Tensor::<1>::from_data(TensorData::new(freqs, [lc]), &encoded.device()).reshape(shape);
+    let freqs = frequency_row::<D>(frequencies, c, &encoded.device());
     let per_frequency = (e_sin * cos - e_cos * sin) * freqs; // [..., L C]
     // Sum the L frequency blocks: [M, L, C] -> [M, C].
     let mut dims = per_frequency.dims();

@@ -1,5 +1,8 @@
-//! The fused sine op in f32 on flex (its vectorised kernel) against Burn's own sin and cos:
+//! The fused ops in f32 on flex (their vectorised kernels): the sine against Burn's sin and cos,
+//! the LayerNorm-LeakyReLU against composed ops ([`layer_norm_reference`]); for the sine
 //! the same outputs, input gradients and parameter gradients up to f32 rounding.
+
+mod layer_norm_reference;
 
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -115,4 +118,10 @@ fn with_kernels(mut net: ImFace, fused: bool) -> ImFace {
     net.id_net.field.spec.fused = fused;
     net.temp_net.field.spec.fused = fused;
     net
+}
+
+#[test]
+fn fused_layer_norm_matches_composed_ops_f32() {
+    let dev = device(BackendKind::Flex, Precision::F32).unwrap();
+    layer_norm_reference::check(&dev, 2e-4);
 }

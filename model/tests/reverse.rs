@@ -65,15 +65,18 @@ fn fusion_adjoint_is_the_transposed_jacobian() {
         0.2,
         0.02,
     );
-    let err = adjoint_error(
-        &|x| fusion.forward(x),
-        &|x, c| {
-            let (w, tape) = reverse::fusion::forward(&fusion, x);
-            (w, reverse::fusion::adjoint(&tape, c))
-        },
-        points(2, 6, &device),
-    );
-    assert_small("fusion", err);
+    // The composed ops and the fused LayerNorm-LeakyReLU kernels.
+    for fused in [false, true] {
+        let err = adjoint_error(
+            &|x| fusion.forward(x),
+            &|x, c| {
+                let (w, tape) = reverse::fusion::forward(&fusion, x, fused);
+                (w, reverse::fusion::adjoint(&tape, c))
+            },
+            points(2, 6, &device),
+        );
+        assert_small(&format!("fusion, fused = {fused}"), err);
+    }
 }
 
 #[test]

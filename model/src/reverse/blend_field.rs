@@ -71,7 +71,7 @@ pub fn forward(
         .fusion
         .as_ref()
         .expect("a blend field has a fusion network");
-    let (w, fusion_tape) = fusion::forward(fusion, x);
+    let (w, fusion_tape) = fusion::forward(fusion, x, spec.fused);
     let v: Tensor<4> = (w.unsqueeze_dim::<5>(4) * psi.clone())
         .sum_dim(3)
         .squeeze_dim(3);

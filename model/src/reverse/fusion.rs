@@ -2,13 +2,36 @@
 //! softmax, with the adjoint of each. LayerNorm's and softmax's Jacobians are symmetric, so
 //! their adjoints have the same form as the jets' rules ([`crate::jet::Jet::layer_norm`],
 //! [`crate::jet::Jet::softmax`]) applied to the cotangent.
+//!
+//! With the fused kernels on, each LayerNorm-LeakyReLU and its adjoint is one op
+//! ([`crate::layer_norm`]); the composed ops here stay the reference it is tested against.
 
 use crate::fusion::{Fusion, LAYER_NORM_EPS};
+use crate::layer_norm;
 use burn::tensor::Tensor;
 
 /// One layer's part of the tape.
 #[derive(Clone, Debug)]
-struct LayerTape {
+enum LayerTape {
+    Composed(ComposedTape),
+    Fused(FusedTape),
+}
+
+/// What the fused ops need: the matmul's output z `[B, 1, N, out]`, the layer's parameters
+/// and the slope (1 after the last layer: no activation).
+#[derive(Clone, Debug)]
+struct FusedTape {
+    weight: Tensor<2>,
+    z: Tensor<4>,
+    bias: Tensor<1>,
+    gamma: Tensor<1>,
+    beta: Tensor<1>,
+    slope: f64,
+}
+
+/// The composed ops' intermediates.
+#[derive(Clone, Debug)]
+struct ComposedTape {
     /// `[in, out]`.
     weight: Tensor<2>,
     /// The normalised pre-activation y^ `[B, 1, N, out]` and 1 / sigma `[B, 1, N, 1]`.
@@ -35,12 +58,39 @@ fn apply(t: Tensor<4>, w: Tensor<2>) -> Tensor<4> {
     t.reshape([a * b * c, d]).matmul(w).reshape([a, b, c, out])
 }
 
-/// Blend weights `[B, 1, N, 5]` at `x [B, 1, N, 3]`, and what the adjoint needs.
-pub fn forward(fusion: &Fusion, mut x: Tensor<4>) -> (Tensor<4>, FusionTape) {
+/// [`apply`] by the write-once matmul op ([`crate::matmul`]).
+fn apply_fused(t: Tensor<4>, w: Tensor<2>) -> Tensor<4> {
+    let [a, b, c, d] = t.dims();
+    let out = w.dims()[1];
+    crate::matmul::matmul(t.reshape([a * b * c, d]), w).reshape([a, b, c, out])
+}
+
+/// Blend weights `[B, 1, N, 5]` at `x [B, 1, N, 3]`, and what the adjoint needs; `fused`:
+/// LayerNorm-LeakyReLU by the fused ops.
+pub fn forward(fusion: &Fusion, mut x: Tensor<4>, fused: bool) -> (Tensor<4>, FusionTape) {
     let last = fusion.linears.len() - 1;
     let mut layers = Vec::new();
     for (i, (linear, norm)) in fusion.linears.iter().zip(&fusion.norms).enumerate() {
         let weight = linear.weight.val();
+        if fused {
+            let tape = FusedTape {
+                z: apply_fused(x, weight.clone()),
+                weight,
+                bias: linear.bias.val(),
+                gamma: norm.gamma.val(),
+                beta: norm.beta.val(),
+                slope: if i < last { fusion.leaky_slope } else { 1.0 },
+            };
+            x = layer_norm::norm_act(
+                tape.z.clone(),
+                tape.bias.clone(),
+                tape.gamma.clone(),
+                tape.beta.clone(),
+                tape.slope,
+            );
+            layers.push(LayerTape::Fused(tape));
+            continue;
+        }
         let out = linear.outputs();
         let u = apply(x, weight.clone()) + linear.bias.val().reshape([1, 1, 1, out]);
         let centred = u.clone() - u.mean_dim(3);
@@ -61,13 +111,13 @@ pub fn forward(fusion: &Fusion, mut x: Tensor<4>) -> (Tensor<4>, FusionTape) {
             Some(g) => y * g.clone(),
             None => y,
         };
-        layers.push(LayerTape {
+        layers.push(LayerTape::Composed(ComposedTape {
             weight,
             normalised,
             inv_sigma,
             gamma,
             gain,
-        });
+        }));
     }
     let weights = burn::tensor::activation::softmax(x, 3);
     let tape = FusionTape {
@@ -83,6 +133,21 @@ pub fn adjoint(tape: &FusionTape, cotangent: Tensor<4>) -> Tensor<4> {
     let inner = (cotangent.clone() * w.clone()).sum_dim(3);
     let mut g = w * (cotangent - inner);
     for layer in tape.layers.iter().rev() {
+        let layer = match layer {
+            LayerTape::Fused(t) => {
+                let u = layer_norm::norm_act_adjoint(
+                    g,
+                    t.z.clone(),
+                    t.bias.clone(),
+                    t.gamma.clone(),
+                    t.beta.clone(),
+                    t.slope,
+                );
+                g = apply_fused(u, t.weight.clone().transpose());
+                continue;
+            }
+            LayerTape::Composed(layer) => layer,
+        };
         if let Some(gain) = &layer.gain {
             g = g * gain.clone();
         }

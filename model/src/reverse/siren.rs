@@ -15,13 +15,21 @@ pub struct SirenTape {
     weights: Vec<Tensor<4>>,
     /// cos(u) `[B, G, 1, N, width]`, one per sine layer.
     cosines: Vec<Tensor<5>>,
+    /// The fused kernels (also [`crate::matmul`] for the products).
+    fused: bool,
 }
 
-/// `x W` over the rows: `[B, G, R, N, in]` by `[Bw, G, in, out]`.
-fn apply(t: Tensor<5>, weight: Tensor<4>) -> Tensor<5> {
+/// `x W` over the rows: `[B, G, R, N, in]` by `[Bw, G, in, out]`; `fused`: by the write-once
+/// matmul op.
+fn apply(t: Tensor<5>, weight: Tensor<4>, fused: bool) -> Tensor<5> {
     let [b, g, r, n, c] = t.dims();
     let out = weight.dims()[3];
-    let y = t.reshape([b, g, r * n, c]).matmul(weight);
+    let rows = t.reshape([b, g, r * n, c]);
+    let y = if fused {
+        crate::matmul::matmul(rows, weight)
+    } else {
+        rows.matmul(weight)
+    };
     let [b, g, _, _] = y.dims();
     y.reshape([b, g, r, n, out])
 }
@@ -48,7 +56,7 @@ pub fn forward(
             (layer.weight.clone(), layer.bias.clone())
         };
         let [bw, g, _, out] = weight.dims();
-        let u = apply(x, weight.clone()) + bias.reshape([bw, g, 1, 1, out]);
+        let u = apply(x, weight.clone(), fused) + bias.reshape([bw, g, 1, 1, out]);
         x = if i < last {
             if fused {
                 let (sin, cos) = crate::sine::sine_and_cosine(u);
@@ -63,7 +71,14 @@ pub fn forward(
         };
         weights.push(weight);
     }
-    (x, SirenTape { weights, cosines })
+    (
+        x,
+        SirenTape {
+            weights,
+            cosines,
+            fused,
+        },
+    )
 }
 
 /// The cotangent of the input `[B, G, R, N, in]` from that of the output `[B, G, R, N, out]`.
@@ -72,7 +87,7 @@ pub fn adjoint(tape: &SirenTape, mut cotangent: Tensor<5>) -> Tensor<5> {
         if i < tape.cosines.len() {
             cotangent = cotangent * tape.cosines[i].clone();
         }
-        cotangent = apply(cotangent, weight.clone().swap_dims(2, 3));
+        cotangent = apply(cotangent, weight.clone().swap_dims(2, 3), tape.fused);
     }
     cotangent
 }

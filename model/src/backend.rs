@@ -159,6 +159,22 @@ fn raw_device(kind: BackendKind) -> Device {
     }
 }
 
+/// Whether the reverse sweep and the fused CPU kernels run on this device: every device but
+/// wgpu's (Cube), where the reverse sweep's input gradients disagree with flex's
+/// ([`crate::imface`]) and the fused ops would go through host copies; there the jets and
+/// Burn's composed ops (which Burn fuses on the GPU) run instead.
+pub fn runs_fused_sweep(device: &Device) -> bool {
+    #[cfg(feature = "wgpu")]
+    if matches!(
+        device.clone().inner().as_dispatch(),
+        burn::backend::DispatchDevice::Cube(_)
+    ) {
+        return false;
+    }
+    let _ = device;
+    true
+}
+
 /// Makes glibc malloc keep freed memory for reuse (process-wide, idempotent; called by
 /// `device`). The model allocates and frees tensors of tens to hundreds of MB per layer; by
 /// default glibc serves each from a fresh mmap and unmaps it on free, so every allocation pays

@@ -176,7 +176,9 @@ impl BlendField {
             .as_ref()
             .expect("a blend field has a fusion network");
         // [B, R, N, K] -> [B, R, N, K, 1]
-        let w = fusion.forward(x).map_parts(|t, _| t.unsqueeze_dim::<5>(4));
+        let w = fusion
+            .forward(x, self.spec.fused)
+            .map_parts(|t, _| t.unsqueeze_dim::<5>(4));
         (w * psi).sum_dim(3).map_parts(|t, _| t.squeeze_dim::<4>(3))
     }
 }

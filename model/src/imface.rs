@@ -295,15 +295,7 @@ impl ImFace {
 /// the forward jets agree to 1e-4), the same family of wgpu disagreement as the template
 /// sphere's parameter gradients (`tests/backends.rs`). Until that is found, wgpu uses the jets.
 fn reverse_sweep_runs_on(device: &Device) -> bool {
-    #[cfg(feature = "wgpu")]
-    if matches!(
-        device.clone().inner().as_dispatch(),
-        burn::backend::DispatchDevice::Cube(_)
-    ) {
-        return false;
-    }
-    let _ = device;
-    true
+    crate::backend::runs_fused_sweep(device)
 }
 
 /// `[B, 1, 1, 1]`: true for neutral scans.

@@ -54,12 +54,18 @@ impl SirenShape {
 }
 
 /// Applies `x W + b` to a jet `[B, G, R, N, in]`: one batched matmul for the value, one for
-/// the derivatives, the bias on the value only.
-pub fn linear(x: Jet<5>, layer: &LayerParams) -> Jet<5> {
+/// the derivatives, the bias on the value only; `fused`: by the write-once matmul op
+/// ([`crate::matmul`]).
+pub fn linear(x: Jet<5>, layer: &LayerParams, fused: bool) -> Jet<5> {
     let [bw, g, _, out] = layer.weight.dims();
     let apply = |t: Tensor<5>| {
         let [b, g, r, n, c] = t.dims();
-        let y = t.reshape([b, g, r * n, c]).matmul(layer.weight.clone());
+        let rows = t.reshape([b, g, r * n, c]);
+        let y = if fused {
+            crate::matmul::matmul(rows, layer.weight.clone())
+        } else {
+            rows.matmul(layer.weight.clone())
+        };
         // Broadcast derivatives (b or g = 1) come out with the weights' batch and groups.
         let [b, g, _, _] = y.dims();
         y.reshape([b, g, r, n, out])
@@ -71,7 +77,7 @@ pub fn linear(x: Jet<5>, layer: &LayerParams) -> Jet<5> {
 /// The whole SIREN: sin(omega (x W + b)) after every layer but the last. omega is folded into
 /// the (small) weights and biases rather than multiplied into the (large) activations:
 /// d sin(omega u) = cos(omega u) omega du is then cos(u') du' with u' = x (omega W) + omega b.
-/// `fused`: the sines by the fused op ([`crate::sine`]).
+/// `fused`: the sines by the fused op ([`crate::sine`]), the products by [`crate::matmul`].
 pub fn forward(mut x: Jet<5>, layers: &[LayerParams], omega: f64, fused: bool) -> Jet<5> {
     let last = layers.len() - 1;
     for (i, layer) in layers.iter().enumerate() {
@@ -80,9 +86,9 @@ pub fn forward(mut x: Jet<5>, layers: &[LayerParams], omega: f64, fused: bool) -
                 weight: layer.weight.clone().mul_scalar(omega),
                 bias: layer.bias.clone().mul_scalar(omega),
             };
-            x = linear(x, &scaled).sine_with(1.0, fused);
+            x = linear(x, &scaled, fused).sine_with(1.0, fused);
         } else {
-            x = linear(x, layer);
+            x = linear(x, layer, fused);
         }
     }
     x

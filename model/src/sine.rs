@@ -47,6 +47,34 @@ pub trait SineBackend: Backend {
     fn cosine(u: FloatTensor<Self>) -> FloatTensor<Self> {
         Self::float_cos(u)
     }
+
+    /// g cos u, the sine layer's adjoint step, with `u` broadcast over the cotangent rows of
+    /// `g` (one axis where u has 1). Under autodiff its backward recomputes sin and cos from u.
+    fn mul_cos(g: FloatTensor<Self>, u: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::float_mul(g, Self::float_cos(u))
+    }
+
+    /// The backward of [`SineBackend::mul_cos`]: (g_bar, u_bar) = (out_bar cos u,
+    /// -sum over the rows of out_bar g sin u). Not differentiable.
+    fn mul_cos_backward(
+        g: FloatTensor<Self>,
+        u: FloatTensor<Self>,
+        out_bar: FloatTensor<Self>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        use burn::backend::TensorMetadata;
+        let (u_shape, g_shape) = (u.shape(), g.shape());
+        let g_bar = Self::float_mul(out_bar.clone(), Self::float_cos(u.clone()));
+        let mut u_bar = Self::float_neg(Self::float_mul(
+            Self::float_mul(out_bar, g),
+            Self::float_sin(u),
+        ));
+        for d in 0..u_shape.num_dims() {
+            if u_shape[d] == 1 && g_shape[d] != 1 {
+                u_bar = Self::float_sum_dim(u_bar, d);
+            }
+        }
+        (g_bar, u_bar)
+    }
 }
 
 impl SineBackend for burn::backend::NdArray {}
@@ -75,6 +103,38 @@ impl SineBackend for burn::backend::Flex {
             None => Self::float_cos(u),
         }
     }
+
+    fn mul_cos(g: FloatTensor<Self>, u: FloatTensor<Self>) -> FloatTensor<Self> {
+        match flex::mul_cos(&g, &u) {
+            Some(out) => out,
+            None => Self::float_mul(g, Self::float_cos(u)),
+        }
+    }
+
+    fn mul_cos_backward(
+        g: FloatTensor<Self>,
+        u: FloatTensor<Self>,
+        out_bar: FloatTensor<Self>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        match flex::mul_cos_backward(&g, &u, &out_bar) {
+            Some(bars) => bars,
+            None => {
+                let g_bar = Self::float_mul(out_bar.clone(), Self::float_cos(u.clone()));
+                let u_shape = burn::backend::TensorMetadata::shape(&u);
+                let g_shape = burn::backend::TensorMetadata::shape(&g);
+                let mut u_bar = Self::float_neg(Self::float_mul(
+                    Self::float_mul(out_bar, g),
+                    Self::float_sin(u),
+                ));
+                for d in 0..u_shape.num_dims() {
+                    if u_shape[d] == 1 && g_shape[d] != 1 {
+                        u_bar = Self::float_sum_dim(u_bar, d);
+                    }
+                }
+                (g_bar, u_bar)
+            }
+        }
+    }
 }
 
 /// Which of the two functions an autodiff op computes.
@@ -97,6 +157,27 @@ impl<B: Backend> Backward<B, 1> for TrigBackward {
             Which::Sin => B::float_mul(grad, other),
             Which::Cos => B::float_neg(B::float_mul(grad, other)),
         });
+    }
+}
+
+/// The backward of g cos u; state (g, u).
+#[derive(Debug)]
+struct MulCosBackward;
+
+impl<B: SineBackend> Backward<B, 2> for MulCosBackward {
+    type State = (FloatTensor<B>, FloatTensor<B>);
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let out_bar = grads.consume::<B>(&ops.node);
+        let (g, u) = ops.state;
+        let (g_bar, u_bar) = B::mul_cos_backward(g, u, out_bar);
+        let [g_node, u_node] = ops.parents;
+        if let Some(node) = g_node {
+            grads.register::<B>(node.id, g_bar);
+        }
+        if let Some(node) = u_node {
+            grads.register::<B>(node.id, u_bar);
+        }
     }
 }
 
@@ -157,6 +238,22 @@ impl<B: SineBackend, C: CheckpointStrategy> SineBackend for Autodiff<B, C> {
     fn cosine(u: FloatTensor<Self>) -> FloatTensor<Self> {
         trig::<B, C>(u, Which::Cos)
     }
+
+    fn mul_cos(g: FloatTensor<Self>, u: FloatTensor<Self>) -> FloatTensor<Self> {
+        let nodes = [g.node(), u.node()];
+        let (g, u) = (g.into_primitive(), u.into_primitive());
+        match MulCosBackward
+            .prepare::<C>(nodes)
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let out = B::mul_cos(g.clone(), u.clone());
+                prep.finish((g, u), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::mul_cos(g, u)),
+        }
+    }
 }
 
 /// sin u, elementwise, by the fused kernel where there is one.
@@ -169,6 +266,15 @@ pub fn cosine<const D: usize>(u: Tensor<D>) -> Tensor<D> {
     Tensor::from_dispatch(<Dispatch as SineBackend>::cosine(u.into_dispatch()))
 }
 
+/// g cos u `[.., R, ..]` with u `[.., 1, ..]` broadcast over g's rows (or of g's shape),
+/// differentiable in both; the backward recomputes sin and cos from u.
+pub fn mul_cos<const D: usize>(g: Tensor<D>, u: Tensor<D>) -> Tensor<D> {
+    Tensor::from_dispatch(<Dispatch as SineBackend>::mul_cos(
+        g.into_dispatch(),
+        u.into_dispatch(),
+    ))
+}
+
 /// (sin u, cos u), both differentiable, from one evaluation of the kernel.
 pub fn sine_and_cosine<const D: usize>(u: Tensor<D>) -> (Tensor<D>, Tensor<D>) {
     let (s, c) = <Dispatch as SineBackend>::sin_cos(u.into_dispatch());
@@ -178,7 +284,7 @@ pub fn sine_and_cosine<const D: usize>(u: Tensor<D>) -> (Tensor<D>, Tensor<D>) {
 /// The flex kernel.
 mod flex {
     use burn::backend::flex::FlexTensor;
-    use burn::tensor::{DType, TensorData};
+    use burn::tensor::{DType, Shape, TensorData};
     use rayon::prelude::*;
     use std::mem::MaybeUninit;
 
@@ -229,6 +335,159 @@ mod flex {
         }
         let tensor = |v: Vec<f32>| FlexTensor::from_data(TensorData::new(v, shape.clone()));
         Some((want_sin.then(|| tensor(s)), want_cos.then(|| tensor(c))))
+    }
+
+    /// `g [.., R, ..]` against `u [.., 1, ..]` (or the same shape): (outer, rows, inner).
+    fn grid(g: &[usize], u: &[usize]) -> Option<(usize, usize, usize)> {
+        if g.len() != u.len() {
+            return None;
+        }
+        match g.iter().zip(u).position(|(a, b)| a != b) {
+            None => Some((1, 1, u.iter().product())),
+            Some(a) => {
+                let rest_equal = g.iter().zip(u).skip(a + 1).all(|(x, y)| x == y);
+                (u[a] == 1 && rest_equal).then(|| {
+                    (
+                        u[..a].iter().product(),
+                        g[a],
+                        u[a + 1..].iter().product(),
+                    )
+                })
+            }
+        }
+    }
+
+    /// A tensor's f32 values, contiguous (copied only when it is not).
+    fn values(t: &FlexTensor) -> Option<std::borrow::Cow<'_, [f32]>> {
+        if t.dtype() != DType::F32 {
+            return None;
+        }
+        match t.as_slice::<f32>() {
+            Some(x) => Some(std::borrow::Cow::Borrowed(x)),
+            None => Some(std::borrow::Cow::Owned(
+                t.to_contiguous().as_slice::<f32>()?.to_vec(),
+            )),
+        }
+    }
+
+    /// An output pointer shared by tasks that write disjoint ranges.
+    #[derive(Clone, Copy)]
+    struct Out(*mut MaybeUninit<f32>);
+    // SAFETY: the tasks below write disjoint ranges and never read them; the buffers outlive
+    // the parallel loops.
+    unsafe impl Send for Out {}
+    unsafe impl Sync for Out {}
+
+    impl Out {
+        /// # Safety
+        /// `start..start + len` is inside the buffer and no other live slice overlaps it.
+        #[allow(clippy::mut_from_ref)]
+        unsafe fn slice(&self, start: usize, len: usize) -> &mut [MaybeUninit<f32>] {
+            // SAFETY: the caller's contract.
+            unsafe { std::slice::from_raw_parts_mut(self.0.add(start), len) }
+        }
+    }
+
+    /// The tasks: (outer index, first inner element, elements).
+    fn tasks(outer: usize, inner: usize) -> Vec<(usize, usize, usize)> {
+        (0..outer)
+            .flat_map(|o| {
+                (0..inner)
+                    .step_by(CHUNK)
+                    .map(move |i| (o, i, CHUNK.min(inner - i)))
+            })
+            .collect()
+    }
+
+    /// g cos u with u broadcast over g's rows; None for other dtypes or layouts.
+    pub fn mul_cos(g: &FlexTensor, u: &FlexTensor) -> Option<FlexTensor> {
+        let (gd, ud) = (g.layout().shape().to_vec(), u.layout().shape().to_vec());
+        let (outer, rows, inner) = grid(&gd, &ud)?;
+        let (gv, uv) = (values(g)?, values(u)?);
+        let n = gv.len();
+        let mut out: Vec<f32> = Vec::with_capacity(n);
+        let dst = Out(out.spare_capacity_mut().as_mut_ptr());
+        tasks(outer, inner)
+            .into_par_iter()
+            .for_each(|(o, i, len)| {
+                let dst = dst;
+                let mut cos = vec![MaybeUninit::uninit(); len];
+                let u0 = o * inner + i;
+                super::kernel::sin_cos(&uv[u0..u0 + len], None, Some(&mut cos));
+                for r in 0..rows {
+                    let at = (o * rows + r) * inner + i;
+                    // SAFETY: row r of this task's elements, written by this task only.
+                    let o_row = unsafe { dst.slice(at, len) };
+                    for ((y, &gi), c) in o_row.iter_mut().zip(&gv[at..at + len]).zip(&cos) {
+                        // SAFETY: the kernel wrote every element of `cos`.
+                        y.write(gi * unsafe { c.assume_init() });
+                    }
+                }
+            });
+        // SAFETY: the tasks cover every element (every row of every chunk).
+        unsafe { out.set_len(n) };
+        Some(FlexTensor::from_data(TensorData::new(out, Shape::from(gd))))
+    }
+
+    /// (out_bar cos u, -sum over the rows of out_bar g sin u); None as for [`mul_cos`].
+    pub fn mul_cos_backward(
+        g: &FlexTensor,
+        u: &FlexTensor,
+        out_bar: &FlexTensor,
+    ) -> Option<(FlexTensor, FlexTensor)> {
+        let (gd, ud) = (g.layout().shape().to_vec(), u.layout().shape().to_vec());
+        let (outer, rows, inner) = grid(&gd, &ud)?;
+        let (gv, uv, bv) = (values(g)?, values(u)?, values(out_bar)?);
+        let mut g_bar: Vec<f32> = Vec::with_capacity(gv.len());
+        let mut u_bar: Vec<f32> = Vec::with_capacity(uv.len());
+        let g_dst = Out(g_bar.spare_capacity_mut().as_mut_ptr());
+        let u_dst = Out(u_bar.spare_capacity_mut().as_mut_ptr());
+        tasks(outer, inner)
+            .into_par_iter()
+            .for_each(|(o, i, len)| {
+                let (g_dst, u_dst) = (g_dst, u_dst);
+                let mut sin = vec![MaybeUninit::uninit(); len];
+                let mut cos = vec![MaybeUninit::uninit(); len];
+                let u0 = o * inner + i;
+                super::kernel::sin_cos(&uv[u0..u0 + len], Some(&mut sin), Some(&mut cos));
+                // SAFETY: the kernel wrote every element of both.
+                let (sin, cos) = unsafe { (assume_init(&sin), assume_init(&cos)) };
+                let mut acc = vec![0f32; len];
+                for r in 0..rows {
+                    let at = (o * rows + r) * inner + i;
+                    let (gr, br) = (&gv[at..at + len], &bv[at..at + len]);
+                    // SAFETY: row r of this task's elements, written by this task only.
+                    let o_row = unsafe { g_dst.slice(at, len) };
+                    for (((y, a), &b), (&gi, &c)) in o_row
+                        .iter_mut()
+                        .zip(acc.iter_mut())
+                        .zip(br)
+                        .zip(gr.iter().zip(cos))
+                    {
+                        y.write(b * c);
+                        *a += b * gi;
+                    }
+                }
+                // SAFETY: this task's elements of u, written by this task only.
+                let u_row = unsafe { u_dst.slice(u0, len) };
+                for ((y, &a), &s) in u_row.iter_mut().zip(&acc).zip(sin) {
+                    y.write(-(a * s));
+                }
+            });
+        // SAFETY: the tasks cover every element of both outputs.
+        unsafe {
+            g_bar.set_len(gv.len());
+            u_bar.set_len(uv.len());
+        }
+        let tensor = |v: Vec<f32>, d: Vec<usize>| FlexTensor::from_data(TensorData::new(v, Shape::from(d)));
+        Some((tensor(g_bar, gd), tensor(u_bar, ud)))
+    }
+
+    /// # Safety
+    /// Every element is initialised.
+    unsafe fn assume_init(v: &[MaybeUninit<f32>]) -> &[f32] {
+        // SAFETY: MaybeUninit<f32> has f32's layout; initialised by the caller's contract.
+        unsafe { &*(v as *const [MaybeUninit<f32>] as *const [f32]) }
     }
 
     /// The first `n` (allocated, uninitialised) elements of `v` in `chunks` slices of CHUNK,

@@ -125,3 +125,46 @@ fn fused_layer_norm_matches_composed_ops_f32() {
     let dev = device(BackendKind::Flex, Precision::F32).unwrap();
     layer_norm_reference::check(&dev, 2e-4);
 }
+
+#[test]
+fn fused_mul_cos_matches_composed_ops_f32() {
+    let dev = device(BackendKind::Flex, Precision::F32).unwrap();
+    let ad = dev.clone().autodiff();
+    // u broadcast over two cotangent rows; more elements per row than one kernel chunk
+    // (16,384), and a row with |u| beyond the fast reduction's range (libm there).
+    let draw = |shape: [usize; 4], scale: f64| {
+        dev.seed(shape.iter().product::<usize>() as u64);
+        uniform::<4>(shape, scale, &dev).to_data()
+    };
+    for scale in [40.0, 1e5] {
+        let (g, u, c) = (
+            draw([2, 2, 9000, 3], 1.0),
+            draw([2, 1, 9000, 3], scale),
+            draw([2, 2, 9000, 3], 1.0),
+        );
+        let run = |fused: bool| {
+            let gt = Tensor::<4>::from_data(g.clone(), &ad).require_grad();
+            let ut = Tensor::<4>::from_data(u.clone(), &ad).require_grad();
+            let out = if fused {
+                imface_model::sine::mul_cos(gt.clone(), ut.clone())
+            } else {
+                gt.clone() * ut.clone().cos()
+            };
+            let loss = (out.clone() * Tensor::from_data(c.clone(), &ad)).sum();
+            let grads = loss.backward();
+            [
+                to_vec(out.inner()),
+                to_vec(gt.grad(&grads).unwrap()),
+                to_vec(ut.grad(&grads).unwrap()),
+            ]
+        };
+        let (fused, composed) = (run(true), run(false));
+        for (name, (f, r)) in ["value", "g grad", "u grad"]
+            .iter()
+            .zip(fused.iter().zip(&composed))
+        {
+            let err = max_diff(f, r);
+            assert!(err < 1e-5, "|u| <= {scale}: {name} differs by {err:.2e}");
+        }
+    }
+}

@@ -1,5 +1,7 @@
 //! SIREN mini-nets, reverse mode: the plain forward keeps cos(u) of every sine layer, and the
 //! adjoint maps a cotangent of the output back to the input, g <- (g * cos u) W^T per layer.
+//! With the fused kernels the tape keeps u instead, and g cos u is one op that recomputes the
+//! cosine ([`crate::sine::mul_cos`]): its backward then needs no product of its own.
 //!
 //! Shapes as in [`crate::siren`]: inputs `[B, G, 1, N, in]` (the row axis of size 1),
 //! weights `[Bw, G, in, out]`; cotangents carry R rows, `[B, G, R, N, C]`.
@@ -13,7 +15,7 @@ use burn::tensor::Tensor;
 pub struct SirenTape {
     /// `[Bw, G, in, out]`, first to last.
     weights: Vec<Tensor<4>>,
-    /// cos(u) `[B, G, 1, N, width]`, one per sine layer.
+    /// cos(u), or u itself with the fused kernels, `[B, G, 1, N, width]`, one per sine layer.
     cosines: Vec<Tensor<5>>,
     /// The fused kernels (also [`crate::matmul`] for the products).
     fused: bool,
@@ -59,9 +61,8 @@ pub fn forward(
         let u = apply(x, weight.clone(), fused) + bias.reshape([bw, g, 1, 1, out]);
         x = if i < last {
             if fused {
-                let (sin, cos) = crate::sine::sine_and_cosine(u);
-                cosines.push(cos);
-                sin
+                cosines.push(u.clone());
+                crate::sine::sine(u)
             } else {
                 cosines.push(u.clone().cos());
                 u.sin()
@@ -85,7 +86,11 @@ pub fn forward(
 pub fn adjoint(tape: &SirenTape, mut cotangent: Tensor<5>) -> Tensor<5> {
     for (i, weight) in tape.weights.iter().enumerate().rev() {
         if i < tape.cosines.len() {
-            cotangent = cotangent * tape.cosines[i].clone();
+            cotangent = if tape.fused {
+                crate::sine::mul_cos(cotangent, tape.cosines[i].clone())
+            } else {
+                cotangent * tape.cosines[i].clone()
+            };
         }
         cotangent = apply(cotangent, weight.clone().swap_dims(2, 3), tape.fused);
     }

@@ -146,7 +146,11 @@ impl BlendField {
         let omega = self.spec.omega;
         match self.spec.layout {
             Layout::Vanilla => {
-                let input = encode(x.map_parts(|t, _| t.unsqueeze_dim::<5>(1)), pe);
+                let input = encode(
+                    x.map_parts(|t, _| t.unsqueeze_dim::<5>(1)),
+                    pe,
+                    self.spec.fused,
+                );
                 let v = siren::forward(input, params, omega, self.spec.fused);
                 v.map_parts(|t, _| t.squeeze_dim::<4>(1))
             }
@@ -154,14 +158,20 @@ impl BlendField {
                 // x - l_n for every landmark: [B, K, R, N, 3]; landmarks do not depend on x.
                 let l = Jet::constant(landmarks.clone().reshape([b, k, 1, 1, 3]));
                 let offsets = x.clone().map_parts(|t, _| t.unsqueeze_dim::<5>(1)) - l;
-                let psi = siren::forward(encode(offsets, pe), params, omega, self.spec.fused);
+                let psi = siren::forward(
+                    encode(offsets, pe, self.spec.fused),
+                    params,
+                    omega,
+                    self.spec.fused,
+                );
                 // [B, K, R, N, out] -> [B, R, N, K, out]
                 self.blend(x, psi.map_parts(|t, _| t.permute([0, 2, 3, 1, 4])))
             }
             Layout::Shared => {
                 let l = Jet::constant(landmarks.clone().reshape([b, 1, 1, 3 * k]));
                 let offsets = x.clone().map_parts(|t, _| t.repeat_dim(3, k)) - l;
-                let input = encode(offsets, pe).map_parts(|t, _| t.unsqueeze_dim::<5>(1));
+                let input =
+                    encode(offsets, pe, self.spec.fused).map_parts(|t, _| t.unsqueeze_dim::<5>(1));
                 let psi = siren::forward(input, params, omega, self.spec.fused);
                 // Five heads: [B, 1, R, N, K out] -> [B, R, N, K, out].
                 self.blend(x, psi.map_parts(|t, r| t.reshape([b, r, n, k, out])))

@@ -17,8 +17,9 @@ pub fn encoded_channels(channels: usize, frequencies: usize) -> usize {
 }
 
 /// Applies gamma to a jet `[..., C]`, giving `[..., 2 L C]`; L = 0 passes it through.
-/// d sin(u) = cos(u) du and d cos(u) = -sin(u) du: sin and cos are evaluated once each.
-pub fn encode<const D: usize>(jet: Jet<D>, frequencies: usize) -> Jet<D> {
+/// d sin(u) = cos(u) du and d cos(u) = -sin(u) du: sin and cos are evaluated once each (by one
+/// call of the fused op, [`crate::sine`], when `fused`).
+pub fn encode<const D: usize>(jet: Jet<D>, frequencies: usize, fused: bool) -> Jet<D> {
     if frequencies == 0 {
         return jet;
     }
@@ -27,7 +28,11 @@ pub fn encode<const D: usize>(jet: Jet<D>, frequencies: usize) -> Jet<D> {
     // against the input repeated L times along the channels.
     let freqs = frequency_row::<D>(frequencies, c, &jet.value.device());
     let u = jet.value.repeat_dim(D - 1, frequencies) * freqs.clone();
-    let (sin, cos) = (u.clone().sin(), u.cos());
+    let (sin, cos) = if fused {
+        crate::sine::sine_and_cosine(u)
+    } else {
+        (u.clone().sin(), u.cos())
+    };
     let derivatives = jet.derivatives.map(|d| {
         let du = d.repeat_dim(D - 1, frequencies) * freqs;
         Tensor::cat(vec![du.clone() * cos.clone(), -(du * sin.clone())], D - 1)

@@ -346,13 +346,8 @@ mod flex {
             None => Some((1, 1, u.iter().product())),
             Some(a) => {
                 let rest_equal = g.iter().zip(u).skip(a + 1).all(|(x, y)| x == y);
-                (u[a] == 1 && rest_equal).then(|| {
-                    (
-                        u[..a].iter().product(),
-                        g[a],
-                        u[a + 1..].iter().product(),
-                    )
-                })
+                (u[a] == 1 && rest_equal)
+                    .then(|| (u[..a].iter().product(), g[a], u[a + 1..].iter().product()))
             }
         }
     }
@@ -407,23 +402,21 @@ mod flex {
         let n = gv.len();
         let mut out: Vec<f32> = Vec::with_capacity(n);
         let dst = Out(out.spare_capacity_mut().as_mut_ptr());
-        tasks(outer, inner)
-            .into_par_iter()
-            .for_each(|(o, i, len)| {
-                let dst = dst;
-                let mut cos = vec![MaybeUninit::uninit(); len];
-                let u0 = o * inner + i;
-                super::kernel::sin_cos(&uv[u0..u0 + len], None, Some(&mut cos));
-                for r in 0..rows {
-                    let at = (o * rows + r) * inner + i;
-                    // SAFETY: row r of this task's elements, written by this task only.
-                    let o_row = unsafe { dst.slice(at, len) };
-                    for ((y, &gi), c) in o_row.iter_mut().zip(&gv[at..at + len]).zip(&cos) {
-                        // SAFETY: the kernel wrote every element of `cos`.
-                        y.write(gi * unsafe { c.assume_init() });
-                    }
+        tasks(outer, inner).into_par_iter().for_each(|(o, i, len)| {
+            let dst = dst;
+            let mut cos = vec![MaybeUninit::uninit(); len];
+            let u0 = o * inner + i;
+            super::kernel::sin_cos(&uv[u0..u0 + len], None, Some(&mut cos));
+            for r in 0..rows {
+                let at = (o * rows + r) * inner + i;
+                // SAFETY: row r of this task's elements, written by this task only.
+                let o_row = unsafe { dst.slice(at, len) };
+                for ((y, &gi), c) in o_row.iter_mut().zip(&gv[at..at + len]).zip(&cos) {
+                    // SAFETY: the kernel wrote every element of `cos`.
+                    y.write(gi * unsafe { c.assume_init() });
                 }
-            });
+            }
+        });
         // SAFETY: the tasks cover every element (every row of every chunk).
         unsafe { out.set_len(n) };
         Some(FlexTensor::from_data(TensorData::new(out, Shape::from(gd))))
@@ -442,44 +435,43 @@ mod flex {
         let mut u_bar: Vec<f32> = Vec::with_capacity(uv.len());
         let g_dst = Out(g_bar.spare_capacity_mut().as_mut_ptr());
         let u_dst = Out(u_bar.spare_capacity_mut().as_mut_ptr());
-        tasks(outer, inner)
-            .into_par_iter()
-            .for_each(|(o, i, len)| {
-                let (g_dst, u_dst) = (g_dst, u_dst);
-                let mut sin = vec![MaybeUninit::uninit(); len];
-                let mut cos = vec![MaybeUninit::uninit(); len];
-                let u0 = o * inner + i;
-                super::kernel::sin_cos(&uv[u0..u0 + len], Some(&mut sin), Some(&mut cos));
-                // SAFETY: the kernel wrote every element of both.
-                let (sin, cos) = unsafe { (assume_init(&sin), assume_init(&cos)) };
-                let mut acc = vec![0f32; len];
-                for r in 0..rows {
-                    let at = (o * rows + r) * inner + i;
-                    let (gr, br) = (&gv[at..at + len], &bv[at..at + len]);
-                    // SAFETY: row r of this task's elements, written by this task only.
-                    let o_row = unsafe { g_dst.slice(at, len) };
-                    for (((y, a), &b), (&gi, &c)) in o_row
-                        .iter_mut()
-                        .zip(acc.iter_mut())
-                        .zip(br)
-                        .zip(gr.iter().zip(cos))
-                    {
-                        y.write(b * c);
-                        *a += b * gi;
-                    }
+        tasks(outer, inner).into_par_iter().for_each(|(o, i, len)| {
+            let (g_dst, u_dst) = (g_dst, u_dst);
+            let mut sin = vec![MaybeUninit::uninit(); len];
+            let mut cos = vec![MaybeUninit::uninit(); len];
+            let u0 = o * inner + i;
+            super::kernel::sin_cos(&uv[u0..u0 + len], Some(&mut sin), Some(&mut cos));
+            // SAFETY: the kernel wrote every element of both.
+            let (sin, cos) = unsafe { (assume_init(&sin), assume_init(&cos)) };
+            let mut acc = vec![0f32; len];
+            for r in 0..rows {
+                let at = (o * rows + r) * inner + i;
+                let (gr, br) = (&gv[at..at + len], &bv[at..at + len]);
+                // SAFETY: row r of this task's elements, written by this task only.
+                let o_row = unsafe { g_dst.slice(at, len) };
+                for (((y, a), &b), (&gi, &c)) in o_row
+                    .iter_mut()
+                    .zip(acc.iter_mut())
+                    .zip(br)
+                    .zip(gr.iter().zip(cos))
+                {
+                    y.write(b * c);
+                    *a += b * gi;
                 }
-                // SAFETY: this task's elements of u, written by this task only.
-                let u_row = unsafe { u_dst.slice(u0, len) };
-                for ((y, &a), &s) in u_row.iter_mut().zip(&acc).zip(sin) {
-                    y.write(-(a * s));
-                }
-            });
+            }
+            // SAFETY: this task's elements of u, written by this task only.
+            let u_row = unsafe { u_dst.slice(u0, len) };
+            for ((y, &a), &s) in u_row.iter_mut().zip(&acc).zip(sin) {
+                y.write(-(a * s));
+            }
+        });
         // SAFETY: the tasks cover every element of both outputs.
         unsafe {
             g_bar.set_len(gv.len());
             u_bar.set_len(uv.len());
         }
-        let tensor = |v: Vec<f32>, d: Vec<usize>| FlexTensor::from_data(TensorData::new(v, Shape::from(d)));
+        let tensor =
+            |v: Vec<f32>, d: Vec<usize>| FlexTensor::from_data(TensorData::new(v, Shape::from(d)));
         Some((tensor(g_bar, gd), tensor(u_bar, ud)))
     }
 
@@ -524,7 +516,10 @@ pub mod kernel {
         sin: Option<&mut [MaybeUninit<f32>]>,
         cos: Option<&mut [MaybeUninit<f32>]>,
     ) {
-        let in_range = x.iter().all(|v| v.abs() <= REDUCTION_LIMIT);
+        // Not `all`: without its early exit the check vectorises (NaN counts as out of range).
+        let in_range = x
+            .iter()
+            .fold(true, |ok, v| ok & (v.abs() <= REDUCTION_LIMIT));
         if !in_range {
             if let Some(s) = sin {
                 s.iter_mut().zip(x).for_each(|(o, v)| {

@@ -50,7 +50,7 @@ fn elementwise_jet_ops() {
                     .layer_norm(gamma.clone(), beta.clone(), 1e-5)
             }),
         ),
-        ("positional_encoding", Box::new(|x| encode(x, 4))),
+        ("positional_encoding", Box::new(|x| encode(x, 4, false))),
         (
             "product",
             Box::new(|x| lin.forward_jet(x.clone()).sine(2.0) * lin.forward_jet(x)),

@@ -87,10 +87,10 @@ fn encoding_adjoint_is_the_transposed_jacobian() {
     for frequencies in [0, 1, 3] {
         // gamma(x W): the linear layer's adjoint is c W^T.
         let err = adjoint_error(
-            &|x| encode(lin.forward_jet(x), frequencies),
+            &|x| encode(lin.forward_jet(x), frequencies, false),
             &|x, c| {
                 let y = lin.forward_jet(Jet::constant(x)).value;
-                let e = reverse::encoding::forward(y, frequencies);
+                let e = reverse::encoding::forward(y, frequencies, false);
                 let g = reverse::encoding::adjoint(&e, c, frequencies);
                 let [b, r, n, k] = g.dims();
                 let back = g

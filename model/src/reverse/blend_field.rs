@@ -41,7 +41,7 @@ pub fn forward(
     let (pe, omega, out) = (spec.pe_frequencies, spec.omega, spec.outputs);
     let (encoded, psi, siren_tape) = match spec.layout {
         Layout::Vanilla => {
-            let e = encoding::forward(x.clone(), pe);
+            let e = encoding::forward(x.clone(), pe, spec.fused);
             let (v, siren) =
                 siren::forward(e.clone().unsqueeze_dim::<5>(1), params, omega, spec.fused);
             let tape = BlendTape {
@@ -54,14 +54,14 @@ pub fn forward(
         Layout::PerLandmark => {
             let offsets =
                 x.clone().unsqueeze_dim::<5>(1) - landmarks.clone().reshape([b, k, 1, 1, 3]);
-            let e = encoding::forward(offsets, pe);
+            let e = encoding::forward(offsets, pe, spec.fused);
             let (psi, t) = siren::forward(e.clone(), params, omega, spec.fused);
             // [B, K, 1, N, out] -> [B, 1, N, K, out]
             (Encoded::PerLandmark(e), psi.permute([0, 2, 3, 1, 4]), t)
         }
         Layout::Shared => {
             let offsets = x.clone().repeat_dim(3, k) - landmarks.clone().reshape([b, 1, 1, 3 * k]);
-            let e = encoding::forward(offsets, pe);
+            let e = encoding::forward(offsets, pe, spec.fused);
             let (psi, t) =
                 siren::forward(e.clone().unsqueeze_dim::<5>(1), params, omega, spec.fused);
             (Encoded::Flat(e), psi.reshape([b, 1, n, k, out]), t)

@@ -6,9 +6,10 @@ use crate::jet::Jet;
 use crate::positional_encoding::{encode, frequency_row};
 use burn::tensor::Tensor;
 
-/// gamma(y) `[..., 2 L C]` of `y [..., C]` (L = 0: y itself).
-pub fn forward<const D: usize>(y: Tensor<D>, frequencies: usize) -> Tensor<D> {
-    encode(Jet::constant(y), frequencies).value
+/// gamma(y) `[..., 2 L C]` of `y [..., C]` (L = 0: y itself); `fused`: sin and cos by the
+/// fused op.
+pub fn forward<const D: usize>(y: Tensor<D>, frequencies: usize, fused: bool) -> Tensor<D> {
+    encode(Jet::constant(y), frequencies, fused).value
 }
 
 /// The cotangent of y `[..., C]` from the encoding's value `[..., 2 L C]` (broadcast over the

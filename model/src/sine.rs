@@ -403,7 +403,6 @@ mod flex {
         let mut out: Vec<f32> = Vec::with_capacity(n);
         let dst = Out(out.spare_capacity_mut().as_mut_ptr());
         tasks(outer, inner).into_par_iter().for_each(|(o, i, len)| {
-            let dst = dst;
             let mut cos = vec![MaybeUninit::uninit(); len];
             let u0 = o * inner + i;
             super::kernel::sin_cos(&uv[u0..u0 + len], None, Some(&mut cos));

@@ -1,7 +1,8 @@
 //! Timing of the network-side inference (`cargo bench -p imface-infer --bench
 //! network`): meshing a face at 256^3 and 128^3 through the network (sparse
 //! grid, analytic normals), and fitting one scan and a batch of eight with the
-//! default fitting config (configs/fit.toml).
+//! default fitting config (configs/fit.toml). Arguments after `--` pick rows
+//! (`mesh`, `fit`); none: all.
 //!
 //! The model is a finished run when $IMFACE_BENCH_MODEL names one (e.g. the
 //! demo's `out/demo/run`); else a freshly initialised network of the demo's
@@ -76,6 +77,11 @@ fn target(name: &str) -> FitTarget {
 }
 
 fn main() {
+    let picks: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    let wanted = |row: &str| picks.is_empty() || picks.iter().any(|p| p == row);
     let model = model();
     println!(
         "model: {}; threads: {}",
@@ -91,7 +97,7 @@ fn main() {
         vec![0.0; d],
         Origin::Sample,
     );
-    for resolution in [256, 128] {
+    for resolution in [256, 128].into_iter().filter(|_| wanted("mesh")) {
         let opts = MeshOptions {
             resolution,
             ..MeshOptions::default()
@@ -109,7 +115,7 @@ fn main() {
     }
     let cfg = FitConfig::default();
     let bar = indicatif::ProgressBar::hidden();
-    for scans in [1usize, 8] {
+    for scans in [1usize, 8].into_iter().filter(|_| wanted("fit")) {
         let targets: Vec<FitTarget> = (0..scans).map(|i| target(&format!("bench/{i}"))).collect();
         let t = Instant::now();
         let out = fit(&model, &targets, &cfg, &bar).unwrap();

@@ -139,23 +139,36 @@ fn fitting_a_training_scan_recovers_its_reconstruction() {
     let m = model();
     let trained = m.training_codes("001/smile").unwrap();
     let fitted = FaceCodes::read(&fixture().join("fit_long/001/smile/codes.json"), &m).unwrap();
-    let start = FaceCodes::read(&fixture().join("fit_start/001/smile/codes.json"), &m).unwrap();
-    let (gap_fit, gap_start) = (
-        sdf_gap(&m, &fitted, &trained, &scan),
-        sdf_gap(&m, &start, &trained, &scan),
-    );
-    // The fitted field is much nearer the training reconstruction than where the fit
-    // started, and than another face of the training set is.
-    let other = m.training_codes("002/mouth_stretch").unwrap();
-    let gap_other = sdf_gap(&m, &other, &trained, &scan);
+    let gap_fit = sdf_gap(&m, &fitted, &trained, &scan);
+    // The fitted field is nearer this scan's training reconstruction than any other training
+    // face is. Not "nearer than where the fit started": the fixture's short training leaves
+    // every code near the initial one, so the start is sometimes already close. The margin
+    // is chaotic in the kernels' rounding (40 epochs of training, then 300 Adam steps): with
+    // four variants of the kernels that agree to 3e-4 on every gradient (model/tests/fused.rs)
+    // the ratio below measured 0.28, 0.40, 0.59 and 0.74; a fit that did not work lands near
+    // or above 1.
+    let nearest_other = [
+        "001/neutral",
+        "001/mouth_stretch",
+        "002/neutral",
+        "002/smile",
+        "002/mouth_stretch",
+    ]
+    .iter()
+    .map(|name| sdf_gap(&m, &m.training_codes(name).unwrap(), &trained, &scan))
+    .fold(f64::INFINITY, f64::min);
     assert!(
-        gap_fit < 0.8 * gap_start && gap_fit < 0.5 * gap_other,
-        "fitted {gap_fit} vs start {gap_start} and another face {gap_other}"
+        gap_fit < 0.8 * nearest_other,
+        "fitted {gap_fit} vs the nearest other training face {nearest_other}"
     );
+    // One step barely moves the codes; 300 move them to lower the fitting loss.
+    let start = json(&fixture().join("fit_start/summary.json"));
+    let start_loss = start["scans"][0]["loss"].as_f64().unwrap();
     let s = json(&fixture().join("fit_long/summary.json"));
     assert_eq!(s["scans_ok"], 1);
     let scan_fit = &s["scans"][0];
     assert!(scan_fit["loss"].as_f64().unwrap() < scan_fit["initial_loss"].as_f64().unwrap());
+    assert!(scan_fit["loss"].as_f64().unwrap() < start_loss);
     // A second run finds the scan finished; --force refits it.
     let o = fit_with(
         scan.to_str().unwrap(),

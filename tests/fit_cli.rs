@@ -129,6 +129,14 @@ fn fitting_a_training_scan_recovers_its_reconstruction() {
         &TRAINING_PRIOR,
     );
     assert!(o.status.success(), "{}", text(&o));
+    // Not a terminal: one log line per fitting group instead of the bar.
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        log.lines().any(|l| l.contains("fitting group done")
+            && l.contains("group=1 of=1")
+            && l.contains("left=0s")),
+        "no group line in {log}"
+    );
     let o = fit_with(
         scan.to_str().unwrap(),
         &path("fit_start"),

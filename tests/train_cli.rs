@@ -54,6 +54,23 @@ fn train_resume_and_mesh_through_the_cli() {
     let o = train(&["--resume", &p("run"), "--epochs", "2"]);
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(json(&dir.path().join("run/summary.json"))["epochs"], 2);
+    // stderr is not a terminal here: no bar, but one log line per epoch with the loss terms,
+    // the speed and the time left (none after the last epoch).
+    let log = String::from_utf8_lossy(&o.stderr);
+    let line = log
+        .lines()
+        .find(|l| l.contains("epoch done"))
+        .unwrap_or_else(|| panic!("no epoch line in {log}"));
+    for field in [
+        "epoch=2",
+        "of=2",
+        "sdf=",
+        "eikonal=",
+        "points_per_second=",
+        "left=0s",
+    ] {
+        assert!(line.contains(field), "{field} missing from {line}");
+    }
     // A typo in --set is named.
     let o = train(&[
         "--config",

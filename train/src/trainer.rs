@@ -245,7 +245,25 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
             seconds,
             points_per_second: points as f64 / seconds,
         };
-        tracing::debug!(epoch = epoch + 1, total = m.total, "epoch done");
+        // One line per epoch for logs, CI and cluster jobs, where the bar is not drawn.
+        let mean_epoch = (state.seconds + seconds) / (state.history.len() + 1) as f64;
+        let left = mean_epoch * (epochs - epoch - 1) as f64;
+        let terms: Vec<String> = TERMS
+            .iter()
+            .zip(&m.terms)
+            .map(|(t, v)| format!("{t}={v:.3e}"))
+            .collect();
+        bar.suspend(|| {
+            tracing::info!(
+                epoch = epoch + 1,
+                of = epochs,
+                total = %format!("{:.4e}", m.total),
+                terms = terms.join(" "),
+                points_per_second = %format!("{:.0}", m.points_per_second),
+                left = %format!("{:.0}s", left),
+                "epoch done"
+            )
+        });
         state.history.push(m);
         state.epochs_done = epoch + 1;
         state.seconds += seconds;

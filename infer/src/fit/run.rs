@@ -151,8 +151,29 @@ pub fn fit_run(
         )
         .expect("valid template"),
     );
-    for group in todo.chunks(cfg.scans_per_group) {
+    let groups = todo.len().div_ceil(cfg.scans_per_group.max(1));
+    let started = std::time::Instant::now();
+    for (g, group) in todo.chunks(cfg.scans_per_group.max(1)).enumerate() {
+        let group_start = std::time::Instant::now();
         let outcomes = fit(model, group, cfg, &bar)?;
+        // One line per group for logs and jobs, where the bar is not drawn.
+        let mean = started.elapsed().as_secs_f64() / (g + 1) as f64;
+        let losses: Vec<String> = outcomes
+            .iter()
+            .map(|o| format!("{:.3e} -> {:.3e}", o.initial_loss, o.loss))
+            .collect();
+        let points = (group.len() * cfg.steps * cfg.points_per_scan) as f64;
+        bar.suspend(|| {
+            tracing::info!(
+                group = g + 1,
+                of = groups,
+                scans = group.len(),
+                loss = losses.join(", "),
+                points_per_second = %format!("{:.0}", points / group_start.elapsed().as_secs_f64()),
+                left = %format!("{:.0}s", mean * (groups - g - 1) as f64),
+                "fitting group done"
+            )
+        });
         for (t, o) in group.iter().zip(outcomes) {
             let dir = out.join(&t.name);
             std::fs::create_dir_all(&dir)

@@ -181,7 +181,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
     let mut normals = Vec::new();
     let mut colors = Vec::new();
     for el in &elements {
-        for _ in 0..el.count {
+        for item in 0..el.count {
             let (mut p, mut n, mut c) = ([0.0; 3], [0.0; 3], [0u8; 3]);
             let (mut has_n, mut has_c) = (false, false);
             for prop in &el.props {
@@ -202,18 +202,34 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
                         }
                     }
                     Property::List(name, ct, it) => {
+                        let at = || format!("{} {item}, {name}", el.name);
                         let count = reader.scalar(*ct).ok_or_else(|| bad("truncated body"))?;
+                        // A count from the file is trusted only as far as the body can hold
+                        // that many items (each takes at least one byte or token).
+                        if !(count >= 0.0 && count.fract() == 0.0)
+                            || count > reader.remaining() as f64
+                        {
+                            return Err(bad(&format!(
+                                "{}: list count {count} is not a count of the items left in the file",
+                                at()
+                            )));
+                        }
                         let mut idx = Vec::with_capacity(count as usize);
                         for _ in 0..count as usize {
                             idx.push(reader.scalar(*it).ok_or_else(|| bad("truncated body"))?);
                         }
                         if el.name == "face" && name == "vertex_indices" {
+                            let vertex = |v: f64| {
+                                (v >= 0.0 && v.fract() == 0.0 && v <= f64::from(u32::MAX))
+                                    .then_some(v as u32)
+                                    .ok_or_else(|| {
+                                        bad(&format!("{}: {v} is not a vertex number", at()))
+                                    })
+                            };
+                            let idx: Vec<u32> =
+                                idx.into_iter().map(vertex).collect::<Result<_>>()?;
                             for k in 1..idx.len().saturating_sub(1) {
-                                mesh.triangles.push([
-                                    idx[0] as u32,
-                                    idx[k] as u32,
-                                    idx[k + 1] as u32,
-                                ]);
+                                mesh.triangles.push([idx[0], idx[k], idx[k + 1]]);
                             }
                         }
                     }
@@ -258,6 +274,15 @@ struct Reader<'a> {
 }
 
 impl Reader<'_> {
+    /// Bytes (binary) or tokens (ASCII) not read yet.
+    fn remaining(&self) -> usize {
+        if self.binary {
+            self.body.len() - self.pos
+        } else {
+            self.tokens.len()
+        }
+    }
+
     fn scalar(&mut self, t: Scalar) -> Option<f64> {
         if self.binary {
             let b = self.body.get(self.pos..self.pos + t.size())?;
@@ -299,5 +324,58 @@ mod tests {
         let bytes = ply_bytes(&m);
         let err = parse_ply(&bytes[..bytes.len() - 3], Path::new("cut.ply")).unwrap_err();
         assert_eq!(err.to_string(), "cut.ply: PLY: truncated body");
+    }
+
+    fn one_face(face: &str) -> String {
+        format!(
+            "ply\nformat ascii 1.0\nelement vertex 3\nproperty double x\nproperty double y\n\
+             property double z\nelement face 1\nproperty list uchar int vertex_indices\n\
+             end_header\n0 0 0\n1 0 0\n1 1 0\n{face}\n"
+        )
+    }
+
+    #[test]
+    fn huge_list_counts_are_errors_not_allocations() {
+        for count in [
+            "100000000000000000000",
+            "1000000000000",
+            "4",
+            "-1",
+            "2.5",
+            "nan",
+        ] {
+            let text = one_face(&format!("{count} 0 1 2"));
+            let err = parse_ply(text.as_bytes(), Path::new("h.ply")).unwrap_err();
+            assert!(
+                err.to_string()
+                    .contains("h.ply: PLY: face 0, vertex_indices: list count"),
+                "{count}: {err}"
+            );
+        }
+        // Binary (float vertices, a uchar count): a count of 255 with 12 bytes left.
+        let m = TriMesh::new(vec![DVec3::X, DVec3::Y, DVec3::Z], vec![[0, 1, 2]]);
+        let mut bytes = ply_bytes(&m);
+        let body = find(&bytes, b"end_header\n").unwrap() + b"end_header\n".len();
+        assert!(String::from_utf8_lossy(&bytes[..body]).contains("list uchar int"));
+        bytes[body + 3 * 3 * 4] = 0xff;
+        let err = parse_ply(&bytes, Path::new("b.ply")).unwrap_err();
+        assert!(err.to_string().contains("list count"), "{err}");
+    }
+
+    #[test]
+    fn face_indices_must_be_vertex_numbers() {
+        for bad_index in ["-1", "1.7", "nan", "inf"] {
+            let text = one_face(&format!("3 0 {bad_index} 2"));
+            let err = parse_ply(text.as_bytes(), Path::new("i.ply")).unwrap_err();
+            assert_eq!(
+                err.to_string(),
+                format!(
+                    "i.ply: PLY: face 0, vertex_indices: {} is not a vertex number",
+                    bad_index.parse::<f64>().unwrap()
+                )
+            );
+        }
+        let ok = parse_ply(one_face("3 0 1 2").as_bytes(), Path::new("ok.ply")).unwrap();
+        assert_eq!(ok.triangles, vec![[0, 1, 2]]);
     }
 }

@@ -202,11 +202,31 @@ pub fn pair_up(pred: &Path, gt: &Path, allow_missing: bool) -> Result<Vec<Pair>>
     Ok(pairs)
 }
 
+/// Vertices farther than this from the origin (normalised units: 100 km) are errors.
+const MAX_COORDINATE: f64 = 1e6;
+
 /// Evaluates one pair.
 pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     let t = Instant::now();
     let load = |p: &Path, seed: u64| -> Result<_> {
         let mesh = read_mesh(p)?;
+        // Readers reject non-finite coordinates; a finite but absurd one (1e39) would still
+        // turn areas, ICP and distances into inf and NaN.
+        if let Some((i, v)) = mesh
+            .vertices
+            .iter()
+            .enumerate()
+            .find(|(_, v)| v.abs().max_element() > MAX_COORDINATE)
+        {
+            bail!(
+                "{}: vertex {} at ({}, {}, {}) is more than {MAX_COORDINATE:e} units from the origin: not a face in the scans' frame",
+                p.display(),
+                i + 1,
+                v.x,
+                v.y,
+                v.z
+            );
+        }
         sample_with_normals(&mesh, opts.points, seed).with_context(|| format!("{}", p.display()))
     };
     let rec = load(&pair.pred, opts.seed)?;
@@ -391,6 +411,36 @@ mod tests {
             points: 30_000,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn a_mesh_with_a_far_vertex_fails_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
+        for id in ["a/neutral", "b/smile"] {
+            write_mesh(&gt.join(id).join("mesh.obj"), &patch(DVec3::ZERO)).unwrap();
+        }
+        write_mesh(&pred.join("a/neutral/mesh.obj"), &patch(DVec3::ZERO)).unwrap();
+        // Typed into the file: finite as f64, far beyond any face.
+        let text = imface_data::io::obj::obj_text(&patch(DVec3::ZERO));
+        let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+        let v = lines.iter().position(|l| l.starts_with("v ")).unwrap() + 7;
+        lines[v] = "v 1e39 0 0".into();
+        std::fs::create_dir_all(pred.join("b/smile")).unwrap();
+        std::fs::write(pred.join("b/smile/mesh.obj"), lines.join("\n") + "\n").unwrap();
+        let pairs = pair_up(&pred, &gt, false).unwrap();
+        let r = evaluate(&pairs, &opts());
+        assert_eq!(r.scans.len(), 1, "{:?}", r.failed);
+        assert_eq!(r.failed.len(), 1);
+        assert_eq!(r.failed[0].id, "b/smile");
+        assert!(
+            r.failed[0].error.contains("b/smile/mesh.obj")
+                && r.failed[0]
+                    .error
+                    .contains("vertex 8 at (1000000000000000000000000000000000000000, 0, 0)"),
+            "{}",
+            r.failed[0].error
+        );
     }
 
     #[test]

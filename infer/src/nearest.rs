@@ -46,13 +46,17 @@ impl KdTree {
         self.points.is_empty()
     }
 
-    /// The point nearest to `q`; `None` for an empty tree.
+    /// The point nearest to `q`; `None` for an empty tree, or when no distance to `q` is a
+    /// finite number (a non-finite query or points).
     pub fn nearest(&self, q: DVec3) -> Option<Nearest> {
         if self.is_empty() {
             return None;
         }
         let mut best = (usize::MAX, f64::INFINITY);
         self.search(0, self.points.len(), 0, q, &mut best);
+        if best.0 == usize::MAX {
+            return None;
+        }
         Some(Nearest {
             index: self.index[best.0] as usize,
             point: self.points[best.0],
@@ -121,6 +125,18 @@ fn build(items: &mut [(DVec3, u32)], depth: usize) {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn a_query_without_a_finite_distance_has_no_nearest_point() {
+        let tree = KdTree::new(&[DVec3::ZERO, DVec3::X, DVec3::Y]);
+        assert!(tree.nearest(DVec3::new(f64::NAN, 0.0, 0.0)).is_none());
+        assert!(tree.nearest(DVec3::splat(f64::INFINITY)).is_none());
+        assert_eq!(tree.nearest(DVec3::new(0.9, 0.0, 0.0)).unwrap().index, 1);
+        assert_eq!(
+            tree.distances(&[DVec3::splat(f64::NAN)]),
+            vec![f64::INFINITY]
+        );
+    }
 
     #[test]
     fn matches_brute_force() {

@@ -105,6 +105,25 @@ impl FitConfig {
         if !(0.0..=1.0).contains(&self.surface_fraction) {
             bail!("surface_fraction must be in [0, 1]");
         }
+        if !self.lr.is_finite() {
+            bail!("lr must be finite, not {}", self.lr);
+        }
+        if !(self.init_std.is_finite() && self.init_std >= 0.0) {
+            bail!("init_std must be a finite std >= 0, not {}", self.init_std);
+        }
+        if let Some(w) = &self.weights {
+            let named = [
+                ("sdf", w.sdf),
+                ("normal", w.normal),
+                ("eikonal", w.eikonal),
+                ("embedding", w.embedding),
+                ("landmark", w.landmark),
+                ("residual", w.residual),
+            ];
+            if let Some((key, v)) = named.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+                bail!("weights.{key} must be a finite weight >= 0, not {v}");
+            }
+        }
         Ok(())
     }
 
@@ -508,7 +527,30 @@ pub fn fit(
 
 #[cfg(test)]
 mod tests {
-    use super::plan_parts;
+    use super::{FitConfig, plan_parts};
+
+    #[test]
+    fn out_of_range_settings_are_errors_that_name_the_key() {
+        let parse = |o: &str| {
+            FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[o.to_string()])
+                .map(|_| ())
+                .map_err(|e| format!("{e:#}"))
+        };
+        for (o, key) in [
+            ("init_std=nan", "init_std"),
+            ("init_std=-1", "init_std"),
+            ("init_std=inf", "init_std"),
+            ("lr=inf", "lr"),
+            ("weights.sdf=-1", "weights.sdf"),
+            ("weights.embedding=nan", "weights.embedding"),
+        ] {
+            let err = parse(o).expect_err(o);
+            assert!(err.contains(key) && err.contains("fit.toml"), "{o}: {err}");
+        }
+        for o in ["init_std=0", "init_std=0.02", "weights.normal=0"] {
+            parse(o).unwrap_or_else(|e| panic!("{o}: {e}"));
+        }
+    }
 
     #[test]
     fn parts_cover_every_scan_and_point_once() {

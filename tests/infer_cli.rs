@@ -199,6 +199,27 @@ fn bad_inputs_are_clear_errors() {
         text(&o)
     );
     assert!(!dir.path().join("x.png").exists());
+    // Out-of-range render settings are refused before any mesh is read or picture made.
+    std::fs::write(
+        dir.path().join("tri.obj"),
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    )
+    .unwrap();
+    for (flag, value, named) in [
+        ("--size", "4000000000", "--size"),
+        ("--size", "0", "--size"),
+        ("--max-mm", "-5", "--max-mm"),
+        ("--max-mm", "nan", "--max-mm"),
+        ("--mm-per-unit", "0", "--mm-per-unit"),
+    ] {
+        let o = imface(&["render", &p("tri.obj"), "--out", &p("y.png"), flag, value]);
+        assert!(
+            !o.status.success() && text(&o).contains(named) && !text(&o).contains("panicked"),
+            "{flag} {value}: {}",
+            text(&o)
+        );
+        assert!(!dir.path().join("y.png").exists());
+    }
     let o = imface(&[
         "baseline",
         "fit",

@@ -22,20 +22,30 @@ pub struct RenderArgs {
     pub error_to: Option<PathBuf>,
     /// Top of the colour scale in mm (default: the 99th percentile of the
     /// errors of all meshes).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub max_mm: Option<f64>,
     /// Millimetres per mesh unit (100 for preprocessed data).
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, allow_hyphen_values = true)]
     pub mm_per_unit: f64,
     /// Heatmaps without aligning the meshes first.
     #[arg(long)]
     pub no_icp: bool,
-    /// Pixels per panel.
-    #[arg(long, default_value_t = 512)]
+    /// Pixels per panel (16 to 8192).
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(16..=8192))]
     pub size: u32,
 }
 
 pub fn run(a: &RenderArgs) -> Result<ExitCode> {
+    let positive = |v: f64| v.is_finite() && v > 0.0;
+    if !positive(a.mm_per_unit) {
+        anyhow::bail!(
+            "--mm-per-unit must be a positive length, not {}",
+            a.mm_per_unit
+        );
+    }
+    if let Some(m) = a.max_mm.filter(|&m| !positive(m)) {
+        anyhow::bail!("--max-mm must be a positive length, not {m}");
+    }
     let mut meshes = Vec::new();
     for p in &a.meshes {
         meshes.push(read_mesh(p)?);

@@ -142,8 +142,35 @@ impl TrainConfig {
         if self.optim.checkpoint_every == 0 {
             return Err("optim.checkpoint_every must be at least 1".into());
         }
-        if self.optim.lr.is_nan() || self.optim.lr <= 0.0 {
-            return Err("optim.lr must be positive".into());
+        if !(self.optim.lr.is_finite() && self.optim.lr > 0.0) {
+            return Err(format!("optim.lr must be positive, not {}", self.optim.lr));
+        }
+        if self.optim.epochs == 0 {
+            return Err(
+                "optim.epochs must be at least 1 (0 would write an untrained model)".into(),
+            );
+        }
+        let f = self.optim.decay_factor;
+        if !(f.is_finite() && f > 0.0 && f <= 1.0) {
+            return Err(format!(
+                "optim.decay_factor must be in (0, 1], not {f} (the learning rate is multiplied by it)"
+            ));
+        }
+        let w = &self.losses;
+        let named = [
+            ("sdf", w.sdf),
+            ("normal", w.normal),
+            ("eikonal", w.eikonal),
+            ("embedding", w.embedding),
+            ("landmark_generation", w.landmark_generation),
+            ("landmark_consistency", w.landmark_consistency),
+            ("residual", w.residual),
+            ("neutral_deformation", w.neutral_deformation),
+        ];
+        if let Some((key, v)) = named.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+            return Err(format!(
+                "losses.{key} must be a finite weight >= 0, not {v}"
+            ));
         }
         Ok(())
     }
@@ -198,6 +225,30 @@ checkpoint_every = 1
 [output]
 dir = "run"
 "#;
+
+    #[test]
+    fn out_of_range_numbers_name_their_key() {
+        for (o, key) in [
+            ("optim.epochs=0", "optim.epochs"),
+            ("optim.decay_factor=-0.5", "optim.decay_factor"),
+            ("optim.decay_factor=0", "optim.decay_factor"),
+            ("optim.lr=inf", "optim.lr"),
+            ("losses.sdf=-1", "losses.sdf"),
+            ("losses.normal=nan", "losses.normal"),
+            ("losses.residual=-1e-3", "losses.residual"),
+        ] {
+            let err = TrainConfig::parse(MIN, "t.toml", &[o.into()]).expect_err(o);
+            let msg = format!("{err:#}");
+            assert!(msg.contains(key) && msg.contains("t.toml"), "{o}: {msg}");
+        }
+        for o in [
+            "optim.decay_factor=1",
+            "losses.residual=0",
+            "optim.epochs=1",
+        ] {
+            TrainConfig::parse(MIN, "t.toml", &[o.into()]).unwrap_or_else(|e| panic!("{o}: {e:#}"));
+        }
+    }
 
     #[test]
     fn overrides_and_typos() {

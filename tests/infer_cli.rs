@@ -199,6 +199,22 @@ fn bad_inputs_are_clear_errors() {
         text(&o)
     );
     assert!(!dir.path().join("x.png").exists());
+    // Out-of-range eval and synth settings are refused, naming the flag.
+    for args in [
+        vec!["eval", "--pred", "a", "--gt", "b", "--points", "0"],
+        vec!["eval", "--pred", "a", "--gt", "b", "--threshold-mm", "-1"],
+        vec!["eval", "--pred", "a", "--gt", "b", "--threshold-mm", "nan"],
+        vec!["eval", "--pred", "a", "--gt", "b", "--mm-per-unit", "0"],
+        vec!["synth", "--out", "s", "--identities", "0"],
+    ] {
+        let o = imface(&args);
+        let flag = args[args.len() - 2];
+        assert!(
+            !o.status.success() && text(&o).contains(flag) && !text(&o).contains("panicked"),
+            "{args:?}: {}",
+            text(&o)
+        );
+    }
     // Out-of-range render settings are refused before any mesh is read or picture made.
     std::fs::write(
         dir.path().join("tri.obj"),

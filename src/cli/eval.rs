@@ -17,14 +17,14 @@ pub struct EvalArgs {
     /// Where metrics.csv, metrics.md and metrics.json go (default: --pred).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Points sampled on each mesh.
-    #[arg(long, default_value_t = 150_000)]
-    pub points: usize,
+    /// Points sampled on each mesh (at least 1,000).
+    #[arg(long, default_value_t = 150_000, value_parser = clap::value_parser!(u64).range(1000..=100_000_000))]
+    pub points: u64,
     /// F-score threshold in mm.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     pub threshold_mm: f64,
     /// Millimetres per unit of the meshes (100 for preprocessed data).
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, allow_hyphen_values = true)]
     pub mm_per_unit: f64,
     /// Measure as given, without rigid ICP.
     #[arg(long)]
@@ -38,10 +38,18 @@ pub struct EvalArgs {
 }
 
 pub fn run(a: &EvalArgs) -> Result<ExitCode> {
+    for (flag, v) in [
+        ("--threshold-mm", a.threshold_mm),
+        ("--mm-per-unit", a.mm_per_unit),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            anyhow::bail!("{flag} must be a positive length, not {v}");
+        }
+    }
     let pairs = pair_up(&a.pred, &a.gt, a.allow_missing)?;
     tracing::info!("evaluating {} scans", pairs.len());
     let opts = EvalOptions {
-        points: a.points,
+        points: a.points as usize,
         seed: a.seed,
         threshold_mm: a.threshold_mm,
         mm_per_unit: a.mm_per_unit,

@@ -11,9 +11,9 @@ pub struct SynthArgs {
     /// ICT-FaceKit directory (else $IMFACE_ICT, else the user data directory).
     #[arg(long)]
     pub ict: Option<PathBuf>,
-    /// Number of identities.
-    #[arg(long, default_value_t = 10)]
-    pub identities: usize,
+    /// Number of identities (at least 1).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub identities: u64,
     /// Number of the first identity (names are zero-padded numbers).
     #[arg(long, default_value_t = 1)]
     pub first_identity: usize,
@@ -36,7 +36,7 @@ pub fn run(a: &SynthArgs) -> Result<ExitCode> {
         None => ExpressionTable::default_table(),
     };
     let opts = SynthOptions {
-        identities: a.identities,
+        identities: a.identities as usize,
         first_identity: a.first_identity,
         seed: a.seed,
         expressions: a.expressions.clone(),

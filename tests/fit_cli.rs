@@ -436,3 +436,43 @@ fn edit_swaps_expression_codes_and_sample_draws_faces() {
         assert!((mean.z_id[k] - 0.5 * (i1.z_id[k] + i2.z_id[k])).abs() < 1e-5);
     }
 }
+
+#[test]
+fn a_codes_file_that_does_not_fit_the_tables_is_named() {
+    // A copy of the run whose codes.json names one scan more than the model has codes for.
+    let copy = fixture().join("run_extra_name");
+    std::fs::create_dir_all(&copy).unwrap();
+    for entry in std::fs::read_dir(fixture().join("run")).unwrap() {
+        let entry = entry.unwrap();
+        if entry.file_type().unwrap().is_file() {
+            std::fs::copy(entry.path(), copy.join(entry.file_name())).unwrap();
+        }
+    }
+    let codes = copy.join("codes.json");
+    let mut names: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&codes).unwrap()).unwrap();
+    names["scans"]
+        .as_array_mut()
+        .unwrap()
+        .push("009/smile".into());
+    std::fs::write(&codes, names.to_string()).unwrap();
+    let o = imface(&[
+        "mesh",
+        "--model",
+        copy.to_str().unwrap(),
+        "--scan",
+        "009/smile",
+        "--out",
+        &path("extra.ply"),
+        "--resolution",
+        "16",
+    ]);
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("codes.json")
+            && text(&o).contains("rows")
+            && !text(&o).contains("panicked"),
+        "{}",
+        text(&o)
+    );
+}

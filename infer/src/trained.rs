@@ -50,6 +50,21 @@ impl TrainedModel {
                 .with_context(|| format!("cannot read {}", names_path.display()))?,
         )
         .with_context(|| format!("{}: not a code table", names_path.display()))?;
+        // The names index the embedding tables: one name per row, or lookups would run off
+        // the tables.
+        let e = &config.model.embeddings;
+        for (what, names_len, rows) in [
+            ("identities", names.identities.len(), e.identities),
+            ("scans", names.scans.len(), e.scans),
+            ("expressions", names.expressions.len(), e.expressions),
+        ] {
+            if names_len != rows {
+                bail!(
+                    "{}: {names_len} {what}, but the model's table has {rows} rows (the codes file of another run?)",
+                    names_path.display()
+                );
+            }
+        }
         Ok(Self {
             run: run.to_path_buf(),
             config,

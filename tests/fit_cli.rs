@@ -476,3 +476,25 @@ fn a_codes_file_that_does_not_fit_the_tables_is_named() {
         text(&o)
     );
 }
+
+#[test]
+fn a_sample_file_with_nan_is_named() {
+    let dir = fixture().join("nan_scan/001/smile");
+    std::fs::create_dir_all(&dir).unwrap();
+    for entry in std::fs::read_dir(fixture().join("samples/001/smile")).unwrap() {
+        let entry = entry.unwrap();
+        if entry.file_type().unwrap().is_file() {
+            std::fs::copy(entry.path(), dir.join(entry.file_name())).unwrap();
+        }
+    }
+    let mut surface = read_npy(&dir.join("surface.npy")).unwrap();
+    surface.data[5 * surface.cols + 2] = f32::NAN;
+    imface_data::io::npy::write_npy(&dir.join("surface.npy"), &surface).unwrap();
+    let o = fit(dir.to_str().unwrap(), &path("fit_nan"), "5");
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("surface.npy") && text(&o).contains("row 5, column 2 is NaN"),
+        "{}",
+        text(&o)
+    );
+}

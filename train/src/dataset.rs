@@ -4,7 +4,7 @@
 use crate::config::DataConfig;
 use anyhow::{Context, Result, bail};
 use imface_data::Landmarks;
-use imface_data::io::npy::{Array2, read_npy};
+use imface_data::io::npy::{Array2, read_samples};
 use imface_data::preprocess::run::{RunSummary, SUMMARY, Status};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -101,8 +101,8 @@ impl TrainingSet {
         let mut scans = Vec::with_capacity(entries.len());
         for e in &entries {
             let sdir = dir.join(&e.identity).join(&e.expression);
-            let mut surface = read_npy(&sdir.join("surface.npy"))?;
-            let free = read_npy(&sdir.join("free.npy"))?;
+            let mut surface = read_samples(&sdir.join("surface.npy"))?;
+            let free = read_samples(&sdir.join("free.npy"))?;
             if surface.cols != 6 || free.cols != 7 || surface.rows == 0 || free.rows == 0 {
                 bail!("{}: sample arrays have unexpected shapes", sdir.display());
             }

@@ -55,6 +55,26 @@ pub fn read_npy(path: &Path) -> Result<Array2> {
     parse_npy(&bytes, path)
 }
 
+/// [`read_npy`] for sample files (points, distances, normals): every value must be finite,
+/// else the error names the file, the row and the column (a NaN would otherwise surface
+/// steps later as a diverging loss that names no scan).
+pub fn read_samples(path: &Path) -> Result<Array2> {
+    let a = read_npy(path)?;
+    if let Some(i) = a.data.iter().position(|v| !v.is_finite()) {
+        let cols = a.cols.max(1);
+        return Err(DataError::invalid(
+            path,
+            format!(
+                "row {}, column {} is {}: sample files hold finite numbers",
+                i / cols,
+                i % cols,
+                a.data[i]
+            ),
+        ));
+    }
+    Ok(a)
+}
+
 pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Array2> {
     let bad = |m: &str| DataError::invalid(path, format!("npy: {m}"));
     if bytes.len() < 10 || &bytes[..8] != MAGIC {
@@ -100,6 +120,22 @@ pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Array2> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sample_files_with_a_non_finite_value_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("surface.npy");
+        let mut a = Array2::new(3, 2, vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0]);
+        write_npy(&p, &a).unwrap();
+        assert_eq!(read_samples(&p).unwrap(), a);
+        a.data[3] = f32::NAN;
+        write_npy(&p, &a).unwrap();
+        let err = read_samples(&p).unwrap_err().to_string();
+        assert!(
+            err.contains("surface.npy") && err.contains("row 1, column 1 is NaN"),
+            "{err}"
+        );
+    }
 
     #[test]
     fn header_is_64_byte_aligned_and_round_trips() {

@@ -14,7 +14,7 @@
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use imface_data::Landmarks;
-use imface_data::io::npy::{Array2, read_npy};
+use imface_data::io::npy::{Array2, read_samples};
 use imface_data::io::read_mesh;
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::run::{RunOptions, RunSummary, SUMMARY, Status, run as preprocess};
@@ -169,8 +169,8 @@ fn read_landmarks(path: &Path) -> Result<[[f32; 3]; 5]> {
 
 /// One preprocessed scan directory (`surface.npy`, `free.npy`, `landmarks.txt`).
 pub fn read_scan_dir(dir: &Path, name: &str, neutral: bool) -> Result<FitTarget> {
-    let surface = read_npy(&dir.join("surface.npy"))?;
-    let free = read_npy(&dir.join("free.npy"))?;
+    let surface = read_samples(&dir.join("surface.npy"))?;
+    let free = read_samples(&dir.join("free.npy"))?;
     if surface.cols != 6 || free.cols != 7 || surface.rows == 0 {
         bail!("{}: sample arrays have unexpected shapes", dir.display());
     }

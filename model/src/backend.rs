@@ -175,6 +175,23 @@ pub fn runs_fused_sweep(device: &Device) -> bool {
     true
 }
 
+/// `t` summed over the axes where `target` is 1 and `t` is not (keeping them, as 1): the
+/// gradient of a tensor that was broadcast to `t`'s shape. Backend primitives, for the
+/// composed forms of the fused ops ([`crate::sine`], [`crate::matmul`]).
+pub(crate) fn sum_broadcast_axes<B: burn::backend::Backend>(
+    mut t: burn::backend::tensor::FloatTensor<B>,
+    target: &[usize],
+) -> burn::backend::tensor::FloatTensor<B> {
+    use burn::backend::TensorMetadata;
+    let shape = t.shape();
+    for (d, &size) in target.iter().enumerate() {
+        if size == 1 && shape[d] != 1 {
+            t = B::float_sum_dim(t, d);
+        }
+    }
+    t
+}
+
 /// Makes glibc malloc keep freed memory for reuse (process-wide, idempotent; called by
 /// `device`). The model allocates and frees tensors of tens to hundreds of MB per layer; by
 /// default glibc serves each from a fresh mmap and unmaps it on free, so every allocation pays

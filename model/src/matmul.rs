@@ -39,14 +39,7 @@ pub trait MatmulBackend: Backend {
         rhs: FloatTensor<Self>,
         out_batch: Vec<usize>,
     ) -> FloatTensor<Self> {
-        let mut out = Self::float_matmul(lhs, rhs);
-        let shape = out.shape();
-        for (d, &size) in out_batch.iter().enumerate() {
-            if size == 1 && shape[d] != 1 {
-                out = Self::float_sum_dim(out, d);
-            }
-        }
-        out
+        crate::backend::sum_broadcast_axes::<Self>(Self::float_matmul(lhs, rhs), &out_batch)
     }
 }
 
@@ -71,14 +64,7 @@ impl MatmulBackend for burn::backend::Flex {
             (DType::F32, DType::F32) => flex::matmul_into::<f32>(&lhs, &rhs, &out_batch),
             (DType::F64, DType::F64) => flex::matmul_into::<f64>(&lhs, &rhs, &out_batch),
             _ => {
-                let mut out = Self::float_matmul(lhs, rhs);
-                let shape = out.shape();
-                for (d, &size) in out_batch.iter().enumerate() {
-                    if size == 1 && shape[d] != 1 {
-                        out = Self::float_sum_dim(out, d);
-                    }
-                }
-                out
+                crate::backend::sum_broadcast_axes::<Self>(Self::float_matmul(lhs, rhs), &out_batch)
             }
         }
     }

@@ -61,20 +61,24 @@ pub trait SineBackend: Backend {
         u: FloatTensor<Self>,
         out_bar: FloatTensor<Self>,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        use burn::backend::TensorMetadata;
-        let (u_shape, g_shape) = (u.shape(), g.shape());
-        let g_bar = Self::float_mul(out_bar.clone(), Self::float_cos(u.clone()));
-        let mut u_bar = Self::float_neg(Self::float_mul(
-            Self::float_mul(out_bar, g),
-            Self::float_sin(u),
-        ));
-        for d in 0..u_shape.num_dims() {
-            if u_shape[d] == 1 && g_shape[d] != 1 {
-                u_bar = Self::float_sum_dim(u_bar, d);
-            }
-        }
-        (g_bar, u_bar)
+        composed_mul_cos_backward::<Self>(g, u, out_bar)
     }
+}
+
+/// [`SineBackend::mul_cos_backward`] composed of the backend's own ops.
+fn composed_mul_cos_backward<B: Backend>(
+    g: FloatTensor<B>,
+    u: FloatTensor<B>,
+    out_bar: FloatTensor<B>,
+) -> (FloatTensor<B>, FloatTensor<B>) {
+    use burn::backend::TensorMetadata;
+    let u_shape = u.shape();
+    let g_bar = B::float_mul(out_bar.clone(), B::float_cos(u.clone()));
+    let u_bar = B::float_neg(B::float_mul(B::float_mul(out_bar, g), B::float_sin(u)));
+    (
+        g_bar,
+        crate::backend::sum_broadcast_axes::<B>(u_bar, &u_shape.to_vec()),
+    )
 }
 
 impl SineBackend for burn::backend::NdArray {}
@@ -118,21 +122,7 @@ impl SineBackend for burn::backend::Flex {
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
         match flex::mul_cos_backward(&g, &u, &out_bar) {
             Some(bars) => bars,
-            None => {
-                let g_bar = Self::float_mul(out_bar.clone(), Self::float_cos(u.clone()));
-                let u_shape = burn::backend::TensorMetadata::shape(&u);
-                let g_shape = burn::backend::TensorMetadata::shape(&g);
-                let mut u_bar = Self::float_neg(Self::float_mul(
-                    Self::float_mul(out_bar, g),
-                    Self::float_sin(u),
-                ));
-                for d in 0..u_shape.num_dims() {
-                    if u_shape[d] == 1 && g_shape[d] != 1 {
-                        u_bar = Self::float_sum_dim(u_bar, d);
-                    }
-                }
-                (g_bar, u_bar)
-            }
+            None => composed_mul_cos_backward::<Self>(g, u, out_bar),
         }
     }
 }

@@ -80,8 +80,7 @@ impl Op {
     pub fn output_shapes(self, dims: &[Vec<usize>]) -> Vec<Vec<usize>> {
         let h = dims.last().expect("inputs").clone();
         match self {
-            Op::NormAct => vec![dims[0].clone()],
-            Op::Adjoint => vec![dims[0].clone()],
+            Op::NormAct | Op::Adjoint => vec![dims[0].clone()],
             Op::Backward => vec![dims[1].clone(), h.clone(), h.clone(), h],
             Op::AdjointBackward => vec![dims[1].clone(), dims[2].clone(), h.clone(), h],
         }

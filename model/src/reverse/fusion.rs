@@ -51,18 +51,18 @@ pub struct FusionTape {
     weights: Tensor<4>,
 }
 
-/// `t [a, b, c, in]` times `w [in, out]`.
-fn apply(t: Tensor<4>, w: Tensor<2>) -> Tensor<4> {
+/// `t [a, b, c, in]` times `w [in, out]`; `fused`: by the write-once matmul op
+/// ([`crate::matmul`]).
+fn apply(t: Tensor<4>, w: Tensor<2>, fused: bool) -> Tensor<4> {
     let [a, b, c, d] = t.dims();
     let out = w.dims()[1];
-    t.reshape([a * b * c, d]).matmul(w).reshape([a, b, c, out])
-}
-
-/// [`apply`] by the write-once matmul op ([`crate::matmul`]).
-fn apply_fused(t: Tensor<4>, w: Tensor<2>) -> Tensor<4> {
-    let [a, b, c, d] = t.dims();
-    let out = w.dims()[1];
-    crate::matmul::matmul(t.reshape([a * b * c, d]), w).reshape([a, b, c, out])
+    let rows = t.reshape([a * b * c, d]);
+    let y = if fused {
+        crate::matmul::matmul(rows, w)
+    } else {
+        rows.matmul(w)
+    };
+    y.reshape([a, b, c, out])
 }
 
 /// Blend weights `[B, 1, N, 5]` at `x [B, 1, N, 3]`, and what the adjoint needs; `fused`:
@@ -74,7 +74,7 @@ pub fn forward(fusion: &Fusion, mut x: Tensor<4>, fused: bool) -> (Tensor<4>, Fu
         let weight = linear.weight.val();
         if fused {
             let tape = FusedTape {
-                z: apply_fused(x, weight.clone()),
+                z: apply(x, weight.clone(), true),
                 weight,
                 bias: linear.bias.val(),
                 gamma: norm.gamma.val(),
@@ -92,7 +92,7 @@ pub fn forward(fusion: &Fusion, mut x: Tensor<4>, fused: bool) -> (Tensor<4>, Fu
             continue;
         }
         let out = linear.outputs();
-        let u = apply(x, weight.clone()) + linear.bias.val().reshape([1, 1, 1, out]);
+        let u = apply(x, weight.clone(), false) + linear.bias.val().reshape([1, 1, 1, out]);
         let centred = u.clone() - u.mean_dim(3);
         let variance = centred.clone().square().mean_dim(3);
         let inv_sigma = variance.add_scalar(LAYER_NORM_EPS).sqrt().recip();
@@ -143,7 +143,7 @@ pub fn adjoint(tape: &FusionTape, cotangent: Tensor<4>) -> Tensor<4> {
                     t.beta.clone(),
                     t.slope,
                 );
-                g = apply_fused(u, t.weight.clone().transpose());
+                g = apply(u, t.weight.clone().transpose(), true);
                 continue;
             }
             LayerTape::Composed(layer) => layer,
@@ -156,7 +156,7 @@ pub fn adjoint(tape: &FusionTape, cotangent: Tensor<4>) -> Tensor<4> {
         let mean = g_hat.clone().mean_dim(3);
         let mean_y = (g_hat.clone() * y.clone()).mean_dim(3);
         let u = (g_hat - mean - y * mean_y) * layer.inv_sigma.clone();
-        g = apply(u, layer.weight.clone().transpose());
+        g = apply(u, layer.weight.clone().transpose(), false);
     }
     g
 }

@@ -21,6 +21,9 @@ pub fn read_obj(path: &Path) -> Result<TriMesh> {
 
 /// Parses OBJ text; `path` only names the source in errors.
 pub fn parse_obj(text: &str, path: &Path) -> Result<TriMesh> {
+    // A UTF-8 byte-order mark (Windows editors write one) would glue itself to the first
+    // keyword and drop that line.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut vertices = Vec::new();
     let mut colors: Vec<[u8; 3]> = Vec::new();
     let mut triangles = Vec::new();
@@ -50,7 +53,8 @@ pub fn parse_obj(text: &str, path: &Path) -> Result<TriMesh> {
                         line_no,
                         format!(
                             "vertex {} has a non-finite coordinate ({} {} {})",
-                            vertices.len(),
+                            // 1-based, as the file's face lines count vertices.
+                            vertices.len() + 1,
                             nums[0],
                             nums[1],
                             nums[2]
@@ -178,7 +182,8 @@ mod tests {
     fn errors_name_the_file_and_line() {
         let cases = [
             ("v 0 0 0\nv 1 0\n", "t.obj:2: vertex needs 3 coordinates"),
-            ("v 0 0 nan\n", "t.obj:1: vertex 0 has a non-finite"),
+            ("v 0 0 nan\n", "t.obj:1: vertex 1 has a non-finite"),
+            ("v 0 0 0\nv 1 inf 0\n", "t.obj:2: vertex 2 has a non-finite"),
             ("v 0 0 0\nf 1 2 3\n", "t.obj:2: face index 2 out of range"),
             ("v 0 0 x\n", "t.obj:1: bad number 'x'"),
             ("# nothing\n", "t.obj: no vertices"),
@@ -187,6 +192,14 @@ mod tests {
             let err = parse_obj(text, Path::new("t.obj")).unwrap_err().to_string();
             assert!(err.starts_with(want), "{err:?} should start with {want:?}");
         }
+    }
+
+    #[test]
+    fn a_byte_order_mark_does_not_drop_the_first_vertex() {
+        let text = "\u{feff}v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n";
+        let m = parse_obj(text, Path::new("bom.obj")).unwrap();
+        assert_eq!(m.vertices.len(), 3);
+        assert_eq!(m.triangles, vec![[0, 1, 2]]);
     }
 
     #[test]

@@ -124,13 +124,15 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
     let end = find(bytes, b"end_header\n").ok_or_else(|| bad("no end_header"))?;
     let header = std::str::from_utf8(&bytes[..end]).map_err(|_| bad("header is not text"))?;
     let body = &bytes[end + b"end_header\n".len()..];
-    let mut lines = header.lines();
-    if lines.next().map(str::trim) != Some("ply") {
+    let mut lines = header.lines().enumerate();
+    if lines.next().map(|(_, l)| l.trim()) != Some("ply") {
         return Err(bad("missing 'ply' magic"));
     }
     let mut binary = None;
     let mut elements: Vec<Element> = Vec::new();
-    for line in lines {
+    for (lineno, line) in lines {
+        // Header errors name their line (1-based, as editors count).
+        let bad = |msg: &str| DataError::parse(path, lineno + 1, format!("PLY header: {msg}"));
         let f: Vec<&str> = line.split_ascii_whitespace().collect();
         match f.as_slice() {
             ["format", "ascii", ..] => binary = Some(false),
@@ -138,7 +140,9 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
             ["format", other, ..] => return Err(bad(&format!("unsupported format {other}"))),
             ["element", name, count] => elements.push(Element {
                 name: name.to_string(),
-                count: count.parse().map_err(|_| bad("bad element count"))?,
+                count: count
+                    .parse()
+                    .map_err(|_| bad(&format!("bad element count '{count}'")))?,
                 props: vec![],
             }),
             ["property", "list", c, t, name] => {
@@ -167,6 +171,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
         binary,
         body,
         pos: 0,
+        unparsed: None,
         tokens: if binary {
             Vec::new()
         } else {
@@ -182,12 +187,21 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
     let mut colors = Vec::new();
     for el in &elements {
         for item in 0..el.count {
+            // Body errors name the element, the item and where the reader stood.
+            let truncated = |reader: &Reader| {
+                bad(&format!(
+                    "{} {item} of {}: {}",
+                    el.name,
+                    el.count,
+                    reader.failure()
+                ))
+            };
             let (mut p, mut n, mut c) = ([0.0; 3], [0.0; 3], [0u8; 3]);
             let (mut has_n, mut has_c) = (false, false);
             for prop in &el.props {
                 match prop {
                     Property::Scalar(name, t) => {
-                        let v = reader.scalar(*t).ok_or_else(|| bad("truncated body"))?;
+                        let v = reader.scalar(*t).ok_or_else(|| truncated(&reader))?;
                         match name.as_str() {
                             "x" => p[0] = v,
                             "y" => p[1] = v,
@@ -203,7 +217,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
                     }
                     Property::List(name, ct, it) => {
                         let at = || format!("{} {item}, {name}", el.name);
-                        let count = reader.scalar(*ct).ok_or_else(|| bad("truncated body"))?;
+                        let count = reader.scalar(*ct).ok_or_else(|| truncated(&reader))?;
                         // A count from the file is trusted only as far as the body can hold
                         // that many items (each takes at least one byte or token).
                         if !(count >= 0.0 && count.fract() == 0.0)
@@ -216,7 +230,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
                         }
                         let mut idx = Vec::with_capacity(count as usize);
                         for _ in 0..count as usize {
-                            idx.push(reader.scalar(*it).ok_or_else(|| bad("truncated body"))?);
+                            idx.push(reader.scalar(*it).ok_or_else(|| truncated(&reader))?);
                         }
                         if el.name == "face" && name == "vertex_indices" {
                             let vertex = |v: f64| {
@@ -239,7 +253,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
                 let v = DVec3::from(p);
                 if !v.is_finite() {
                     return Err(bad(&format!(
-                        "vertex {} has a non-finite coordinate",
+                        "vertex {} (0-based, as PLY faces count) has a non-finite coordinate",
                         mesh.vertices.len()
                     )));
                 }
@@ -271,6 +285,8 @@ struct Reader<'a> {
     body: &'a [u8],
     pos: usize,
     tokens: Vec<&'a str>,
+    /// The ASCII token that did not parse as a number, for the error.
+    unparsed: Option<&'a str>,
 }
 
 impl Reader<'_> {
@@ -289,7 +305,25 @@ impl Reader<'_> {
             self.pos += t.size();
             Some(t.read_le(b))
         } else {
-            self.tokens.pop()?.parse().ok()
+            let token = self.tokens.pop()?;
+            let value = token.parse().ok();
+            if value.is_none() {
+                self.unparsed = Some(token);
+            }
+            value
+        }
+    }
+
+    /// Why the last `scalar` gave nothing: a token that is not a number, or the end of the
+    /// body (with the byte offset after the header, for binary files).
+    fn failure(&self) -> String {
+        match (self.binary, self.unparsed) {
+            (false, Some(token)) => format!("'{token}' is not a number"),
+            (false, None) => "truncated body (the file ends early)".into(),
+            (true, _) => format!(
+                "truncated body at byte {} after the header (the file ends early)",
+                self.pos
+            ),
         }
     }
 }
@@ -323,7 +357,10 @@ mod tests {
         assert_eq!(m.triangles, vec![[0, 1, 2], [0, 2, 3]]);
         let bytes = ply_bytes(&m);
         let err = parse_ply(&bytes[..bytes.len() - 3], Path::new("cut.ply")).unwrap_err();
-        assert_eq!(err.to_string(), "cut.ply: PLY: truncated body");
+        assert_eq!(
+            err.to_string(),
+            "cut.ply: PLY: face 1 of 2: truncated body at byte 70 after the header (the file ends early)"
+        );
     }
 
     fn one_face(face: &str) -> String {
@@ -377,5 +414,21 @@ mod tests {
         }
         let ok = parse_ply(one_face("3 0 1 2").as_bytes(), Path::new("ok.ply")).unwrap();
         assert_eq!(ok.triangles, vec![[0, 1, 2]]);
+    }
+
+    #[test]
+    fn errors_name_their_position() {
+        let text = one_face("3 0 1 2").replace("1 1 0\n", "1 one 0\n");
+        let err = parse_ply(text.as_bytes(), Path::new("t.ply")).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "t.ply: PLY: vertex 2 of 3: 'one' is not a number"
+        );
+        let text = one_face("3 0 1 2").replace("element face 1", "element face many");
+        let err = parse_ply(text.as_bytes(), Path::new("h.ply")).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "h.ply:7: PLY header: bad element count 'many'"
+        );
     }
 }

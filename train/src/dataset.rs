@@ -100,7 +100,7 @@ impl TrainingSet {
         }
         let mut scans = Vec::with_capacity(entries.len());
         for e in &entries {
-            let sdir = dir.join(&e.identity).join(&e.expression);
+            let sdir = e.dir(dir);
             let mut surface = read_samples(&sdir.join("surface.npy"))?;
             let free = read_samples(&sdir.join("free.npy"))?;
             if surface.cols != 6 || free.cols != 7 || surface.rows == 0 || free.rows == 0 {

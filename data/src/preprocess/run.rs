@@ -77,8 +77,70 @@ pub struct RunSummary {
 
 /// Directory of a scan's outputs.
 pub fn scan_dir(out: &Path, record: &ScanRecord) -> PathBuf {
-    out.join(path_component(&record.identity))
-        .join(path_component(&record.expression))
+    scan_dir_of(out, &record.identity, &record.expression)
+}
+
+/// Directory of the outputs of scan `identity`/`expression` under `out`: the one place
+/// that turns names into directories, for the writer and every reader alike (a name such
+/// as `john doe` lives in `john_doe/`).
+pub fn scan_dir_of(out: &Path, identity: &str, expression: &str) -> PathBuf {
+    out.join(path_component(identity))
+        .join(path_component(expression))
+}
+
+/// Directory of scan `name` (`identity/expression`, or one name) under `out`, with the
+/// same sanitising as [`scan_dir_of`], for outputs keyed by scan name (fits, meshes).
+pub fn scan_name_dir(out: &Path, name: &str) -> PathBuf {
+    match name.split_once('/') {
+        Some((identity, expression)) => scan_dir_of(out, identity, expression),
+        None => out.join(path_component(name)),
+    }
+}
+
+impl ScanSummary {
+    /// This scan's directory under the preprocessed-data directory `root`.
+    pub fn dir(&self, root: &Path) -> PathBuf {
+        scan_dir_of(root, &self.identity, &self.expression)
+    }
+}
+
+/// Refuses scan lists that would overwrite each other's outputs: a scan named twice, two
+/// names that become the same directory (`a b` and `a_b`), and names that cannot be a
+/// scan name (empty, or with the `/` that separates identity from expression).
+pub fn check_scan_names(records: &[ScanRecord]) -> Result<()> {
+    let mut seen: std::collections::HashMap<PathBuf, &ScanRecord> = Default::default();
+    for r in records {
+        for (what, name) in [("identity", &r.identity), ("expression", &r.expression)] {
+            if name.is_empty() || name.contains('/') || name.chars().any(char::is_control) {
+                return Err(DataError::invalid(
+                    &r.mesh,
+                    format!("{what} name {name:?} is empty or has a '/' or control character"),
+                ));
+            }
+        }
+        let dir = scan_dir_of(Path::new(""), &r.identity, &r.expression);
+        if let Some(first) = seen.insert(dir.clone(), r) {
+            let problem = if first.identity == r.identity && first.expression == r.expression {
+                format!("scan {} is listed twice", r.id())
+            } else {
+                format!(
+                    "scans {} and {} would both be written to {}",
+                    first.id(),
+                    r.id(),
+                    dir.display()
+                )
+            };
+            return Err(DataError::invalid(
+                &r.mesh,
+                format!(
+                    "{problem} (from {} and {}); rename one",
+                    first.mesh.display(),
+                    r.mesh.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A name safe as one path component.
@@ -169,6 +231,7 @@ pub fn run(
     cfg: &PreprocessConfig,
     opts: &RunOptions,
 ) -> Result<RunSummary> {
+    check_scan_names(records)?;
     std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
     let start = Instant::now();
     let hash = config_hash(cfg);

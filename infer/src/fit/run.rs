@@ -14,7 +14,7 @@ use crate::trained::TrainedModel;
 use anyhow::{Context, Result};
 use imface_data::io::atomic;
 use imface_data::preprocess::PreprocessConfig;
-use imface_data::preprocess::run::{RunSummary, SUMMARY};
+use imface_data::preprocess::run::{RunSummary, SUMMARY, scan_name_dir};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -132,7 +132,7 @@ pub fn fit_run(
         .collect();
     let mut todo: Vec<FitTarget> = vec![];
     for t in targets {
-        match finished(&out.join(&t.name), &settings).filter(|_| !opts.force) {
+        match finished(&scan_name_dir(out, &t.name), &settings).filter(|_| !opts.force) {
             Some(mut done) => {
                 done.status = FitStatus::Skipped;
                 scans.push(done);
@@ -175,7 +175,7 @@ pub fn fit_run(
             )
         });
         for (t, o) in group.iter().zip(outcomes) {
-            let dir = out.join(&t.name);
+            let dir = scan_name_dir(out, &t.name);
             std::fs::create_dir_all(&dir)
                 .with_context(|| format!("cannot create {}", dir.display()))?;
             // A mesh of the scan's previous codes no longer belongs to it.

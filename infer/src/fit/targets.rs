@@ -220,7 +220,7 @@ fn read_preprocessed(dir: &Path) -> Result<Targets> {
             ));
             continue;
         }
-        let sdir = dir.join(&s.identity).join(&s.expression);
+        let sdir = s.dir(dir);
         match read_scan_dir(&sdir, &s.id, s.expression == imface_train::dataset::NEUTRAL) {
             Ok(t) => targets.push(t),
             Err(e) => failed.push((s.id.clone(), format!("{e:#}"))),

@@ -136,7 +136,7 @@ fn imface_npy_rows(path: &Path) -> (usize, usize) {
 }
 
 #[test]
-fn a_bad_scan_fails_by_name_while_the_others_finish_with_exit_status_2() {
+fn a_bad_scan_fails_by_name_while_the_others_finish_with_exit_status_3() {
     let dir = tempfile::tempdir().unwrap();
     let scans = dir.path().join("scans");
     std::fs::create_dir_all(&scans).unwrap();
@@ -170,7 +170,7 @@ fn a_bad_scan_fails_by_name_while_the_others_finish_with_exit_status_2() {
         "--config",
         cfg.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     let msg = text(&o);
     assert!(
         msg.contains("bob_smile.obj:3: face index 9 out of range"),

@@ -266,7 +266,7 @@ fn bad_inputs_are_named() {
     let landmarks = landmarks_of_synth_scan(&obj);
     std::fs::write(raw.join("008_neutral.landmarks.txt"), landmarks).unwrap();
     let o = fit(raw.to_str().unwrap(), &path("fit_raw"), "2");
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(
         text(&o).contains("007/neutral") && text(&o).contains("landmarks"),
         "{}",
@@ -277,7 +277,7 @@ fn bad_inputs_are_named() {
     let cloud = fixture().join("cloud.xyz");
     std::fs::write(&cloud, "10 20 30\n11 21 31\n").unwrap();
     let o = fit(cloud.to_str().unwrap(), &path("fit_cloud"), "2");
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(text(&o).contains("cloud.landmarks.txt"), "{}", text(&o));
     // A fitting config typo.
     let o = imface(&[

@@ -71,6 +71,27 @@ fn train_resume_and_mesh_through_the_cli() {
     ] {
         assert!(line.contains(field), "{field} missing from {line}");
     }
+    // A resumed run keeps its own config; --epochs cannot shorten it.
+    let o = train(&["--resume", &p("run"), "--config", config]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("cannot be used with"), "{}", text(&o));
+    let o = train(&["--resume", &p("run"), "--epochs", "1"]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("has trained 2 epochs already; --epochs 1 cannot shorten it"),
+        "{}",
+        text(&o)
+    );
+    // A truncated newest checkpoint: resuming falls back to the one before it, saying so.
+    let newest = dir.path().join("run/checkpoints/epoch-000002/model.bpk");
+    let bytes = std::fs::read(&newest).unwrap();
+    std::fs::write(&newest, &bytes[..bytes.len() / 2]).unwrap();
+    let o = train(&["--resume", &p("run"), "--epochs", "3"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(t.contains("epoch-000002: unreadable model.bpk"), "{t}");
+    assert!(t.contains("resuming from the older checkpoint"), "{t}");
+    assert_eq!(json(&dir.path().join("run/summary.json"))["epochs"], 3);
     // A typo in --set is named.
     let o = train(&[
         "--config",

@@ -149,6 +149,6 @@ fn fit(a: &FitArgs) -> Result<ExitCode> {
     } else if failed.len() == results.len() {
         ExitCode::FAILURE
     } else {
-        ExitCode::from(2)
+        ExitCode::from(super::SOME_SCANS_FAILED)
     })
 }

@@ -74,6 +74,6 @@ pub fn run(a: &EvalArgs) -> Result<ExitCode> {
     Ok(match (report.scans.is_empty(), report.failed.is_empty()) {
         (_, true) => ExitCode::SUCCESS,
         (true, false) => ExitCode::FAILURE,
-        (false, false) => ExitCode::from(2),
+        (false, false) => ExitCode::from(super::SOME_SCANS_FAILED),
     })
 }

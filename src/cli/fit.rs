@@ -106,7 +106,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
         a.out.display()
     );
     Ok(if summary.scans_failed > 0 {
-        ExitCode::from(2)
+        ExitCode::from(super::SOME_SCANS_FAILED)
     } else {
         ExitCode::SUCCESS
     })

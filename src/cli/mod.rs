@@ -1,6 +1,7 @@
-//! Command-line interface: one module per subcommand. Each returns an exit
-//! code: 0 success, 1 a fatal error (printed with its cause chain), 2 partial
-//! success (some scans failed; the others are finished).
+//! Command-line interface: one module per subcommand. Exit status (README, "Exit status"):
+//! 0 success, 1 a fatal error (printed with its cause chain), 2 a usage error (clap's
+//! convention: an unknown flag, a missing or conflicting argument), 3 partial success (some
+//! scans failed, each named; the others are finished).
 mod baseline;
 mod check_grad;
 mod correspond;
@@ -64,6 +65,9 @@ enum Command {
     /// New faces from the learnt code distributions; principal components as a grid.
     Sample(sample::SampleArgs),
 }
+
+/// Exit status of a run where some scans failed and the others finished.
+pub const SOME_SCANS_FAILED: u8 = 3;
 
 pub fn run() -> ExitCode {
     let cli = Cli::parse();

@@ -74,7 +74,7 @@ pub fn run(a: &PreprocessArgs) -> Result<ExitCode> {
         eprintln!("failed {}: {}", s.id, s.error.as_deref().unwrap_or(""));
     }
     Ok(if summary.scans_failed > 0 {
-        ExitCode::from(2)
+        ExitCode::from(super::SOME_SCANS_FAILED)
     } else {
         ExitCode::SUCCESS
     })

@@ -25,8 +25,9 @@ pub struct TrainArgs {
     /// batch is split over them and the gradients summed on the first.
     #[arg(long, value_delimiter = ',')]
     pub devices: Vec<String>,
-    /// Continue the run in this directory from its last checkpoint.
-    #[arg(long)]
+    /// Continue the run in this directory from its last checkpoint, with the run's own
+    /// config (RUN/config.toml; change settings with --set, extend it with --epochs).
+    #[arg(long, conflicts_with_all = ["config", "out"])]
     pub resume: Option<PathBuf>,
     /// Any key: --set section.key=value (repeatable).
     #[arg(long = "set")]

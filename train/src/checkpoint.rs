@@ -108,25 +108,89 @@ pub fn load_latest(run: &Path) -> Result<Checkpoint> {
     })?;
     let latest: Latest = serde_json::from_str(&text)
         .with_context(|| format!("{}: corrupt checkpoint pointer", latest_path.display()))?;
-    let dir = root.join(&latest.dir);
+    load_dir(&root.join(&latest.dir), Some(latest.epochs_done))
+}
+
+/// The checkpoint in `dir`; `epochs`, when known, is checked against its state.
+fn load_dir(dir: &Path, epochs: Option<usize>) -> Result<Checkpoint> {
     let read = |f: &str| -> Result<Vec<u8>> {
         let p = dir.join(f);
         std::fs::read(&p).with_context(|| format!("cannot read checkpoint file {}", p.display()))
     };
     let state: TrainState = serde_json::from_slice(&read("state.json")?)
         .with_context(|| format!("{}: corrupt state.json", dir.display()))?;
-    if state.epochs_done != latest.epochs_done {
+    if let Some(epochs) = epochs.filter(|&e| e != state.epochs_done) {
         bail!(
-            "{}: state.json says {} epochs, latest.json {}",
+            "{}: state.json says {} epochs, latest.json {epochs}",
             dir.display(),
             state.epochs_done,
-            latest.epochs_done
         );
     }
     Ok(Checkpoint {
         model: Bytes::from_bytes_vec(read("model.bpk")?),
         optim: Bytes::from_bytes_vec(read("optim.bpk")?),
         state,
-        dir,
+        dir: dir.to_path_buf(),
     })
+}
+
+/// Resumes from the newest checkpoint that `restore` accepts: the one `latest.json` points
+/// at, else (a truncated or corrupt file, a broken pointer) the older ones kept beside it,
+/// newest first, each refusal logged. Only when none is usable is it an error, naming why
+/// each was refused.
+pub fn restore_newest<T>(
+    run: &Path,
+    mut restore: impl FnMut(Checkpoint) -> Result<T>,
+) -> Result<T> {
+    let root = run.join(DIR);
+    let mut older: Vec<(usize, PathBuf)> = std::fs::read_dir(&root)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok())
+                .filter_map(|e| {
+                    let n = e
+                        .file_name()
+                        .to_str()?
+                        .strip_prefix("epoch-")?
+                        .parse()
+                        .ok()?;
+                    Some((n, e.path()))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    older.sort();
+    let mut refused: Vec<String> = vec![];
+    let latest = load_latest(run);
+    let latest_dir = latest.as_ref().ok().map(|c| c.dir.clone());
+    let candidates = std::iter::once(latest).chain(
+        older
+            .into_iter()
+            .rev()
+            .filter(|(_, dir)| Some(dir) != latest_dir.as_ref())
+            .map(|(_, dir)| load_dir(&dir, None)),
+    );
+    for (k, ck) in candidates.enumerate() {
+        let dir = ck.as_ref().map(|c| c.dir.clone()).ok();
+        match ck.and_then(&mut restore) {
+            Ok(t) => {
+                if k > 0 {
+                    tracing::warn!(
+                        "resuming from the older checkpoint {}",
+                        dir.unwrap_or_default().display()
+                    );
+                }
+                return Ok(t);
+            }
+            Err(e) => {
+                tracing::warn!("checkpoint not usable: {e:#}");
+                refused.push(format!("{e:#}"));
+            }
+        }
+    }
+    bail!(
+        "{}: no usable checkpoint to resume from:\n  {}",
+        run.display(),
+        refused.join("\n  ")
+    )
 }

@@ -79,6 +79,7 @@ pub fn seeded<T>(device: &burn::tensor::Device, seed: u64, init: impl FnOnce() -
 /// Trains (or, with `opts.resume`, continues) the run `cfg` describes.
 pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
     let run = cfg.output.dir.as_path();
+    let epochs_wanted = cfg.optim.epochs;
     let has_checkpoint = run.join(checkpoint::DIR).join(checkpoint::LATEST).is_file();
     if !opts.resume && (has_checkpoint || run.join(MODEL).is_file()) {
         bail!(
@@ -126,21 +127,40 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
     };
 
     if opts.resume {
-        let ck = checkpoint::load_latest(run)?;
-        let record = ModuleRecord::from_bytes(ck.model)
-            .with_context(|| format!("{}: unreadable model.bpk (truncated?)", ck.dir.display()))?;
-        model = model
-            .try_load_record(record)
-            .with_context(|| format!("{}: model.bpk does not fit this config", ck.dir.display()))?;
-        optim = optim
-            .from_bytes(ck.optim)
-            .with_context(|| format!("{}: unreadable optim.bpk (truncated?)", ck.dir.display()))?;
-        state = ck.state;
-        tracing::info!(
-            epochs_done = state.epochs_done,
-            "resumed from {}",
-            ck.dir.display()
-        );
+        (model, optim, state) = checkpoint::restore_newest(run, |ck| {
+            let record = ModuleRecord::from_bytes(ck.model).with_context(|| {
+                format!("{}: unreadable model.bpk (truncated?)", ck.dir.display())
+            })?;
+            let restored = model.clone().try_load_record(record).with_context(|| {
+                format!("{}: model.bpk does not fit this config", ck.dir.display())
+            })?;
+            let optim = AdamConfig::new()
+                .init()
+                .from_bytes(ck.optim)
+                .with_context(|| {
+                    format!("{}: unreadable optim.bpk (truncated?)", ck.dir.display())
+                })?;
+            tracing::info!(
+                epochs_done = ck.state.epochs_done,
+                "resumed from {}",
+                ck.dir.display()
+            );
+            Ok((restored, optim, ck.state))
+        })?;
+        if epochs_wanted < state.epochs_done {
+            bail!(
+                "{} has trained {} epochs already; --epochs {epochs_wanted} cannot shorten it \
+                 (give more than {1} to extend it)",
+                run.display(),
+                state.epochs_done
+            );
+        }
+        if epochs_wanted == state.epochs_done {
+            tracing::info!(
+                "{} has trained its {epochs_wanted} epochs; writing its final outputs only (give --epochs N to extend it)",
+                run.display()
+            );
+        }
     } else {
         std::fs::create_dir_all(run).with_context(|| format!("cannot create {}", run.display()))?;
         atomic::write_bytes(&run.join(CONFIG), resolved.to_toml().as_bytes())?;

@@ -6,6 +6,35 @@ use crate::{DataError, error::Result};
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
+/// Temporaries are `.imface-XXXXXX.tmp` in the destination's directory.
+const TEMP_PREFIX: &str = ".imface-";
+const TEMP_SUFFIX: &str = ".tmp";
+
+/// Removes the temporaries a killed writer left in `dir` (not below it) and returns how
+/// many. Call it where a job starts (re)writing a directory it owns, never where another
+/// process may be writing at the same time.
+pub fn remove_stale_temporaries(dir: &Path) -> Result<usize> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(DataError::io(dir, e)),
+    };
+    let mut removed = 0;
+    for entry in entries {
+        let entry = entry.map_err(|e| DataError::io(dir, e))?;
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with(TEMP_PREFIX) && name.ends_with(TEMP_SUFFIX) && entry.path().is_file() {
+            std::fs::remove_file(entry.path()).map_err(|e| DataError::io(entry.path(), e))?;
+            removed += 1;
+        }
+    }
+    if removed > 0 {
+        tracing::info!(dir = %dir.display(), removed, "removed temporaries of an interrupted run");
+    }
+    Ok(removed)
+}
+
 /// Calls `fill` with a buffered writer on a temporary file next to `path`,
 /// then renames it to `path`. On any error the temporary file is removed and
 /// `path` is left untouched.
@@ -18,9 +47,13 @@ pub fn write_atomic(
         _ => Path::new("."),
     };
     std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
-    let tmp = tempfile::Builder::new()
-        .prefix(".imface-")
-        .suffix(".tmp")
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(TEMP_PREFIX).suffix(TEMP_SUFFIX);
+    // The temporary's mode survives the rename: ask for 0666 (less the umask, as for any
+    // new file) instead of tempfile's private 0600.
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+    let tmp = builder
         .tempfile_in(dir)
         .map_err(|e| DataError::io(dir, e))?;
     let mut w = BufWriter::new(tmp);
@@ -67,5 +100,42 @@ mod tests {
         assert_eq!(std::fs::read(&path).unwrap(), b"finished work");
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(names.len(), 1, "temporary file left behind");
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn outputs_get_the_mode_of_any_new_file() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let plain = dir.path().join("plain");
+        std::fs::File::create(&plain).unwrap();
+        let atomic = dir.path().join("atomic");
+        write_bytes(&atomic, b"x").unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&atomic), mode(&plain));
+        assert_ne!(
+            mode(&plain) & 0o044,
+            0,
+            "the test's umask hides group/other reads"
+        );
+    }
+
+    #[test]
+    fn stale_temporaries_are_removed_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join(".imface-abc123.tmp"), b"half").unwrap();
+        std::fs::write(dir.path().join("surface.npy"), b"done").unwrap();
+        std::fs::write(dir.path().join("notes.tmp"), b"the user's").unwrap();
+        assert_eq!(remove_stale_temporaries(dir.path()).unwrap(), 1);
+        let mut names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        assert_eq!(names, ["notes.tmp", "surface.npy"]);
+        assert_eq!(
+            remove_stale_temporaries(&dir.path().join("absent")).unwrap(),
+            0
+        );
     }
 }

@@ -191,6 +191,7 @@ fn process(
     r.seconds.load = load;
     let t = Instant::now();
     let dir = scan_dir(out, record);
+    atomic::remove_stale_temporaries(&dir)?;
     // A stale marker must not outlive a partial rewrite.
     let marker = dir.join(SCAN_DONE);
     if marker.exists() {
@@ -233,6 +234,7 @@ pub fn run(
 ) -> Result<RunSummary> {
     check_scan_names(records)?;
     std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
+    atomic::remove_stale_temporaries(out)?;
     let start = Instant::now();
     let hash = config_hash(cfg);
     let bar = ProgressBar::new(records.len() as u64).with_style(

@@ -498,3 +498,58 @@ fn a_sample_file_with_nan_is_named() {
         text(&o)
     );
 }
+
+/// Copies the fixture's preprocessed scans (files and summary) to `to`.
+fn copy_samples(to: &Path) {
+    let from = fixture().join("samples");
+    for entry in walk(&from) {
+        let target = to.join(entry.strip_prefix(&from).unwrap());
+        std::fs::create_dir_all(target.parent().unwrap()).unwrap();
+        std::fs::copy(&entry, target).unwrap();
+    }
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut files = vec![];
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            files.extend(walk(&path));
+        } else {
+            files.push(path);
+        }
+    }
+    files
+}
+
+#[test]
+fn a_diverging_scan_fails_by_name_while_the_others_finish() {
+    let samples = fixture().join("diverging_samples");
+    copy_samples(&samples);
+    // Finite samples whose loss overflows: signed distances of 3e38 sum to infinity.
+    let free_path = samples.join("002/smile/free.npy");
+    let mut free = read_npy(&free_path).unwrap();
+    for r in 0..free.rows {
+        free.data[r * free.cols + 3] = 3e38;
+    }
+    imface_data::io::npy::write_npy(&free_path, &free).unwrap();
+    let o = fit(samples.to_str().unwrap(), &path("fit_diverging"), "3");
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(
+        text(&o).contains("002/smile") && text(&o).contains("the fitting loss became inf"),
+        "{}",
+        text(&o)
+    );
+    let summary = json(&fixture().join("fit_diverging/summary.json"));
+    let scans = summary["scans"].as_array().unwrap();
+    assert_eq!(scans.len(), 6, "{summary}");
+    for s in scans {
+        let failed = s["name"] == "002/smile";
+        assert_eq!(s["status"], if failed { "failed" } else { "ok" }, "{s}");
+        let codes = fixture()
+            .join("fit_diverging")
+            .join(s["name"].as_str().unwrap())
+            .join("codes.json");
+        assert_eq!(codes.is_file(), !failed, "{}", codes.display());
+    }
+}

@@ -119,14 +119,15 @@ fn main() {
         let targets: Vec<FitTarget> = (0..scans).map(|i| target(&format!("bench/{i}"))).collect();
         let t = Instant::now();
         let out = fit(&model, &targets, &cfg, &bar).unwrap();
+        let first = out[0].as_ref().expect("the bench scan fits");
         let secs = t.elapsed().as_secs_f64();
         println!(
             "fit {scans} scan(s), {} steps x {} points: {secs:.1} s ({:.1} s per scan); loss {:.1} -> {:.1}",
             cfg.steps,
             cfg.points_per_scan,
             secs / scans as f64,
-            out[0].initial_loss,
-            out[0].loss
+            first.initial_loss,
+            first.loss
         );
     }
 }

@@ -419,90 +419,164 @@ pub fn weights(model: &TrainedModel, cfg: &FitConfig) -> FitWeights {
 }
 
 /// Fits every target; `model` on a plain (non-autodiff) device. `bar`
-/// advances one tick per scan per step.
+/// advances one tick per scan per step. Each target's result is its fit, or why it failed:
+/// a scan whose loss stops being finite is reported by name and step, and its group is
+/// fitted again without it (a scan's fit does not depend on its group), so one diverging
+/// scan costs no other.
 pub fn fit(
     model: &TrainedModel,
     targets: &[FitTarget],
     cfg: &FitConfig,
     bar: &ProgressBar,
-) -> Result<Vec<FitOutcome>> {
+) -> Result<Vec<std::result::Result<FitOutcome, String>>> {
+    let mut out = Vec::with_capacity(targets.len());
+    for group in targets.chunks(cfg.scans_per_group) {
+        let mut results: Vec<Option<std::result::Result<FitOutcome, String>>> =
+            vec![None; group.len()];
+        loop {
+            let left: Vec<usize> = (0..group.len()).filter(|&i| results[i].is_none()).collect();
+            if left.is_empty() {
+                break;
+            }
+            let members: Vec<&FitTarget> = left.iter().map(|&i| &group[i]).collect();
+            match fit_group(model, &members, cfg, bar)? {
+                GroupFit::Done(outcomes) => {
+                    for (i, o) in left.into_iter().zip(outcomes) {
+                        results[i] = Some(Ok(o));
+                    }
+                }
+                GroupFit::Diverged { scans, step } => {
+                    for (k, value) in scans {
+                        let t = members[k];
+                        tracing::warn!(scan = %t.name, step, "the fitting loss became {value}");
+                        bar.println(format!(
+                            "failed {}: the fitting loss became {value} at step {step}",
+                            t.name
+                        ));
+                        results[left[k]] = Some(Err(format!(
+                            "the fitting loss became {value} at step {step}; check the scan's \
+                             samples and landmarks, or lower the fitting lr (--set lr=...)"
+                        )));
+                    }
+                }
+            }
+        }
+        out.extend(
+            results
+                .into_iter()
+                .map(|r| r.expect("every scan has a result")),
+        );
+    }
+    Ok(out)
+}
+
+/// A group's fit: every scan fitted, or the scans (group index, loss) whose loss stopped
+/// being finite at `step`.
+enum GroupFit {
+    Done(Vec<FitOutcome>),
+    Diverged {
+        scans: Vec<(usize, f64)>,
+        step: usize,
+    },
+}
+
+/// Fits one group of scans that share each step.
+fn fit_group(
+    model: &TrainedModel,
+    group: &[&FitTarget],
+    cfg: &FitConfig,
+    bar: &ProgressBar,
+) -> Result<GroupFit> {
     let w = weight_row(&weights(model, cfg));
     let plain = model.device.clone();
     let ad = plain.clone().autodiff();
     // Frozen weights: no gradient is computed for them, only through them.
     let net = model.net.clone().no_grad();
     let d = model.code_dim();
-    let mut out = Vec::with_capacity(targets.len());
-    for group in targets.chunks(cfg.scans_per_group) {
-        let start = Instant::now();
-        let group: Vec<&FitTarget> = group.iter().collect();
-        let s = group.len();
-        let neutral: Vec<bool> = group.iter().map(|t| t.neutral).collect();
-        let init = |which: u64| {
-            let data: Vec<f32> = group
-                .iter()
-                .flat_map(|t| initial_code(&t.name, which, d, cfg))
-                .collect();
-            Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), &ad))
-        };
-        let mut codes = FitCodes {
-            z_exp: init(0),
-            z_id: init(1),
-        }
-        .train();
-        let mut optim = AdamConfig::new().init();
-        let mut first_loss = vec![f64::NAN; s];
-        let mut last_terms = vec![[0f32; TERMS]; s];
-        let parts = plan_parts(s, cfg.points_per_scan, threads());
-        for step in 0..cfg.steps {
-            let batch = draw(&group, step, cfg, &plain);
-            let rows = Mutex::new(vec![[0f32; TERMS]; s]);
-            let (grads, total) = gradients(&codes, parts.clone(), |m: &FitCodes, part: Part| {
-                let local = net.clone().train();
-                let z_exp = m.z_exp.val().narrow(0, part.first, part.len);
-                let z_id = m.z_id.val().narrow(0, part.first, part.len);
-                let terms = scan_terms(
-                    &local,
-                    z_exp,
-                    z_id,
-                    &neutral[part.first..part.first + part.len],
-                    &batch.part(&part),
-                );
-                let values = terms.clone().try_into_vec_as::<f32>().expect("float data");
-                let mut rows = rows.lock().expect("no thread panicked");
-                for (i, r) in values.chunks(TERMS).enumerate() {
-                    for (acc, v) in rows[part.first + i].iter_mut().zip(r) {
-                        *acc += part.weight as f32 * v;
-                    }
+    let start = Instant::now();
+    let s = group.len();
+    let neutral: Vec<bool> = group.iter().map(|t| t.neutral).collect();
+    let init = |which: u64| {
+        let data: Vec<f32> = group
+            .iter()
+            .flat_map(|t| initial_code(&t.name, which, d, cfg))
+            .collect();
+        Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), &ad))
+    };
+    let mut codes = FitCodes {
+        z_exp: init(0),
+        z_id: init(1),
+    }
+    .train();
+    let mut optim = AdamConfig::new().init();
+    let mut first_loss = vec![f64::NAN; s];
+    let mut last_terms = vec![[0f32; TERMS]; s];
+    let parts = plan_parts(s, cfg.points_per_scan, threads());
+    let weighted =
+        |row: &[f32; TERMS]| -> f64 { row.iter().zip(&w).map(|(v, w)| *v as f64 * w).sum() };
+    for step in 0..cfg.steps {
+        let batch = draw(group, step, cfg, &plain);
+        let rows = Mutex::new(vec![[0f32; TERMS]; s]);
+        let (grads, total) = gradients(&codes, parts.clone(), |m: &FitCodes, part: Part| {
+            let local = net.clone().train();
+            let z_exp = m.z_exp.val().narrow(0, part.first, part.len);
+            let z_id = m.z_id.val().narrow(0, part.first, part.len);
+            let terms = scan_terms(
+                &local,
+                z_exp,
+                z_id,
+                &neutral[part.first..part.first + part.len],
+                &batch.part(&part),
+            );
+            let values = terms.clone().try_into_vec_as::<f32>().expect("float data");
+            let mut rows = rows.lock().expect("no thread panicked");
+            for (i, r) in values.chunks(TERMS).enumerate() {
+                for (acc, v) in rows[part.first + i].iter_mut().zip(r) {
+                    *acc += part.weight as f32 * v;
                 }
-                let wt = Tensor::<2>::from_data(
-                    TensorData::new(w.map(|x| (x * part.weight) as f32).to_vec(), [1, TERMS]),
-                    &terms.device(),
-                );
-                (terms * wt).sum()
+            }
+            let wt = Tensor::<2>::from_data(
+                TensorData::new(w.map(|x| (x * part.weight) as f32).to_vec(), [1, TERMS]),
+                &terms.device(),
+            );
+            (terms * wt).sum()
+        });
+        let rows = rows.into_inner().expect("no thread panicked");
+        let diverged: Vec<(usize, f64)> = rows
+            .iter()
+            .map(weighted)
+            .enumerate()
+            .filter(|(_, loss)| !loss.is_finite())
+            .collect();
+        if !diverged.is_empty() {
+            return Ok(GroupFit::Diverged {
+                scans: diverged,
+                step,
             });
-            if !total.is_finite() {
-                bail!(
-                    "the fitting loss became {total} at step {step}; lower the fitting lr (--set lr=...)"
-                );
-            }
-            let rows = rows.into_inner().expect("no thread panicked");
-            if step == 0 {
-                for (f, r) in first_loss.iter_mut().zip(&rows) {
-                    *f = r.iter().zip(&w).map(|(v, w)| *v as f64 * w).sum();
-                }
-            }
-            last_terms = rows;
-            codes = optim.step(cfg.lr_at(step), codes, grads);
-            bar.inc(s as u64);
-            bar.set_message(format!("loss {:.4e}", total / s as f64));
         }
-        let seconds = start.elapsed().as_secs_f64() / s as f64;
-        let z_exp = to_vec(codes.z_exp.val());
-        let z_id = to_vec(codes.z_id.val());
-        for (i, t) in group.iter().enumerate() {
-            let terms = FitTerms::from_row(&last_terms[i]);
-            out.push(FitOutcome {
+        if !total.is_finite() {
+            bail!(
+                "the fitting loss became {total} at step {step}; lower the fitting lr (--set lr=...)"
+            );
+        }
+        if step == 0 {
+            for (f, r) in first_loss.iter_mut().zip(&rows) {
+                *f = weighted(r);
+            }
+        }
+        last_terms = rows;
+        codes = optim.step(cfg.lr_at(step), codes, grads);
+        bar.inc(s as u64);
+        bar.set_message(format!("loss {:.4e}", total / s as f64));
+    }
+    let seconds = start.elapsed().as_secs_f64() / s as f64;
+    let z_exp = to_vec(codes.z_exp.val());
+    let z_id = to_vec(codes.z_id.val());
+    Ok(GroupFit::Done(
+        group
+            .iter()
+            .enumerate()
+            .map(|(i, t)| FitOutcome {
                 codes: FaceCodes::new(
                     model,
                     &t.name,
@@ -511,18 +585,13 @@ pub fn fit(
                     z_id[i * d..(i + 1) * d].to_vec(),
                     Origin::Fit,
                 ),
-                loss: last_terms[i]
-                    .iter()
-                    .zip(&w)
-                    .map(|(v, w)| *v as f64 * w)
-                    .sum(),
-                terms,
+                loss: weighted(&last_terms[i]),
+                terms: FitTerms::from_row(&last_terms[i]),
                 initial_loss: first_loss[i],
                 seconds,
-            });
-        }
-    }
-    Ok(out)
+            })
+            .collect(),
+    ))
 }
 
 #[cfg(test)]

@@ -57,6 +57,23 @@ pub struct FittedScan {
     pub seconds: f64,
 }
 
+impl FittedScan {
+    /// A scan that could not be fitted, and why.
+    fn failed(name: String, source: PathBuf, settings: &str, error: String) -> Self {
+        Self {
+            name,
+            status: FitStatus::Failed,
+            error: Some(error),
+            source,
+            settings: settings.to_string(),
+            initial_loss: f64::NAN,
+            loss: f64::NAN,
+            terms: FitTerms::default(),
+            seconds: 0.0,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FitRunSummary {
     pub model: PathBuf,
@@ -117,17 +134,7 @@ pub fn fit_run(
         .into_iter()
         .map(|(name, error)| {
             tracing::warn!(scan = %name, "cannot fit: {error}");
-            FittedScan {
-                name,
-                status: FitStatus::Failed,
-                error: Some(error),
-                source: input.to_path_buf(),
-                settings: settings.clone(),
-                initial_loss: f64::NAN,
-                loss: f64::NAN,
-                terms: FitTerms::default(),
-                seconds: 0.0,
-            }
+            FittedScan::failed(name, input.to_path_buf(), &settings, error)
         })
         .collect();
     let mut todo: Vec<FitTarget> = vec![];
@@ -160,7 +167,10 @@ pub fn fit_run(
         let mean = started.elapsed().as_secs_f64() / (g + 1) as f64;
         let losses: Vec<String> = outcomes
             .iter()
-            .map(|o| format!("{:.3e} -> {:.3e}", o.initial_loss, o.loss))
+            .map(|o| match o {
+                Ok(o) => format!("{:.3e} -> {:.3e}", o.initial_loss, o.loss),
+                Err(_) => "failed".into(),
+            })
             .collect();
         let points = (group.len() * cfg.steps * cfg.points_per_scan) as f64;
         bar.suspend(|| {
@@ -175,6 +185,14 @@ pub fn fit_run(
             )
         });
         for (t, o) in group.iter().zip(outcomes) {
+            let o = match o {
+                Ok(o) => o,
+                Err(error) => {
+                    let source = t.source.clone();
+                    scans.push(FittedScan::failed(t.name.clone(), source, &settings, error));
+                    continue;
+                }
+            };
             let dir = scan_name_dir(out, &t.name);
             std::fs::create_dir_all(&dir)
                 .with_context(|| format!("cannot create {}", dir.display()))?;

@@ -293,6 +293,20 @@ fn bad_inputs_are_named() {
     ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).contains("stepz"), "{}", text(&o));
+    // A mesh resolution meshing would refuse is a usage error before any fitting.
+    let o = fit_with(&path("samples"), &path("fit_mesh0"), "2", &["--mesh", "0"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("--mesh"), "{}", text(&o));
+    assert!(!fixture().join("fit_mesh0").exists());
+    // A missing input leaves no output directory behind.
+    let o = fit(&path("no_such_scans"), &path("fit_missing"), "2");
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("no_such_scans: no such file or directory"),
+        "{}",
+        text(&o)
+    );
+    assert!(!fixture().join("fit_missing").exists());
 }
 
 /// The synth scan's five landmarks as `x y z` lines, from the kit's landmark vertices.

@@ -39,6 +39,10 @@ pub enum Strategy {
     Sparse,
 }
 
+/// Grid resolutions meshing accepts (cells per axis; the paper's 256 lies well inside, 2048
+/// already needs 8.6 billion corners' worth of grid addressing). i64 for clap's range parser.
+pub const MESH_RESOLUTIONS: std::ops::Range<i64> = 2..2049;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MeshOptions {
     /// Cells per axis over [-1, 1] (the paper uses 256).
@@ -90,11 +94,12 @@ pub fn mesh_sdf(
     sdf: &mut SdfFn<'_>,
     gradient: Option<&mut GradientFn<'_>>,
 ) -> Result<(TriMesh, MeshStats)> {
-    ensure!(opts.resolution >= 2, "resolution must be at least 2");
     ensure!(
-        opts.resolution <= 2048,
-        "resolution {} is too large",
-        opts.resolution
+        (MESH_RESOLUTIONS.start as u32..MESH_RESOLUTIONS.end as u32).contains(&opts.resolution),
+        "mesh resolution {} is outside {}..{}",
+        opts.resolution,
+        MESH_RESOLUTIONS.start,
+        MESH_RESOLUTIONS.end
     );
     ensure!(opts.batch_size > 0, "batch size must be positive");
     let grid = Grid::new(opts.resolution);

@@ -24,7 +24,7 @@ pub struct CorrespondArgs {
     /// Writes a.ply, b.ply, correspondence.npy, correspondence.png, summary.json.
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
     pub resolution: u32,
     /// Side of the painted squares, mm.
     #[arg(long, default_value_t = 10.0)]

@@ -75,7 +75,7 @@ pub struct DemoArgs {
     #[arg(long = "fit-set")]
     pub fit_set: Vec<String>,
     /// Marching-cubes resolution of the fitted meshes.
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
     pub resolution: u32,
     /// Points sampled per mesh for the metrics (the protocol's 150,000).
     #[arg(long, default_value_t = 150_000)]

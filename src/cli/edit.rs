@@ -30,7 +30,7 @@ pub struct EditArgs {
     /// Writes <name>/codes.json, <name>/mesh.obj and edit.png.
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
     pub resolution: u32,
 }
 

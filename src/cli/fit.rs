@@ -4,11 +4,13 @@
 //! `imface mesh --codes` reads) and `<out>/summary.json`; with `--mesh`
 //! also `<out>/<name>/mesh.obj`.
 use anyhow::Result;
+use imface_data::preprocess::run::scan_name_dir;
 use imface_infer::MeshOptions;
 use imface_infer::codes::CODES_FILE;
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::run::{FitRunOptions, FitStatus, fit_run};
 use imface_infer::fit::{DEFAULT_CONFIG, FitConfig, InputKind};
+use imface_infer::meshing::MESH_RESOLUTIONS;
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use std::path::PathBuf;
@@ -43,7 +45,7 @@ pub struct FitArgs {
     #[arg(long)]
     pub force: bool,
     /// Also mesh every fitted scan at this resolution (mesh.obj next to its codes).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(MESH_RESOLUTIONS))]
     pub mesh: Option<u32>,
     #[arg(long, default_value = "flex")]
     pub backend: String,
@@ -93,7 +95,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             .scans
             .iter()
             .filter(|s| s.status != FitStatus::Failed)
-            .map(|s| a.out.join(&s.name).join(CODES_FILE))
+            .map(|s| scan_name_dir(&a.out, &s.name).join(CODES_FILE))
             .collect();
         mesh_missing(&model, &files, &opts)?;
     }

@@ -27,7 +27,7 @@ pub struct MeshArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Cells per axis over [-1, 1].
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
     pub resolution: u32,
     #[arg(long, default_value = "flex")]
     pub backend: String,

@@ -28,7 +28,7 @@ pub struct SampleArgs {
     /// Multiples of sigma on each side of the mean.
     #[arg(long, value_delimiter = ',', default_value = "3,30")]
     pub sigmas: Vec<f64>,
-    #[arg(long, default_value_t = 96)]
+    #[arg(long, default_value_t = 96, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
     pub resolution: u32,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

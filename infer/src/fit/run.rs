@@ -11,7 +11,7 @@ use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitTerms, fit, weights};
 use crate::codes::CODES_FILE;
 use crate::trained::TrainedModel;
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use imface_data::io::atomic;
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::run::{RunSummary, SUMMARY, scan_name_dir};
@@ -113,8 +113,29 @@ pub fn fit_run(
     cfg: &FitConfig,
     opts: &FitRunOptions,
 ) -> Result<FitRunSummary> {
+    if !input.exists() {
+        bail!("{}: no such file or directory", input.display());
+    }
+    let created = !out.exists();
+    let result = fit_into(model, input, out, cfg, opts);
+    if result.is_err() && created {
+        // A run that failed before writing anything leaves no empty directory behind
+        // (remove_dir only removes an empty one).
+        std::fs::remove_dir(out).ok();
+    }
+    result
+}
+
+fn fit_into(
+    model: &TrainedModel,
+    input: &Path,
+    out: &Path,
+    cfg: &FitConfig,
+    opts: &FitRunOptions,
+) -> Result<FitRunSummary> {
     let start = Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    atomic::remove_stale_temporaries(out)?;
     let pre = opts
         .preprocess
         .clone()

@@ -221,6 +221,22 @@ fn bad_inputs_are_clear_errors() {
         "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
     )
     .unwrap();
+    // A ground truth without triangles is blamed on the ground truth.
+    std::fs::write(dir.path().join("cloud.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\n").unwrap();
+    let o = imface(&[
+        "render",
+        &p("tri.obj"),
+        "--error-to",
+        &p("cloud.obj"),
+        "--out",
+        &p("e.png"),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("cloud.obj: the ground truth of --error-to has no triangles"),
+        "{}",
+        text(&o)
+    );
     for (flag, value, named) in [
         ("--size", "4000000000", "--size"),
         ("--size", "0", "--size"),

@@ -4,12 +4,10 @@ use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    // The OS error is in the message and deliberately not a `source`: anyhow's `{:#}` prints
+    // the chain, which would say it twice ("File exists (os error 17): File exists ...").
+    #[error("{path}: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
     #[error("{path}:{line}: {message}")]
     Parse {
         path: PathBuf,
@@ -24,7 +22,7 @@ impl DataError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Self::Io {
             path: path.into(),
-            source,
+            error: source,
         }
     }
     pub fn parse(path: impl Into<PathBuf>, line: usize, message: impl Into<String>) -> Self {
@@ -43,3 +41,16 @@ impl DataError {
 }
 
 pub type Result<T> = std::result::Result<T, DataError>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_os_error_is_said_once_in_the_chain() {
+        let e = DataError::io("out/x", std::io::Error::from_raw_os_error(17));
+        let chain = format!("{:#}", anyhow::Error::from(e));
+        assert_eq!(chain.matches("os error 17").count(), 1, "{chain}");
+        assert!(chain.starts_with("out/x: "), "{chain}");
+    }
+}

@@ -225,11 +225,9 @@ impl Default for ModelConfig {
 /// A config that could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read model config {path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    // Not a `source`: the message already says it, and a chain would say it twice.
+    #[error("cannot read model config {path}: {error}")]
+    Io { path: String, error: std::io::Error },
     #[error("invalid model config {path}: {message}")]
     Parse { path: String, message: String },
     #[error("invalid model config {path}: {message}")]
@@ -340,9 +338,9 @@ impl ModelConfig {
     pub fn from_toml_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Io {
             path: shown.clone(),
-            source,
+            error,
         })?;
         Self::from_toml_str(&text, &shown)
     }

@@ -59,6 +59,14 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
         None => None,
         Some(gt_path) => {
             let gt = read_mesh(gt_path)?;
+            // Checked here so the message names the ground truth, not the mesh compared to it.
+            if gt.triangles.is_empty() {
+                anyhow::bail!(
+                    "{}: the ground truth of --error-to has no triangles (a point cloud?); \
+                     it needs a mesh",
+                    gt_path.display()
+                );
+            }
             let mut h = HeatmapOptions {
                 mm_per_unit: a.mm_per_unit,
                 max_mm: a.max_mm,

@@ -78,17 +78,75 @@ impl PreprocessConfig {
 
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let c: Self = toml::from_str(text).map_err(|e| DataError::invalid(path, e.to_string()))?;
-        let bad = |m: &str| Err(DataError::invalid(path, m.to_string()));
-        if c.crop.radius_mm.is_nan() || c.crop.radius_mm <= 0.0 {
-            return bad("crop.radius_mm must be positive");
-        }
-        if c.samples.surface == 0 {
-            return bad("samples.surface must be at least 1");
-        }
-        if c.retriangulate.max_edge_factor.is_nan() || c.retriangulate.max_edge_factor <= 0.0 {
-            return bad("retriangulate.max_edge_factor must be positive");
-        }
+        c.check().map_err(|m| DataError::invalid(path, m))?;
         Ok(c)
+    }
+}
+
+/// Most samples of either kind one scan may ask for: 10 million rows are 240-280 MB per
+/// file already; more is a typo, not a setting.
+const MAX_SAMPLES: usize = 10_000_000;
+
+impl PreprocessConfig {
+    /// Every numeric setting against its range, each message naming its key.
+    fn check(&self) -> std::result::Result<(), String> {
+        let (crop, hidden, samples) = (&self.crop, &self.hidden, &self.samples);
+        let finite = |x: f64| x.is_finite();
+        let rules: [(&str, bool, &str); 9] = [
+            (
+                "crop.radius_mm",
+                finite(crop.radius_mm) && crop.radius_mm > 0.0,
+                "a positive length",
+            ),
+            (
+                "crop.nose_depth_mm",
+                finite(crop.nose_depth_mm)
+                    && crop.nose_depth_mm >= 0.0
+                    && crop.nose_depth_mm < crop.radius_mm,
+                "a length in [0, crop.radius_mm)",
+            ),
+            (
+                "hidden.max_iterations",
+                hidden.max_iterations >= 1,
+                "at least 1",
+            ),
+            (
+                "hidden.barycentric_tolerance",
+                finite(hidden.barycentric_tolerance)
+                    && (0.0..0.1).contains(&hidden.barycentric_tolerance),
+                "in [0, 0.1)",
+            ),
+            (
+                "hidden.min_distance",
+                finite(hidden.min_distance) && hidden.min_distance >= 0.0,
+                "a finite distance >= 0",
+            ),
+            (
+                "retriangulate.max_edge_factor",
+                finite(self.retriangulate.max_edge_factor)
+                    && self.retriangulate.max_edge_factor > 0.0,
+                "positive",
+            ),
+            (
+                "samples.surface",
+                (1..=MAX_SAMPLES).contains(&samples.surface),
+                "in 1..=10000000",
+            ),
+            (
+                "samples.free",
+                (1..=MAX_SAMPLES).contains(&samples.free),
+                "in 1..=10000000 (the eikonal and free-space terms need them)",
+            ),
+            (
+                "align.reference_mm",
+                self.align.reference_mm.iter().flatten().all(|v| v.is_finite()),
+                "finite coordinates",
+            ),
+        ];
+        match rules.iter().find(|(_, ok, _)| !ok) {
+            Some((key, _, range)) => Err(format!("{key} must be {range}")),
+            None => Ok(()),
+        }
     }
 }
 
@@ -107,5 +165,31 @@ mod tests {
         assert_eq!(c.samples.surface, 250_000);
         assert_eq!(c.samples.free, 15_000);
         assert_eq!(c.crop.radius_mm, 100.0);
+    }
+
+    #[test]
+    fn out_of_range_settings_name_their_key() {
+        let set = |key: &str, from: &str, to: &str| {
+            let text = DEFAULT_CONFIG.replace(from, to);
+            assert_ne!(text, DEFAULT_CONFIG, "{from} not in the config");
+            let err = PreprocessConfig::parse(&text, Path::new("p.toml")).expect_err(to);
+            let msg = err.to_string();
+            assert!(msg.starts_with("p.toml: ") && msg.contains(key), "{to}: {msg}");
+        };
+        set("samples.free", "free = 15000", "free = 0");
+        set("samples.surface", "surface = 250000", "surface = 1000000000000");
+        set("crop.nose_depth_mm", "nose_depth_mm = 40.0", "nose_depth_mm = nan");
+        set("crop.nose_depth_mm", "nose_depth_mm = 40.0", "nose_depth_mm = -4.0");
+        set("crop.nose_depth_mm", "nose_depth_mm = 40.0", "nose_depth_mm = 400.0");
+        set("crop.radius_mm", "radius_mm = 100.0", "radius_mm = inf");
+        set("hidden.max_iterations", "max_iterations = 10", "max_iterations = 0");
+        set("hidden.min_distance", "min_distance = 1e-7", "min_distance = -1.0");
+        set(
+            "hidden.barycentric_tolerance",
+            "barycentric_tolerance = 1e-9",
+            "barycentric_tolerance = nan",
+        );
+        set("retriangulate.max_edge_factor", "max_edge_factor = 6.0", "max_edge_factor = 0");
+        set("align.reference_mm", "[0.0, 0.0, 0.0]", "[0.0, nan, 0.0]");
     }
 }

@@ -7,7 +7,10 @@ pub enum DataError {
     // The OS error is in the message and deliberately not a `source`: anyhow's `{:#}` prints
     // the chain, which would say it twice ("File exists (os error 17): File exists ...").
     #[error("{path}: {error}")]
-    Io { path: PathBuf, error: std::io::Error },
+    Io {
+        path: PathBuf,
+        error: std::io::Error,
+    },
     #[error("{path}:{line}: {message}")]
     Parse {
         path: PathBuf,
@@ -16,6 +19,9 @@ pub enum DataError {
     },
     #[error("{path}: {message}")]
     Invalid { path: PathBuf, message: String },
+    /// A command-line setting, named as the user typed it (`--set optim.lr=x`).
+    #[error("{given_as}: {message}")]
+    Setting { given_as: String, message: String },
 }
 
 impl DataError {

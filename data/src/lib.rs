@@ -2,6 +2,7 @@
 //! synthesis, the FaceScape layout, generic OBJ directories) and the
 //! preprocessing pipeline of the paper (Sec. 3.5) that turns a raw scan into
 //! SDF samples.
+pub mod config_file;
 pub mod error;
 pub mod expressions;
 pub mod fingerprint;

@@ -32,6 +32,7 @@ use imface_infer::report::{ReportContext, markdown, metrics_json};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_train::config::DEMO_CONFIG;
+use imface_train::config::Override;
 use imface_train::{TrainConfig, TrainOptions, train};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -131,7 +132,12 @@ pub fn run(a: &DemoArgs) -> Result<ExitCode> {
     let model = TrainedModel::load(&run, &device(BackendKind::Flex, Precision::F32)?)?;
     let gt = a.out.join("samples").join("test");
     let fitted = a.out.join("fit");
-    let fit_cfg = FitConfig::parse(FIT_CONFIG, "configs/fit.toml", &a.fit_set)?;
+    let fit_set: Vec<Override> = a
+        .fit_set
+        .iter()
+        .map(|s| Override::flag(format!("--fit-set {s}"), s.as_str()))
+        .collect();
+    let fit_cfg = FitConfig::parse(FIT_CONFIG, "configs/fit.toml", &fit_set)?;
     stages.time("fit (ImFace)", || {
         let s = fit_run(
             &model,
@@ -262,12 +268,16 @@ fn synth_and_preprocess(
 }
 
 fn train_stage(a: &DemoArgs, run: &Path) -> Result<()> {
-    let mut overrides = a.set.clone();
-    overrides.push(format!(
-        "data.dir={:?}",
-        a.out.join("samples").join("train").display().to_string()
+    let mut overrides: Vec<Override> = a.set.iter().map(|s| s.as_str().into()).collect();
+    let samples = a.out.join("samples").join("train");
+    overrides.push(Override::flag(
+        format!("--out {} (its samples/train)", a.out.display()),
+        format!("data.dir={:?}", samples.display().to_string()),
     ));
-    overrides.push(format!("output.dir={:?}", run.display().to_string()));
+    overrides.push(Override::flag(
+        format!("--out {} (its run)", a.out.display()),
+        format!("output.dir={:?}", run.display().to_string()),
+    ));
     let train_cfg = match &a.train_config {
         Some(p) => TrainConfig::load(p, &overrides)?,
         None => TrainConfig::parse(DEMO_CONFIG, "configs/demo.toml", &overrides)?,

@@ -4,6 +4,7 @@
 //! `imface mesh --codes` reads) and `<out>/summary.json`; with `--mesh`
 //! also `<out>/<name>/mesh.obj`.
 use anyhow::Result;
+use imface_data::config_file::Override;
 use imface_data::preprocess::run::scan_name_dir;
 use imface_infer::MeshOptions;
 use imface_infer::codes::CODES_FILE;
@@ -52,12 +53,12 @@ pub struct FitArgs {
 }
 
 pub fn run(a: &FitArgs) -> Result<ExitCode> {
-    let mut overrides = a.set.clone();
+    let mut overrides: Vec<Override> = a.set.iter().map(|s| s.as_str().into()).collect();
     if let Some(s) = a.steps {
-        overrides.push(format!("steps={s}"));
+        overrides.push(Override::flag(format!("--steps {s}"), format!("steps={s}")));
     }
     if let Some(lr) = a.lr {
-        overrides.push(format!("lr={lr}"));
+        overrides.push(Override::flag(format!("--lr {lr}"), format!("lr={lr}")));
     }
     let cfg = match &a.config {
         Some(p) => FitConfig::load(p, &overrides)?,

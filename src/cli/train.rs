@@ -1,5 +1,6 @@
 //! `imface train`: train an ImFace model from a run config.
 use anyhow::{Result, bail};
+use imface_train::config::Override;
 use imface_train::{TrainConfig, TrainOptions, train};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,30 +36,48 @@ pub struct TrainArgs {
 }
 
 pub fn run(a: &TrainArgs) -> Result<ExitCode> {
-    let mut overrides = a.set.clone();
+    let mut overrides: Vec<Override> = a.set.iter().map(|s| s.as_str().into()).collect();
     let path = match (&a.resume, &a.config) {
         (Some(run), _) => {
-            overrides.push(format!("output.dir={:?}", run.display().to_string()));
+            overrides.push(Override::flag(
+                format!("--resume {}", run.display()),
+                format!("output.dir={:?}", run.display().to_string()),
+            ));
             run.join(imface_train::trainer::CONFIG)
         }
         (None, Some(c)) => c.clone(),
         (None, None) => bail!("give --config FILE (or --resume RUN_DIR)"),
     };
     if let Some(d) = &a.data {
-        overrides.push(format!("data.dir={:?}", d.display().to_string()));
+        overrides.push(Override::flag(
+            format!("--data {}", d.display()),
+            format!("data.dir={:?}", d.display().to_string()),
+        ));
     }
     if let (Some(o), None) = (&a.out, &a.resume) {
-        overrides.push(format!("output.dir={:?}", o.display().to_string()));
+        overrides.push(Override::flag(
+            format!("--out {}", o.display()),
+            format!("output.dir={:?}", o.display().to_string()),
+        ));
     }
     if let Some(e) = a.epochs {
-        overrides.push(format!("optim.epochs={e}"));
+        overrides.push(Override::flag(
+            format!("--epochs {e}"),
+            format!("optim.epochs={e}"),
+        ));
     }
     if let Some(b) = &a.backend {
-        overrides.push(format!("backend.kind={b:?}"));
+        overrides.push(Override::flag(
+            format!("--backend {b}"),
+            format!("backend.kind={b:?}"),
+        ));
     }
     if !a.devices.is_empty() {
         let list: Vec<String> = a.devices.iter().map(|d| format!("{d:?}")).collect();
-        overrides.push(format!("backend.devices=[{}]", list.join(",")));
+        overrides.push(Override::flag(
+            format!("--devices {}", a.devices.join(",")),
+            format!("backend.devices=[{}]", list.join(",")),
+        ));
     }
     let cfg = TrainConfig::load(&path, &overrides)?;
     let summary = train(

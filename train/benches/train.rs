@@ -49,6 +49,7 @@ fn main() {
             format!("optim.batch_scans={b}"),
             format!("optim.epochs={epochs}"),
         ];
+        let sets = sets.map(imface_train::config::Override::from);
         let cfg = TrainConfig::parse(DEMO_CONFIG, "configs/demo.toml", &sets).unwrap();
         let s = train(&cfg, &TrainOptions::default()).unwrap();
         let per_epoch = s.seconds / s.epochs as f64;

@@ -2,7 +2,9 @@
 //! losses, optimisation, output and backend. Unknown keys are errors that
 //! name the key and the file; `--set section.key=value` overrides any key.
 use crate::schedule::StepDecay;
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
+use imface_data::config_file;
+pub use imface_data::config_file::Override;
 use imface_model::ModelConfig;
 use imface_model::losses::LossWeights;
 use serde::{Deserialize, Serialize};
@@ -102,30 +104,23 @@ impl Default for BackendConfig {
 impl TrainConfig {
     /// Reads `path` and applies `overrides` (`section.key=value`, the value
     /// in TOML syntax, bare words taken as strings).
-    pub fn load(path: &Path, overrides: &[String]) -> Result<Self> {
+    pub fn load(path: &Path, overrides: &[Override]) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read config {}", path.display()))?;
         Self::parse(&text, &path.display().to_string(), overrides)
     }
 
-    pub fn parse(text: &str, origin: &str, overrides: &[String]) -> Result<Self> {
-        let mut table: toml::Table =
-            toml::from_str(text).with_context(|| format!("invalid config {origin}"))?;
-        for o in overrides {
-            apply_override(&mut table, o).with_context(|| format!("bad --set '{o}'"))?;
-        }
-        let config: Self = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| {
-                anyhow::anyhow!("invalid config {origin}: {}", e.message())
-            })?;
+    /// A config text (`origin` names it in errors); each mistake is blamed on the file's
+    /// line or on the override the user typed (see `imface_data::config_file`).
+    pub fn parse(text: &str, origin: &str, overrides: &[Override]) -> Result<Self> {
+        let config: Self = config_file::parse(text, origin, overrides)?;
         config
             .model
             .validate()
             .map_err(|m| anyhow::anyhow!("invalid config {origin}: [model] {m}"))?;
         config
             .check()
-            .map_err(|m| anyhow::anyhow!("invalid config {origin}: {m}"))?;
+            .map_err(|m| config_file::blame(text, origin, overrides, &m))?;
         Ok(config)
     }
 
@@ -180,30 +175,6 @@ impl TrainConfig {
     }
 }
 
-/// Applies one `--set section.key=value` to a parsed TOML document: the value as TOML
-/// (numbers, booleans, arrays), else as a string; missing sections are created.
-pub fn apply_override(table: &mut toml::Table, o: &str) -> Result<()> {
-    let Some((key, value)) = o.split_once('=') else {
-        bail!("expected section.key=value");
-    };
-    let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
-        .ok()
-        .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(value.to_string()));
-    let parts: Vec<&str> = key.trim().split('.').collect();
-    let (last, sections) = parts.split_last().expect("split yields one part");
-    let mut t = table;
-    for s in sections {
-        t = t
-            .entry(s.to_string())
-            .or_insert_with(|| toml::Value::Table(Default::default()))
-            .as_table_mut()
-            .with_context(|| format!("{s} is not a section"))?;
-    }
-    t.insert(last.to_string(), value);
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -239,8 +210,27 @@ dir = "run"
         ] {
             let err = TrainConfig::parse(MIN, "t.toml", &[o.into()]).expect_err(o);
             let msg = format!("{err:#}");
-            assert!(msg.contains(key) && msg.contains("t.toml"), "{o}: {msg}");
+            assert!(msg.starts_with(&format!("--set {o}: {key} ")), "{o}: {msg}");
         }
+        // The same mistakes in the file are blamed on their line.
+        let text = MIN.replace("epochs = 3", "epochs = 0");
+        let msg = format!(
+            "{:#}",
+            TrainConfig::parse(&text, "t.toml", &[]).unwrap_err()
+        );
+        assert!(
+            msg.starts_with("t.toml:11: optim.epochs must be at least 1"),
+            "{msg}"
+        );
+        let text = MIN.replace("epochs = 3", "epochs = \"ten\"");
+        let msg = format!(
+            "{:#}",
+            TrainConfig::parse(&text, "t.toml", &[]).unwrap_err()
+        );
+        assert_eq!(
+            msg,
+            "t.toml:11: optim.epochs: invalid type: string \"ten\", expected usize"
+        );
         for o in [
             "optim.decay_factor=1",
             "losses.residual=0",

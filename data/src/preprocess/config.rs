@@ -77,8 +77,10 @@ impl PreprocessConfig {
     }
 
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
-        let c: Self = toml::from_str(text).map_err(|e| DataError::invalid(path, e.to_string()))?;
-        c.check().map_err(|m| DataError::invalid(path, m))?;
+        let origin = path.display().to_string();
+        let c: Self = crate::config_file::parse(text, &origin, &[])?;
+        c.check()
+            .map_err(|m| crate::config_file::blame(text, &origin, &[], &m))?;
         Ok(c)
     }
 }
@@ -139,7 +141,11 @@ impl PreprocessConfig {
             ),
             (
                 "align.reference_mm",
-                self.align.reference_mm.iter().flatten().all(|v| v.is_finite()),
+                self.align
+                    .reference_mm
+                    .iter()
+                    .flatten()
+                    .all(|v| v.is_finite()),
                 "finite coordinates",
             ),
         ];
@@ -174,22 +180,58 @@ mod tests {
             assert_ne!(text, DEFAULT_CONFIG, "{from} not in the config");
             let err = PreprocessConfig::parse(&text, Path::new("p.toml")).expect_err(to);
             let msg = err.to_string();
-            assert!(msg.starts_with("p.toml: ") && msg.contains(key), "{to}: {msg}");
+            let name = key.rsplit('.').next().unwrap();
+            let line = 1 + text
+                .lines()
+                .position(|l| l.trim_start().starts_with(&format!("{name} =")))
+                .unwrap();
+            assert!(
+                msg.starts_with(&format!("p.toml:{line}: {key} ")),
+                "{to}: {msg}"
+            );
         };
         set("samples.free", "free = 15000", "free = 0");
-        set("samples.surface", "surface = 250000", "surface = 1000000000000");
-        set("crop.nose_depth_mm", "nose_depth_mm = 40.0", "nose_depth_mm = nan");
-        set("crop.nose_depth_mm", "nose_depth_mm = 40.0", "nose_depth_mm = -4.0");
-        set("crop.nose_depth_mm", "nose_depth_mm = 40.0", "nose_depth_mm = 400.0");
+        set(
+            "samples.surface",
+            "surface = 250000",
+            "surface = 1000000000000",
+        );
+        set(
+            "crop.nose_depth_mm",
+            "nose_depth_mm = 40.0",
+            "nose_depth_mm = nan",
+        );
+        set(
+            "crop.nose_depth_mm",
+            "nose_depth_mm = 40.0",
+            "nose_depth_mm = -4.0",
+        );
+        set(
+            "crop.nose_depth_mm",
+            "nose_depth_mm = 40.0",
+            "nose_depth_mm = 400.0",
+        );
         set("crop.radius_mm", "radius_mm = 100.0", "radius_mm = inf");
-        set("hidden.max_iterations", "max_iterations = 10", "max_iterations = 0");
-        set("hidden.min_distance", "min_distance = 1e-7", "min_distance = -1.0");
+        set(
+            "hidden.max_iterations",
+            "max_iterations = 10",
+            "max_iterations = 0",
+        );
+        set(
+            "hidden.min_distance",
+            "min_distance = 1e-7",
+            "min_distance = -1.0",
+        );
         set(
             "hidden.barycentric_tolerance",
             "barycentric_tolerance = 1e-9",
             "barycentric_tolerance = nan",
         );
-        set("retriangulate.max_edge_factor", "max_edge_factor = 6.0", "max_edge_factor = 0");
+        set(
+            "retriangulate.max_edge_factor",
+            "max_edge_factor = 6.0",
+            "max_edge_factor = 0",
+        );
         set("align.reference_mm", "[0.0, 0.0, 0.0]", "[0.0, nan, 0.0]");
     }
 }

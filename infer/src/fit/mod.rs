@@ -22,6 +22,7 @@ use anyhow::{Context, Result, bail};
 use burn::module::{Module, Param};
 use burn::optim::AdamConfig;
 use burn::tensor::{Device, Tensor, TensorData};
+use imface_data::config_file::{self, Override};
 use imface_data::seed::mix;
 use imface_model::parallel::{gradients, threads};
 use indicatif::ProgressBar;
@@ -74,39 +75,44 @@ pub struct FitConfig {
 }
 
 impl FitConfig {
-    /// A TOML text (`source` names it in errors) with `key=value` overrides.
-    pub fn parse(text: &str, source: &str, overrides: &[String]) -> Result<Self> {
-        let mut doc: toml::Table =
-            toml::from_str(text).with_context(|| format!("{source}: not valid TOML"))?;
-        for o in overrides {
-            imface_train::config::apply_override(&mut doc, o)
-                .with_context(|| format!("bad --set '{o}'"))?;
-        }
-        let cfg: FitConfig = doc
-            .try_into()
-            .with_context(|| format!("{source}: invalid fitting config"))?;
-        cfg.validate().with_context(|| source.to_string())?;
+    /// A TOML text (`source` names it in errors) with `key=value` overrides; each mistake
+    /// is blamed on the file's line or on the override (see `imface_data::config_file`).
+    pub fn parse(text: &str, source: &str, overrides: &[Override]) -> Result<Self> {
+        let cfg: FitConfig = config_file::parse(text, source, overrides)?;
+        cfg.validate()
+            .map_err(|e| config_file::blame(text, source, overrides, &e.to_string()))?;
         Ok(cfg)
     }
 
-    pub fn load(path: &Path, overrides: &[String]) -> Result<Self> {
+    pub fn load(path: &Path, overrides: &[Override]) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?;
         Self::parse(&text, &path.display().to_string(), overrides)
     }
 
+    /// Every setting against its range; each message starts with its key (for blame).
     fn validate(&self) -> Result<()> {
-        if self.steps == 0 || self.points_per_scan == 0 || self.scans_per_group == 0 {
-            bail!("steps, points_per_scan and scans_per_group must be positive");
+        for (key, n) in [
+            ("steps", self.steps),
+            ("points_per_scan", self.points_per_scan),
+            ("scans_per_group", self.scans_per_group),
+        ] {
+            if n == 0 {
+                bail!("{key} must be at least 1");
+            }
         }
-        if !(self.lr > 0.0 && self.final_lr_fraction > 0.0 && self.final_lr_fraction <= 1.0) {
-            bail!("lr must be positive and final_lr_fraction in (0, 1]");
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            bail!("lr must be positive and finite, not {}", self.lr);
+        }
+        let f = self.final_lr_fraction;
+        if !(f > 0.0 && f <= 1.0) {
+            bail!("final_lr_fraction must be in (0, 1], not {f}");
         }
         if !(0.0..=1.0).contains(&self.surface_fraction) {
-            bail!("surface_fraction must be in [0, 1]");
-        }
-        if !self.lr.is_finite() {
-            bail!("lr must be finite, not {}", self.lr);
+            bail!(
+                "surface_fraction must be in [0, 1], not {}",
+                self.surface_fraction
+            );
         }
         if !(self.init_std.is_finite() && self.init_std >= 0.0) {
             bail!("init_std must be a finite std >= 0, not {}", self.init_std);
@@ -601,7 +607,7 @@ mod tests {
     #[test]
     fn out_of_range_settings_are_errors_that_name_the_key() {
         let parse = |o: &str| {
-            FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[o.to_string()])
+            FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[o.into()])
                 .map(|_| ())
                 .map_err(|e| format!("{e:#}"))
         };
@@ -614,7 +620,7 @@ mod tests {
             ("weights.embedding=nan", "weights.embedding"),
         ] {
             let err = parse(o).expect_err(o);
-            assert!(err.contains(key) && err.contains("fit.toml"), "{o}: {err}");
+            assert!(err.starts_with(&format!("--set {o}: {key} ")), "{o}: {err}");
         }
         for o in ["init_std=0", "init_std=0.02", "weights.normal=0"] {
             parse(o).unwrap_or_else(|e| panic!("{o}: {e}"));

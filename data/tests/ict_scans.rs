@@ -263,9 +263,10 @@ fn bad_scans_fail_with_their_file_and_reason_and_the_rest_finish() {
         err("broken"),
         format!("{}:2: vertex needs 3 coordinates", path("broken"))
     );
-    assert!(err("nan").starts_with(&format!("{}:2: vertex 1 has a non-finite", path("nan"))));
+    assert!(err("nan").starts_with(&format!("{}:2: vertex 2 has a non-finite", path("nan"))));
     assert!(
-        err("far").starts_with(&format!("{}: nothing left after the crop", path("far"))),
+        err("far").starts_with(&format!("{}: landmark right_eye_outer is", path("far")))
+            && err("far").contains("not on this scan"),
         "{}",
         err("far")
     );

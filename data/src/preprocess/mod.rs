@@ -1,5 +1,6 @@
 //! The preprocessing pipeline of the paper (Sec. 3.5 and supplement), one
 //! module per stage:
+//! 0. [`face_frame`]: the landmarks must form a plausible face on the mesh;
 //! 1. [`align`]: rigid fit of the five landmarks to the frontal reference;
 //! 2. origin `nose_depth_mm` behind the nose tip, [`crop`] to the sphere of
 //!    radius `radius_mm`, coordinates divided by `radius_mm`;
@@ -12,6 +13,7 @@ pub mod align;
 pub mod bvh;
 pub mod config;
 pub mod crop;
+pub mod face_frame;
 pub mod hidden;
 pub mod retriangulate;
 pub mod run;

@@ -3,6 +3,7 @@ use super::align::{Similarity, fit};
 use super::bvh::Bvh;
 use super::config::PreprocessConfig;
 use super::crop::crop_to_sphere;
+use super::face_frame::{check_crop, check_landmarks};
 use super::hidden::{HiddenStats, remove_hidden};
 use super::retriangulate::{RetriangulateStats, retriangulate};
 use super::sampling::{sample_free, sample_surface};
@@ -119,6 +120,7 @@ pub fn preprocess_scan(
     }
     let t = Instant::now();
     let five = landmarks.five(source)?;
+    check_landmarks(&five, &mesh, cfg).map_err(|m| DataError::invalid(source, m))?;
     let transform = normalising_transform(&five, cfg);
     mesh.map_vertices(|v| transform.apply(v));
     let cropped = crop_to_sphere(&mesh, 1.0);
@@ -146,6 +148,7 @@ pub fn preprocess_scan(
             "no surface is visible from +z after hidden-surface removal",
         ));
     }
+    check_crop(&visible).map_err(|m| DataError::invalid(source, m))?;
 
     let t = Instant::now();
     let (watertight, retri) = retriangulate(&visible, &cropped, &cfg.retriangulate)

@@ -3,20 +3,8 @@
 //! ../shared/ict-facekit.
 mod common;
 
-use common::{imface, json, kit, synth, text};
+use common::{imface, json, kit, small_config, synth, text};
 use std::path::{Path, PathBuf};
-
-fn small_config(dir: &Path) -> PathBuf {
-    let cfg = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/preprocess.toml"),
-    )
-    .unwrap()
-    .replace("surface = 250000", "surface = 5000")
-    .replace("free = 15000", "free = 1000");
-    let path = dir.join("small.toml");
-    std::fs::write(&path, cfg).unwrap();
-    path
-}
 
 #[test]
 fn synth_then_preprocess_writes_the_documented_outputs_and_skips_finished_scans() {

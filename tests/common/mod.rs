@@ -46,3 +46,16 @@ pub fn synth(out: &Path, identities: &str, expressions: &str) {
     ]);
     assert!(o.status.success(), "{}", text(&o));
 }
+
+/// configs/preprocess.toml with few samples (5,000 surface, 1,000 free), written into `dir`.
+pub fn small_config(dir: &Path) -> PathBuf {
+    let cfg = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/preprocess.toml"),
+    )
+    .unwrap()
+    .replace("surface = 250000", "surface = 5000")
+    .replace("free = 15000", "free = 1000");
+    let path = dir.join("small.toml");
+    std::fs::write(&path, cfg).unwrap();
+    path
+}

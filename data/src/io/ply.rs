@@ -186,6 +186,27 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
     let mut normals = Vec::new();
     let mut colors = Vec::new();
     for el in &elements {
+        // A count from the file is trusted only as far as the body can hold that many items
+        // (each property takes at least one byte or token); an element without properties
+        // holds nothing to read, and a vertex without coordinates is no vertex.
+        if el.props.is_empty() {
+            if el.count > 0 && (el.name == "vertex" || el.name == "face") {
+                return Err(bad(&format!(
+                    "element {} has {} items but no properties",
+                    el.name, el.count
+                )));
+            }
+            continue;
+        }
+        if el.count.saturating_mul(el.props.len()) > reader.remaining() {
+            return Err(bad(&format!(
+                "element {} claims {} items, more than the {} {} left in the file",
+                el.name,
+                el.count,
+                reader.remaining(),
+                if binary { "bytes" } else { "values" }
+            )));
+        }
         for item in 0..el.count {
             // Body errors name the element, the item and where the reader stood.
             let truncated = |reader: &Reader| {
@@ -429,6 +450,29 @@ mod tests {
         assert_eq!(
             err.to_string(),
             "h.ply:7: PLY header: bad element count 'many'"
+        );
+    }
+
+    #[test]
+    fn element_counts_beyond_the_body_are_errors_not_loops() {
+        for (header, want) in [
+            ("element vertex 1000000000000\nend_header\n", "no properties"),
+            ("element junk 1000000000000\nproperty float a\nend_header\n1\n", "claims"),
+            (
+                "element vertex 1000000000000\nproperty float x\nproperty float y\n\
+                 property float z\nend_header\n0 0 0\n",
+                "claims 1000000000000 items",
+            ),
+        ] {
+            let text = format!("ply\nformat ascii 1.0\n{header}");
+            let err = parse_ply(text.as_bytes(), Path::new("e.ply")).unwrap_err();
+            assert!(err.to_string().contains(want), "{header}: {err}");
+        }
+        // Elements without properties and no items are harmless.
+        let text = one_face("3 0 1 2").replace("element face 1", "element empty 5\nelement face 1");
+        assert_eq!(
+            parse_ply(text.as_bytes(), Path::new("ok.ply")).unwrap().triangles,
+            vec![[0, 1, 2]]
         );
     }
 }

@@ -4,7 +4,7 @@
 mod common;
 
 use common::{imface, json, kit, small_config, synth, text};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 #[test]
 fn synth_then_preprocess_writes_the_documented_outputs_and_skips_finished_scans() {

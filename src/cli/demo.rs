@@ -295,6 +295,7 @@ fn train_stage(a: &DemoArgs, run: &Path) -> Result<()> {
         &TrainOptions {
             resume,
             progress: true,
+            node: None,
         },
     )?;
     println!(

@@ -1,6 +1,7 @@
 //! `imface train`: train an ImFace model from a run config.
 use anyhow::{Result, bail};
 use imface_train::config::Override;
+use imface_train::distributed::NodeSpec;
 use imface_train::{TrainConfig, TrainOptions, train};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -33,6 +34,19 @@ pub struct TrainArgs {
     /// Any key: --set section.key=value (repeatable).
     #[arg(long = "set")]
     pub set: Vec<String>,
+    /// Train with this many processes (on one machine or several), each computing its share
+    /// of every batch; start one per --node-rank with the same other arguments.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
+    pub nodes: u32,
+    /// This process's rank, 0 to --nodes - 1; rank 0 coordinates and writes the run.
+    #[arg(long, default_value_t = 0)]
+    pub node_rank: u32,
+    /// Rank 0's HOST:PORT (rank 0 listens there; the others connect to it).
+    #[arg(long)]
+    pub coordinator: Option<String>,
+    /// Seconds to wait for the other processes (joining, and each step) before failing.
+    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(1..))]
+    pub node_timeout: u64,
 }
 
 pub fn run(a: &TrainArgs) -> Result<ExitCode> {
@@ -80,13 +94,30 @@ pub fn run(a: &TrainArgs) -> Result<ExitCode> {
         ));
     }
     let cfg = TrainConfig::load(&path, &overrides)?;
+    let node = (a.nodes > 1).then(|| NodeSpec {
+        nodes: a.nodes as usize,
+        rank: a.node_rank as usize,
+        coordinator: a.coordinator.clone().unwrap_or_default(),
+        timeout: std::time::Duration::from_secs(a.node_timeout),
+    });
+    if node.is_none() && a.node_rank != 0 {
+        bail!("--node-rank {} needs --nodes N above it", a.node_rank);
+    }
     let summary = train(
         &cfg,
         &TrainOptions {
             resume: a.resume.is_some(),
             progress: true,
+            node,
         },
     )?;
+    if a.node_rank != 0 {
+        println!(
+            "rank {}: trained {} epochs; rank 0 wrote the run",
+            a.node_rank, summary.epochs
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
     println!(
         "trained {} epochs ({} steps) in {:.1} s, {:.0} points/s; final loss {:.4e}; run in {}",
         summary.epochs,

@@ -14,6 +14,7 @@ pub mod batcher;
 pub mod checkpoint;
 pub mod config;
 pub mod dataset;
+pub mod distributed;
 pub mod metrics;
 pub mod plot;
 pub mod schedule;

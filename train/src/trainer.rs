@@ -15,6 +15,7 @@ use crate::batcher::Batcher;
 use crate::checkpoint::{self, TrainState};
 use crate::config::TrainConfig;
 use crate::dataset::TrainingSet;
+use crate::distributed::{Group, NodeSpec, flatten, unflatten};
 use crate::metrics::{EpochMetrics, TERMS};
 use crate::trainable::Trainable;
 use anyhow::{Context, Result, bail};
@@ -48,6 +49,9 @@ pub struct TrainOptions {
     pub resume: bool,
     /// Show a progress bar.
     pub progress: bool,
+    /// This process's place in a run over several processes ([`crate::distributed`]);
+    /// `None` for a run of one process.
+    pub node: Option<NodeSpec>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -80,8 +84,18 @@ pub fn seeded<T>(device: &burn::tensor::Device, seed: u64, init: impl FnOnce() -
 pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
     let run = cfg.output.dir.as_path();
     let epochs_wanted = cfg.optim.epochs;
+    let node = opts.node.clone().unwrap_or(NodeSpec {
+        nodes: 1,
+        rank: 0,
+        coordinator: String::new(),
+        timeout: std::time::Duration::from_secs(300),
+    });
+    node.validate()?;
+    // Only rank 0 reads and writes the run directory; the others get its weights over the
+    // network and write nothing.
+    let writes = node.rank == 0;
     let has_checkpoint = run.join(checkpoint::DIR).join(checkpoint::LATEST).is_file();
-    if !opts.resume && (has_checkpoint || run.join(MODEL).is_file()) {
+    if writes && !opts.resume && (has_checkpoint || run.join(MODEL).is_file()) {
         bail!(
             "{} already holds a training run; continue it with --resume {0} or choose another --out",
             run.display()
@@ -94,6 +108,14 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
     model_cfg.embeddings.expressions = set.names.expressions.len();
     let mut resolved = cfg.clone();
     resolved.model = model_cfg.clone();
+    // Every node must train the same config (its run directory aside) on the same scans.
+    let fingerprint = {
+        let mut same = resolved.clone();
+        same.output.dir = Default::default();
+        let names = serde_json::to_string(&set.names).unwrap_or_default();
+        imface_data::fingerprint::hex(format!("{}{names}", same.to_toml()).as_bytes())
+    };
+    let mut group = Group::connect(&node, &fingerprint)?;
 
     imface_model::backend::tune_allocator();
     let kind: BackendKind = cfg.backend.kind.parse()?;
@@ -126,7 +148,7 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
         history: vec![],
     };
 
-    if opts.resume {
+    if opts.resume && writes {
         (model, optim, state) = checkpoint::restore_newest(run, |ck| {
             let record = ModuleRecord::from_bytes(ck.model).with_context(|| {
                 format!("{}: unreadable model.bpk (truncated?)", ck.dir.display())
@@ -161,11 +183,40 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
                 run.display()
             );
         }
-    } else {
+    } else if writes {
         std::fs::create_dir_all(run).with_context(|| format!("cannot create {}", run.display()))?;
+        atomic::remove_stale_temporaries(run)?;
         atomic::write_bytes(&run.join(CONFIG), resolved.to_toml().as_bytes())?;
         atomic::write_json(&run.join(CODES), &set.names)?;
         atomic::write_json(&run.join(TEMPLATE_LANDMARKS), &set.template_landmarks())?;
+    }
+    if node.nodes > 1 {
+        // Rank 0's weights, optimiser state and progress (fresh or resumed) on every node.
+        let model_bytes = group.broadcast(if writes {
+            model.clone().into_record().into_bytes()?.to_vec()
+        } else {
+            vec![]
+        })?;
+        let optim_bytes = group.broadcast(if writes {
+            optim.into_bytes()?.to_vec()
+        } else {
+            vec![]
+        })?;
+        let state_bytes = group.broadcast(if writes {
+            serde_json::to_vec(&state)?
+        } else {
+            vec![]
+        })?;
+        let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(model_bytes))
+            .context("the weights rank 0 sent")?;
+        model = model
+            .try_load_record(record)
+            .context("the weights rank 0 sent")?;
+        optim = AdamConfig::new()
+            .init()
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(optim_bytes))
+            .context("the optimiser state rank 0 sent")?;
+        state = serde_json::from_slice(&state_bytes).context("the progress rank 0 sent")?;
     }
 
     let batcher = Batcher {
@@ -204,11 +255,26 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
                 .map(|(s, c)| model.codes.expression_index(*s, *c))
                 .collect();
             let b = scans.len();
-            let parts = ib
-                .batch
-                .split(parts_for(b, cfg.data.points_per_scan, PART_POINTS).max(devices.len()));
+            // This node's share of the batch (all of it in a run of one process), cut into
+            // parts for the threads and devices; `first` counts in the whole batch.
+            let (share_start, share_len) = node.share(b);
+            let parts: Vec<(usize, imface_model::losses::Batch)> = if share_len == 0 {
+                vec![]
+            } else {
+                ib.batch
+                    .scans(share_start, share_len)
+                    .split(
+                        parts_for(share_len, cfg.data.points_per_scan, PART_POINTS)
+                            .max(devices.len()),
+                    )
+                    .into_iter()
+                    .map(|(first, part)| (share_start + first, part))
+                    .collect()
+            };
             let term_sums = Mutex::new([0f64; TERMS.len()]);
-            let (grads, total_value) =
+            let (grads, total_value) = if parts.is_empty() {
+                (burn::optim::GradientsParams::new(), 0.0)
+            } else {
                 gradients_across(&model, parts, &devices, |m, (first, part), dev| {
                     let part = part.to_device(dev);
                     let rows = first..first + part.neutral.len();
@@ -234,7 +300,21 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
                         *s += v;
                     }
                     terms.total(&cfg.losses).mul_scalar(share)
-                });
+                })
+            };
+            let mut term_sums = term_sums.into_inner().expect("no thread panicked");
+            let (grads, total_value) = if node.nodes > 1 {
+                // Gradients, term sums and the total summed over the nodes.
+                let mut all = flatten(&model, &grads);
+                let n = all.len();
+                all.extend(term_sums);
+                all.push(total_value);
+                group.all_reduce_sum(&mut all)?;
+                term_sums.copy_from_slice(&all[n..n + TERMS.len()]);
+                (unflatten(&model, &all[..n], &plain), all[n + TERMS.len()])
+            } else {
+                (grads, total_value)
+            };
             if !total_value.is_finite() {
                 bail!(
                     "the loss became {total_value} at epoch {} step {index}; lower optim.lr",
@@ -242,10 +322,7 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
                 );
             }
             let w = b as f64;
-            for (s, v) in sums
-                .iter_mut()
-                .zip(term_sums.into_inner().expect("no thread panicked"))
-            {
+            for (s, v) in sums.iter_mut().zip(term_sums) {
                 *s += w * v;
             }
             total_sum += w * total_value;
@@ -287,6 +364,9 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
         state.history.push(m);
         state.epochs_done = epoch + 1;
         state.seconds += seconds;
+        if !writes {
+            continue;
+        }
         let lines: String = state.history.iter().map(|m| m.json_line() + "\n").collect();
         atomic::write_bytes(&run.join(METRICS), lines.as_bytes())?;
         if state.epochs_done.is_multiple_of(cfg.optim.checkpoint_every)
@@ -299,9 +379,11 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
         }
     }
     bar.finish_and_clear();
-    let bytes = model.clone().into_record().into_bytes()?;
-    atomic::write_bytes(&run.join(MODEL), &bytes)?;
-    crate::plot::write(&run.join(PLOT), &state.history)?;
+    if writes {
+        let bytes = model.clone().into_record().into_bytes()?;
+        atomic::write_bytes(&run.join(MODEL), &bytes)?;
+        crate::plot::write(&run.join(PLOT), &state.history)?;
+    }
     let last = state.history.last().cloned();
     let total_points: f64 = state
         .history
@@ -327,7 +409,9 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
             .unwrap_or_default(),
         history: state.history,
     };
-    atomic::write_json(&run.join(SUMMARY), &summary)?;
+    if writes {
+        atomic::write_json(&run.join(SUMMARY), &summary)?;
+    }
     Ok(summary)
 }
 

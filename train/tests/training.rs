@@ -193,6 +193,7 @@ fn resume_matches_an_uninterrupted_run() {
         &TrainOptions {
             resume: true,
             progress: false,
+            node: None,
         },
     )
     .unwrap();
@@ -216,6 +217,7 @@ fn resume_matches_an_uninterrupted_run() {
         &TrainOptions {
             resume: true,
             progress: false,
+            node: None,
         },
     )
     .unwrap_err();

@@ -36,7 +36,7 @@ pub fn check_landmarks(
 ) -> Result<(), String> {
     let [right_eye, left_eye, nose, right_mouth, left_mouth] = *five;
     let eyes = left_eye.distance(right_eye);
-    if !(eyes > 0.0) {
+    if eyes.is_nan() || eyes <= 0.0 {
         return Err("the two outer eye corners are the same point".into());
     }
     if !cfg.align.scale && !EYE_DISTANCE_MM.contains(&eyes) {

@@ -1,7 +1,9 @@
 //! Run-time choice of the Burn backend and of the float precision.
 //!
 //! Burn 0.22 tensors carry their backend in their `Device`, so the whole model runs unchanged on
-//! flex (the recommended pure-Rust CPU backend, threaded with rayon), ndarray and wgpu.
+//! flex (the recommended pure-Rust CPU backend, threaded with rayon), ndarray, wgpu (cargo
+//! feature `wgpu`: Vulkan, Metal, DX12 or lavapipe) and CUDA (cargo feature `cuda`: NVIDIA
+//! GPUs through the driver, loaded at run time, so the feature builds without a GPU or toolkit).
 
 use burn::tensor::{Device, FloatDType};
 use std::fmt;
@@ -12,22 +14,38 @@ pub enum BackendKind {
     Flex,
     NdArray,
     Wgpu,
+    Cuda,
 }
 
 impl BackendKind {
-    pub const ALL: [BackendKind; 3] = [BackendKind::Flex, BackendKind::NdArray, BackendKind::Wgpu];
+    pub const ALL: [BackendKind; 4] = [
+        BackendKind::Flex,
+        BackendKind::NdArray,
+        BackendKind::Wgpu,
+        BackendKind::Cuda,
+    ];
 
-    /// Whether this build contains the backend (wgpu needs the `wgpu` cargo feature).
+    /// Whether this build contains the backend (wgpu and cuda need their cargo features).
     pub fn is_available(self) -> bool {
         match self {
             BackendKind::Flex | BackendKind::NdArray => true,
             BackendKind::Wgpu => cfg!(feature = "wgpu"),
+            BackendKind::Cuda => cfg!(feature = "cuda"),
         }
     }
 
     /// Whether the backend computes in f64 (wgpu shaders are f32 only).
     pub fn supports_f64(self) -> bool {
         !matches!(self, BackendKind::Wgpu)
+    }
+
+    /// The cargo feature that builds the backend in.
+    fn feature(self) -> &'static str {
+        match self {
+            BackendKind::Flex | BackendKind::NdArray => "default",
+            BackendKind::Wgpu => "wgpu",
+            BackendKind::Cuda => "cuda",
+        }
     }
 }
 
@@ -37,6 +55,7 @@ impl fmt::Display for BackendKind {
             BackendKind::Flex => "flex",
             BackendKind::NdArray => "ndarray",
             BackendKind::Wgpu => "wgpu",
+            BackendKind::Cuda => "cuda",
         })
     }
 }
@@ -48,6 +67,7 @@ impl FromStr for BackendKind {
             "flex" => Ok(BackendKind::Flex),
             "ndarray" => Ok(BackendKind::NdArray),
             "wgpu" => Ok(BackendKind::Wgpu),
+            "cuda" => Ok(BackendKind::Cuda),
             other => Err(BackendError::Unknown(other.to_string())),
         }
     }
@@ -70,11 +90,13 @@ impl Precision {
 
 #[derive(Debug, thiserror::Error)]
 pub enum BackendError {
-    #[error("unknown backend `{0}` (expected flex, ndarray or wgpu)")]
+    #[error("unknown backend `{0}` (expected flex, ndarray, wgpu or cuda)")]
     Unknown(String),
-    #[error("backend `{0}` is not in this build (rebuild with `--features wgpu`)")]
+    #[error("backend `{0}` is not in this build (rebuild with `--features {feature}`)", feature = .0.feature())]
     NotBuilt(BackendKind),
-    #[error("device `{0}`: expected flex, ndarray, wgpu or wgpu:N (the N-th discrete GPU)")]
+    #[error(
+        "device `{0}`: expected flex, ndarray, wgpu, wgpu:N (the N-th discrete GPU), cuda or cuda:N"
+    )]
     BadDevice(String),
     #[error("backend `{0}` does not compute in f64")]
     NoF64(BackendKind),
@@ -113,8 +135,9 @@ pub fn device(kind: BackendKind, precision: Precision) -> Result<Device, Backend
     Ok(device)
 }
 
-/// A device named on a command line: `flex`, `ndarray`, `wgpu` (the default adapter) or
-/// `wgpu:N` (the N-th discrete GPU). The CPU backends are one device each (they thread inside).
+/// A device named on a command line: `flex`, `ndarray`, `wgpu` (the default adapter),
+/// `wgpu:N` (the N-th discrete GPU), `cuda` or `cuda:N`. The CPU backends are one device each
+/// (they thread inside).
 pub fn device_from_spec(spec: &str, precision: Precision) -> Result<Device, BackendError> {
     let (kind, index) = match spec.trim().split_once(':') {
         Some((k, i)) => (k, Some(i)),
@@ -127,23 +150,27 @@ pub fn device_from_spec(spec: &str, precision: Precision) -> Result<Device, Back
     let index: usize = index
         .parse()
         .map_err(|_| BackendError::BadDevice(spec.to_string()))?;
-    if kind != BackendKind::Wgpu {
+    if !matches!(kind, BackendKind::Wgpu | BackendKind::Cuda) {
         return Err(BackendError::BadDevice(spec.to_string()));
     }
     if !kind.is_available() {
         return Err(BackendError::NotBuilt(kind));
     }
-    #[cfg(feature = "wgpu")]
-    {
-        tune_allocator();
-        let mut d = Device::wgpu(burn::tensor::DeviceKind::DiscreteGpu(index));
-        let _ = d.configure(precision.dtype());
-        Ok(d)
-    }
-    #[cfg(not(feature = "wgpu"))]
-    {
-        let _ = (index, precision);
-        unreachable!("checked by is_available")
+    tune_allocator();
+    let mut d = indexed_device(kind, index);
+    let _ = d.configure(precision.dtype());
+    Ok(d)
+}
+
+/// The `index`-th GPU of a GPU backend that is built in.
+fn indexed_device(kind: BackendKind, index: usize) -> Device {
+    let _ = index;
+    match kind {
+        #[cfg(feature = "wgpu")]
+        BackendKind::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DiscreteGpu(index)),
+        #[cfg(feature = "cuda")]
+        BackendKind::Cuda => Device::cuda(index),
+        other => unreachable!("{other} has no numbered devices in this build (checked by callers)"),
     }
 }
 
@@ -154,17 +181,19 @@ fn raw_device(kind: BackendKind) -> Device {
         BackendKind::NdArray => Device::ndarray(),
         #[cfg(feature = "wgpu")]
         BackendKind::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
-        #[cfg(not(feature = "wgpu"))]
-        BackendKind::Wgpu => unreachable!("checked by is_available"),
+        #[cfg(feature = "cuda")]
+        BackendKind::Cuda => Device::cuda(burn::tensor::DeviceIndex::Default),
+        #[allow(unreachable_patterns)]
+        other => unreachable!("{other} is not in this build (checked by is_available)"),
     }
 }
 
 /// Whether the reverse sweep and the fused CPU kernels run on this device: every device but
-/// wgpu's (Cube), where the reverse sweep's input gradients disagree with flex's
+/// the GPU ones (Cube: wgpu, CUDA), where the reverse sweep's input gradients disagree with flex's
 /// ([`crate::imface`]) and the fused ops would go through host copies; there the jets and
 /// Burn's composed ops (which Burn fuses on the GPU) run instead.
 pub fn runs_fused_sweep(device: &Device) -> bool {
-    #[cfg(feature = "wgpu")]
+    #[cfg(any(feature = "wgpu", feature = "cuda"))]
     if matches!(
         device.clone().inner().as_dispatch(),
         burn::backend::DispatchDevice::Cube(_)

@@ -143,8 +143,20 @@ fn grads_to<M: Module>(
 /// Parts for `gradients`: at least one per core, and few enough points per part
 /// (`max_points`) that autodiff's memory stays bounded.
 pub fn parts_for(scans: usize, points_per_scan: usize, max_points: usize) -> usize {
+    parts_with(scans, points_per_scan, max_points, threads())
+}
+
+/// [`parts_for`] as on a machine with `threads` cores: the partition of a multi-process run,
+/// which every process must cut alike (the parts' gradients are summed in their own order, so
+/// the partition decides the floating-point result).
+pub fn parts_with(
+    scans: usize,
+    points_per_scan: usize,
+    max_points: usize,
+    threads: usize,
+) -> usize {
     let by_memory = (scans * points_per_scan).div_ceil(max_points.max(1));
-    by_memory.max(threads()).min(scans.max(1))
+    by_memory.max(threads).min(scans.max(1))
 }
 
 /// f at many points of one batch of faces (`cond` for B = 1), `chunk` points per evaluation,

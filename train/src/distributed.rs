@@ -1,9 +1,12 @@
 //! Data parallelism across processes, on one machine or several: `imface train --nodes N
 //! --node-rank R --coordinator HOST:PORT`. Every process (node) loads the same data and draws
-//! the same batches; node R computes the gradients of its share of each batch's scans, the
-//! gradients and loss sums are all-reduced (summed in rank order, so every node gets the same
-//! numbers), and every node takes the same Adam step: the weights stay identical on all
-//! nodes, and the run equals a one-process run up to the order of floating-point sums.
+//! the same batches, cut into the same parts as a one-process run would (on rank 0's core
+//! count); node R computes the gradients of every N-th part, the gradients and loss sums are
+//! all-reduced (summed in rank order, so every node gets the same numbers), and every node
+//! takes the same Adam step: the weights stay identical on all nodes, and the run equals a
+//! one-process run on rank 0's machine up to the order in which the parts' sums are added.
+//! (Cutting a batch differently changes the floating-point sums, which Adam amplifies for
+//! gradients near zero: 0.4 % on the demo's loss after one epoch; hence the shared partition.)
 //! Rank 0 is the coordinator: the others connect to it, it checks that they run the same
 //! config on the same data, sends them its starting weights (fresh or resumed), and it alone
 //! writes the run directory.
@@ -60,14 +63,6 @@ impl NodeSpec {
             );
         }
         Ok(())
-    }
-
-    /// The scans `[start, start + len)` of a batch of `b` scans that this node computes: the
-    /// batch cut into `nodes` contiguous shares as evenly as possible (a share may be empty
-    /// when the batch has fewer scans than there are nodes).
-    pub fn share(&self, b: usize) -> (usize, usize) {
-        let len = |r: usize| b / self.nodes + usize::from(r < b % self.nodes);
-        ((0..self.rank).map(len).sum(), len(self.rank))
     }
 }
 
@@ -373,25 +368,6 @@ pub fn unflatten<M: Module>(module: &M, values: &[f64], device: &Device) -> Grad
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn shares_cover_a_batch_once_in_order() {
-        for (nodes, b) in [(1, 8), (2, 8), (3, 8), (4, 3), (3, 1)] {
-            let mut next = 0;
-            for rank in 0..nodes {
-                let spec = NodeSpec {
-                    nodes,
-                    rank,
-                    coordinator: "x:1".into(),
-                    timeout: Duration::from_secs(1),
-                };
-                let (start, len) = spec.share(b);
-                assert_eq!(start, next, "{nodes} nodes, {b} scans, rank {rank}");
-                next += len;
-            }
-            assert_eq!(next, b);
-        }
-    }
 
     #[test]
     fn three_nodes_sum_in_rank_order_and_refuse_strangers() {

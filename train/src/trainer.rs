@@ -25,7 +25,7 @@ use burn::store::ModuleRecord;
 use imface_data::io::atomic;
 use imface_model::backend::{BackendKind, Precision, device, device_from_spec};
 use imface_model::losses::loss_terms;
-use imface_model::parallel::{gradients_across, parts_for};
+use imface_model::parallel::{gradients_across, parts_with};
 use imface_model::{Embeddings, ImFace};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -190,7 +190,15 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
         atomic::write_json(&run.join(CODES), &set.names)?;
         atomic::write_json(&run.join(TEMPLATE_LANDMARKS), &set.template_landmarks())?;
     }
+    // The core count that decides how batches are cut into parts: rank 0's on every node.
+    let mut partition_threads = imface_model::parallel::threads();
     if node.nodes > 1 {
+        let theirs = group.broadcast((partition_threads as u64).to_le_bytes().to_vec())?;
+        partition_threads = u64::from_le_bytes(
+            theirs
+                .try_into()
+                .map_err(|_| anyhow::anyhow!("rank 0 sent no core count"))?,
+        ) as usize;
         // Rank 0's weights, optimiser state and progress (fresh or resumed) on every node.
         let model_bytes = group.broadcast(if writes {
             model.clone().into_record().into_bytes()?.to_vec()
@@ -255,22 +263,21 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
                 .map(|(s, c)| model.codes.expression_index(*s, *c))
                 .collect();
             let b = scans.len();
-            // This node's share of the batch (all of it in a run of one process), cut into
-            // parts for the threads and devices; `first` counts in the whole batch.
-            let (share_start, share_len) = node.share(b);
-            let parts: Vec<(usize, imface_model::losses::Batch)> = if share_len == 0 {
-                vec![]
-            } else {
-                ib.batch
-                    .scans(share_start, share_len)
-                    .split(
-                        parts_for(share_len, cfg.data.points_per_scan, PART_POINTS)
-                            .max(devices.len()),
-                    )
-                    .into_iter()
-                    .map(|(first, part)| (share_start + first, part))
-                    .collect()
-            };
+            // The batch cut into parts as one process would cut it (on rank 0's core count),
+            // for the threads and devices; a node computes every `nodes`-th part, so the run
+            // sums exactly the parts' gradients of a one-process run. `first` counts in the
+            // whole batch.
+            let parts: Vec<(usize, imface_model::losses::Batch)> = ib
+                .batch
+                .split(
+                    parts_with(b, cfg.data.points_per_scan, PART_POINTS, partition_threads)
+                        .max(devices.len()),
+                )
+                .into_iter()
+                .enumerate()
+                .filter(|(j, _)| j % node.nodes == node.rank)
+                .map(|(_, part)| part)
+                .collect();
             let term_sums = Mutex::new([0f64; TERMS.len()]);
             let (grads, total_value) = if parts.is_empty() {
                 (burn::optim::GradientsParams::new(), 0.0)

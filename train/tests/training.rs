@@ -208,22 +208,47 @@ fn resume_matches_an_uninterrupted_run() {
             b.total
         );
     }
-    // A truncated checkpoint is reported, not loaded.
-    let latest = part_dir.join("checkpoints/epoch-000006/model.bpk");
-    let bytes = std::fs::read(&latest).unwrap();
-    std::fs::write(&latest, &bytes[..bytes.len() / 2]).unwrap();
-    let err = train(
-        &config(&part_dir, 8),
-        &TrainOptions {
-            resume: true,
-            progress: false,
-            node: None,
-        },
-    )
-    .unwrap_err();
-    let msg = format!("{err:#}");
+    // A truncated newest checkpoint is passed over for the one before it.
+    let truncate = |epoch: &str| {
+        let path = part_dir.join(format!("checkpoints/{epoch}/model.bpk"));
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    };
+    let kept: Vec<String> = {
+        let mut k: Vec<String> = std::fs::read_dir(part_dir.join("checkpoints"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .filter(|n| n.starts_with("epoch-"))
+            .collect();
+        k.sort();
+        k
+    };
+    assert_eq!(kept, ["epoch-000004", "epoch-000006"]);
+    truncate("epoch-000006");
+    let resumed = |epochs| {
+        train(
+            &config(&part_dir, epochs),
+            &TrainOptions {
+                resume: true,
+                progress: false,
+                node: None,
+            },
+        )
+    };
+    let again = resumed(7).unwrap();
+    assert_eq!(again.epochs, 7);
+    // Epochs 5 and 6 were redone from epoch 4's checkpoint: the same losses as the first time.
+    let rel = (again.history[5].total - rest.history[5].total).abs() / rest.history[5].total;
+    assert!(rel < 1e-5, "{rel}");
+    // With every kept checkpoint unreadable, the error names each.
+    for epoch in ["epoch-000006", "epoch-000007"] {
+        truncate(epoch);
+    }
+    let msg = format!("{:#}", resumed(8).unwrap_err());
     assert!(
-        msg.contains("epoch-000006") && msg.contains("model.bpk"),
+        msg.contains("no usable checkpoint")
+            && msg.contains("epoch-000007")
+            && msg.contains("epoch-000006"),
         "{msg}"
     );
 }

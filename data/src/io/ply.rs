@@ -456,8 +456,14 @@ mod tests {
     #[test]
     fn element_counts_beyond_the_body_are_errors_not_loops() {
         for (header, want) in [
-            ("element vertex 1000000000000\nend_header\n", "no properties"),
-            ("element junk 1000000000000\nproperty float a\nend_header\n1\n", "claims"),
+            (
+                "element vertex 1000000000000\nend_header\n",
+                "no properties",
+            ),
+            (
+                "element junk 1000000000000\nproperty float a\nend_header\n1\n",
+                "claims",
+            ),
             (
                 "element vertex 1000000000000\nproperty float x\nproperty float y\n\
                  property float z\nend_header\n0 0 0\n",
@@ -471,7 +477,9 @@ mod tests {
         // Elements without properties and no items are harmless.
         let text = one_face("3 0 1 2").replace("element face 1", "element empty 5\nelement face 1");
         assert_eq!(
-            parse_ply(text.as_bytes(), Path::new("ok.ply")).unwrap().triangles,
+            parse_ply(text.as_bytes(), Path::new("ok.ply"))
+                .unwrap()
+                .triangles,
             vec![[0, 1, 2]]
         );
     }

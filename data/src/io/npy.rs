@@ -103,11 +103,13 @@ pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Array2> {
         return Err(bad("expected a 2-D array"));
     };
     let body = &bytes[10 + hlen..];
-    if body.len() != rows * cols * 4 {
+    // The shape comes from the file: its byte count may not even fit a usize.
+    let needed = rows.checked_mul(cols).and_then(|n| n.checked_mul(4));
+    if needed != Some(body.len()) {
+        let needed = needed.map_or_else(|| "more than usize::MAX".into(), |n| n.to_string());
         return Err(bad(&format!(
-            "data holds {} bytes, shape ({rows}, {cols}) needs {} (truncated file?)",
+            "data holds {} bytes, shape ({rows}, {cols}) needs {needed} (truncated file?)",
             body.len(),
-            rows * cols * 4
         )));
     }
     let data = body

@@ -58,6 +58,11 @@ impl Landmarks {
     /// Reads `x y z` per line (blank lines and `#` comments ignored).
     pub fn read_coordinates(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+        Self::parse_coordinates(&text, path)
+    }
+
+    /// Parses the text of a coordinates sidecar; `path` only names the source in errors.
+    pub fn parse_coordinates(text: &str, path: &Path) -> Result<Self> {
         let mut points = Vec::new();
         for (i, line) in text.lines().enumerate() {
             let line = line.split('#').next().unwrap_or("").trim();
@@ -95,6 +100,11 @@ impl Landmarks {
     /// Reads vertex indices (integers separated by whitespace or commas).
     pub fn read_indices(path: &Path) -> Result<Vec<usize>> {
         let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+        Self::parse_indices(&text, path)
+    }
+
+    /// Parses the text of a landmark index file; `path` only names the source in errors.
+    pub fn parse_indices(text: &str, path: &Path) -> Result<Vec<usize>> {
         let idx: Vec<usize> = text
             .split(|c: char| c.is_ascii_whitespace() || c == ',')
             .filter(|s| !s.is_empty())

@@ -70,6 +70,12 @@ fn find_sidecar(dir: &Path, stem: &str) -> LandmarkSource {
 
 fn read_manifest(dir: &Path, manifest: &Path) -> Result<Vec<ScanRecord>> {
     let text = std::fs::read_to_string(manifest).map_err(|e| DataError::io(manifest, e))?;
+    parse_manifest(&text, dir, manifest)
+}
+
+/// Parses the text of a `manifest.csv`: mesh and landmark paths are relative to `dir`
+/// (each mesh must exist there), `manifest` names the file in errors.
+pub fn parse_manifest(text: &str, dir: &Path, manifest: &Path) -> Result<Vec<ScanRecord>> {
     let mut scans = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();

@@ -64,7 +64,12 @@ pub struct SynthManifest {
 impl SynthManifest {
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
-        serde_json::from_str(&text).map_err(|e| DataError::invalid(path, e.to_string()))
+        Self::parse(&text, path)
+    }
+
+    /// Parses the text of a `synth.json`; `path` only names the source in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self> {
+        serde_json::from_str(text).map_err(|e| DataError::invalid(path, e.to_string()))
     }
 }
 

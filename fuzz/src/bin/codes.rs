@@ -30,6 +30,8 @@ fn main() {
         fingerprint: "0123456789abcdef".into(),
         device,
     };
+    // afl aborts on a panic, so nothing observes the model after one.
+    let model = std::panic::AssertUnwindSafe(model);
     let dir = tempfile::tempdir().expect("a temporary directory");
     let path = dir.path().join("codes.json");
     afl::fuzz!(|data: &[u8]| {

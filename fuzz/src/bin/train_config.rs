@@ -12,7 +12,7 @@ fn main() {
         if let Ok(c) = imface_train::config::TrainConfig::parse(toml, imface_fuzz::PATH, &overrides)
         {
             let _ = c.to_toml();
-            let _ = c.schedule();
+            let _ = c.optim.schedule();
         }
     });
 }

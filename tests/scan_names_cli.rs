@@ -119,7 +119,7 @@ fn colliding_and_repeated_names_are_refused_by_name() {
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     let t = text(&o);
     assert!(
-        t.contains("scans a b/neutral and a_b/neutral would both be written to a_b/neutral"),
+        t.contains("manifest.csv:3: scans a b/neutral (row 2) and a_b/neutral would both be written to a_b/neutral"),
         "{t}"
     );
     assert!(!dir.path().join("out1/a_b").exists(), "nothing is written");

@@ -77,6 +77,8 @@ fn read_manifest(dir: &Path, manifest: &Path) -> Result<Vec<ScanRecord>> {
 /// (each mesh must exist there), `manifest` names the file in errors.
 pub fn parse_manifest(text: &str, dir: &Path, manifest: &Path) -> Result<Vec<ScanRecord>> {
     let mut scans = Vec::new();
+    // Output directory of each scan so far, and its row: two rows may not share one.
+    let mut rows: std::collections::HashMap<PathBuf, (usize, String)> = Default::default();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') || (i == 0 && line.starts_with("mesh,")) {
@@ -97,6 +99,19 @@ pub fn parse_manifest(text: &str, dir: &Path, manifest: &Path) -> Result<Vec<Sca
                 i + 1,
                 format!("mesh {} does not exist", mesh.display()),
             ));
+        }
+        let out_dir = crate::preprocess::run::scan_dir_of(Path::new(""), f[1], f[2]);
+        let name = format!("{}/{}", f[1], f[2]);
+        if let Some((row, other)) = rows.insert(out_dir.clone(), (i + 1, name.clone())) {
+            let problem = if other == name {
+                format!("scan {name} is listed twice (rows {row} and {})", i + 1)
+            } else {
+                format!(
+                    "scans {other} (row {row}) and {name} would both be written to {}",
+                    out_dir.display()
+                )
+            };
+            return Err(DataError::parse(manifest, i + 1, problem));
         }
         let landmarks = match f.get(3) {
             Some(l) => LandmarkSource::Coordinates(dir.join(l)),

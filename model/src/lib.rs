@@ -9,7 +9,7 @@
 //! of every block), [`sine`] (the fused, vectorised sin/cos op and its backward), [`siren`], [`positional_encoding`], [`fusion`],
 //! [`blend_field`], [`hypernet`], [`se3`], [`exp_net`], [`id_net`], [`temp_net`],
 //! [`landmark_net`], [`embeddings`], [`imface`] (the whole model), [`losses`] (the seven terms),
-//! [`backend`] (flex | ndarray | wgpu at run time), [`parallel`] (batch parts on threads),
+//! [`backend`] (flex | ndarray | wgpu | cuda at run time), [`parallel`] (batch parts on threads),
 //! [`complexity`] (parameter and FLOP counts), [`grad_check`] (finite-difference checks).
 //!
 //! Training use, for B scans of N points:

@@ -109,8 +109,20 @@ fn backends_agree_on_the_same_weights() {
 #[test]
 fn wgpu_rejects_f64_and_unbuilt_backends_are_errors() {
     assert!(device(BackendKind::Wgpu, Precision::F64).is_err());
-    assert!("cuda".parse::<BackendKind>().is_err());
+    assert!("tpu".parse::<BackendKind>().is_err());
     assert_eq!("flex".parse::<BackendKind>().unwrap(), BackendKind::Flex);
+    assert_eq!("cuda".parse::<BackendKind>().unwrap(), BackendKind::Cuda);
+    if !cfg!(feature = "cuda") {
+        let err = device(BackendKind::Cuda, Precision::F32)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("--features cuda"), "{err}");
+        let err = imface_model::backend::device_from_spec("cuda:1", Precision::F32)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("--features cuda"), "{err}");
+    }
+    assert!(imface_model::backend::device_from_spec("flex:1", Precision::F32).is_err());
 }
 
 #[test]

@@ -204,7 +204,22 @@ impl<const D: usize> Jet<D> {
 
     /// Inner product over the channels: a scalar jet (channels = 1).
     pub fn dot(self, other: Self) -> Self {
-        (self * other).sum_dim(D - 1)
+        (self * other).sum_channels()
+    }
+
+    /// The sum of the channels (channels = 1), added one narrowed channel at a time.
+    ///
+    /// Not `sum_dim`, because of a bug of Burn 0.22.1's CubeCL backend (wgpu): `sum_dim` over an
+    /// axis of size 1 reads the wrong elements when that axis is not innermost in memory, e.g.
+    /// `[1, 2, 2, 3].permute([1, 3, 2, 0]).sum_dim(3)` (`tests/wgpu_minimal.rs`). Autodiff's
+    /// backward of `sum_dim` is such a sum over the kept axis of its incoming gradient, and on
+    /// wgpu that gradient often has that layout: an elementwise op with a permuted operand (the
+    /// `swap_dims` of the input gradients) writes in that operand's memory order, size-1 axes
+    /// outermost. Through the template sphere's |p - c| this made wgpu's parameter gradients of
+    /// the normal and eikonal losses wrong by more than 100% (`tests/backends.rs`).
+    pub fn sum_channels(self) -> Self {
+        let channels = self.value.dims()[D - 1];
+        (1..channels).fold(self.channels(0, 1), |sum, i| sum + self.channels(i, 1))
     }
 }
 

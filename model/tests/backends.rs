@@ -122,8 +122,10 @@ fn wgpu_gradients_pass_the_f32_check() {
     let options = imface_model::grad_check::GradCheckOptions::default();
     let report = imface_model::grad_check::check(&ModelConfig::tiny(), &wgpu, &options);
     // Input and canonical gradients against f32 central differences. The parameter-gradient
-    // part of the check measured 0.58 on wgpu (0.034 on flex, tolerance 0.1): see the ignored
-    // `wgpu_parameter_gradients_match_flex` below, which pins it on the template sphere.
+    // part of the check measured 0.58 on wgpu before the workaround of `wgpu_minimal.rs`, 0.17
+    // since, the same with the sphere off (flex: 0.03, tolerance 0.1). wgpu's autodiff
+    // parameter gradients agree with flex's to 2e-5 (`wgpu_parameter_gradients_match_flex`),
+    // so what is left is the f32 finite differences of wgpu's loss, not its gradients.
     assert!(
         report.input_gradient_error < report.input_tolerance
             && report.canonical_gradient_error < report.input_tolerance,
@@ -131,12 +133,11 @@ fn wgpu_gradients_pass_the_f32_check() {
     );
 }
 
-/// Known failure, under investigation: with the template sphere (`ModelConfig::template_sphere`)
-/// wgpu's parameter gradients differ from flex's (worst relative difference 1.3-4.1 measured on
-/// lavapipe), while its forward values and input Jacobians agree (`backends_agree_on_the_same_
-/// weights`) and with the sphere off this test passes (< 1e-3). Run it with `--ignored`.
+/// With the template sphere (`ModelConfig::template_sphere`, on in `tiny`) wgpu's parameter
+/// gradients differed from flex's by a relative 1.3-4.1 on lavapipe, through a bug of Burn's
+/// CubeCL `sum_dim` in the backward of the sphere's channel sum: `wgpu_minimal.rs`, and the
+/// workaround `Jet::sum_channels`. Measured since: 2e-5.
 #[test]
-#[ignore = "wgpu parameter gradients through the template sphere disagree with flex"]
 fn wgpu_parameter_gradients_match_flex() {
     use burn::module::Module;
     use burn::optim::GradientsParams;

@@ -1,4 +1,4 @@
-//! `loss.png`: the loss curves of a run, one line per term (each divided by
+//! `loss.png`: the loss curves of a run, one line and colour per term (each divided by
 //! its first value, log scale, so terms of any size share one axis), with a
 //! legend. Drawn by hand into an RGB buffer and written with `png`: a
 //! plotting crate would cost far more build time than these few lines.
@@ -12,7 +12,9 @@ const LEFT: usize = 50;
 const RIGHT: usize = 240;
 const TOP: usize = 20;
 const BOTTOM: usize = 30;
-const COLORS: [[u8; 3]; 9] = [
+/// One colour per series: the total (black) and the nine terms.
+const COLORS: [[u8; 3]; 10] = [
+    [0, 0, 0],
     [31, 119, 180],
     [255, 127, 14],
     [44, 160, 44],
@@ -21,7 +23,7 @@ const COLORS: [[u8; 3]; 9] = [
     [140, 86, 75],
     [227, 119, 194],
     [127, 127, 127],
-    [0, 0, 0],
+    [188, 189, 34],
 ];
 
 struct Canvas(Vec<u8>);
@@ -92,6 +94,17 @@ pub fn render(history: &[EpochMetrics]) -> Vec<u8> {
         .fold(0.0f64, f64::max)
         .ceil()
         .max(lo + 1.0);
+    // A term that is zero at every epoch (a weight of 0, the neutral bypass) has no relative
+    // curve: it is named in the legend, not drawn at 1.
+    let always_zero: Vec<bool> = series
+        .iter()
+        .map(|(_, v)| v.iter().all(|x| *x == 0.0))
+        .collect();
+    let rel: Vec<Vec<f64>> = rel
+        .into_iter()
+        .zip(&always_zero)
+        .map(|(r, &z)| if z { vec![] } else { r })
+        .collect();
     let n = history.len().max(2) - 1;
     let px = |i: usize| LEFT as f64 + pw * i as f64 / n as f64;
     let py = |v: f64| TOP as f64 + ph * (hi - v) / (hi - lo);
@@ -109,12 +122,41 @@ pub fn render(history: &[EpochMetrics]) -> Vec<u8> {
         (LEFT as f64, (H - BOTTOM) as f64),
         [0, 0, 0],
     );
-    cv.text(LEFT, H - BOTTOM + 8, "epoch 1", [0, 0, 0]);
+    cv.line(
+        (LEFT as f64, (H - BOTTOM) as f64),
+        ((W - RIGHT) as f64, (H - BOTTOM) as f64),
+        [0, 0, 0],
+    );
+    // Epoch ticks at a round step giving at most ~8 labels (epoch k sits at x of index k - 1).
+    let epochs = history.len().max(1);
+    let step = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000]
+        .into_iter()
+        .find(|s| epochs / s <= 8)
+        .unwrap_or(10_000);
+    let mut ticks: Vec<usize> = std::iter::once(1)
+        .chain((step..=epochs).step_by(step))
+        .collect();
+    ticks.dedup();
+    for e in ticks {
+        let x = px(e - 1);
+        cv.line(
+            (x, (H - BOTTOM) as f64),
+            (x, (H - BOTTOM + 4) as f64),
+            [0, 0, 0],
+        );
+        let label = e.to_string();
+        let left = (x as usize).saturating_sub(4 * label.len());
+        cv.text(left, H - BOTTOM + 8, &label, [0, 0, 0]);
+    }
+    cv.text(W - RIGHT + 24, H - BOTTOM + 8, "epoch", [0, 0, 0]);
     cv.text(LEFT + 8, 4, "each term relative to epoch 1", [0, 0, 0]);
-    let last = format!("{}", history.len());
-    cv.text(W - RIGHT - 8 * last.len(), H - BOTTOM + 8, &last, [0, 0, 0]);
     for (s, (name, _)) in series.iter().enumerate() {
-        let c = COLORS[(s + COLORS.len() - 1) % COLORS.len()];
+        let c = COLORS[s % COLORS.len()];
+        if always_zero[s] {
+            let y = TOP + 14 * s;
+            cv.text(W - RIGHT + 36, y, &format!("{name}: 0"), [150, 150, 150]);
+            continue;
+        }
         for i in 1..rel[s].len() {
             cv.line((px(i - 1), py(rel[s][i - 1])), (px(i), py(rel[s][i])), c);
         }
@@ -142,4 +184,51 @@ pub fn write(path: &Path, history: &[EpochMetrics]) -> Result<()> {
     }
     imface_data::io::atomic::write_bytes(path, &bytes)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn history(epochs: usize) -> Vec<EpochMetrics> {
+        (1..=epochs)
+            .map(|e| EpochMetrics {
+                epoch: e,
+                lr: 1e-3,
+                total: 100.0 / e as f64,
+                // Every term falls, but the last (neutral_deformation) is always 0.
+                terms: (0..TERMS.len())
+                    .map(|k| {
+                        if k + 1 == TERMS.len() {
+                            0.0
+                        } else {
+                            (k + 1) as f64 / e as f64
+                        }
+                    })
+                    .collect(),
+                seconds: 1.0,
+                points_per_second: 1.0,
+            })
+            .collect()
+    }
+
+    fn pixels_of(image: &[u8], c: [u8; 3]) -> usize {
+        image.chunks(3).filter(|p| *p == c).count()
+    }
+
+    #[test]
+    fn every_series_has_its_own_colour_and_a_zero_term_is_not_drawn() {
+        let mut seen = COLORS.to_vec();
+        seen.sort();
+        seen.dedup();
+        assert_eq!(seen.len(), 1 + TERMS.len(), "one colour per series");
+        let image = render(&history(30));
+        // The total and each falling term are drawn in their colour ...
+        for (s, c) in COLORS.iter().enumerate().take(TERMS.len()) {
+            assert!(pixels_of(&image, *c) > 20, "series {s} is not drawn");
+        }
+        // ... the always-zero term only named, in grey.
+        assert_eq!(pixels_of(&image, COLORS[TERMS.len()]), 0);
+        assert!(pixels_of(&image, [150, 150, 150]) > 0);
+    }
 }

@@ -85,7 +85,11 @@ pub fn parse<T: DeserializeOwned>(text: &str, origin: &str, overrides: &[Overrid
 /// A range error found after parsing (`message` starts with the key it is about, as the
 /// configs' checks write them): blamed on the override that set the key, else on its line.
 pub fn blame(text: &str, origin: &str, overrides: &[Override], message: &str) -> DataError {
-    let key = message.split_whitespace().next().unwrap_or("");
+    let key = message
+        .split_whitespace()
+        .next()
+        .unwrap_or("")
+        .trim_end_matches([':', ',']);
     let set = overrides.iter().rev().find(|o| {
         o.assignment
             .split_once('=')

@@ -84,7 +84,7 @@ pub struct OutputConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BackendConfig {
-    /// `flex`, `ndarray` or `wgpu`.
+    /// `flex`, `ndarray`, `wgpu` or `cuda` (checked when the config is read).
     pub kind: String,
     /// Data parallelism over several devices (`wgpu:0`, `wgpu:1`, ...; the CPU backends are one
     /// device each and thread inside it): each batch's parts are spread over them and their
@@ -125,6 +125,20 @@ impl TrainConfig {
     }
 
     fn check(&self) -> std::result::Result<(), String> {
+        // Backend names are checked here, before any data is loaded.
+        if let Err(e) = self
+            .backend
+            .kind
+            .parse::<imface_model::backend::BackendKind>()
+        {
+            return Err(format!("backend.kind: {e}"));
+        }
+        for d in &self.backend.devices {
+            let kind = d.split_once(':').map_or(d.as_str(), |(k, _)| k);
+            if let Err(e) = kind.trim().parse::<imface_model::backend::BackendKind>() {
+                return Err(format!("backend.devices: {d:?}: {e}"));
+            }
+        }
         if self.data.points_per_scan == 0 {
             return Err("data.points_per_scan must be at least 1".into());
         }
@@ -230,6 +244,12 @@ dir = "run"
         assert_eq!(
             msg,
             "t.toml:11: optim.epochs: invalid type: string \"ten\", expected usize"
+        );
+        let err = TrainConfig::parse(MIN, "t.toml", &["backend.kind=wgpuu".into()]).unwrap_err();
+        assert!(
+            format!("{err:#}")
+                .starts_with("--set backend.kind=wgpuu: backend.kind: unknown backend `wgpuu`"),
+            "{err:#}"
         );
         for o in [
             "optim.decay_factor=1",

@@ -8,7 +8,7 @@ fn main() {
         };
         let mut parts = text.split('\0');
         let toml = parts.next().unwrap_or("");
-        let overrides: Vec<String> = parts.map(str::to_string).collect();
+        let overrides: Vec<imface_data::config_file::Override> = parts.map(Into::into).collect();
         if let Ok(c) = imface_infer::fit::FitConfig::parse(toml, imface_fuzz::PATH, &overrides) {
             for k in [0, 1, c.steps.saturating_sub(1), c.steps] {
                 let _ = c.lr_at(k);

@@ -8,7 +8,7 @@ fn main() {
         };
         let mut parts = text.split('\0');
         let toml = parts.next().unwrap_or("");
-        let overrides: Vec<String> = parts.map(str::to_string).collect();
+        let overrides: Vec<imface_data::config_file::Override> = parts.map(Into::into).collect();
         if let Ok(c) = imface_train::config::TrainConfig::parse(toml, imface_fuzz::PATH, &overrides)
         {
             let _ = c.to_toml();

@@ -4,10 +4,7 @@
 //! printed by the test (`IMFACE_CRASH_SEED=N` repeats a run).
 mod common;
 
-use common::{small_config, synth, text};
-use imface_infer::trained::TrainedModel;
-use imface_model::backend::{BackendKind, Precision, device};
-use imface_model::parallel::sdf_many;
+use common::{TINY_MODEL, small_config, synth, text, training_sdf};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -205,17 +202,9 @@ fn killed_runs_finish_complete_and_equal_to_uninterrupted_ones() {
                 "6",
             ])
         };
-        for s in [
-            "model.siren.width=8",
-            "model.siren.hidden_layers=1",
-            "model.fusion.width=8",
-            "model.hypernet.width=8",
-            "model.landmark_net.width=8",
-            "model.embeddings.dim=8",
-            "data.points_per_scan=128",
-            "optim.checkpoint_every=1",
-        ] {
-            a.extend(strings(&["--set", s]));
+        let settings = ["data.points_per_scan=128", "optim.checkpoint_every=1"];
+        for s in TINY_MODEL.iter().chain(&settings) {
+            a.extend(strings(&["--set", *s]));
         }
         a
     };
@@ -223,35 +212,12 @@ fn killed_runs_finish_complete_and_equal_to_uninterrupted_ones() {
     hits += kill_then_finish(|| train(&p("run")), typical, &mut moments);
     let run = dir.path().join("run");
     nothing_half_written(&run);
-    // burnpack files carry random parameter ids, so the weights are compared by what they
-    // compute: the SDF of every training scan's codes at points through the unit ball.
-    let sdf = |run: &Path| -> Vec<f32> {
-        let device = device(BackendKind::Flex, Precision::F32).unwrap();
-        let model = TrainedModel::load(run, &device).unwrap();
-        let points: Vec<[f32; 3]> = (0..512)
-            .map(|i| {
-                let t = i as f32 / 512.0;
-                [
-                    (t * 37.0).sin() * 0.8,
-                    (t * 23.0).cos() * 0.8,
-                    t * 1.6 - 0.8,
-                ]
-            })
-            .collect();
-        let mut out = vec![];
-        for scan in ["001/neutral", "001/smile", "002/neutral", "002/smile"] {
-            let codes = model.training_codes(scan).unwrap();
-            out.extend(sdf_many(
-                &model.net,
-                &model.condition(&[&codes]),
-                &points,
-                512,
-                &device,
-            ));
-        }
-        out
-    };
-    assert_eq!(sdf(&dir.path().join("run_ref")), sdf(&run));
+    // The weights compared by what they compute.
+    let scans = ["001/neutral", "001/smile", "002/neutral", "002/smile"];
+    assert_eq!(
+        training_sdf(&dir.path().join("run_ref"), &scans),
+        training_sdf(&run, &scans)
+    );
     for f in ["codes.json", "template_landmarks.json", "config.toml"] {
         let (a, b) = (dir.path().join("run_ref").join(f), run.join(f));
         if f == "config.toml" {

@@ -4,21 +4,12 @@
 //! both.
 mod common;
 
-use common::{imface, small_config, synth, text};
-use imface_infer::trained::TrainedModel;
-use imface_model::backend::{BackendKind, Precision, device};
-use imface_model::parallel::sdf_many;
+use common::{TINY_MODEL, imface, small_config, synth, text, training_sdf};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const SETTINGS: [&str; 9] = [
-    "model.siren.width=8",
-    "model.siren.hidden_layers=1",
-    "model.fusion.width=8",
-    "model.hypernet.width=8",
-    "model.landmark_net.width=8",
-    "model.embeddings.dim=8",
+const SETTINGS: [&str; 3] = [
     "data.points_per_scan=128",
     "optim.batch_scans=3",
     "optim.checkpoint_every=1",
@@ -45,7 +36,7 @@ fn args(data: &Path, out: &Path, epochs: &str) -> Vec<String> {
         "--epochs".into(),
         epochs.into(),
     ]);
-    for s in SETTINGS {
+    for s in TINY_MODEL.iter().chain(&SETTINGS) {
         a.extend(["--set".to_string(), s.to_string()]);
     }
     a
@@ -103,33 +94,6 @@ fn losses(run: &Path) -> Vec<Vec<f64>> {
         .collect()
 }
 
-fn sdf(run: &Path) -> Vec<f32> {
-    let device = device(BackendKind::Flex, Precision::F32).unwrap();
-    let model = TrainedModel::load(run, &device).unwrap();
-    let points: Vec<[f32; 3]> = (0..256)
-        .map(|i| {
-            let t = i as f32 / 256.0;
-            [
-                (t * 31.0).sin() * 0.8,
-                (t * 17.0).cos() * 0.8,
-                t * 1.6 - 0.8,
-            ]
-        })
-        .collect();
-    let mut out = vec![];
-    for scan in ["001/neutral", "001/smile", "002/neutral", "002/smile"] {
-        let codes = model.training_codes(scan).unwrap();
-        out.extend(sdf_many(
-            &model.net,
-            &model.condition(&[&codes]),
-            &points,
-            256,
-            &device,
-        ));
-    }
-    out
-}
-
 fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1e-3)
 }
@@ -178,7 +142,9 @@ fn two_processes_train_as_one_and_fail_and_resume_together() {
     }
     // The weights agree to 1e-5 through what they compute: SDF values (in units of the crop
     // radius, 100 mm) at points through the unit ball.
-    for (x, y) in sdf(&d.join("one")).iter().zip(sdf(&d.join("two"))) {
+    let scans = ["001/neutral", "001/smile", "002/neutral", "002/smile"];
+    let two = training_sdf(&d.join("two"), &scans);
+    for (x, y) in training_sdf(&d.join("one"), &scans).iter().zip(two) {
         assert!((x - y).abs() < 1e-5, "sdf {x} vs {y}");
     }
 

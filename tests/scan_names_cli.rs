@@ -3,7 +3,7 @@
 //! would share a directory, and rows listed twice, are refused by name.
 mod common;
 
-use common::{imface, json, synth, text};
+use common::{TINY_MODEL, imface, json, synth, text};
 use std::path::Path;
 
 /// A generic scan directory with `manifest.csv` rows `mesh,identity,expression` over copies
@@ -62,16 +62,8 @@ fn names_with_spaces_are_preprocessed_trained_and_fitted() {
         "--epochs".into(),
         "1".into(),
     ];
-    for s in [
-        "model.siren.width=8",
-        "model.siren.hidden_layers=1",
-        "model.fusion.width=8",
-        "model.hypernet.width=8",
-        "model.landmark_net.width=8",
-        "model.embeddings.dim=8",
-        "data.points_per_scan=64",
-    ] {
-        args.extend(["--set".into(), s.into()]);
+    for s in TINY_MODEL.iter().chain(&["data.points_per_scan=64"]) {
+        args.extend(["--set".into(), (*s).into()]);
     }
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let o = imface(&args);

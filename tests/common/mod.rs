@@ -59,3 +59,41 @@ pub fn small_config(dir: &Path) -> PathBuf {
     std::fs::write(&path, cfg).unwrap();
     path
 }
+
+/// `--set` values of a tiny network (width 8, one hidden SIREN layer), for tests that train
+/// through the binary in seconds.
+pub const TINY_MODEL: [&str; 6] = [
+    "model.siren.width=8",
+    "model.siren.hidden_layers=1",
+    "model.fusion.width=8",
+    "model.hypernet.width=8",
+    "model.landmark_net.width=8",
+    "model.embeddings.dim=8",
+];
+
+/// A run's SDF for each of `scans`' training codes at 512 fixed points through the unit ball:
+/// how tests compare weights (burnpack files carry random parameter ids, so bytes differ).
+pub fn training_sdf(run: &Path, scans: &[&str]) -> Vec<f32> {
+    use imface_model::backend::{BackendKind, Precision, device};
+    let device = device(BackendKind::Flex, Precision::F32).unwrap();
+    let model = imface_infer::trained::TrainedModel::load(run, &device).unwrap();
+    let points: Vec<[f32; 3]> = (0..512)
+        .map(|i| {
+            let t = i as f32 / 512.0;
+            [
+                (t * 37.0).sin() * 0.8,
+                (t * 23.0).cos() * 0.8,
+                t * 1.6 - 0.8,
+            ]
+        })
+        .collect();
+    let mut out = vec![];
+    for scan in scans {
+        let codes = model.training_codes(scan).unwrap();
+        let cond = model.condition(&[&codes]);
+        out.extend(imface_model::parallel::sdf_many(
+            &model.net, &cond, &points, 512, &device,
+        ));
+    }
+    out
+}

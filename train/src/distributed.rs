@@ -369,13 +369,17 @@ pub fn unflatten<M: Module>(module: &M, values: &[f64], device: &Device) -> Grad
 mod tests {
     use super::*;
 
-    #[test]
-    fn three_nodes_sum_in_rank_order_and_refuse_strangers() {
-        let port = TcpListener::bind("127.0.0.1:0")
+    fn free_port() -> u16 {
+        TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()
             .unwrap()
-            .port();
+            .port()
+    }
+
+    #[test]
+    fn three_nodes_sum_in_rank_order_and_refuse_strangers() {
+        let port = free_port();
         let spec = |rank| NodeSpec {
             nodes: 3,
             rank,
@@ -400,11 +404,7 @@ mod tests {
             assert_eq!(b, "from 0");
         }
         // A node with another fingerprint is refused by rank 0, and both say why.
-        let port = TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let port = free_port();
         let two = |rank| NodeSpec {
             nodes: 2,
             rank,
@@ -426,11 +426,7 @@ mod tests {
 
     #[test]
     fn a_node_that_stops_is_named_not_waited_for() {
-        let port = TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let port = free_port();
         let spec = |rank| NodeSpec {
             nodes: 2,
             rank,
@@ -449,11 +445,7 @@ mod tests {
         assert!(err.contains("rank 1 closed the connection"), "{err}");
         assert!(start.elapsed() < Duration::from_secs(3));
         // Nobody joins: rank 0 gives up after the timeout, naming the missing ranks.
-        let port = TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let port = free_port();
         let alone = NodeSpec {
             nodes: 3,
             rank: 0,

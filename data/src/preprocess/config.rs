@@ -26,6 +26,13 @@ pub struct AlignConfig {
     pub reference_mm: [[f64; 3]; 5],
 }
 
+impl AlignConfig {
+    /// The reference landmarks as points (mm), in the order of the five.
+    pub fn reference(&self) -> [glam::DVec3; 5] {
+        self.reference_mm.map(glam::DVec3::from)
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct CropConfig {

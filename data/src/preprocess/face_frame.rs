@@ -84,12 +84,7 @@ pub fn check_landmarks(
             },
         ));
     }
-    let reference: Vec<DVec3> = cfg
-        .align
-        .reference_mm
-        .iter()
-        .map(|p| DVec3::from(*p))
-        .collect();
+    let reference = cfg.align.reference();
     let reference_eyes = reference[0].distance(reference[1]);
     let align = fit(five, &reference, true);
     let rms = (five
@@ -147,7 +142,7 @@ mod tests {
     /// The reference landmarks on a dense grid through them (a stand-in for the face).
     fn face() -> ([DVec3; 5], TriMesh, PreprocessConfig) {
         let cfg = PreprocessConfig::default();
-        let five = cfg.align.reference_mm.map(DVec3::from);
+        let five = cfg.align.reference();
         let mut vertices: Vec<DVec3> = five.to_vec();
         for i in -10..=10 {
             for j in -10..=10 {

@@ -74,13 +74,7 @@ pub struct ScanOutput {
 /// the reference, then the origin `nose_depth_mm` behind the aligned nose
 /// tip, then division by `radius_mm`.
 pub fn normalising_transform(five: &[DVec3; 5], cfg: &PreprocessConfig) -> Similarity {
-    let reference: Vec<DVec3> = cfg
-        .align
-        .reference_mm
-        .iter()
-        .map(|p| DVec3::from(*p))
-        .collect();
-    let align = fit(five, &reference, cfg.align.scale);
+    let align = fit(five, &cfg.align.reference(), cfg.align.scale);
     let nose = align.apply(five[NOSE_TIP]);
     let to_origin = Similarity {
         rotation: DQuat::IDENTITY,

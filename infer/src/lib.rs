@@ -35,6 +35,7 @@ pub mod render;
 pub mod report;
 pub mod sample;
 pub mod sampling;
+pub mod shipped;
 pub mod trained;
 
 pub use meshing::{MeshOptions, MeshStats, Strategy, mesh_sdf};

@@ -1,5 +1,5 @@
-//! The demo's comparison report: ImFace against the linear PCA baseline on
-//! the same held-out scans, per expression and overall, as Markdown
+//! The demo's comparison report: the model it trained, the shipped model and the linear PCA
+//! baseline on the same held-out scans, per expression and overall, as Markdown
 //! (`report.md`) and JSON (`metrics.json`).
 use crate::eval::EvalReport;
 use crate::metrics::{Metrics, mean_metrics};
@@ -33,54 +33,82 @@ pub struct ReportContext {
 }
 
 fn cell(m: Option<&Metrics>) -> String {
-    m.map_or("-".into(), |m| {
+    m.map_or("- | -".into(), |m| {
         format!("{:.3} | {:.2}", m.chamfer_mm, m.fscore)
     })
 }
 
-/// `report.md`.
-pub fn markdown(imface: &EvalReport, pca: &EvalReport, ctx: &ReportContext) -> String {
+/// One column pair of the report: a method's evaluation on the held-out scans.
+pub struct Method<'a> {
+    /// Key in `metrics.json` (`imface`, `shipped`, `pca`).
+    pub key: &'a str,
+    /// Column heading.
+    pub label: &'a str,
+    pub report: &'a EvalReport,
+}
+
+/// `report.md`. The first method is the one the targets judge, the last the baseline
+/// ("below the PCA baseline").
+pub fn markdown(methods: &[Method], ctx: &ReportContext) -> String {
     let mut s = String::from("# imface demo report\n\n");
     for f in &ctx.facts {
         let _ = writeln!(s, "- {f}");
     }
-    let (a, b) = (per_expression(imface), per_expression(pca));
-    s.push_str("\n## Held-out scans: ImFace vs PCA\n\n");
-    s.push_str("Chamfer in mm (lower is better), F-score at 1 mm in % (higher is better); the authors' protocol (`imface eval`).\n\n");
-    s.push_str("| expression | ImFace Chamfer | ImFace F@1mm | PCA Chamfer | PCA F@1mm |\n|---|---:|---:|---:|---:|\n");
-    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    let labels: Vec<&str> = methods.iter().map(|m| m.label).collect();
+    let _ = write!(s, "\n## Held-out scans: {}\n\n", labels.join(" vs "));
+    s.push_str("Chamfer in mm (lower is better), F-score at 1 mm in % (higher is better); the authors' protocol (`imface eval`).\n\n| expression |");
+    for m in methods {
+        let _ = write!(s, " {0} Chamfer | {0} F@1mm |", m.label);
+    }
+    s.push_str("\n|---|");
+    s.push_str(&"---:|---:|".repeat(methods.len()));
+    s.push('\n');
+    let groups: Vec<BTreeMap<String, Metrics>> =
+        methods.iter().map(|m| per_expression(m.report)).collect();
+    let mut keys: Vec<&String> = groups.iter().flat_map(|g| g.keys()).collect();
     keys.sort();
     keys.dedup();
     for k in keys {
-        let _ = writeln!(s, "| {k} | {} | {} |", cell(a.get(k)), cell(b.get(k)));
+        let cells: Vec<String> = groups.iter().map(|g| cell(g.get(k))).collect();
+        let _ = writeln!(s, "| {k} | {} |", cells.join(" | "));
     }
+    let counts: Vec<String> = methods
+        .iter()
+        .map(|m| m.report.scans.len().to_string())
+        .collect();
+    let means: Vec<String> = methods
+        .iter()
+        .map(|m| cell(m.report.mean.as_ref()))
+        .collect();
     let _ = writeln!(
         s,
-        "| **mean** ({} / {} scans) | {} | {} |",
-        imface.scans.len(),
-        pca.scans.len(),
-        cell(imface.mean.as_ref()),
-        cell(pca.mean.as_ref())
+        "| **mean** ({} scans) | {} |",
+        counts.join(" / "),
+        means.join(" | ")
     );
-    if let (Some(i), Some(p)) = (&imface.mean, &pca.mean) {
+    if let (Some(first), Some(last)) = (methods.first(), methods.last())
+        && let (Some(i), Some(p)) = (&first.report.mean, &last.report.mean)
+    {
         let verdict = |ok: bool| if ok { "met" } else { "not met" };
         let _ = writeln!(
             s,
-            "\nTargets: mean Chamfer <= {:.2} mm: **{}** ({:.3} mm); below the PCA baseline: **{}** ({:.3} vs {:.3} mm).",
+            "\nTargets ({}): mean Chamfer <= {:.2} mm: **{}** ({:.3} mm); below the {} baseline: **{}** ({:.3} vs {:.3} mm).",
+            first.label,
             ctx.target_chamfer_mm,
             verdict(i.chamfer_mm <= ctx.target_chamfer_mm),
             i.chamfer_mm,
+            last.label,
             verdict(i.chamfer_mm < p.chamfer_mm),
             i.chamfer_mm,
             p.chamfer_mm
         );
     }
-    for (name, r) in [("ImFace", imface), ("PCA", pca)] {
-        for f in &r.failed {
+    for m in methods {
+        for f in &m.report.failed {
             let _ = writeln!(
                 s,
-                "\n{name} could not be evaluated on {}: {}",
-                f.id, f.error
+                "\n{} could not be evaluated on {}: {}",
+                m.label, f.id, f.error
             );
         }
     }
@@ -99,25 +127,38 @@ pub fn markdown(imface: &EvalReport, pca: &EvalReport, ctx: &ReportContext) -> S
     s
 }
 
-/// `metrics.json`: `imface.chamfer_mm`, `imface.fscore`, `pca.chamfer_mm`,
-/// `pca.fscore`, per expression, and the timings.
-pub fn metrics_json(imface: &EvalReport, pca: &EvalReport, ctx: &ReportContext) -> Value {
-    let method = |r: &EvalReport| {
-        json!({
-            "chamfer_mm": r.mean.map(|m| m.chamfer_mm),
-            "fscore": r.mean.map(|m| m.fscore),
-            "scans": r.scans.len(),
-            "failed": r.failed.len(),
-            "per_expression": per_expression(r),
-        })
-    };
-    json!({
-        "imface": method(imface),
-        "pca": method(pca),
-        "target_chamfer_mm": ctx.target_chamfer_mm,
-        "timings_s": ctx.timings.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
-        "total_s": ctx.timings.iter().map(|(_, t)| t).sum::<f64>(),
-    })
+/// `metrics.json`: per method key `chamfer_mm`, `fscore`, the counts and the means per
+/// expression, and the timings.
+pub fn metrics_json(methods: &[Method], ctx: &ReportContext) -> Value {
+    let mut out = serde_json::Map::new();
+    for m in methods {
+        let r = m.report;
+        out.insert(
+            m.key.to_string(),
+            json!({
+                "label": m.label,
+                "chamfer_mm": r.mean.map(|m| m.chamfer_mm),
+                "fscore": r.mean.map(|m| m.fscore),
+                "scans": r.scans.len(),
+                "failed": r.failed.len(),
+                "per_expression": per_expression(r),
+            }),
+        );
+    }
+    out.insert("target_chamfer_mm".into(), json!(ctx.target_chamfer_mm));
+    out.insert(
+        "timings_s".into(),
+        ctx.timings
+            .iter()
+            .map(|(k, v)| (k.clone(), json!(v)))
+            .collect::<serde_json::Map<_, _>>()
+            .into(),
+    );
+    out.insert(
+        "total_s".into(),
+        json!(ctx.timings.iter().map(|(_, t)| t).sum::<f64>()),
+    );
+    Value::Object(out)
 }
 
 #[cfg(test)]
@@ -177,20 +218,45 @@ mod tests {
             facts: vec![],
             target_chamfer_mm: 1.0,
         };
-        let md = markdown(&imface, &pca, &ctx);
+        let shipped = report(vec![scan("b/smile", 0.4, 95.0)]);
+        let methods = [
+            Method {
+                key: "imface",
+                label: "ImFace",
+                report: &imface,
+            },
+            Method {
+                key: "shipped",
+                label: "ict-v1",
+                report: &shipped,
+            },
+            Method {
+                key: "pca",
+                label: "PCA",
+                report: &pca,
+            },
+        ];
+        let md = markdown(&methods, &ctx);
         assert!(
-            md.contains("| smile | 0.600 | 85.00 | 1.000 | 60.00 |"),
+            md.contains("| smile | 0.600 | 85.00 | 0.400 | 95.00 | 1.000 | 60.00 |"),
             "{md}"
         );
+        // A method without the expression gets dashes, not a shifted row.
         assert!(
-            md.contains("mean Chamfer <= 1.00 mm: **met** (0.700 mm)"),
+            md.contains("| neutral | 0.900 | 70.00 | - | - | 2.000 | 50.00 |"),
+            "{md}"
+        );
+        assert!(md.contains("| **mean** (3 / 1 / 2 scans) |"), "{md}");
+        assert!(
+            md.contains("Targets (ImFace): mean Chamfer <= 1.00 mm: **met** (0.700 mm)"),
             "{md}"
         );
         assert!(md.contains("below the PCA baseline: **met**"), "{md}");
         assert!(md.contains("| **total** | 3.5 |"));
-        let j = metrics_json(&imface, &pca, &ctx);
+        let j = metrics_json(&methods, &ctx);
         assert!((j["imface"]["chamfer_mm"].as_f64().unwrap() - 0.7).abs() < 1e-12);
         assert!((j["pca"]["fscore"].as_f64().unwrap() - 55.0).abs() < 1e-12);
+        assert!((j["shipped"]["chamfer_mm"].as_f64().unwrap() - 0.4).abs() < 1e-12);
         assert_eq!(j["total_s"].as_f64(), Some(3.5));
     }
 }

@@ -40,6 +40,9 @@ impl CodeGaussian {
             .iter()
             .map(|c| c.iter().zip(&mean).map(|(x, m)| *x as f64 - m).collect())
             .collect();
+        if n > d {
+            return Ok(Self::from_covariance(mean, &centred));
+        }
         // Gram matrix G = X X^T / (n - 1); its eigenvectors v give the covariance's u = X^T v / |.|.
         let mut gram = vec![0.0; n * n];
         for i in 0..n {
@@ -75,6 +78,70 @@ impl CodeGaussian {
             components,
             sigmas,
         })
+    }
+
+    /// More codes than dimensions (a model trained on thousands of scans): the `d x d`
+    /// covariance is the smaller matrix to decompose.
+    fn from_covariance(mean: Vec<f64>, centred: &[Vec<f64>]) -> Self {
+        let (n, d) = (centred.len(), mean.len());
+        let mut cov = vec![0.0; d * d];
+        for row in centred {
+            for i in 0..d {
+                for j in 0..=i {
+                    cov[i * d + j] += row[i] * row[j] / (n - 1) as f64;
+                }
+            }
+        }
+        for i in 0..d {
+            for j in 0..i {
+                cov[j * d + i] = cov[i * d + j];
+            }
+        }
+        let (values, vectors) = symmetric_eigen(cov, d);
+        let top = values.first().copied().unwrap_or(0.0).max(0.0);
+        let (mut components, mut sigmas) = (vec![], vec![]);
+        for (value, u) in values.into_iter().zip(vectors) {
+            if value > 1e-12 * top && value > 0.0 {
+                components.push(u);
+                sigmas.push(value.sqrt());
+            }
+        }
+        Self {
+            mean,
+            components,
+            sigmas,
+        }
+    }
+
+    /// Mean variance per dimension, trace(Sigma) / d.
+    pub fn mean_variance(&self) -> f64 {
+        self.sigmas.iter().map(|s| s * s).sum::<f64>() / self.mean.len() as f64
+    }
+
+    /// The row-major `d x d` matrix `M = v^2 (Sigma_s)^-1` of the shrunk covariance
+    /// `Sigma_s = (1 - shrinkage) Sigma + shrinkage v^2 I`, `v^2` the mean variance, so that
+    /// `(z - mean)^T M (z - mean) / d` is a Mahalanobis prior on the scale of the isotropic
+    /// `|z|^2 / d` (the two agree when the codes are isotropic around 0). Shrinkage keeps it
+    /// finite where there are fewer codes than dimensions (every identity code of a model
+    /// trained on fewer than 128 people), `0 < shrinkage <= 1`.
+    pub fn precision(&self, shrinkage: f64) -> Vec<f64> {
+        let d = self.mean.len();
+        let v2 = self.mean_variance().max(1e-30);
+        let floor = shrinkage * v2;
+        let mut m = vec![0.0; d * d];
+        for i in 0..d {
+            m[i * d + i] = v2 / floor;
+        }
+        // Along each component the eigenvalue is (1 - s) sigma^2 + s v^2 instead of s v^2.
+        for (u, s) in self.components.iter().zip(&self.sigmas) {
+            let c = v2 / ((1.0 - shrinkage) * s * s + floor) - v2 / floor;
+            for i in 0..d {
+                for j in 0..d {
+                    m[i * d + j] += c * u[i] * u[j];
+                }
+            }
+        }
+        m
     }
 
     /// mean + sum_k coefficients[k] sigma_k u_k (missing coefficients are 0).
@@ -203,5 +270,83 @@ mod tests {
             assert!((*a as f64 - e).abs() < 1e-5);
         }
         assert!(CodeGaussian::fit(&codes[..1]).is_err());
+    }
+
+    /// Codes from a fixed pseudo-random stream (a linear congruential generator, so the test
+    /// depends on nothing else), `n` of dimension `d`, spread more along the first axes.
+    fn lcg_codes(n: usize, d: usize) -> Vec<Vec<f32>> {
+        let mut state = 12345u64;
+        let mut next = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        (0..n)
+            .map(|_| (0..d).map(|k| (next() * (d - k) as f64 + 0.1) as f32).collect())
+            .collect()
+    }
+
+    #[test]
+    fn many_codes_give_the_covariance_that_few_codes_give() {
+        // n > d takes the d x d covariance, n <= d the Gram matrix; both must give the same
+        // Gaussian of the same codes. Checked through the covariance they rebuild.
+        let d = 5;
+        let codes = lcg_codes(9, d);
+        let by_cov = CodeGaussian::fit(&codes).unwrap();
+        let padded: Vec<Vec<f32>> = codes
+            .iter()
+            .map(|c| c.iter().copied().chain(std::iter::repeat_n(0.0, 20)).collect())
+            .collect();
+        let by_gram = CodeGaussian::fit(&padded).unwrap();
+        let cov = |g: &CodeGaussian, i: usize, j: usize| -> f64 {
+            g.components.iter().zip(&g.sigmas).map(|(u, s)| s * s * u[i] * u[j]).sum()
+        };
+        // Direct sample covariance, the independent reference.
+        let n = codes.len() as f64;
+        let mean: Vec<f64> = (0..d).map(|k| codes.iter().map(|c| c[k] as f64).sum::<f64>() / n).collect();
+        for i in 0..d {
+            for j in 0..d {
+                let direct: f64 = codes
+                    .iter()
+                    .map(|c| (c[i] as f64 - mean[i]) * (c[j] as f64 - mean[j]))
+                    .sum::<f64>()
+                    / (n - 1.0);
+                assert!((cov(&by_cov, i, j) - direct).abs() < 1e-5, "cov {i} {j}");
+                assert!((cov(&by_gram, i, j) - direct).abs() < 1e-5, "gram {i} {j}");
+            }
+        }
+    }
+
+    #[test]
+    fn precision_inverts_the_shrunk_covariance() {
+        // Fewer codes than dimensions: Sigma is singular, the shrunk one is not.
+        let d = 6;
+        let codes = lcg_codes(4, d);
+        let g = CodeGaussian::fit(&codes).unwrap();
+        assert!(g.components.len() < d);
+        let shrinkage = 0.2;
+        let m = g.precision(shrinkage);
+        let v2 = g.mean_variance();
+        let sigma_s = |i: usize, j: usize| -> f64 {
+            let cov: f64 = g.components.iter().zip(&g.sigmas).map(|(u, s)| s * s * u[i] * u[j]).sum();
+            (1.0 - shrinkage) * cov + if i == j { shrinkage * v2 } else { 0.0 }
+        };
+        for i in 0..d {
+            for j in 0..d {
+                let prod: f64 = (0..d).map(|k| m[i * d + k] * sigma_s(k, j)).sum();
+                let expect = if i == j { v2 } else { 0.0 };
+                assert!((prod - expect).abs() < 1e-9 * v2.max(1.0), "{i} {j}: {prod}");
+            }
+        }
+        // Isotropic codes around 0 give the isotropic prior: M = I for any shrinkage.
+        let iso: Vec<Vec<f32>> = (0..2 * d)
+            .map(|k| (0..d).map(|i| if i == k % d { if k < d { 1.0 } else { -1.0 } } else { 0.0 }).collect())
+            .collect();
+        let m = CodeGaussian::fit(&iso).unwrap().precision(0.3);
+        for i in 0..d {
+            for j in 0..d {
+                let expect = if i == j { 1.0 } else { 0.0 };
+                assert!((m[i * d + j] - expect).abs() < 1e-9, "iso {i} {j}: {}", m[i * d + j]);
+            }
+        }
     }
 }

@@ -1,6 +1,7 @@
 //! `imface correspond`: dense correspondence of two faces through the
 //! template space; a pattern painted on A, transferred to B, in PLY files and
 //! a side-by-side render.
+use super::model_arg::ModelArg;
 use anyhow::{Result, bail};
 use imface_data::io::atomic;
 use imface_data::io::npy::{Array2, write_npy};
@@ -9,15 +10,14 @@ use imface_infer::MeshOptions;
 use imface_infer::codes::resolve;
 use imface_infer::correspond::correspond;
 use imface_infer::render::{RenderOptions, render_panels};
-use imface_infer::trained::TrainedModel;
-use imface_model::backend::{BackendKind, Precision, device};
+use imface_model::backend::BackendKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub struct CorrespondArgs {
-    #[arg(long)]
-    pub model: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArg,
     /// Two faces: codes files or training scan names (`<identity>/<expression>`).
     #[arg(long, num_args = 2, required = true)]
     pub codes: Vec<PathBuf>,
@@ -32,7 +32,7 @@ pub struct CorrespondArgs {
 }
 
 pub fn run(a: &CorrespondArgs) -> Result<ExitCode> {
-    let model = TrainedModel::load(&a.model, &device(BackendKind::Flex, Precision::F32)?)?;
+    let model = a.model.load(BackendKind::Flex)?;
     let mut faces = vec![];
     for spec in &a.codes {
         let mut v = resolve(spec, &model)?;

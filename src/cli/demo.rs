@@ -1,7 +1,8 @@
 //! `imface demo`: the main job on the embedded default (ICT-FaceKit synth),
 //! end to end: synthesise training and held-out identities, preprocess both,
 //! train ImFace (`configs/demo.toml`), fit the held-out scans with the
-//! network frozen, mesh them, evaluate against the ground truth, build and
+//! network frozen (and with the shipped model, `models/ict-v1`), mesh them,
+//! evaluate against the ground truth, build and
 //! fit the PCA baseline on the same scans, render, and write `report.md` and
 //! `metrics.json`. A rerun skips finished stages and resumes an interrupted
 //! training run.
@@ -9,8 +10,8 @@
 //! Layout of `--out`: `scans/{train,test}` (raw synth scans),
 //! `samples/{train,test}` (preprocessed; the test meshes are the ground
 //! truth), `run/` (the trained model), `fit/<id>/<expr>/` (codes, mesh),
-//! `pca/{model,fit}`, `eval/{imface,pca}`, `renders/`, `report.md`,
-//! `metrics.json`.
+//! `shipped/fit/` (the shipped model's fits), `pca/{model,fit}`,
+//! `eval/{imface,shipped,pca}`, `renders/`, `report.md`, `metrics.json`.
 use anyhow::{Result, bail};
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::{IctKit, locate};
@@ -28,7 +29,7 @@ use imface_infer::fit::{DEFAULT_CONFIG as FIT_CONFIG, FitConfig};
 use imface_infer::heatmap::{HeatmapOptions, error_heatmap};
 use imface_infer::icp::IcpOptions;
 use imface_infer::render::{RenderOptions, render_panels};
-use imface_infer::report::{ReportContext, markdown, metrics_json};
+use imface_infer::report::{Method, ReportContext, markdown, metrics_json};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_train::config::DEMO_CONFIG;
@@ -54,6 +55,14 @@ pub struct DemoArgs {
     /// Held-out identities, fitted and evaluated.
     #[arg(long, default_value_t = 2)]
     pub held_out: usize,
+    /// Number of the first held-out identity: 901 by default, beyond the training identities
+    /// of the demo and of the shipped model (001-100), so it is held out from both.
+    #[arg(long, default_value_t = 901)]
+    pub first_held_out: usize,
+    /// The shipped model to fit the held-out scans with besides the one the demo trains
+    /// (a name or a run directory; `none` skips it).
+    #[arg(long, default_value = imface_infer::shipped::DEFAULT_MODEL)]
+    pub shipped_model: String,
     /// Expressions of the held-out identities (`all`, `train` or a list);
     /// the default mixes training expressions with unseen ones.
     #[arg(
@@ -103,12 +112,22 @@ pub fn run(a: &DemoArgs) -> Result<ExitCode> {
         Some(p) => PreprocessConfig::load(p)?,
         None => PreprocessConfig::default(),
     };
+    if a.first_held_out <= a.identities {
+        bail!(
+            "--first-held-out {} would hold out training identities (--identities {} trains \
+             001-{:03}); give a number above {}",
+            a.first_held_out,
+            a.identities,
+            a.identities,
+            a.identities
+        );
+    }
     let splits = [
         ("train", a.identities, 1, "train"),
         (
             "test",
             a.held_out,
-            a.identities + 1,
+            a.first_held_out,
             a.test_expressions.as_str(),
         ),
     ];
@@ -138,41 +157,51 @@ pub fn run(a: &DemoArgs) -> Result<ExitCode> {
         .map(|s| Override::flag(format!("--fit-set {s}"), s.as_str()))
         .collect();
     let fit_cfg = FitConfig::parse(FIT_CONFIG, "configs/fit.toml", &fit_set)?;
-    stages.time("fit (ImFace)", || {
-        let s = fit_run(
-            &model,
-            &gt,
-            &fitted,
-            &fit_cfg,
-            &FitRunOptions {
-                progress: true,
-                ..Default::default()
-            },
-        )?;
-        println!(
-            "fit: {} held-out scans fitted ({} already done, {} failed) in {:.0} s",
-            s.scans_ok, s.scans_skipped, s.scans_failed, s.seconds
-        );
-        if s.scans_failed > 0 {
-            bail!(
-                "{} held-out scans could not be fitted; see {}",
-                s.scans_failed,
-                fitted.join("summary.json").display()
-            );
-        }
-        Ok(())
-    })?;
-    stages.time("mesh (ImFace)", || {
-        mesh_fitted(&model, &fitted, a.resolution)
-    })?;
     let eval_opts = EvalOptions {
         points: a.eval_points,
         icp: Some(IcpOptions::default()),
         ..EvalOptions::default()
     };
-    let imface_eval = stages.time("eval (ImFace)", || {
-        evaluate_into(&fitted, &gt, &a.out.join("eval").join("imface"), &eval_opts)
-    })?;
+    let imface_eval = fit_and_evaluate(
+        &mut stages,
+        "ImFace",
+        &model,
+        &fit_cfg,
+        &gt,
+        &fitted,
+        &a.out.join("eval").join("imface"),
+        a.resolution,
+        &eval_opts,
+    )?;
+    // The shipped model on the same held-out scans: what a converged model reaches.
+    let shipped = match a.shipped_model.as_str() {
+        "none" => None,
+        name => match imface_infer::shipped::resolve(Some(name)) {
+            Ok(dir) => Some((name.to_string(), TrainedModel::load(&dir, &model.device)?)),
+            Err(e) => {
+                tracing::warn!("{e:#}; the report leaves the shipped model out");
+                println!("shipped model left out: {e:#}");
+                None
+            }
+        },
+    };
+    let shipped_eval = match &shipped {
+        Some((name, m)) => Some((
+            name.clone(),
+            fit_and_evaluate(
+                &mut stages,
+                name,
+                m,
+                &fit_cfg,
+                &gt,
+                &a.out.join("shipped").join("fit"),
+                &a.out.join("eval").join("shipped"),
+                a.resolution,
+                &eval_opts,
+            )?,
+        )),
+        None => None,
+    };
     let pca_fit = a.out.join("pca").join("fit");
     stages.time("PCA baseline (build + fit)", || {
         pca_stage(a, &pre, &gt, &pca_fit)
@@ -180,7 +209,9 @@ pub fn run(a: &DemoArgs) -> Result<ExitCode> {
     let pca_eval = stages.time("eval (PCA)", || {
         evaluate_into(&pca_fit, &gt, &a.out.join("eval").join("pca"), &eval_opts)
     })?;
-    let pictures = stages.time("renders", || renders(a, &imface_eval, &pca_fit, &gt))?;
+    let pictures = stages.time("renders", || {
+        renders(a, &imface_eval, shipped_eval.as_ref(), &pca_fit, &gt)
+    })?;
 
     let train_cfg = &model.config;
     let ctx = ReportContext {
@@ -205,25 +236,54 @@ pub fn run(a: &DemoArgs) -> Result<ExitCode> {
                 fit_cfg.points_per_scan,
                 a.resolution
             ),
+            match &shipped {
+                Some((name, m)) => format!(
+                    "{name}: the shipped model ({}), trained on {} identities x {} expressions ({} scans) for {} epochs of {} points per scan; fitted with the same settings.",
+                    m.run.display(),
+                    m.names.identities.len(),
+                    m.names.expressions.len(),
+                    m.names.scans.len(),
+                    m.config.optim.epochs,
+                    m.config.data.points_per_scan
+                ),
+                None => "Shipped model: left out (--shipped-model none, or not found).".into(),
+            },
             "PCA: identity and expression components (at most 128 each, the size of z_id and z_exp) of the training scans' registered meshes, fitted by closest points with landmarks.".into(),
             format!("Evaluation: {} points per mesh, rigid ICP, Chamfer (mean of both directions) and F-score at 1 mm.", a.eval_points),
         ],
         target_chamfer_mm: TARGET_CHAMFER_MM,
     };
-    atomic::write_bytes(
-        &a.out.join("report.md"),
-        markdown(&imface_eval, &pca_eval, &ctx).as_bytes(),
-    )?;
-    atomic::write_json(
-        &a.out.join("metrics.json"),
-        &metrics_json(&imface_eval, &pca_eval, &ctx),
-    )?;
-    if let (Some(i), Some(p)) = (&imface_eval.mean, &pca_eval.mean) {
-        println!(
-            "held-out: ImFace Chamfer {:.3} mm, F@1mm {:.2} %; PCA {:.3} mm, {:.2} %",
-            i.chamfer_mm, i.fscore, p.chamfer_mm, p.fscore
-        );
+    let mut methods = vec![Method {
+        key: "imface",
+        label: "ImFace",
+        report: &imface_eval,
+    }];
+    if let Some((name, r)) = &shipped_eval {
+        methods.push(Method {
+            key: "shipped",
+            label: name,
+            report: r,
+        });
     }
+    methods.push(Method {
+        key: "pca",
+        label: "PCA",
+        report: &pca_eval,
+    });
+    atomic::write_bytes(&a.out.join("report.md"), markdown(&methods, &ctx).as_bytes())?;
+    atomic::write_json(&a.out.join("metrics.json"), &metrics_json(&methods, &ctx))?;
+    let line: Vec<String> = methods
+        .iter()
+        .filter_map(|m| {
+            m.report.mean.map(|x| {
+                format!(
+                    "{} Chamfer {:.3} mm, F@1mm {:.2} %",
+                    m.label, x.chamfer_mm, x.fscore
+                )
+            })
+        })
+        .collect();
+    println!("held-out: {}", line.join("; "));
     println!("report -> {}", a.out.join("report.md").display());
     Ok(ExitCode::SUCCESS)
 }
@@ -310,6 +370,52 @@ fn train_stage(a: &DemoArgs, run: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Fits the held-out scans `gt` with `model` into `fitted`, meshes and evaluates them, each
+/// a timed stage labelled with `label`.
+#[allow(clippy::too_many_arguments)]
+fn fit_and_evaluate(
+    stages: &mut Stages,
+    label: &str,
+    model: &TrainedModel,
+    fit_cfg: &FitConfig,
+    gt: &Path,
+    fitted: &Path,
+    eval_out: &Path,
+    resolution: u32,
+    eval_opts: &EvalOptions,
+) -> Result<EvalReport> {
+    stages.time(&format!("fit ({label})"), || {
+        let s = fit_run(
+            model,
+            gt,
+            fitted,
+            fit_cfg,
+            &FitRunOptions {
+                progress: true,
+                ..Default::default()
+            },
+        )?;
+        println!(
+            "fit ({label}): {} held-out scans fitted ({} already done, {} failed) in {:.0} s",
+            s.scans_ok, s.scans_skipped, s.scans_failed, s.seconds
+        );
+        if s.scans_failed > 0 {
+            bail!(
+                "{} held-out scans could not be fitted with {label}; see {}",
+                s.scans_failed,
+                fitted.join("summary.json").display()
+            );
+        }
+        Ok(())
+    })?;
+    stages.time(&format!("mesh ({label})"), || {
+        mesh_fitted(model, fitted, resolution)
+    })?;
+    stages.time(&format!("eval ({label})"), || {
+        evaluate_into(fitted, gt, eval_out, eval_opts)
+    })
+}
+
 /// Meshes every fitted scan that has no mesh yet.
 fn mesh_fitted(model: &TrainedModel, fitted: &Path, resolution: u32) -> Result<()> {
     let opts = MeshOptions {
@@ -364,11 +470,12 @@ fn pca_stage(a: &DemoArgs, pre: &PreprocessConfig, gt: &Path, fit_out: &Path) ->
     Ok(())
 }
 
-/// Ground truth, ImFace and PCA side by side, and their error heatmaps, for
-/// one scan per expression of the first held-out identity.
+/// Ground truth, ImFace, the shipped model and PCA side by side, and their error heatmaps,
+/// for one scan per expression of the first held-out identity.
 fn renders(
     a: &DemoArgs,
     imface: &EvalReport,
+    shipped: Option<&(String, EvalReport)>,
     pca_fit: &Path,
     gt: &Path,
 ) -> Result<Vec<(String, String)>> {
@@ -390,26 +497,34 @@ fn renders(
         .filter(|s| Some(s.id.split('/').next().unwrap_or_default().to_string()) == first)
     {
         let gt_mesh = read_mesh(&gt.join(&s.id).join(MESH_FILE))?;
-        let ours = read_mesh(&s.pred)?;
-        let pca = read_mesh(&pca_fit.join(&s.id).join(MESH_FILE))?;
+        let mut labels = vec!["ImFace".to_string()];
+        let mut meshes = vec![read_mesh(&s.pred)?];
+        if let Some(m) = shipped.and_then(|(name, r)| {
+            r.scans.iter().find(|x| x.id == s.id).map(|x| (name, x))
+        }) {
+            labels.push(m.0.clone());
+            meshes.push(read_mesh(&m.1.pred)?);
+        }
+        labels.push("PCA".into());
+        meshes.push(read_mesh(&pca_fit.join(&s.id).join(MESH_FILE))?);
         let max_mm = 3.0;
         let heat = HeatmapOptions {
             max_mm: Some(max_mm),
             ..HeatmapOptions::default()
         };
-        let (ours_err, _, _) = error_heatmap(&ours, &gt_mesh, &heat)?;
-        let (pca_err, _, _) = error_heatmap(&pca, &gt_mesh, &heat)?;
-        let img = render_panels(
-            &[gt_mesh, ours, pca, ours_err, pca_err],
-            &opts,
-            Some(max_mm),
-        )?;
+        let mut panels = vec![gt_mesh.clone()];
+        panels.extend(meshes.iter().cloned());
+        for m in &meshes {
+            panels.push(error_heatmap(m, &gt_mesh, &heat)?.0);
+        }
+        let img = render_panels(&panels, &opts, Some(max_mm))?;
         let name = format!("{}.png", s.id.replace('/', "_"));
         img.write_png(&dir.join(&name))?;
         pictures.push((
             format!(
-                "{}: ground truth, ImFace, PCA; ImFace error, PCA error (0-{max_mm} mm)",
-                s.id
+                "{}: ground truth, {}; their errors (0-{max_mm} mm)",
+                s.id,
+                labels.join(", ")
             ),
             format!("renders/{name}"),
         ));

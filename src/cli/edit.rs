@@ -1,20 +1,21 @@
 //! `imface edit`: give face A the expression of face B (A's z_id with B's
 //! z_exp), or interpolate from A to B; codes, meshes and a strip of renders.
+use super::model_arg::ModelArg;
+use imface_infer::trained::TrainedModel;
 use anyhow::{Result, bail};
 use imface_infer::MeshOptions;
 use imface_infer::codes::{FaceCodes, resolve};
 use imface_infer::edit::{interpolate, transfer_expression};
 use imface_infer::face_mesh::write_face;
 use imface_infer::render::{RenderOptions, render_panels};
-use imface_infer::trained::TrainedModel;
-use imface_model::backend::{BackendKind, Precision, device};
+use imface_model::backend::BackendKind;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub struct EditArgs {
-    #[arg(long)]
-    pub model: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArg,
     /// Face A: a codes file or a training scan name.
     #[arg(long)]
     pub codes: PathBuf,
@@ -47,7 +48,7 @@ fn one(spec: &Path, model: &TrainedModel) -> Result<FaceCodes> {
 }
 
 pub fn run(a: &EditArgs) -> Result<ExitCode> {
-    let model = TrainedModel::load(&a.model, &device(BackendKind::Flex, Precision::F32)?)?;
+    let model = a.model.load(BackendKind::Flex)?;
     let face_a = one(&a.codes, &model)?;
     let faces: Vec<FaceCodes> = match (&a.expression_of, &a.interpolate_to) {
         (Some(b), None) => {

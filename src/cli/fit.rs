@@ -3,6 +3,7 @@
 //! a whole directory at once. Writes `<out>/<name>/codes.json` (what
 //! `imface mesh --codes` reads) and `<out>/summary.json`; with `--mesh`
 //! also `<out>/<name>/mesh.obj`.
+use super::model_arg::ModelArg;
 use anyhow::Result;
 use imface_data::config_file::Override;
 use imface_data::preprocess::run::scan_name_dir;
@@ -12,16 +13,14 @@ use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::run::{FitRunOptions, FitStatus, fit_run};
 use imface_infer::fit::{DEFAULT_CONFIG, FitConfig, InputKind};
 use imface_infer::meshing::MESH_RESOLUTIONS;
-use imface_infer::trained::TrainedModel;
-use imface_model::backend::{BackendKind, Precision, device};
+use imface_model::backend::BackendKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub struct FitArgs {
-    /// A training run directory (`imface train --out`).
-    #[arg(long)]
-    pub model: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArg,
     /// Scans to fit: raw scans with landmarks (any layout `imface preprocess`
     /// reads), preprocessed scans (`imface preprocess` output or one scan
     /// directory of it), or point clouds (.ply/.xyz, a file or a directory).
@@ -67,7 +66,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
     let kind: InputKind = a.kind.parse()?;
     imface_model::backend::tune_allocator();
     let backend: BackendKind = a.backend.parse()?;
-    let model = TrainedModel::load(&a.model, &device(backend, Precision::F32)?)?;
+    let model = a.model.load(backend)?;
     let summary = fit_run(
         &model,
         &a.input,

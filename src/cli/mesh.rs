@@ -2,22 +2,21 @@
 //! (a codes file, a directory of them, or a training scan's name), evaluated
 //! only near the surface (coarse to fine), vertex normals from the analytic
 //! gradient.
+use super::model_arg::ModelArg;
 use anyhow::{Context, Result, bail};
 use imface_data::io::write_mesh;
 use imface_infer::MeshOptions;
 use imface_infer::codes::resolve;
 use imface_infer::face_mesh::{MESH_FILE, mesh_face};
-use imface_infer::trained::TrainedModel;
-use imface_model::backend::{BackendKind, Precision, device};
+use imface_model::backend::BackendKind;
 use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub struct MeshArgs {
-    /// A training run directory (`imface train --out`).
-    #[arg(long)]
-    pub model: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArg,
     /// A codes file, a directory of `<name>/codes.json` (an `imface fit` output),
     /// or a training scan `<identity>/<expression>` as in the run's codes.json.
     #[arg(long, alias = "scan")]
@@ -35,7 +34,7 @@ pub struct MeshArgs {
 
 pub fn run(a: &MeshArgs) -> Result<ExitCode> {
     let kind: BackendKind = a.backend.parse()?;
-    let model = TrainedModel::load(&a.model, &device(kind, Precision::F32)?)?;
+    let model = a.model.load(kind)?;
     let faces = resolve(&a.codes, &model)?;
     let opts = MeshOptions {
         resolution: a.resolution,

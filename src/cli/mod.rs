@@ -10,6 +10,7 @@ mod edit;
 mod eval;
 mod fit;
 mod mesh;
+mod model_arg;
 mod model_info;
 mod preprocess;
 mod render;

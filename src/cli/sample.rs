@@ -1,21 +1,21 @@
 //! `imface sample`: new faces from Gaussians fitted to the learnt codes, and
 //! the principal components of the identity and expression codes at
 //! -30, -3, 0, +3, +30 sigma (the supplement's figure), rendered as a grid.
+use super::model_arg::ModelArg;
 use anyhow::{Result, bail};
 use imface_infer::MeshOptions;
 use imface_infer::face_mesh::write_face;
 use imface_infer::render::{RenderOptions, render_panels, stack_rows};
 use imface_infer::sample::CodeSpace;
-use imface_infer::trained::TrainedModel;
-use imface_model::backend::{BackendKind, Precision, device};
+use imface_model::backend::BackendKind;
 use indicatif::ProgressBar;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub struct SampleArgs {
-    #[arg(long)]
-    pub model: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArg,
     /// Writes random/<k>/, components/<row>/<col>/ (codes.json, mesh.obj), random.png, components.png.
     #[arg(long)]
     pub out: PathBuf,
@@ -38,7 +38,7 @@ pub struct SampleArgs {
 }
 
 pub fn run(a: &SampleArgs) -> Result<ExitCode> {
-    let model = TrainedModel::load(&a.model, &device(BackendKind::Flex, Precision::F32)?)?;
+    let model = a.model.load(BackendKind::Flex)?;
     let space = CodeSpace::of(&model)?;
     let opts = MeshOptions {
         resolution: a.resolution,

@@ -5,6 +5,7 @@ use crate::config::DataConfig;
 use anyhow::{Context, Result, bail};
 use imface_data::Landmarks;
 use imface_data::io::npy::{Array2, read_samples};
+use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::run::{RunSummary, SUMMARY, Status};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -43,6 +44,9 @@ pub struct TrainingSet {
     /// For each identity, the landmarks of its neutral scan (or, when it has
     /// none, the mean of its scans' landmarks).
     pub neutral_landmarks: Vec<[[f32; 3]; 5]>,
+    /// The settings the data was preprocessed with (saved in the run, for fitting raw scans
+    /// the way the training scans were made).
+    pub preprocess: PreprocessConfig,
 }
 
 fn read_landmarks(path: &Path) -> Result<[[f32; 3]; 5]> {
@@ -152,6 +156,7 @@ impl TrainingSet {
             scans,
             names,
             neutral_landmarks,
+            preprocess: summary.config,
         })
     }
 

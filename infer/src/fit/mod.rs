@@ -17,6 +17,7 @@ pub use run::{FitRunOptions, FitRunSummary, fit_run};
 pub use targets::{FitTarget, InputKind, load_targets};
 
 use crate::codes::{FaceCodes, Origin};
+use crate::sample::{CodeGaussian, CodeSpace};
 use crate::trained::{TrainedModel, to_vec};
 use anyhow::{Context, Result, bail};
 use burn::module::{Module, Param};
@@ -72,6 +73,31 @@ pub struct FitConfig {
     pub seed: u64,
     /// None: the model's training weights.
     pub weights: Option<FitWeights>,
+    /// What the embedding term measures the codes against.
+    #[serde(default)]
+    pub prior: CodePrior,
+    /// With `prior = "codes"`: the share of the isotropic covariance mixed into the codes'
+    /// covariance, in (0, 1] (1: isotropic around the codes' mean).
+    #[serde(default = "default_prior_shrinkage")]
+    pub prior_shrinkage: f64,
+}
+
+/// The embedding term of fitting.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CodePrior {
+    /// `|z|^2 / d`, as in training (paper eq. 11): codes pulled towards 0.
+    #[default]
+    Isotropic,
+    /// `(z - mean)^T M (z - mean) / d`, the Mahalanobis distance under a Gaussian of the
+    /// model's training codes (`CodeGaussian::precision`), on the isotropic term's scale; the
+    /// fit also starts from the mean. Directions the training faces never moved along cost
+    /// more than those they did.
+    Codes,
+}
+
+fn default_prior_shrinkage() -> f64 {
+    0.1
 }
 
 impl FitConfig {
@@ -113,6 +139,10 @@ impl FitConfig {
                 "surface_fraction must be in [0, 1], not {}",
                 self.surface_fraction
             );
+        }
+        let s = self.prior_shrinkage;
+        if !(s > 0.0 && s <= 1.0) {
+            bail!("prior_shrinkage must be in (0, 1], not {s}");
         }
         if !(self.init_std.is_finite() && self.init_std >= 0.0) {
             bail!("init_std must be a finite std >= 0, not {}", self.init_std);
@@ -369,6 +399,7 @@ fn scan_terms(
     z_id: Tensor<2>,
     neutral: &[bool],
     b: &StepBatch,
+    prior: Option<&PriorTensors>,
 ) -> Tensor<2> {
     let s = neutral.len();
     let cond = net.condition(z_exp.clone(), z_id.clone(), neutral);
@@ -388,7 +419,10 @@ fn scan_terms(
             .mean_dim(1)
     };
     let eikonal = eik(out.grad_sdf) + eik(out.grad_canonical);
-    let embedding = z_exp.square().mean_dim(1) + z_id.square().mean_dim(1);
+    let embedding = match prior {
+        None => z_exp.square().mean_dim(1) + z_id.square().mean_dim(1),
+        Some(p) => p.expression.term(z_exp) + p.identity.term(z_id),
+    };
     let landmark = (out.landmarks - b.landmarks.clone())
         .abs()
         .reshape([s, 15])
@@ -396,6 +430,56 @@ fn scan_terms(
         * b.landmark_weight.clone();
     let residual = out.delta.abs().mean_dim(1);
     Tensor::cat(vec![sdf, normal, eikonal, embedding, landmark, residual], 1)
+}
+
+/// One code's Gaussian prior on the autodiff device: its mean `[1, d]` and `M` `[d, d]`.
+#[derive(Clone)]
+struct GaussianTensors {
+    /// The mean as numbers, for the fit's start.
+    mean_row: Vec<f32>,
+    mean: Tensor<2>,
+    precision: Tensor<2>,
+}
+
+impl GaussianTensors {
+    fn new(g: &CodeGaussian, shrinkage: f64, device: &Device) -> Self {
+        let d = g.mean.len();
+        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        Self {
+            mean_row: f32s(&g.mean),
+            mean: Tensor::from_data(TensorData::new(f32s(&g.mean), [1, d]), device),
+            precision: Tensor::from_data(
+                TensorData::new(f32s(&g.precision(shrinkage)), [d, d]),
+                device,
+            ),
+        }
+    }
+
+    /// `(z - mean)^T M (z - mean) / d` per row of `z` `[S, d]`, as `[S, 1]`.
+    fn term(&self, z: Tensor<2>) -> Tensor<2> {
+        let v = z - self.mean.clone();
+        (v.clone().matmul(self.precision.clone()) * v).mean_dim(1)
+    }
+}
+
+/// The `codes` prior of both codes (`CodePrior::Codes`).
+#[derive(Clone)]
+struct PriorTensors {
+    expression: GaussianTensors,
+    identity: GaussianTensors,
+}
+
+impl PriorTensors {
+    fn of(model: &TrainedModel, cfg: &FitConfig, device: &Device) -> Result<Option<Self>> {
+        if cfg.prior == CodePrior::Isotropic {
+            return Ok(None);
+        }
+        let space = CodeSpace::of(model)?;
+        Ok(Some(Self {
+            expression: GaussianTensors::new(&space.expression, cfg.prior_shrinkage, device),
+            identity: GaussianTensors::new(&space.identity, cfg.prior_shrinkage, device),
+        }))
+    }
 }
 
 fn weight_row(w: &FitWeights) -> [f64; TERMS] {
@@ -436,6 +520,7 @@ pub fn fit(
     bar: &ProgressBar,
 ) -> Result<Vec<std::result::Result<FitOutcome, String>>> {
     let mut out = Vec::with_capacity(targets.len());
+    let prior = PriorTensors::of(model, cfg, &model.device.clone().autodiff())?;
     for group in targets.chunks(cfg.scans_per_group) {
         let mut results: Vec<Option<std::result::Result<FitOutcome, String>>> =
             vec![None; group.len()];
@@ -445,7 +530,7 @@ pub fn fit(
                 break;
             }
             let members: Vec<&FitTarget> = left.iter().map(|&i| &group[i]).collect();
-            match fit_group(model, &members, cfg, bar)? {
+            match fit_group(model, &members, cfg, prior.as_ref(), bar)? {
                 GroupFit::Done(outcomes) => {
                     for (i, o) in left.into_iter().zip(outcomes) {
                         results[i] = Some(Ok(o));
@@ -491,6 +576,7 @@ fn fit_group(
     model: &TrainedModel,
     group: &[&FitTarget],
     cfg: &FitConfig,
+    prior: Option<&PriorTensors>,
     bar: &ProgressBar,
 ) -> Result<GroupFit> {
     let w = weight_row(&weights(model, cfg));
@@ -502,16 +588,23 @@ fn fit_group(
     let start = Instant::now();
     let s = group.len();
     let neutral: Vec<bool> = group.iter().map(|t| t.neutral).collect();
-    let init = |which: u64| {
+    let init = |which: u64, mean: Option<&GaussianTensors>| {
+        // With the codes prior the fit starts from the training codes' mean face.
         let data: Vec<f32> = group
             .iter()
-            .flat_map(|t| initial_code(&t.name, which, d, cfg))
+            .flat_map(|t| {
+                let noise = initial_code(&t.name, which, d, cfg);
+                match mean {
+                    Some(g) => noise.iter().zip(&g.mean_row).map(|(n, m)| n + m).collect(),
+                    None => noise,
+                }
+            })
             .collect();
         Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), &ad))
     };
     let mut codes = FitCodes {
-        z_exp: init(0),
-        z_id: init(1),
+        z_exp: init(0, prior.map(|p| &p.expression)),
+        z_id: init(1, prior.map(|p| &p.identity)),
     }
     .train();
     let mut optim = AdamConfig::new().init();
@@ -533,6 +626,7 @@ fn fit_group(
                 z_id,
                 &neutral[part.first..part.first + part.len],
                 &batch.part(&part),
+                prior,
             );
             let values = terms.clone().try_into_vec_as::<f32>().expect("float data");
             let mut rows = rows.lock().expect("no thread panicked");
@@ -618,11 +712,21 @@ mod tests {
             ("lr=inf", "lr"),
             ("weights.sdf=-1", "weights.sdf"),
             ("weights.embedding=nan", "weights.embedding"),
+            ("prior_shrinkage=0", "prior_shrinkage"),
+            ("prior_shrinkage=1.5", "prior_shrinkage"),
         ] {
             let err = parse(o).expect_err(o);
             assert!(err.starts_with(&format!("--set {o}: {key} ")), "{o}: {err}");
         }
-        for o in ["init_std=0", "init_std=0.02", "weights.normal=0"] {
+        let err = parse("prior=gaussian").expect_err("an unknown prior");
+        assert!(err.contains("prior") && err.contains("codes"), "{err}");
+        for o in [
+            "init_std=0",
+            "init_std=0.02",
+            "weights.normal=0",
+            "prior=codes",
+            "prior_shrinkage=1",
+        ] {
             parse(o).unwrap_or_else(|e| panic!("{o}: {e}"));
         }
     }

@@ -11,6 +11,7 @@ use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitTerms, fit, weights};
 use crate::codes::CODES_FILE;
 use crate::trained::TrainedModel;
+use imface_train::trainer::PREPROCESS;
 use anyhow::{Context, Result, bail};
 use imface_data::io::atomic;
 use imface_data::preprocess::PreprocessConfig;
@@ -86,14 +87,31 @@ pub struct FitRunSummary {
     pub scans: Vec<FittedScan>,
 }
 
-/// The preprocessing settings the model's training data was made with, if its summary is still there.
+/// The preprocessing settings the model's training data was made with: the run's own copy
+/// (`preprocess.json`), else the data directory's summary if it is still there, else the
+/// defaults (a run trained before runs kept the copy, its data moved).
 pub fn training_preprocess_config(model: &TrainedModel) -> PreprocessConfig {
+    let saved = model.run.join(PREPROCESS);
+    if let Some(cfg) = std::fs::read_to_string(&saved)
+        .ok()
+        .and_then(|t| serde_json::from_str::<PreprocessConfig>(&t).ok())
+    {
+        return cfg;
+    }
     let path = model.config.data.dir.join(SUMMARY);
     std::fs::read_to_string(&path)
         .ok()
         .and_then(|t| serde_json::from_str::<RunSummary>(&t).ok())
         .map(|s| s.config)
-        .unwrap_or_default()
+        .unwrap_or_else(|| {
+            tracing::warn!(
+                "{}: neither {PREPROCESS} nor the training data's summary ({}); raw scans are \
+                 preprocessed with the default settings",
+                model.run.display(),
+                path.display()
+            );
+            PreprocessConfig::default()
+        })
 }
 
 fn finished(dir: &Path, settings: &str) -> Option<FittedScan> {

@@ -42,7 +42,7 @@ pub const PLOT: &str = "loss.png";
 pub const SUMMARY: &str = "summary.json";
 /// The preprocessing settings of the training data, so that fitting a raw scan prepares it
 /// the same way even where the data directory is gone (a shipped model).
-pub const PREPROCESS: &str = "preprocess.json";
+pub const PREPROCESS: &str = "preprocess.toml";
 /// Points per part of a batch: bounds the memory autodiff holds per thread.
 const PART_POINTS: usize = 16_384;
 
@@ -192,7 +192,8 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
         atomic::write_bytes(&run.join(CONFIG), resolved.to_toml().as_bytes())?;
         atomic::write_json(&run.join(CODES), &set.names)?;
         atomic::write_json(&run.join(TEMPLATE_LANDMARKS), &set.template_landmarks())?;
-        atomic::write_json(&run.join(PREPROCESS), &set.preprocess)?;
+        let pre = toml::to_string(&set.preprocess).context("preprocessing settings as TOML")?;
+        atomic::write_bytes(&run.join(PREPROCESS), pre.as_bytes())?;
     }
     // The core count that decides how batches are cut into parts: rank 0's on every node.
     let mut partition_threads = imface_model::parallel::threads();

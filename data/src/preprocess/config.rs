@@ -168,6 +168,16 @@ mod tests {
     use super::*;
 
     #[test]
+    fn settings_written_as_toml_read_back_the_same() {
+        // A training run keeps them as preprocess.toml (`toml::to_string`).
+        let mut c = PreprocessConfig::default();
+        c.samples.surface = 100_000;
+        c.align.scale = true;
+        let text = toml::to_string(&c).unwrap();
+        assert_eq!(PreprocessConfig::parse(&text, Path::new("p.toml")).unwrap(), c);
+    }
+
+    #[test]
     fn typos_are_errors_that_name_the_key_and_file() {
         let text = DEFAULT_CONFIG.replace("radius_mm", "raduis_mm");
         let err = PreprocessConfig::parse(&text, Path::new("my.toml")).unwrap_err();

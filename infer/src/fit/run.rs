@@ -88,15 +88,15 @@ pub struct FitRunSummary {
 }
 
 /// The preprocessing settings the model's training data was made with: the run's own copy
-/// (`preprocess.json`), else the data directory's summary if it is still there, else the
+/// (`preprocess.toml`), else the data directory's summary if it is still there, else the
 /// defaults (a run trained before runs kept the copy, its data moved).
 pub fn training_preprocess_config(model: &TrainedModel) -> PreprocessConfig {
     let saved = model.run.join(PREPROCESS);
-    if let Some(cfg) = std::fs::read_to_string(&saved)
-        .ok()
-        .and_then(|t| serde_json::from_str::<PreprocessConfig>(&t).ok())
-    {
-        return cfg;
+    if saved.is_file() {
+        match PreprocessConfig::load(&saved) {
+            Ok(cfg) => return cfg,
+            Err(e) => tracing::warn!("{e}; falling back to the training data's settings"),
+        }
     }
     let path = model.config.data.dir.join(SUMMARY);
     std::fs::read_to_string(&path)

@@ -1,0 +1,107 @@
+//! The shipped model (`models/ict-v1`): it loads, its fingerprint is the one its model card
+//! and its example codes carry, and it fits a held-out ICT synth scan, given raw as a user
+//! would give it and without `--model`, under the bound its model card documents.
+mod common;
+
+use common::{imface, json, text};
+use imface_infer::codes::{FaceCodes, codes_files};
+use imface_infer::shipped;
+use imface_infer::trained::TrainedModel;
+use imface_model::backend::{BackendKind, Precision, device};
+use std::path::{Path, PathBuf};
+
+fn model_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join(shipped::DEFAULT_MODEL)
+}
+
+fn card() -> serde_json::Value {
+    json(&model_dir().join("model.json"))
+}
+
+#[test]
+fn loads_and_its_fingerprint_matches_its_card_and_codes() {
+    let dir = model_dir();
+    let model = TrainedModel::load(&dir, &device(BackendKind::Flex, Precision::F32).unwrap())
+        .unwrap_or_else(|e| panic!("{}: {e:#}", dir.display()));
+    let card = card();
+    assert_eq!(card["name"], shipped::DEFAULT_MODEL);
+    assert_eq!(card["fingerprint"].as_str(), Some(model.fingerprint.as_str()));
+    assert_eq!(
+        card["training"]["identities"].as_u64(),
+        Some(model.names.identities.len() as u64)
+    );
+    assert_eq!(
+        card["training"]["scans"].as_u64(),
+        Some(model.names.scans.len() as u64)
+    );
+    // Every example codes file is read against the weights: one of another model is refused.
+    let files = codes_files(&dir.join("examples")).unwrap();
+    assert!(!files.is_empty(), "no example codes in {}", dir.display());
+    for f in &files {
+        let codes = FaceCodes::read(f, &model).unwrap_or_else(|e| panic!("{e:#}"));
+        assert_eq!(codes.z_exp.len(), model.code_dim());
+    }
+    // Without --model the default resolves to this directory (from the source tree).
+    let resolved = shipped::resolve(None).unwrap();
+    assert_eq!(
+        std::fs::canonicalize(resolved).unwrap(),
+        std::fs::canonicalize(&dir).unwrap()
+    );
+    // Fitting raw scans prepares them as the training scans were.
+    let pre = dir.join(imface_train::trainer::PREPROCESS);
+    imface_data::preprocess::PreprocessConfig::load(&pre).unwrap_or_else(|e| panic!("{e}"));
+}
+
+#[test]
+fn fits_a_held_out_raw_scan_without_being_told_the_model() {
+    let card = card();
+    let bound = card["test"]["chamfer_bound_mm"].as_f64().expect("a bound");
+    let identity = card["test"]["identity"].as_u64().expect("an identity number");
+    let expression = card["test"]["expression"].as_str().expect("an expression");
+    let tmp = tempfile::tempdir().unwrap();
+    let p = |s: &str| tmp.path().join(s).to_string_lossy().into_owned();
+    let kit = common::kit();
+    let o = imface(&[
+        "synth",
+        "--ict",
+        kit.to_str().unwrap(),
+        "--identities",
+        "1",
+        "--first-identity",
+        &identity.to_string(),
+        "--expressions",
+        expression,
+        "--out",
+        &p("scans"),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = imface(&[
+        "fit",
+        "--input",
+        &p("scans"),
+        "--out",
+        &p("fit"),
+        "--mesh",
+        "128",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    // A raw scan's fit leaves its preprocessed ground truth under fit/preprocessed.
+    let o = imface(&[
+        "eval",
+        "--pred",
+        &p("fit"),
+        "--gt",
+        &p("fit/preprocessed"),
+        "--out",
+        &p("eval"),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let metrics = json(&tmp.path().join("eval/metrics.json"));
+    let chamfer = metrics["mean"]["chamfer_mm"].as_f64().expect("a mean Chamfer");
+    assert!(
+        chamfer <= bound,
+        "held-out {identity:03}/{expression}: Chamfer {chamfer:.3} mm, the model card's bound is {bound} mm"
+    );
+}

@@ -27,7 +27,10 @@ fn loads_and_its_fingerprint_matches_its_card_and_codes() {
         .unwrap_or_else(|e| panic!("{}: {e:#}", dir.display()));
     let card = card();
     assert_eq!(card["name"], shipped::DEFAULT_MODEL);
-    assert_eq!(card["fingerprint"].as_str(), Some(model.fingerprint.as_str()));
+    assert_eq!(
+        card["fingerprint"].as_str(),
+        Some(model.fingerprint.as_str())
+    );
     assert_eq!(
         card["training"]["identities"].as_u64(),
         Some(model.names.identities.len() as u64)
@@ -58,7 +61,9 @@ fn loads_and_its_fingerprint_matches_its_card_and_codes() {
 fn fits_a_held_out_raw_scan_without_being_told_the_model() {
     let card = card();
     let bound = card["test"]["chamfer_bound_mm"].as_f64().expect("a bound");
-    let identity = card["test"]["identity"].as_u64().expect("an identity number");
+    let identity = card["test"]["identity"]
+        .as_u64()
+        .expect("an identity number");
     let expression = card["test"]["expression"].as_str().expect("an expression");
     let tmp = tempfile::tempdir().unwrap();
     let p = |s: &str| tmp.path().join(s).to_string_lossy().into_owned();
@@ -99,7 +104,9 @@ fn fits_a_held_out_raw_scan_without_being_told_the_model() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let metrics = json(&tmp.path().join("eval/metrics.json"));
-    let chamfer = metrics["mean"]["chamfer_mm"].as_f64().expect("a mean Chamfer");
+    let chamfer = metrics["mean"]["chamfer_mm"]
+        .as_f64()
+        .expect("a mean Chamfer");
     assert!(
         chamfer <= bound,
         "held-out {identity:03}/{expression}: Chamfer {chamfer:.3} mm, the model card's bound is {bound} mm"

@@ -32,7 +32,6 @@ pub mod meshing;
 pub mod metrics;
 pub mod nearest;
 pub mod render;
-pub mod report;
 pub mod sample;
 pub mod sampling;
 pub mod shipped;

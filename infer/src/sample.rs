@@ -277,11 +277,17 @@ mod tests {
     fn lcg_codes(n: usize, d: usize) -> Vec<Vec<f32>> {
         let mut state = 12345u64;
         let mut next = move || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
         };
         (0..n)
-            .map(|_| (0..d).map(|k| (next() * (d - k) as f64 + 0.1) as f32).collect())
+            .map(|_| {
+                (0..d)
+                    .map(|k| (next() * (d - k) as f64 + 0.1) as f32)
+                    .collect()
+            })
             .collect()
     }
 
@@ -294,15 +300,26 @@ mod tests {
         let by_cov = CodeGaussian::fit(&codes).unwrap();
         let padded: Vec<Vec<f32>> = codes
             .iter()
-            .map(|c| c.iter().copied().chain(std::iter::repeat_n(0.0, 20)).collect())
+            .map(|c| {
+                c.iter()
+                    .copied()
+                    .chain(std::iter::repeat_n(0.0, 20))
+                    .collect()
+            })
             .collect();
         let by_gram = CodeGaussian::fit(&padded).unwrap();
         let cov = |g: &CodeGaussian, i: usize, j: usize| -> f64 {
-            g.components.iter().zip(&g.sigmas).map(|(u, s)| s * s * u[i] * u[j]).sum()
+            g.components
+                .iter()
+                .zip(&g.sigmas)
+                .map(|(u, s)| s * s * u[i] * u[j])
+                .sum()
         };
         // Direct sample covariance, the independent reference.
         let n = codes.len() as f64;
-        let mean: Vec<f64> = (0..d).map(|k| codes.iter().map(|c| c[k] as f64).sum::<f64>() / n).collect();
+        let mean: Vec<f64> = (0..d)
+            .map(|k| codes.iter().map(|c| c[k] as f64).sum::<f64>() / n)
+            .collect();
         for i in 0..d {
             for j in 0..d {
                 let direct: f64 = codes
@@ -327,25 +344,47 @@ mod tests {
         let m = g.precision(shrinkage);
         let v2 = g.mean_variance();
         let sigma_s = |i: usize, j: usize| -> f64 {
-            let cov: f64 = g.components.iter().zip(&g.sigmas).map(|(u, s)| s * s * u[i] * u[j]).sum();
+            let cov: f64 = g
+                .components
+                .iter()
+                .zip(&g.sigmas)
+                .map(|(u, s)| s * s * u[i] * u[j])
+                .sum();
             (1.0 - shrinkage) * cov + if i == j { shrinkage * v2 } else { 0.0 }
         };
         for i in 0..d {
             for j in 0..d {
                 let prod: f64 = (0..d).map(|k| m[i * d + k] * sigma_s(k, j)).sum();
                 let expect = if i == j { v2 } else { 0.0 };
-                assert!((prod - expect).abs() < 1e-9 * v2.max(1.0), "{i} {j}: {prod}");
+                assert!(
+                    (prod - expect).abs() < 1e-9 * v2.max(1.0),
+                    "{i} {j}: {prod}"
+                );
             }
         }
         // Isotropic codes around 0 give the isotropic prior: M = I for any shrinkage.
         let iso: Vec<Vec<f32>> = (0..2 * d)
-            .map(|k| (0..d).map(|i| if i == k % d { if k < d { 1.0 } else { -1.0 } } else { 0.0 }).collect())
+            .map(|k| {
+                (0..d)
+                    .map(|i| {
+                        if i == k % d {
+                            if k < d { 1.0 } else { -1.0 }
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            })
             .collect();
         let m = CodeGaussian::fit(&iso).unwrap().precision(0.3);
         for i in 0..d {
             for j in 0..d {
                 let expect = if i == j { 1.0 } else { 0.0 };
-                assert!((m[i * d + j] - expect).abs() < 1e-9, "iso {i} {j}: {}", m[i * d + j]);
+                assert!(
+                    (m[i * d + j] - expect).abs() < 1e-9,
+                    "iso {i} {j}: {}",
+                    m[i * d + j]
+                );
             }
         }
     }

@@ -66,7 +66,8 @@ pub fn resolve_in(arg: Option<&str>, dirs: &[(PathBuf, &'static str)]) -> Result
              ships in the repository's models/{DEFAULT_MODEL}/: run from a clone, set \
              {MODELS_ENV} to the clone's models/ directory, or copy that directory into {}; or \
              pass --model RUN for a model of your own (`imface train`)",
-            dirs.last().map_or("models/".into(), |(d, _)| d.display().to_string())
+            dirs.last()
+                .map_or("models/".into(), |(d, _)| d.display().to_string())
         )
     } else {
         format!(
@@ -138,11 +139,17 @@ mod tests {
         model_dir(&dir, "ict-v0");
         let dirs = vec![(dir.clone(), "here")];
         let err = resolve_in(Some("ict-v9"), &dirs).unwrap_err().to_string();
-        assert!(err.contains("ict-v9") && err.contains("known: ict-v0"), "{err}");
+        assert!(
+            err.contains("ict-v9") && err.contains("known: ict-v0"),
+            "{err}"
+        );
         assert!(err.contains(&dir.display().to_string()), "{err}");
         let err = resolve_in(None, &[(tmp.path().join("none"), "nowhere")])
             .unwrap_err()
             .to_string();
-        assert!(err.contains("no --model was given") && err.contains(MODELS_ENV), "{err}");
+        assert!(
+            err.contains("no --model was given") && err.contains(MODELS_ENV),
+            "{err}"
+        );
     }
 }

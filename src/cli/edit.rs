@@ -1,13 +1,13 @@
 //! `imface edit`: give face A the expression of face B (A's z_id with B's
 //! z_exp), or interpolate from A to B; codes, meshes and a strip of renders.
 use super::model_arg::ModelArg;
-use imface_infer::trained::TrainedModel;
 use anyhow::{Result, bail};
 use imface_infer::MeshOptions;
 use imface_infer::codes::{FaceCodes, resolve};
 use imface_infer::edit::{interpolate, transfer_expression};
 use imface_infer::face_mesh::write_face;
 use imface_infer::render::{RenderOptions, render_panels};
+use imface_infer::trained::TrainedModel;
 use imface_model::backend::BackendKind;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

@@ -1,8 +1,8 @@
 //! The `--model` argument of every command that needs a trained network: a run directory or
 //! a shipped model's name (`imface_infer::shipped`), the default model when left out.
 use anyhow::Result;
-use imface_model::backend::{BackendKind, Precision, device};
 use imface_infer::trained::TrainedModel;
+use imface_model::backend::{BackendKind, Precision, device};
 
 #[derive(clap::Args)]
 pub struct ModelArg {

@@ -174,7 +174,10 @@ mod tests {
         c.samples.surface = 100_000;
         c.align.scale = true;
         let text = toml::to_string(&c).unwrap();
-        assert_eq!(PreprocessConfig::parse(&text, Path::new("p.toml")).unwrap(), c);
+        assert_eq!(
+            PreprocessConfig::parse(&text, Path::new("p.toml")).unwrap(),
+            c
+        );
     }
 
     #[test]

@@ -1,8 +1,8 @@
 //! The demo's comparison report: the model it trained, the shipped model and the linear PCA
 //! baseline on the same held-out scans, per expression and overall, as Markdown
 //! (`report.md`) and JSON (`metrics.json`).
-use crate::eval::EvalReport;
-use crate::metrics::{Metrics, mean_metrics};
+use imface_infer::eval::EvalReport;
+use imface_infer::metrics::{Metrics, mean_metrics};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -164,7 +164,7 @@ pub fn metrics_json(methods: &[Method], ctx: &ReportContext) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::{EvalOptions, ScanResult};
+    use imface_infer::eval::{EvalOptions, ScanResult};
     use std::path::PathBuf;
 
     fn scan(id: &str, chamfer: f64, fscore: f64) -> ScanResult {

@@ -1,0 +1,583 @@
+//! `imface demo`: the main job on the embedded default (ICT-FaceKit synth),
+//! end to end: synthesise training and held-out identities, preprocess both,
+//! train ImFace (`configs/demo.toml`), fit the held-out scans with the
+//! network frozen (and with the shipped model, `models/ict-v1`), mesh them,
+//! evaluate against the ground truth, build and
+//! fit the PCA baseline on the same scans, render, and write `report.md` and
+//! `metrics.json`. A rerun skips finished stages and resumes an interrupted
+//! training run.
+//!
+//! Layout of `--out`: `scans/{train,test}` (raw synth scans),
+//! `samples/{train,test}` (preprocessed; the test meshes are the ground
+//! truth), `run/` (the trained model), `fit/<id>/<expr>/` (codes, mesh),
+//! `shipped/fit/` (the shipped model's fits), `pca/{model,fit}`,
+//! `eval/{imface,shipped,pca}`, `renders/`, `report.md`, `metrics.json`.
+pub mod report;
+
+use anyhow::{Result, bail};
+use imface_data::expressions::ExpressionTable;
+use imface_data::ict::{IctKit, locate};
+use imface_data::io::{atomic, read_mesh};
+use imface_data::preprocess::{PreprocessConfig, RunOptions, run as preprocess};
+use imface_data::sources::discover;
+use imface_data::sources::ict_synth::{SynthOptions, synthesize};
+use imface_infer::MeshOptions;
+use imface_infer::baseline::fit::fit_directory;
+use imface_infer::baseline::{BuildOptions, FitOptions, PcaModel, build_model};
+use imface_infer::eval::{EvalOptions, EvalReport, evaluate, pair_up, write_report};
+use imface_infer::face_mesh::{MESH_FILE, mesh_missing};
+use imface_infer::fit::run::{FitRunOptions, fit_run};
+use imface_infer::fit::{DEFAULT_CONFIG as FIT_CONFIG, FitConfig};
+use imface_infer::heatmap::{HeatmapOptions, error_heatmap};
+use imface_infer::icp::IcpOptions;
+use imface_infer::render::{RenderOptions, render_panels};
+use imface_infer::trained::TrainedModel;
+use imface_model::backend::{BackendKind, Precision, device};
+use imface_train::config::DEMO_CONFIG;
+use imface_train::config::Override;
+use imface_train::{TrainConfig, TrainOptions, train};
+use report::{Method, ReportContext, markdown, metrics_json};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// The demo's target mean Chamfer distance on the held-out scans (issue 5).
+const TARGET_CHAMFER_MM: f64 = 1.0;
+
+#[derive(clap::Args)]
+pub struct DemoOptions {
+    /// ICT-FaceKit directory (else $IMFACE_ICT, else the user data directory).
+    #[arg(long)]
+    pub ict: Option<PathBuf>,
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Training identities (the paper's 15 training expressions each).
+    #[arg(long, default_value_t = 12)]
+    pub identities: usize,
+    /// Held-out identities, fitted and evaluated.
+    #[arg(long, default_value_t = 2)]
+    pub held_out: usize,
+    /// Number of the first held-out identity: 901 by default, beyond the training identities
+    /// of the demo and of the shipped model (001-100), so it is held out from both.
+    #[arg(long, default_value_t = 901)]
+    pub first_held_out: usize,
+    /// The shipped model to fit the held-out scans with besides the one the demo trains
+    /// (a name or a run directory; `none` skips it).
+    #[arg(long, default_value = imface_infer::shipped::DEFAULT_MODEL)]
+    pub shipped_model: String,
+    /// Expressions of the held-out identities (`all`, `train` or a list);
+    /// the default mixes training expressions with unseen ones.
+    #[arg(
+        long,
+        default_value = "neutral,smile,mouth_stretch,anger,jaw_left,eye_closed"
+    )]
+    pub test_expressions: String,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Preprocessing settings (default: the embedded configs/preprocess.toml).
+    #[arg(long)]
+    pub preprocess_config: Option<PathBuf>,
+    /// Training settings (default: the embedded configs/demo.toml).
+    #[arg(long)]
+    pub train_config: Option<PathBuf>,
+    /// Override any training key: --set section.key=value (repeatable).
+    #[arg(long = "set")]
+    pub set: Vec<String>,
+    /// Override a fitting key (configs/fit.toml): --fit-set key=value (repeatable).
+    #[arg(long = "fit-set")]
+    pub fit_set: Vec<String>,
+    /// Marching-cubes resolution of the fitted meshes.
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
+    pub resolution: u32,
+    /// Points sampled per mesh for the metrics (the protocol's 150,000).
+    #[arg(long, default_value_t = 150_000)]
+    pub eval_points: usize,
+}
+
+/// Wall time of each stage of this invocation.
+#[derive(Default)]
+struct Stages(Vec<(String, f64)>);
+
+impl Stages {
+    fn time<T>(&mut self, name: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        let t = Instant::now();
+        let r = f()?;
+        self.0.push((name.to_string(), t.elapsed().as_secs_f64()));
+        Ok(r)
+    }
+}
+
+/// What every method's held-out fit shares: the ground truth, the fitting settings, the
+/// evaluation protocol, the mesh resolution.
+struct HeldOut {
+    gt: PathBuf,
+    fit: FitConfig,
+    eval: EvalOptions,
+    resolution: u32,
+}
+
+/// Runs the demo: every stage that is not finished yet, then the report.
+pub fn run(a: &DemoOptions) -> Result<ExitCode> {
+    let mut stages = Stages::default();
+    let pre = prepare_data(a, &mut stages)?;
+    let run = a.out.join("run");
+    stages.time("train", || train_stage(a, &run))?;
+
+    imface_model::backend::tune_allocator();
+    let model = TrainedModel::load(&run, &device(BackendKind::Flex, Precision::F32)?)?;
+    let fit_set: Vec<Override> = a
+        .fit_set
+        .iter()
+        .map(|s| Override::flag(format!("--fit-set {s}"), s.as_str()))
+        .collect();
+    let held_out = HeldOut {
+        gt: a.out.join("samples").join("test"),
+        fit: FitConfig::parse(FIT_CONFIG, "configs/fit.toml", &fit_set)?,
+        eval: EvalOptions {
+            points: a.eval_points,
+            icp: Some(IcpOptions::default()),
+            ..EvalOptions::default()
+        },
+        resolution: a.resolution,
+    };
+    let imface_eval = fit_and_evaluate(
+        &mut stages,
+        "ImFace",
+        &model,
+        &held_out,
+        &a.out.join("fit"),
+        &a.out.join("eval").join("imface"),
+    )?;
+    // The shipped model on the same held-out scans: what a converged model reaches.
+    let shipped = load_shipped(a, &model)?;
+    let shipped_eval = match &shipped {
+        Some((name, m)) => Some((
+            name.clone(),
+            fit_and_evaluate(
+                &mut stages,
+                name,
+                m,
+                &held_out,
+                &a.out.join("shipped").join("fit"),
+                &a.out.join("eval").join("shipped"),
+            )?,
+        )),
+        None => None,
+    };
+    let pca_fit = a.out.join("pca").join("fit");
+    stages.time("PCA baseline (build + fit)", || {
+        pca_stage(a, &pre, &held_out.gt, &pca_fit)
+    })?;
+    let pca_eval = stages.time("eval (PCA)", || {
+        evaluate_into(
+            &pca_fit,
+            &held_out.gt,
+            &a.out.join("eval").join("pca"),
+            &held_out.eval,
+        )
+    })?;
+    let pictures = stages.time("renders", || {
+        renders(
+            a,
+            &imface_eval,
+            shipped_eval.as_ref(),
+            &pca_fit,
+            &held_out.gt,
+        )
+    })?;
+    let ctx = ReportContext {
+        timings: stages.0,
+        pictures,
+        facts: facts(a, &model, shipped.as_ref(), &held_out.fit),
+        target_chamfer_mm: TARGET_CHAMFER_MM,
+    };
+    let mut methods = vec![Method {
+        key: "imface",
+        label: "ImFace",
+        report: &imface_eval,
+    }];
+    if let Some((name, r)) = &shipped_eval {
+        methods.push(Method {
+            key: "shipped",
+            label: name,
+            report: r,
+        });
+    }
+    methods.push(Method {
+        key: "pca",
+        label: "PCA",
+        report: &pca_eval,
+    });
+    write_outputs(a, &methods, &ctx)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Synthesises and preprocesses the training and the held-out identities; returns the
+/// preprocessing settings.
+fn prepare_data(a: &DemoOptions, stages: &mut Stages) -> Result<PreprocessConfig> {
+    let kit = IctKit::load(&locate(a.ict.as_deref())?)?;
+    let pre = match &a.preprocess_config {
+        Some(p) => PreprocessConfig::load(p)?,
+        None => PreprocessConfig::default(),
+    };
+    if a.first_held_out <= a.identities {
+        bail!(
+            "--first-held-out {} would hold out training identities (--identities {} trains \
+             001-{:03}); give a number above {}",
+            a.first_held_out,
+            a.identities,
+            a.identities,
+            a.identities
+        );
+    }
+    let splits = [
+        ("train", a.identities, 1, "train"),
+        (
+            "test",
+            a.held_out,
+            a.first_held_out,
+            a.test_expressions.as_str(),
+        ),
+    ];
+    for (split, identities, first_identity, expressions) in splits {
+        stages.time(&format!("synth + preprocess {split}"), || {
+            synth_and_preprocess(
+                a,
+                &kit,
+                &pre,
+                split,
+                identities,
+                first_identity,
+                expressions,
+            )
+        })?;
+    }
+    Ok(pre)
+}
+
+/// The shipped model named by `--shipped-model`, on the demo model's device; `None` for
+/// `none`, or (said, not an error) when it cannot be found.
+fn load_shipped(a: &DemoOptions, model: &TrainedModel) -> Result<Option<(String, TrainedModel)>> {
+    match a.shipped_model.as_str() {
+        "none" => Ok(None),
+        name => match imface_infer::shipped::resolve(Some(name)) {
+            Ok(dir) => Ok(Some((
+                name.to_string(),
+                TrainedModel::load(&dir, &model.device)?,
+            ))),
+            Err(e) => {
+                tracing::warn!("{e:#}; the report leaves the shipped model out");
+                println!("shipped model left out: {e:#}");
+                Ok(None)
+            }
+        },
+    }
+}
+
+/// The report's lines about the data, the models and the protocol.
+fn facts(
+    a: &DemoOptions,
+    model: &TrainedModel,
+    shipped: Option<&(String, TrainedModel)>,
+    fit: &FitConfig,
+) -> Vec<String> {
+    let train_cfg = &model.config;
+    vec![
+        format!(
+            "Data: ICT-FaceKit synth, {} training identities x {} expressions ({} scans); {} held-out identities (from {:03}) x [{}].",
+            model.names.identities.len(),
+            model.names.expressions.len(),
+            model.names.scans.len(),
+            a.held_out,
+            a.first_held_out,
+            a.test_expressions
+        ),
+        format!(
+            "ImFace: {} epochs of {} scans x {} points per step (configs/demo.toml), lr {:e}; fitting: {} steps x {} points per scan (configs/fit.toml); meshes at {}^3.",
+            train_cfg.optim.epochs,
+            train_cfg.optim.batch_scans,
+            train_cfg.data.points_per_scan,
+            train_cfg.optim.lr,
+            fit.steps,
+            fit.points_per_scan,
+            a.resolution
+        ),
+        match shipped {
+            Some((name, m)) => format!(
+                "{name}: the shipped model ({}), trained on {} identities x {} expressions ({} scans) for {} epochs of {} points per scan; fitted with the same settings.",
+                m.run.display(),
+                m.names.identities.len(),
+                m.names.expressions.len(),
+                m.names.scans.len(),
+                m.config.optim.epochs,
+                m.config.data.points_per_scan
+            ),
+            None => "Shipped model: left out (--shipped-model none, or not found).".into(),
+        },
+        "PCA: identity and expression components (at most 128 each, the size of z_id and z_exp) of the training scans' registered meshes, fitted by closest points with landmarks.".into(),
+        format!(
+            "Evaluation: {} points per mesh, rigid ICP, Chamfer (mean of both directions) and F-score at 1 mm.",
+            a.eval_points
+        ),
+    ]
+}
+
+/// `report.md`, `metrics.json`, and a line per method on stdout.
+fn write_outputs(a: &DemoOptions, methods: &[Method], ctx: &ReportContext) -> Result<()> {
+    atomic::write_bytes(&a.out.join("report.md"), markdown(methods, ctx).as_bytes())?;
+    atomic::write_json(&a.out.join("metrics.json"), &metrics_json(methods, ctx))?;
+    let line: Vec<String> = methods
+        .iter()
+        .filter_map(|m| {
+            m.report.mean.map(|x| {
+                format!(
+                    "{} Chamfer {:.3} mm, F@1mm {:.2} %",
+                    m.label, x.chamfer_mm, x.fscore
+                )
+            })
+        })
+        .collect();
+    println!("held-out: {}", line.join("; "));
+    println!("report -> {}", a.out.join("report.md").display());
+    Ok(())
+}
+
+fn synth_and_preprocess(
+    a: &DemoOptions,
+    kit: &IctKit,
+    pre: &PreprocessConfig,
+    split: &str,
+    identities: usize,
+    first_identity: usize,
+    expressions: &str,
+) -> Result<()> {
+    let scans = a.out.join("scans").join(split);
+    let opts = SynthOptions {
+        identities,
+        first_identity,
+        seed: a.seed,
+        expressions: expressions.into(),
+        table: ExpressionTable::default_table(),
+    };
+    let manifest = synthesize(kit, &opts, &scans)?;
+    tracing::info!(split, scans = manifest.scans.len(), "synthesised");
+    let samples = a.out.join("samples").join(split);
+    let summary = preprocess(&discover(&scans)?, &samples, pre, &RunOptions::default())?;
+    println!(
+        "{split}: {} scans of {identities} identities -> {} ({} ok, {} failed, {:.1} s)",
+        manifest.scans.len(),
+        samples.display(),
+        summary.scans_ok,
+        summary.scans_failed,
+        summary.seconds
+    );
+    if summary.scans_failed > 0 {
+        bail!(
+            "{} {split} scans failed; see {}",
+            summary.scans_failed,
+            samples.join("summary.json").display()
+        );
+    }
+    Ok(())
+}
+
+fn train_stage(a: &DemoOptions, run: &Path) -> Result<()> {
+    let mut overrides: Vec<Override> = a.set.iter().map(|s| s.as_str().into()).collect();
+    let samples = a.out.join("samples").join("train");
+    overrides.push(Override::flag(
+        format!("--out {} (its samples/train)", a.out.display()),
+        format!("data.dir={:?}", samples.display().to_string()),
+    ));
+    overrides.push(Override::flag(
+        format!("--out {} (its run)", a.out.display()),
+        format!("output.dir={:?}", run.display().to_string()),
+    ));
+    let train_cfg = match &a.train_config {
+        Some(p) => TrainConfig::load(p, &overrides)?,
+        None => TrainConfig::parse(DEMO_CONFIG, "configs/demo.toml", &overrides)?,
+    };
+    if run.join(imface_train::trainer::MODEL).is_file() {
+        println!(
+            "train: {} is finished; delete it to train again",
+            run.display()
+        );
+        return Ok(());
+    }
+    let resume = run.join("checkpoints").join("latest.json").is_file();
+    let s = train(
+        &train_cfg,
+        &TrainOptions {
+            resume,
+            progress: true,
+            node: None,
+        },
+    )?;
+    println!(
+        "train: {} epochs, {} steps in {:.0} s ({:.0} points/s), final loss {:.4e} -> {}",
+        s.epochs,
+        s.steps,
+        s.seconds,
+        s.points_per_second,
+        s.final_total,
+        run.display()
+    );
+    Ok(())
+}
+
+/// Fits the held-out scans with `model` into `fitted`, meshes and evaluates them (into
+/// `eval_out`), each a timed stage labelled with `label`.
+fn fit_and_evaluate(
+    stages: &mut Stages,
+    label: &str,
+    model: &TrainedModel,
+    held_out: &HeldOut,
+    fitted: &Path,
+    eval_out: &Path,
+) -> Result<EvalReport> {
+    stages.time(&format!("fit ({label})"), || {
+        let s = fit_run(
+            model,
+            &held_out.gt,
+            fitted,
+            &held_out.fit,
+            &FitRunOptions {
+                progress: true,
+                ..Default::default()
+            },
+        )?;
+        println!(
+            "fit ({label}): {} held-out scans fitted ({} already done, {} failed) in {:.0} s",
+            s.scans_ok, s.scans_skipped, s.scans_failed, s.seconds
+        );
+        if s.scans_failed > 0 {
+            bail!(
+                "{} held-out scans could not be fitted with {label}; see {}",
+                s.scans_failed,
+                fitted.join("summary.json").display()
+            );
+        }
+        Ok(())
+    })?;
+    stages.time(&format!("mesh ({label})"), || {
+        mesh_fitted(model, fitted, held_out.resolution)
+    })?;
+    stages.time(&format!("eval ({label})"), || {
+        evaluate_into(fitted, &held_out.gt, eval_out, &held_out.eval)
+    })
+}
+
+/// Meshes every fitted scan that has no mesh yet.
+fn mesh_fitted(model: &TrainedModel, fitted: &Path, resolution: u32) -> Result<()> {
+    let opts = MeshOptions {
+        resolution,
+        ..MeshOptions::default()
+    };
+    mesh_missing(model, &imface_infer::codes::codes_files(fitted)?, &opts)?;
+    Ok(())
+}
+
+fn evaluate_into(pred: &Path, gt: &Path, out: &Path, opts: &EvalOptions) -> Result<EvalReport> {
+    let report = evaluate(&pair_up(pred, gt, false)?, opts);
+    write_report(out, &report)?;
+    Ok(report)
+}
+
+/// Builds the PCA model from the training scans and fits it to the held-out scans.
+fn pca_stage(a: &DemoOptions, pre: &PreprocessConfig, gt: &Path, fit_out: &Path) -> Result<()> {
+    let dir = a.out.join("pca").join("model");
+    let model = if dir.join("pca.json").is_file() {
+        PcaModel::load(&dir)?
+    } else {
+        let records = discover(&a.out.join("scans").join("train"))?;
+        let m = build_model(
+            &records,
+            &BuildOptions {
+                preprocess: pre.clone(),
+                ..BuildOptions::default()
+            },
+        )?;
+        m.save(&dir)?;
+        m
+    };
+    let results = fit_directory(&model, gt, fit_out, &[], &FitOptions::default())?;
+    let failed: Vec<String> = results
+        .iter()
+        .filter_map(|(id, r)| r.as_ref().err().map(|e| format!("{id}: {e:#}")))
+        .collect();
+    if !failed.is_empty() {
+        bail!(
+            "the PCA fit failed on {} scans: {}",
+            failed.len(),
+            failed.join("; ")
+        );
+    }
+    println!(
+        "PCA: {} identity + {} expression components, fitted to {} scans",
+        model.identity.len(),
+        model.expression.len(),
+        results.len()
+    );
+    Ok(())
+}
+
+/// Ground truth, ImFace, the shipped model and PCA side by side, and their error heatmaps,
+/// for one scan per expression of the first held-out identity.
+fn renders(
+    a: &DemoOptions,
+    imface: &EvalReport,
+    shipped: Option<&(String, EvalReport)>,
+    pca_fit: &Path,
+    gt: &Path,
+) -> Result<Vec<(String, String)>> {
+    let dir = a.out.join("renders");
+    let first = imface
+        .scans
+        .first()
+        .map(|s| s.id.split('/').next().unwrap_or_default().to_string());
+    let mut pictures = vec![];
+    std::fs::create_dir_all(&dir)?;
+    let opts = RenderOptions {
+        width: 320,
+        height: 320,
+        ..RenderOptions::default()
+    };
+    for s in imface
+        .scans
+        .iter()
+        .filter(|s| Some(s.id.split('/').next().unwrap_or_default().to_string()) == first)
+    {
+        let gt_mesh = read_mesh(&gt.join(&s.id).join(MESH_FILE))?;
+        let mut labels = vec!["ImFace".to_string()];
+        let mut meshes = vec![read_mesh(&s.pred)?];
+        if let Some(m) =
+            shipped.and_then(|(name, r)| r.scans.iter().find(|x| x.id == s.id).map(|x| (name, x)))
+        {
+            labels.push(m.0.clone());
+            meshes.push(read_mesh(&m.1.pred)?);
+        }
+        labels.push("PCA".into());
+        meshes.push(read_mesh(&pca_fit.join(&s.id).join(MESH_FILE))?);
+        let max_mm = 3.0;
+        let heat = HeatmapOptions {
+            max_mm: Some(max_mm),
+            ..HeatmapOptions::default()
+        };
+        let mut panels = vec![gt_mesh.clone()];
+        panels.extend(meshes.iter().cloned());
+        for m in &meshes {
+            panels.push(error_heatmap(m, &gt_mesh, &heat)?.0);
+        }
+        let img = render_panels(&panels, &opts, Some(max_mm))?;
+        let name = format!("{}.png", s.id.replace('/', "_"));
+        img.write_png(&dir.join(&name))?;
+        pictures.push((
+            format!(
+                "{}: ground truth, {}; their errors (0-{max_mm} mm)",
+                s.id,
+                labels.join(", ")
+            ),
+            format!("renders/{name}"),
+        ));
+    }
+    Ok(pictures)
+}

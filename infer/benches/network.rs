@@ -17,9 +17,9 @@ use imface_infer::meshing::MeshOptions;
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::{Embeddings, ImFace};
-use imface_train::TrainConfig;
-use imface_train::config::DEMO_CONFIG;
-use imface_train::dataset::CodeNames;
+use imface_run::CodeNames;
+use imface_run::TrainConfig;
+use imface_run::config::DEMO_CONFIG;
 use std::time::Instant;
 
 fn model() -> TrainedModel {

@@ -6,10 +6,12 @@ use crate::codes::{FaceCodes, Origin};
 use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
+use imface_data::preprocess::run::NEUTRAL;
 use imface_model::{Conditioned, Embeddings, ImFace};
-use imface_train::TrainConfig;
-use imface_train::dataset::{CodeNames, NEUTRAL};
-use imface_train::trainer::{CODES, CONFIG, MODEL, load_trained_from};
+use imface_run::CodeNames;
+use imface_run::TrainConfig;
+use imface_run::files::{CODES, CONFIG, MODEL};
+use imface_run::load_trained_from;
 use std::path::{Path, PathBuf};
 
 pub struct TrainedModel {

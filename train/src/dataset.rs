@@ -1,16 +1,16 @@
 //! The training set: the preprocessed scans (`imface preprocess` output)
 //! held in memory with their identity, expression and landmarks, and the
 //! index tables of the auto-decoder codes.
-use crate::config::DataConfig;
 use anyhow::{Context, Result, bail};
 use imface_data::Landmarks;
 use imface_data::io::npy::{Array2, read_samples};
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::run::{RunSummary, SUMMARY, Status};
-use serde::{Deserialize, Serialize};
+use imface_run::config::DataConfig;
 use std::path::{Path, PathBuf};
 
-pub const NEUTRAL: &str = "neutral";
+pub use imface_data::preprocess::run::NEUTRAL;
+pub use imface_run::CodeNames;
 
 pub struct TrainScan {
     pub name: String,
@@ -23,18 +23,6 @@ pub struct TrainScan {
     /// `m x 7`: x y z sdf gx gy gz.
     pub free: Array2,
     pub landmarks: [[f32; 3]; 5],
-}
-
-/// Names of what the codes belong to, saved with the model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CodeNames {
-    /// Row i of the identity table belongs to identities[i].
-    pub identities: Vec<String>,
-    /// Row i of the per-scan expression table belongs to scans[i]
-    /// (`<identity>/<expression>`).
-    pub scans: Vec<String>,
-    /// Expression categories (the table rows without extended expressions).
-    pub expressions: Vec<String>,
 }
 
 pub struct TrainingSet {

@@ -12,14 +12,13 @@
 //! used as they are.
 pub mod batcher;
 pub mod checkpoint;
-pub mod config;
 pub mod dataset;
 pub mod distributed;
 pub mod metrics;
 pub mod plot;
-pub mod schedule;
-pub mod trainable;
 pub mod trainer;
 
+// The run format lives in imface-run; these keep its items where training code looks.
 pub use config::TrainConfig;
+pub use imface_run::{config, schedule, trainable};
 pub use trainer::{TrainOptions, TrainSummary, train};

@@ -29,20 +29,13 @@ use imface_model::parallel::{gradients_across, parts_with};
 use imface_model::{Embeddings, ImFace};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
 
-pub const CONFIG: &str = "config.toml";
-pub const CODES: &str = "codes.json";
-pub const TEMPLATE_LANDMARKS: &str = "template_landmarks.json";
-pub const MODEL: &str = "model.bpk";
-pub const METRICS: &str = "metrics.jsonl";
-pub const PLOT: &str = "loss.png";
-pub const SUMMARY: &str = "summary.json";
-/// The preprocessing settings of the training data, so that fitting a raw scan prepares it
-/// the same way even where the data directory is gone (a shipped model).
-pub const PREPROCESS: &str = "preprocess.toml";
+pub use imface_run::files::{
+    CODES, CONFIG, METRICS, MODEL, PLOT, PREPROCESS, SUMMARY, TEMPLATE_LANDMARKS,
+};
+pub use imface_run::load::{load_trained, load_trained_from, seeded};
 /// Points per part of a batch: bounds the memory autodiff holds per thread.
 const PART_POINTS: usize = 16_384;
 
@@ -68,19 +61,6 @@ pub struct TrainSummary {
     pub final_total: f64,
     pub final_losses: serde_json::Map<String, serde_json::Value>,
     pub history: Vec<EpochMetrics>,
-}
-
-/// Burn's random generator belongs to the device and is shared by every
-/// thread of the process: seeding it and drawing initial weights happen under
-/// this lock, so that runs started concurrently in one process (the tests)
-/// each get exactly the weights their seed gives.
-static INIT_LOCK: Mutex<()> = Mutex::new(());
-
-/// Runs `init` right after seeding `device`'s generator, holding [`INIT_LOCK`].
-pub fn seeded<T>(device: &burn::tensor::Device, seed: u64, init: impl FnOnce() -> T) -> T {
-    let _guard = INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
-    device.seed(seed);
-    init()
 }
 
 /// Trains (or, with `opts.resume`, continues) the run `cfg` describes.
@@ -425,42 +405,4 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
         atomic::write_json(&run.join(SUMMARY), &summary)?;
     }
     Ok(summary)
-}
-
-/// The trained module of a finished run, on `dev`.
-pub fn load_trained(run: &Path, dev: &burn::tensor::Device) -> Result<(TrainConfig, Trainable)> {
-    let path = run.join(MODEL);
-    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    load_trained_from(run, bytes, dev)
-}
-
-/// [`load_trained`] with the bytes of the run's `model.bpk` already read (by a caller that also
-/// fingerprints them).
-pub fn load_trained_from(
-    run: &Path,
-    bytes: Vec<u8>,
-    dev: &burn::tensor::Device,
-) -> Result<(TrainConfig, Trainable)> {
-    let cfg = TrainConfig::load(&run.join(CONFIG), &[])?;
-    // The initial draw is overwritten by the record; the lock keeps it from
-    // consuming a concurrent run's seeded draws.
-    let (net, codes) = seeded(dev, 0, || {
-        (
-            ImFace::new(&cfg.model, dev),
-            Embeddings::new(&cfg.model, dev),
-        )
-    });
-    let path = run.join(MODEL);
-    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
-        .with_context(|| format!("{}: not a model record (truncated?)", path.display()))?;
-    let model = Trainable { net, codes }
-        .try_load_record(record)
-        .with_context(|| {
-            format!(
-                "{}: does not fit {}",
-                path.display(),
-                run.join(CONFIG).display()
-            )
-        })?;
-    Ok((cfg, model))
 }

@@ -75,6 +75,10 @@ pub struct RunSummary {
     pub scans: Vec<ScanSummary>,
 }
 
+/// The expression name of a person's neutral scan (its ExpNet is bypassed, E(p) = p, and its
+/// landmarks are the person's neutral landmarks).
+pub const NEUTRAL: &str = "neutral";
+
 /// Directory of a scan's outputs.
 pub fn scan_dir(out: &Path, record: &ScanRecord) -> PathBuf {
     scan_dir_of(out, &record.identity, &record.expression)

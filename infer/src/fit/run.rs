@@ -15,7 +15,7 @@ use anyhow::{Context, Result, bail};
 use imface_data::io::atomic;
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::run::{RunSummary, SUMMARY, scan_name_dir};
-use imface_train::trainer::PREPROCESS;
+use imface_run::files::PREPROCESS;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

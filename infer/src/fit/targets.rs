@@ -198,7 +198,7 @@ fn read_preprocessed(dir: &Path) -> Result<Targets> {
             vec![read_scan_dir(
                 dir,
                 &name,
-                expr == imface_train::dataset::NEUTRAL,
+                expr == imface_data::preprocess::run::NEUTRAL,
             )?],
             vec![],
         ));
@@ -221,7 +221,11 @@ fn read_preprocessed(dir: &Path) -> Result<Targets> {
             continue;
         }
         let sdir = s.dir(dir);
-        match read_scan_dir(&sdir, &s.id, s.expression == imface_train::dataset::NEUTRAL) {
+        match read_scan_dir(
+            &sdir,
+            &s.id,
+            s.expression == imface_data::preprocess::run::NEUTRAL,
+        ) {
             Ok(t) => targets.push(t),
             Err(e) => failed.push((s.id.clone(), format!("{e:#}"))),
         }

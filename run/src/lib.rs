@@ -1,0 +1,16 @@
+//! The run directory: what `imface train` writes and everything after it reads. The training
+//! config (`config.toml`, with its learning-rate schedule), the names of the code tables'
+//! rows (`codes.json`), the file names, the trained module (network and codes) and loading
+//! it. Training (`imface-train`) writes runs; inference (`imface-infer`) reads them without
+//! depending on the trainer.
+pub mod code_names;
+pub mod config;
+pub mod files;
+pub mod load;
+pub mod schedule;
+pub mod trainable;
+
+pub use code_names::CodeNames;
+pub use config::TrainConfig;
+pub use load::{load_trained, load_trained_from};
+pub use trainable::Trainable;

@@ -1,0 +1,62 @@
+//! Loading a finished run's trained module, and the seeded initialisation that loading and
+//! training share.
+use crate::config::TrainConfig;
+use crate::files::{CONFIG, MODEL};
+use crate::trainable::Trainable;
+use anyhow::{Context, Result};
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use imface_model::{Embeddings, ImFace};
+use std::path::Path;
+use std::sync::Mutex;
+
+/// Burn's random generator belongs to the device and is shared by every
+/// thread of the process: seeding it and drawing initial weights happen under
+/// this lock, so that runs started concurrently in one process (the tests)
+/// each get exactly the weights their seed gives.
+static INIT_LOCK: Mutex<()> = Mutex::new(());
+
+/// Runs `init` right after seeding `device`'s generator, holding [`INIT_LOCK`].
+pub fn seeded<T>(device: &burn::tensor::Device, seed: u64, init: impl FnOnce() -> T) -> T {
+    let _guard = INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    device.seed(seed);
+    init()
+}
+
+/// The trained module of a finished run, on `dev`.
+pub fn load_trained(run: &Path, dev: &burn::tensor::Device) -> Result<(TrainConfig, Trainable)> {
+    let path = run.join(MODEL);
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    load_trained_from(run, bytes, dev)
+}
+
+/// [`load_trained`] with the bytes of the run's `model.bpk` already read (by a caller that also
+/// fingerprints them).
+pub fn load_trained_from(
+    run: &Path,
+    bytes: Vec<u8>,
+    dev: &burn::tensor::Device,
+) -> Result<(TrainConfig, Trainable)> {
+    let cfg = TrainConfig::load(&run.join(CONFIG), &[])?;
+    // The initial draw is overwritten by the record; the lock keeps it from
+    // consuming a concurrent run's seeded draws.
+    let (net, codes) = seeded(dev, 0, || {
+        (
+            ImFace::new(&cfg.model, dev),
+            Embeddings::new(&cfg.model, dev),
+        )
+    });
+    let path = run.join(MODEL);
+    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+        .with_context(|| format!("{}: not a model record (truncated?)", path.display()))?;
+    let model = Trainable { net, codes }
+        .try_load_record(record)
+        .with_context(|| {
+            format!(
+                "{}: does not fit {}",
+                path.display(),
+                run.join(CONFIG).display()
+            )
+        })?;
+    Ok((cfg, model))
+}

@@ -3,9 +3,13 @@
 //! `edit` and `sample` write them; `mesh`, `correspond` and `edit` read them.
 //! A codes file of another model is refused with both fingerprints named:
 //! its numbers would silently mesh some other face.
-use crate::trained::TrainedModel;
+use crate::trained::{TrainedModel, to_vec};
 use anyhow::{Context, Result, bail};
+use burn::tensor::{Tensor, TensorData};
 use imface_data::io::atomic;
+use imface_data::preprocess::run::NEUTRAL;
+use imface_model::Conditioned;
+use imface_run::files::CODES;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -163,4 +167,74 @@ pub fn codes_files(dir: &Path) -> Result<Vec<PathBuf>> {
     out.sort();
     out.dedup();
     Ok(out)
+}
+
+/// The codes a model holds: its training scans', and the conditioning of the network by any
+/// faces' codes. (An impl of `TrainedModel` here, so that the model does not depend on the
+/// codes format: `trained.rs` loads weights, this file owns codes.)
+impl TrainedModel {
+    /// The codes the training learnt for one of its scans (`<identity>/<expression>`).
+    pub fn training_codes(&self, scan: &str) -> Result<FaceCodes> {
+        let codes_path = self.run.join(CODES);
+        let index = self
+            .names
+            .scans
+            .iter()
+            .position(|s| s == scan)
+            .with_context(|| {
+                format!(
+                    "{}: no training scan '{scan}' (e.g. {})",
+                    codes_path.display(),
+                    self.names.scans.first().map_or("none", String::as_str)
+                )
+            })?;
+        let (identity, expression) = scan
+            .split_once('/')
+            .context("scan names are <identity>/<expression>")?;
+        let id = self
+            .names
+            .identities
+            .iter()
+            .position(|i| i == identity)
+            .with_context(|| format!("{}: identity {identity} missing", codes_path.display()))?;
+        let category = self
+            .names
+            .expressions
+            .iter()
+            .position(|e| e == expression)
+            .with_context(|| {
+                format!("{}: expression {expression} missing", codes_path.display())
+            })?;
+        let row = self.codes.expression_index(index, category);
+        let (z_exp, z_id) = self.codes.lookup(&[row], &[id]);
+        Ok(FaceCodes::new(
+            self,
+            scan,
+            expression == NEUTRAL,
+            to_vec(z_exp),
+            to_vec(z_id),
+            Origin::Training,
+        ))
+    }
+
+    /// The training codes of every training scan, in `codes.json` order.
+    pub fn all_training_codes(&self) -> Result<Vec<FaceCodes>> {
+        self.names
+            .scans
+            .iter()
+            .map(|s| self.training_codes(s))
+            .collect()
+    }
+
+    /// The code-dependent part of the network (landmarks, generated weights) for a batch of faces.
+    pub fn condition(&self, faces: &[&FaceCodes]) -> Conditioned {
+        let rows = |f: &dyn Fn(&FaceCodes) -> &Vec<f32>| {
+            let d = self.code_dim();
+            let data: Vec<f32> = faces.iter().flat_map(|c| f(c).iter().copied()).collect();
+            Tensor::<2>::from_data(TensorData::new(data, [faces.len(), d]), &self.device)
+        };
+        let neutral: Vec<bool> = faces.iter().map(|c| c.neutral).collect();
+        self.net
+            .condition(rows(&|c| &c.z_exp), rows(&|c| &c.z_id), &neutral)
+    }
 }

@@ -2,12 +2,10 @@
 //! codes with the names of their scans, and a fingerprint of the weights that
 //! every codes file carries (codes only mean something for the weights they
 //! were trained or fitted with).
-use crate::codes::{FaceCodes, Origin};
 use anyhow::{Context, Result, bail};
 use burn::module::Module;
-use burn::tensor::{Device, Tensor, TensorData};
-use imface_data::preprocess::run::NEUTRAL;
-use imface_model::{Conditioned, Embeddings, ImFace};
+use burn::tensor::{Device, Tensor};
+use imface_model::{Embeddings, ImFace};
 use imface_run::CodeNames;
 use imface_run::TrainConfig;
 use imface_run::files::{CODES, CONFIG, MODEL};
@@ -81,71 +79,6 @@ impl TrainedModel {
     /// Length of z_exp and z_id.
     pub fn code_dim(&self) -> usize {
         self.config.model.embeddings.dim
-    }
-
-    /// The codes the training learnt for one of its scans (`<identity>/<expression>`).
-    pub fn training_codes(&self, scan: &str) -> Result<FaceCodes> {
-        let codes_path = self.run.join(CODES);
-        let index = self
-            .names
-            .scans
-            .iter()
-            .position(|s| s == scan)
-            .with_context(|| {
-                format!(
-                    "{}: no training scan '{scan}' (e.g. {})",
-                    codes_path.display(),
-                    self.names.scans.first().map_or("none", String::as_str)
-                )
-            })?;
-        let (identity, expression) = scan
-            .split_once('/')
-            .context("scan names are <identity>/<expression>")?;
-        let id = self
-            .names
-            .identities
-            .iter()
-            .position(|i| i == identity)
-            .with_context(|| format!("{}: identity {identity} missing", codes_path.display()))?;
-        let category = self
-            .names
-            .expressions
-            .iter()
-            .position(|e| e == expression)
-            .with_context(|| {
-                format!("{}: expression {expression} missing", codes_path.display())
-            })?;
-        let row = self.codes.expression_index(index, category);
-        let (z_exp, z_id) = self.codes.lookup(&[row], &[id]);
-        Ok(FaceCodes::new(
-            self,
-            scan,
-            expression == NEUTRAL,
-            to_vec(z_exp),
-            to_vec(z_id),
-            Origin::Training,
-        ))
-    }
-
-    /// The training codes of every training scan, in `codes.json` order.
-    pub fn all_training_codes(&self) -> Result<Vec<FaceCodes>> {
-        self.names
-            .scans
-            .iter()
-            .map(|s| self.training_codes(s))
-            .collect()
-    }
-
-    /// The code-dependent part of the network (landmarks, generated weights) for a batch of faces.
-    pub fn condition(&self, faces: &[&FaceCodes]) -> Conditioned {
-        let rows = |f: &dyn Fn(&FaceCodes) -> &Vec<f32>| {
-            let d = self.code_dim();
-            let data: Vec<f32> = faces.iter().flat_map(|c| f(c).iter().copied()).collect();
-            Tensor::<2>::from_data(TensorData::new(data, [faces.len(), d]), &self.device)
-        };
-        let neutral: Vec<bool> = faces.iter().map(|c| c.neutral).collect();
-        self.net
-            .condition(rows(&|c| &c.z_exp), rows(&|c| &c.z_id), &neutral)
     }
 
     /// This model on another device (e.g. the plain device for meshing after a fit on autodiff).

@@ -2,4 +2,5 @@
 //! `demo` is the main job end to end (synthesis, preprocessing, training, fitting with the
 //! trained and the shipped model, the PCA baseline, evaluation, renders) and its report; the
 //! binary (`src/cli/`) only parses arguments into these options.
+#![warn(missing_docs)]
 pub mod demo;

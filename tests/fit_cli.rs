@@ -211,7 +211,7 @@ fn fitting_a_training_scan_recovers_its_reconstruction() {
     let read = |f: &str| imface_data::io::read_mesh(&fixture().join(f)).unwrap();
     let (a, b) = (read("trained.ply"), read("fitted.ply"));
     assert!(a.normals.is_some(), "analytic normals are written");
-    let metrics = imface_infer::metrics::compare(&a.vertices, &b.vertices, 100.0, 1.0);
+    let metrics = imface_geometry::metrics::compare(&a.vertices, &b.vertices, 100.0, 1.0);
     assert!(metrics.chamfer_mm < 5.0, "{metrics:?}");
 }
 

@@ -14,7 +14,9 @@ use serde::de::DeserializeOwned;
 /// for messages.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Override {
+    /// `key=value` with the value in TOML syntax.
     pub assignment: String,
+    /// The flag as the user typed it, for messages.
     pub given_as: String,
 }
 

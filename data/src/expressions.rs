@@ -29,8 +29,10 @@ pub const FACESCAPE_EXPRESSIONS: [&str; 20] = [
     "brow_lower",
 ];
 
+/// The text of `configs/expressions.toml`, embedded at build time.
 pub const DEFAULT_TABLE: &str = include_str!("../../configs/expressions.toml");
 
+/// The expression table: every expression as blendshape weights, and how synthesis varies them.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExpressionTable {
@@ -40,28 +42,36 @@ pub struct ExpressionTable {
     pub spill: f64,
     /// The expressions used for training.
     pub train: Vec<String>,
+    /// Every expression, in FaceScape order (`neutral` first).
     #[serde(rename = "expression")]
     pub expressions: Vec<Expression>,
 }
 
+/// One expression as a mix of ARKit blendshapes.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Expression {
+    /// FaceScape name, e.g. `smile`.
     pub name: String,
+    /// Blendshape name to weight in [0, 1]; blendshapes not named are 0.
     pub weights: BTreeMap<String, f64>,
 }
 
 impl ExpressionTable {
+    /// The embedded table (`configs/expressions.toml`).
     pub fn default_table() -> Self {
         Self::parse(DEFAULT_TABLE, Path::new("configs/expressions.toml"))
             .expect("the embedded expression table is valid")
     }
 
+    /// Reads and checks a table file.
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
         Self::parse(&text, path)
     }
 
+    /// Parses and checks a table's TOML text (weights in [0, 1], `train` names known,
+    /// `neutral` first); `path` is for messages.
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let t: Self = toml::from_str(text).map_err(|e| DataError::invalid(path, e.to_string()))?;
         for e in &t.expressions {
@@ -89,6 +99,7 @@ impl ExpressionTable {
         Ok(t)
     }
 
+    /// The expression of this name.
     pub fn get(&self, name: &str) -> Option<&Expression> {
         self.expressions.iter().find(|e| e.name == name)
     }

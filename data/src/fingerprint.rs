@@ -1,6 +1,7 @@
 //! FNV-1a 64: a content fingerprint that is stable across runs, versions and
 //! platforms (std's hasher is not), for settings hashes, per-scan seeds and
 //! the identity of a trained model's weights.
+/// FNV-1a 64 of `bytes`.
 pub fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
         (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3)

@@ -14,11 +14,14 @@ pub const FACE_VERTICES: usize = 9409;
 /// The five ImFace landmarks as kit vertex indices, in ImFace order
 /// (right / left outer eye corner, nose tip, right / left mouth corner).
 pub const FIVE_LANDMARK_VERTICES: [usize; 5] = [1507, 3721, 4857, 5708, 6213];
+/// Identity shapes of the kit.
 pub const IDENTITY_SHAPES: usize = 100;
 /// Where to get the kit, for error messages.
 pub const KIT_SOURCE: &str = "https://github.com/ICT-VGL/ICT-FaceKit (MIT licence)";
 
+/// The loaded kit: the neutral face and the identity and expression offsets from it.
 pub struct IctKit {
+    /// The kit's directory.
     pub dir: PathBuf,
     /// The generic neutral face (cm), face area only.
     pub neutral: TriMesh,
@@ -201,6 +204,7 @@ impl IctKit {
         v
     }
 
+    /// The position of the blendshape of this ARKit name in `expression_names`.
     pub fn blendshape_index(&self, name: &str) -> Option<usize> {
         self.expression_names.iter().position(|n| n == name)
     }

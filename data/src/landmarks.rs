@@ -12,6 +12,7 @@ use std::path::Path;
 pub const FIVE_OF_68: [usize; 5] = [36, 45, 30, 48, 54];
 /// Index of the nose tip among the five.
 pub const NOSE_TIP: usize = 2;
+/// Names of the five ImFace landmarks, in ImFace order.
 pub const FIVE_NAMES: [&str; 5] = [
     "right_eye_outer",
     "left_eye_outer",
@@ -20,6 +21,7 @@ pub const FIVE_NAMES: [&str; 5] = [
     "left_mouth_corner",
 ];
 
+/// A scan's landmarks as 3-D points (5 or 68 of them), in the scan's units.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Landmarks(pub Vec<DVec3>);
 
@@ -130,6 +132,7 @@ impl Landmarks {
             .collect()
     }
 
+    /// Writes [`Landmarks::to_text`] to `path`, atomically.
     pub fn write(&self, path: &Path) -> Result<()> {
         crate::io::atomic::write_bytes(path, self.to_text().as_bytes())
     }

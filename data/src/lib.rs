@@ -2,19 +2,22 @@
 //! synthesis, the FaceScape layout, generic OBJ directories) and the
 //! preprocessing pipeline of the paper (Sec. 3.5) that turns a raw scan into
 //! SDF samples.
+#![warn(missing_docs)]
 pub mod config_file;
 pub mod error;
 pub mod expressions;
 pub mod fingerprint;
-pub mod font;
 pub mod ict;
 pub mod io;
+pub mod job;
 pub mod landmarks;
-pub mod mesh;
 pub mod preprocess;
+pub mod scan_id;
 pub mod seed;
 pub mod sources;
 
 pub use error::DataError;
+/// Meshes are the geometry crate's (`imface-geometry`), re-exported: every reader returns one.
+pub use imface_geometry::TriMesh;
 pub use landmarks::Landmarks;
-pub use mesh::TriMesh;
+pub use scan_id::ScanId;

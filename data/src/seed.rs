@@ -1,6 +1,7 @@
 //! Seeds for independent random streams: SplitMix64's finaliser over a base
 //! seed and two stream numbers. Stable across versions and platforms, unlike
 //! std's hasher, so a seed always gives the same data.
+/// The seed of stream (`a`, `b`) under base `seed`.
 pub fn mix(seed: u64, a: u64, b: u64) -> u64 {
     let mut z =
         seed ^ a.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.wrapping_mul(0xC2B2_AE3D_27D4_EB4F);

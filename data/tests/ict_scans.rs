@@ -170,7 +170,7 @@ fn pipeline_on_an_ict_scan_gives_a_clean_height_field_and_consistent_samples() {
     let hidden = imface_data::preprocess::hidden::hidden_vertices(&out.mesh, &cfg.hidden);
     assert!(!hidden.contains(&true));
     // Surface samples lie on the mesh; free samples' distances are exact.
-    let bvh = imface_data::preprocess::bvh::Bvh::new(&out.mesh);
+    let bvh = imface_geometry::partitioning::Bvh::new(&out.mesh);
     for r in (0..out.surface.rows).step_by(97) {
         let row = out.surface.row(r);
         let p = DVec3::new(row[0] as f64, row[1] as f64, row[2] as f64);

@@ -2,8 +2,8 @@
 //! imface-infer`). Meshing uses cheap analytic SDFs so that what is timed is
 //! the grid, marching cubes and normals, not a network; the counts of SDF
 //! evaluations are what a network would be asked for.
+use imface_geometry::meshing::{MeshOptions, Strategy, mesh_sdf};
 use imface_infer::eval::{EvalOptions, Pair, evaluate_pair};
-use imface_infer::meshing::{MeshOptions, Strategy, mesh_sdf};
 use rayon::prelude::*;
 use std::time::Instant;
 

@@ -10,10 +10,10 @@
 //! initial fields: the cost per point is the same, the surface area similar.
 use glam::DVec3;
 use imface_data::io::npy::Array2;
+use imface_geometry::meshing::MeshOptions;
 use imface_infer::codes::{FaceCodes, Origin};
 use imface_infer::face_mesh::mesh_face;
 use imface_infer::fit::{FitConfig, FitTarget, fit};
-use imface_infer::meshing::MeshOptions;
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::{Embeddings, ImFace};

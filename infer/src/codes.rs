@@ -4,15 +4,16 @@
 //! A codes file of another model is refused with both fingerprints named:
 //! its numbers would silently mesh some other face.
 use crate::trained::{TrainedModel, to_vec};
-use anyhow::{Context, Result, bail};
 use burn::tensor::{Tensor, TensorData};
+use imface_data::ScanId;
 use imface_data::io::atomic;
-use imface_data::preprocess::run::NEUTRAL;
 use imface_model::Conditioned;
+use imface_run::error::{Context, Result, bail};
 use imface_run::files::CODES;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// The `format` of codes files this version reads and writes.
 pub const FORMAT: &str = "imface-codes/1";
 /// A fitted face's codes file in an output directory `<identity>/<expression>/`.
 pub const CODES_FILE: &str = "codes.json";
@@ -21,15 +22,21 @@ pub const CODES_FILE: &str = "codes.json";
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Origin {
+    /// A training scan's learnt codes.
     Training,
+    /// Fitted to a scan (`imface fit`).
     Fit,
+    /// An edited face (`imface edit`).
     Edit,
+    /// Drawn from the learnt code distributions (`imface sample`).
     Sample,
 }
 
+/// One face's codes file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FaceCodes {
+    /// [`FORMAT`].
     pub format: String,
     /// Fingerprint of the model's weights (`TrainedModel::fingerprint`).
     pub model: String,
@@ -37,12 +44,16 @@ pub struct FaceCodes {
     pub name: String,
     /// Neutral faces bypass ExpNet (E(p) = p).
     pub neutral: bool,
+    /// Where the codes came from.
     pub origin: Origin,
+    /// The expression code, the model's code size.
     pub z_exp: Vec<f32>,
+    /// The identity code, the model's code size.
     pub z_id: Vec<f32>,
 }
 
 impl FaceCodes {
+    /// The codes of face `name` for `model`, in the current format.
     pub fn new(
         model: &TrainedModel,
         name: &str,
@@ -104,6 +115,7 @@ impl FaceCodes {
         Ok(codes)
     }
 
+    /// Writes the codes file as JSON, atomically.
     pub fn write(&self, path: &Path) -> Result<()> {
         Ok(atomic::write_json(path, self)?)
     }
@@ -188,9 +200,8 @@ impl TrainedModel {
                     self.names.scans.first().map_or("none", String::as_str)
                 )
             })?;
-        let (identity, expression) = scan
-            .split_once('/')
-            .context("scan names are <identity>/<expression>")?;
+        let scan_id = ScanId::parse(scan).context("scan names are <identity>/<expression>")?;
+        let (identity, expression) = (&scan_id.identity, &scan_id.expression);
         let id = self
             .names
             .identities
@@ -210,7 +221,7 @@ impl TrainedModel {
         Ok(FaceCodes::new(
             self,
             scan,
-            expression == NEUTRAL,
+            scan_id.is_neutral(),
             to_vec(z_exp),
             to_vec(z_id),
             Origin::Training,

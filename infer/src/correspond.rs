@@ -6,20 +6,21 @@
 //! face (a checkerboard for local detail, coloured left to right so that a
 //! mirrored match would show).
 use crate::codes::FaceCodes;
-use crate::colormap::viridis;
 use crate::face_mesh::mesh_face;
-use crate::meshing::MeshOptions;
-use crate::nearest::KdTree;
 use crate::trained::TrainedModel;
-use anyhow::{Result, bail};
 use glam::DVec3;
 use imface_data::TriMesh;
+use imface_geometry::meshing::MeshOptions;
+use imface_geometry::partitioning::nearest::KdTree;
+use imface_geometry::picture::colormap::viridis;
 use imface_model::parallel::template_many;
+use imface_run::error::{Result, bail};
 use rayon::prelude::*;
 
 /// Points per warp evaluation.
 const CHUNK: usize = 16_384;
 
+/// Two meshed faces and the match of B's vertices to A's through the template space.
 pub struct Correspondence {
     /// A, painted with the pattern.
     pub a: TriMesh,

@@ -1,7 +1,7 @@
 //! Editing faces in code space: give face A the expression of face B (swap
 //! z_exp, keep z_id), or blend two faces' codes linearly.
 use crate::codes::{FaceCodes, Origin};
-use anyhow::{Result, ensure};
+use imface_run::error::{Result, ensure};
 
 /// A's identity with B's expression (and B's neutral flag: a neutral B makes
 /// A neutral).

@@ -1,20 +1,20 @@
 //! The evaluation protocol of the paper over directories of meshes:
 //! for each scan, 150,000 points sampled on the reconstruction and on the
 //! preprocessed ground truth, rigid ICP of the reconstruction's samples
-//! onto the ground truth's (point to plane, see [`crate::icp`]), then the
-//! [`crate::metrics`] in mm; per scan and the mean, as CSV, Markdown and
+//! onto the ground truth's (point to plane, see [`imface_geometry::registration::icp`]), then the
+//! [`imface_geometry::metrics`] in mm; per scan and the mean, as CSV, Markdown and
 //! JSON.
 //!
 //! Both directories use the layout of the preprocessed data,
 //! `<root>/<identity>/<expression>/mesh.obj` (or `mesh.ply`). A scan whose
 //! mesh cannot be read or sampled is reported as failed, naming the file,
 //! and the others still finish.
-use crate::icp::{IcpOptions, icp};
-use crate::metrics::{Metrics, compare_with_trees, mean_metrics};
-use crate::nearest::KdTree;
-use crate::sampling::sample_with_normals;
-use anyhow::{Context, Result, bail};
 use imface_data::io::{atomic, read_mesh};
+use imface_geometry::metrics::{Metrics, compare_with_trees, mean_metrics};
+use imface_geometry::partitioning::nearest::KdTree;
+use imface_geometry::registration::icp::{IcpOptions, icp};
+use imface_geometry::sampling::sample_with_normals;
+use imface_run::error::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -25,14 +25,19 @@ use std::time::Instant;
 
 /// Mesh file names looked for in a scan directory, in this order.
 pub const MESH_NAMES: [&str; 2] = ["mesh.obj", "mesh.ply"];
+/// The report as CSV, one row per scan and the mean, in the output directory.
 pub const CSV: &str = "metrics.csv";
+/// The report as a Markdown table.
 pub const MARKDOWN: &str = "metrics.md";
+/// The whole [`EvalReport`] as JSON.
 pub const JSON: &str = "metrics.json";
 
+/// The evaluation protocol's settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct EvalOptions {
     /// Points sampled on each mesh.
     pub points: usize,
+    /// Seed of the surface samples (the same for prediction and ground truth).
     pub seed: u64,
     /// F-score threshold.
     pub threshold_mm: f64,
@@ -60,37 +65,55 @@ impl Default for EvalOptions {
 pub struct Pair {
     /// `<identity>/<expression>`.
     pub id: String,
+    /// The reconstruction's mesh file.
     pub pred: PathBuf,
+    /// The ground truth's mesh file.
     pub gt: PathBuf,
 }
 
+/// One scan's evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ScanResult {
+    /// `<identity>/<expression>`.
     pub id: String,
+    /// The reconstruction's mesh file.
     pub pred: PathBuf,
+    /// The ground truth's mesh file.
     pub gt: PathBuf,
+    /// Chamfer distance and F-score (after ICP, when enabled).
     #[serde(flatten)]
     pub metrics: Metrics,
+    /// ICP iterations run (0 without ICP).
     pub icp_iterations: usize,
     /// RMS nearest distance of the ICP subsample before and after, mm.
     pub icp_rms_before_mm: f64,
+    /// RMS nearest distance of the ICP subsample after ICP, mm (NaN without ICP).
     pub icp_rms_after_mm: f64,
+    /// Wall time of the scan's evaluation.
     pub seconds: f64,
 }
 
+/// A scan that could not be evaluated.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FailedScan {
+    /// `<identity>/<expression>`.
     pub id: String,
+    /// Why, with its cause chain.
     pub error: String,
 }
 
+/// The evaluation of a set of scans (`metrics.json`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EvalReport {
+    /// The settings it ran with.
     pub options: EvalOptions,
+    /// Whether the reconstructions were aligned by ICP first.
     pub icp: bool,
     /// Mean over the scans that succeeded.
     pub mean: Option<Metrics>,
+    /// Every scan evaluated, in input order.
     pub scans: Vec<ScanResult>,
+    /// The scans that failed.
     pub failed: Vec<FailedScan>,
 }
 
@@ -113,7 +136,8 @@ pub fn scan_meshes(root: &Path) -> Result<BTreeMap<String, PathBuf>> {
                         .to_string_lossy()
                         .into_owned()
                 };
-                out.insert(format!("{}/{}", name(&identity), name(&expression)), mesh);
+                let id = imface_data::ScanId::new(name(&identity), name(&expression));
+                out.insert(id.to_string(), mesh);
             }
         }
     }

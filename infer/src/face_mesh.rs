@@ -1,13 +1,13 @@
 //! Meshing one face of a trained model: its codes condition the network once,
-//! the sparse marching cubes of [`crate::meshing`] evaluate the SDF near the
+//! the sparse marching cubes of [`imface_geometry::meshing`] evaluate the SDF near the
 //! surface only (spread over the cores), and the vertex normals are the
 //! network's analytic gradient.
 use crate::codes::FaceCodes;
-use crate::meshing::{MeshOptions, MeshStats, mesh_sdf};
 use crate::trained::TrainedModel;
-use anyhow::Result;
 use imface_data::TriMesh;
+use imface_geometry::meshing::{MeshOptions, MeshStats, mesh_sdf};
 use imface_model::parallel::{sdf_gradient_many, sdf_many};
+use imface_run::error::Result;
 
 /// Points per network evaluation (one chunk per thread at a time).
 const CHUNK: usize = 16_384;
@@ -25,7 +25,7 @@ pub fn mesh_face(
     let mut sdf = |p: &[[f32; 3]]| sdf_many(&model.net, &cond, p, CHUNK, dev);
     let mut gradient =
         |p: &[[f32; 3]]| sdf_gradient_many(&model.net, &cond, p, GRADIENT_CHUNK, dev);
-    mesh_sdf(opts, &mut sdf, Some(&mut gradient))
+    Ok(mesh_sdf(opts, &mut sdf, Some(&mut gradient))?)
 }
 
 /// Meshes `codes` and writes `<dir>/codes.json` and `<dir>/mesh.obj` (each
@@ -36,11 +36,11 @@ pub fn write_face(
     dir: &std::path::Path,
     opts: &MeshOptions,
 ) -> Result<TriMesh> {
-    use anyhow::Context;
+    use imface_run::error::Context;
     let (mesh, _) =
         mesh_face(model, codes, opts).with_context(|| format!("meshing {}", codes.name))?;
     if mesh.triangles.is_empty() {
-        anyhow::bail!(
+        imface_run::bail!(
             "{}: the SDF has no zero crossing in the unit sphere",
             codes.name
         );
@@ -62,7 +62,7 @@ pub fn mesh_missing(
     codes_files: &[std::path::PathBuf],
     opts: &MeshOptions,
 ) -> Result<usize> {
-    use anyhow::Context;
+    use imface_run::error::Context;
     let todo: Vec<&std::path::PathBuf> = codes_files
         .iter()
         .filter(|f| !f.with_file_name(MESH_FILE).is_file())

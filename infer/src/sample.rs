@@ -6,7 +6,7 @@
 use crate::baseline::linalg::symmetric_eigen;
 use crate::codes::{FaceCodes, Origin};
 use crate::trained::TrainedModel;
-use anyhow::{Result, bail};
+use imface_run::error::{Result, bail};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -14,6 +14,7 @@ use rand_distr::{Distribution, StandardNormal};
 /// mean + sum_k sigma_k c_k u_k.
 #[derive(Debug, Clone)]
 pub struct CodeGaussian {
+    /// The codes' mean.
     pub mean: Vec<f64>,
     /// Unit principal directions, by decreasing variance.
     pub components: Vec<Vec<f64>>,
@@ -166,16 +167,19 @@ impl CodeGaussian {
 
 /// The Gaussians of a model's identity and expression codes.
 pub struct CodeSpace {
+    /// Of z_id, one code per training identity.
     pub identity: CodeGaussian,
+    /// Of z_exp, one code per non-neutral training scan.
     pub expression: CodeGaussian,
 }
 
 impl CodeSpace {
+    /// The Gaussians of `model`'s training codes.
     pub fn of(model: &TrainedModel) -> Result<Self> {
         let all = model.all_training_codes()?;
         let mut ids: Vec<(String, Vec<f32>)> = vec![];
         for c in &all {
-            let id = c.name.split('/').next().unwrap_or_default().to_string();
+            let id = imface_data::ScanId::identity_of(&c.name).to_string();
             if !ids.iter().any(|(i, _)| *i == id) {
                 ids.push((id, c.z_id.clone()));
             }
@@ -188,9 +192,10 @@ impl CodeSpace {
         let ids: Vec<Vec<f32>> = ids.into_iter().map(|(_, z)| z).collect();
         Ok(Self {
             identity: CodeGaussian::fit(&ids)
-                .map_err(|e| anyhow::anyhow!("identity codes of {}: {e}", model.run.display()))?,
-            expression: CodeGaussian::fit(&exps)
-                .map_err(|e| anyhow::anyhow!("expression codes of {}: {e}", model.run.display()))?,
+                .map_err(|e| imface_run::err!("identity codes of {}: {e}", model.run.display()))?,
+            expression: CodeGaussian::fit(&exps).map_err(|e| {
+                imface_run::err!("expression codes of {}: {e}", model.run.display())
+            })?,
         })
     }
 

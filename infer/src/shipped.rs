@@ -6,7 +6,7 @@
 //! that exists, or that looks like a path), or the name of a shipped model, looked up in
 //! `$IMFACE_MODELS`, then in this source tree's `models/`, then in
 //! `<user data dir>/imface/models/`. No argument means [`DEFAULT_MODEL`].
-use anyhow::{Result, bail};
+use imface_run::error::{Result, bail};
 use std::path::{Path, PathBuf};
 
 /// The model used where `--model` is not given.

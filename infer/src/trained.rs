@@ -2,24 +2,31 @@
 //! codes with the names of their scans, and a fingerprint of the weights that
 //! every codes file carries (codes only mean something for the weights they
 //! were trained or fitted with).
-use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use imface_model::{Embeddings, ImFace};
 use imface_run::CodeNames;
 use imface_run::TrainConfig;
+use imface_run::error::{Context, Result, bail};
 use imface_run::files::{CODES, CONFIG, MODEL};
 use imface_run::load_trained_from;
 use std::path::{Path, PathBuf};
 
+/// A finished run loaded onto a device, ready for inference.
 pub struct TrainedModel {
+    /// The run directory.
     pub run: PathBuf,
+    /// The run's training config.
     pub config: TrainConfig,
+    /// The trained network.
     pub net: ImFace,
+    /// The training scans' codes.
     pub codes: Embeddings,
+    /// The names of the code tables' rows.
     pub names: CodeNames,
     /// FNV-1a of `model.bpk`.
     pub fingerprint: String,
+    /// The device the network is on.
     pub device: Device,
 }
 

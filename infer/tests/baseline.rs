@@ -6,13 +6,13 @@ use glam::DVec3;
 use imface_data::TriMesh;
 use imface_data::io::write_mesh;
 use imface_data::preprocess::PreprocessConfig;
-use imface_data::preprocess::bvh::Bvh;
 use imface_data::preprocess::crop::crop_to_sphere;
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::discover;
+use imface_geometry::partitioning::bvh::Bvh;
+use imface_geometry::sampling::sample_points;
 use imface_infer::baseline::build::select_identities;
 use imface_infer::baseline::{BuildOptions, FitOptions, PcaModel, build_model, fit_scan};
-use imface_infer::sampling::sample_points;
 use std::path::Path;
 
 const N: usize = 60;

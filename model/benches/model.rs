@@ -109,7 +109,7 @@ fn batch(b: usize, n: usize, device: &Device) -> Batch {
         sdf: uniform([b, n], 0.1, device),
         normals: normal([b, n, 3], 0.6, device),
         landmarks: uniform([b, LANDMARKS, 3], 0.5, device),
-        neutral_landmarks: uniform([b, LANDMARKS, 3], 0.5, device),
+        neutral_landmarks: Some(uniform([b, LANDMARKS, 3], 0.5, device)),
         // One neutral scan per batch, as in training data (1 of 15 expressions); a lone scan
         // (the fitting row) is expressive.
         neutral: (0..b).map(|i| i == 0 && b > 1).collect(),

@@ -9,15 +9,21 @@ use burn::tensor::{Device, FloatDType};
 use std::fmt;
 use std::str::FromStr;
 
+/// A Burn backend the model can run on, chosen at run time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BackendKind {
+    /// flex: the recommended pure-Rust CPU backend (rayon threads).
     Flex,
+    /// ndarray: Burn's ndarray CPU backend.
     NdArray,
+    /// wgpu: Vulkan, Metal, DX12 or lavapipe, f32 only (cargo feature `wgpu`).
     Wgpu,
+    /// CUDA on NVIDIA GPUs (cargo feature `cuda`).
     Cuda,
 }
 
 impl BackendKind {
+    /// Every backend, built in or not.
     pub const ALL: [BackendKind; 4] = [
         BackendKind::Flex,
         BackendKind::NdArray,
@@ -60,6 +66,21 @@ impl fmt::Display for BackendKind {
     }
 }
 
+/// Written and read by name (`"flex"`), so a config's mistyped backend fails when the config
+/// is read, naming what is expected.
+impl serde::Serialize for BackendKind {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for BackendKind {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        name.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 impl FromStr for BackendKind {
     type Err = BackendError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
@@ -73,9 +94,12 @@ impl FromStr for BackendKind {
     }
 }
 
+/// The default float precision of a device's tensors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Precision {
+    /// 32-bit floats (training and inference).
     F32,
+    /// 64-bit floats (gradient checks; not on wgpu).
     F64,
 }
 
@@ -88,22 +112,31 @@ impl Precision {
     }
 }
 
+/// Why a backend or device could not be had.
 #[derive(Debug, thiserror::Error)]
 pub enum BackendError {
+    /// A backend name that is none of ours.
     #[error("unknown backend `{0}` (expected flex, ndarray, wgpu or cuda)")]
     Unknown(String),
+    /// A backend whose cargo feature this build lacks.
     #[error("backend `{0}` is not in this build (rebuild with `--features {feature}`)", feature = .0.feature())]
     NotBuilt(BackendKind),
+    /// A device string of no known form.
     #[error(
         "device `{0}`: expected flex, ndarray, wgpu, wgpu:N (the N-th discrete GPU), cuda or cuda:N"
     )]
     BadDevice(String),
+    /// f64 asked of a backend that computes in f32 only.
     #[error("backend `{0}` does not compute in f64")]
     NoF64(BackendKind),
+    /// A device whose precision was already fixed to another one in this process.
     #[error("backend `{backend}` already computes in {current:?}, {wanted:?} was asked for")]
     Precision {
+        /// The backend.
         backend: BackendKind,
+        /// The precision its device already has.
         current: FloatDType,
+        /// The precision asked for.
         wanted: Precision,
     },
 }

@@ -27,17 +27,23 @@ pub enum Layout {
 /// Sizes of a blend field that emits `outputs` channels.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BlendSpec {
+    /// How the local fields see the point.
     pub layout: Layout,
+    /// Positional-encoding frequencies of gamma (0: no encoding).
     pub pe_frequencies: usize,
+    /// omega_0 of the SIRENs' sines.
     pub omega: f64,
     /// Sine activations by the fused op (`ModelConfig::fused_kernels`).
     pub fused: bool,
     /// The shape of one SIREN of the group.
     pub siren: SirenShape,
+    /// Channels of v(x).
     pub outputs: usize,
 }
 
 impl BlendSpec {
+    /// The sizes `config` gives a blend field of `outputs` channels (the vanilla ablation
+    /// when `config.blend` is off).
     pub fn new(config: &ModelConfig, outputs: usize) -> Self {
         let s = &config.siren;
         let pe = s.pe_frequencies;
@@ -124,12 +130,15 @@ impl BlendSpec {
 /// The fusion part of a blend field (absent in the vanilla ablation) and its sizes.
 #[derive(Module, Debug)]
 pub struct BlendField {
+    /// The Fusion Network giving the blend weights w_n; `None` in the vanilla ablation.
     pub fusion: Option<Fusion>,
+    /// The field's sizes.
     #[module(skip)]
     pub spec: BlendSpec,
 }
 
 impl BlendField {
+    /// A blend field of `outputs` channels, its fusion network freshly initialised.
     pub fn new(config: &ModelConfig, outputs: usize, device: &Device) -> Self {
         let spec = BlendSpec::new(config, outputs);
         let fusion = (spec.layout != Layout::Vanilla).then(|| Fusion::new(&config.fusion, device));

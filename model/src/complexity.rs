@@ -8,6 +8,7 @@ use crate::imface::ImFace;
 use burn::module::Module;
 use serde::Serialize;
 
+/// Parameters of a model and its code tables, by part.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct ParameterCounts {
     /// The hypernets of ExpNet and IDNet.
@@ -29,6 +30,7 @@ pub struct ParameterCounts {
 }
 
 impl ParameterCounts {
+    /// The counts of `model` with the code tables `codes`.
     pub fn of(model: &ImFace, codes: &Embeddings) -> Self {
         let fusion_of = |f: &BlendField| f.fusion.as_ref().map_or(0, |f| f.num_params());
         let exp = model.exp_net.as_ref();
@@ -70,6 +72,7 @@ pub struct PointCost {
 }
 
 impl PointCost {
+    /// The cost per point of the model `config` describes.
     pub fn of(config: &ModelConfig) -> Self {
         let mut blocks = vec![
             BlendSpec::new(config, config.warp_outputs() + 1),

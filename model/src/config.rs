@@ -182,7 +182,9 @@ impl Default for EmbeddingConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ModelConfig {
+    /// How the five local fields are built (per landmark, or one shared SIREN).
     pub mininet: MiniNetKind,
+    /// The deformation of ExpNet and IDNet (SE(3), or translation in the ablation).
     pub warp: WarpKind,
     /// Neural Blend-Field (true) or, the ablation, one vanilla SIREN per block.
     pub blend: bool,
@@ -209,10 +211,15 @@ pub struct ModelConfig {
     /// Hidden width of the vanilla SIREN of `blend = false`; absent: chosen so that it has about
     /// as many parameters as the blend field it replaces.
     pub vanilla_width: Option<usize>,
+    /// The local fields' SIRENs.
     pub siren: SirenConfig,
+    /// The Fusion Networks that give the blend weights.
     pub fusion: FusionConfig,
+    /// The hypernets that generate ExpNet's and IDNet's mini-net parameters.
     pub hypernet: HyperNetConfig,
+    /// The landmark nets eta and eta'.
     pub landmark_net: LandmarkNetConfig,
+    /// The code tables z_exp and z_id.
     pub embeddings: EmbeddingConfig,
 }
 
@@ -225,13 +232,31 @@ impl Default for ModelConfig {
 /// A config that could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The file could not be read.
     // Not a `source`: the message already says it, and a chain would say it twice.
     #[error("cannot read model config {path}: {error}")]
-    Io { path: String, error: std::io::Error },
+    Io {
+        /// The config file.
+        path: String,
+        /// The OS error.
+        error: std::io::Error,
+    },
+    /// The file is not a model config (bad TOML, an unknown key, a wrong type).
     #[error("invalid model config {path}: {message}")]
-    Parse { path: String, message: String },
+    Parse {
+        /// The config file.
+        path: String,
+        /// What is wrong, as the parser says it.
+        message: String,
+    },
+    /// The config parses but a value is out of its range.
     #[error("invalid model config {path}: {message}")]
-    Invalid { path: String, message: String },
+    Invalid {
+        /// The config file.
+        path: String,
+        /// Which setting is wrong and why.
+        message: String,
+    },
 }
 
 impl ModelConfig {

@@ -6,12 +6,14 @@ use crate::init::normal;
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
+/// The code tables z_id and z_exp, trained with the network.
 #[derive(Module, Debug)]
 pub struct Embeddings {
     /// `[identities, D]`.
     pub identity: Param<Tensor<2>>,
     /// `[scans or expression categories, D]`.
     pub expression: Param<Tensor<2>>,
+    /// One z_exp per scan (true) or per expression category (the ablation).
     #[module(skip)]
     pub per_scan: bool,
 }

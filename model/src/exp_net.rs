@@ -10,15 +10,20 @@ use crate::siren::LayerParams;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// ExpNet: a hypernet on z_exp and the blend field whose mini-nets it parameterises.
 #[derive(Module, Debug)]
 pub struct ExpNet {
+    /// Generates the mini-net parameters from z_exp.
     pub hypernet: HyperNet,
+    /// The blend field of the deformation (warp outputs).
     pub field: BlendField,
+    /// The model's config (for the warp kind).
     #[module(skip)]
     pub config: ModelConfig,
 }
 
 impl ExpNet {
+    /// A freshly initialised ExpNet.
     pub fn new(config: &ModelConfig, device: &Device) -> Self {
         let field = BlendField::new(config, config.warp_outputs(), device);
         let spec = field.spec;

@@ -15,7 +15,9 @@ pub(crate) const LAYER_NORM_EPS: f64 = 1e-5;
 /// A LayerNorm's gain and offset.
 #[derive(Module, Debug)]
 pub struct Norm {
+    /// Gain `[C]`, initially ones.
     pub gamma: Param<Tensor<1>>,
+    /// Offset `[C]`, initially zeros.
     pub beta: Param<Tensor<1>>,
 }
 
@@ -32,15 +34,20 @@ impl Norm {
     }
 }
 
+/// The Fusion Network: three linear layers, each followed by a LayerNorm.
 #[derive(Module, Debug)]
 pub struct Fusion {
+    /// Linear(3, H), Linear(H, H), Linear(H, 5).
     pub linears: Vec<Linear>,
+    /// The LayerNorm after each linear layer.
     pub norms: Vec<Norm>,
+    /// Negative slope of the LeakyReLUs.
     #[module(skip)]
     pub leaky_slope: f64,
 }
 
 impl Fusion {
+    /// A freshly initialised Fusion Network of hidden width `config.width`.
     pub fn new(config: &FusionConfig, device: &Device) -> Self {
         let h = config.width;
         let sizes = [(3, h), (h, h), (h, LANDMARKS)];

@@ -17,6 +17,7 @@ pub struct GradCheckOptions {
     pub points: usize,
     /// Parameter elements sampled for the parameter-gradient check.
     pub parameters: usize,
+    /// Seed of the model's initialisation, the points and the sampled parameters.
     pub seed: u64,
 }
 
@@ -35,15 +36,21 @@ impl Default for GradCheckOptions {
 /// parameter-gradient error is relative per sampled entry (see `max_relative_error`).
 #[derive(Clone, Debug, Serialize)]
 pub struct GradCheckReport {
+    /// `f32` or `f64`.
     pub precision: String,
+    /// Relative error of grad_p f.
     pub input_gradient_error: f64,
+    /// Relative error of grad_p' T(I(p')).
     pub canonical_gradient_error: f64,
+    /// Largest relative error of the sampled d(loss)/d(parameter) entries.
     pub parameter_gradient_error: f64,
     /// Tolerance of the two input-gradient errors.
     pub input_tolerance: f64,
     /// Tolerance of the parameter-gradient error.
     pub parameter_tolerance: f64,
+    /// Parameter entries checked.
     pub checked_parameters: usize,
+    /// Whether every error is within its tolerance.
     pub passed: bool,
 }
 
@@ -139,7 +146,7 @@ fn synthetic_batch(points: usize, device: &Device) -> Batch {
         sdf: uniform([b, points], 0.1, device),
         normals: unit(normal([b, points, 3], 1.0, device)),
         landmarks: uniform([b, LANDMARKS, 3], 0.5, device),
-        neutral_landmarks: uniform([b, LANDMARKS, 3], 0.5, device),
+        neutral_landmarks: Some(uniform([b, LANDMARKS, 3], 0.5, device)),
         neutral: vec![false, true],
     }
 }

@@ -14,7 +14,9 @@ use burn::tensor::{Device, Tensor, activation::relu};
 /// G independent linear layers `[G, in, out]`, applied to the same input.
 #[derive(Module, Debug)]
 pub struct BankLinear {
+    /// Weights `[G, in, out]`.
     pub weight: Param<Tensor<3>>,
+    /// Biases `[G, 1, out]`.
     pub bias: Param<Tensor<3>>,
 }
 
@@ -35,6 +37,7 @@ impl BankLinear {
 /// A bank of G ReLU MLPs that emit one generated tensor (flattened) per mini-net.
 #[derive(Module, Debug)]
 pub struct HyperMlp {
+    /// The hidden layers (ReLU after each) and the output layer.
     pub layers: Vec<BankLinear>,
 }
 
@@ -86,8 +89,11 @@ impl HyperMlp {
 /// The hypernets of one layer of the mini-nets: its weight and its bias.
 #[derive(Module, Debug)]
 pub struct HyperLayer {
+    /// Generates the layer's weights (`in * out` values per mini-net).
     pub weight: HyperMlp,
+    /// Generates the layer's biases (`out` values per mini-net).
     pub bias: HyperMlp,
+    /// (in, out) of the generated layer.
     #[module(skip)]
     pub shape: (usize, usize),
 }
@@ -95,12 +101,16 @@ pub struct HyperLayer {
 /// All hypernets of a group of G mini-nets of one shape.
 #[derive(Module, Debug)]
 pub struct HyperNet {
+    /// One per layer of the mini-nets.
     pub layers: Vec<HyperLayer>,
+    /// G, the mini-nets of the group.
     #[module(skip)]
     pub groups: usize,
 }
 
 impl HyperNet {
+    /// The hypernets of `groups` mini-nets of shape `target` from codes of size `code`,
+    /// initialised so that z = 0 gives the SIREN initialisation for `omega`.
     pub fn new(
         config: &HyperNetConfig,
         groups: usize,

@@ -13,15 +13,20 @@ use crate::siren::LayerParams;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// IDNet: a hypernet on z_id (or concat(z_exp, z_id)) and the blend field it parameterises.
 #[derive(Module, Debug)]
 pub struct IdNet {
+    /// Generates the mini-net parameters from the code.
     pub hypernet: HyperNet,
+    /// The blend field of the deformation and delta (warp outputs + 1).
     pub field: BlendField,
+    /// The model's config (for the warp kind).
     #[module(skip)]
     pub config: ModelConfig,
 }
 
 impl IdNet {
+    /// A freshly initialised IDNet.
     pub fn new(config: &ModelConfig, device: &Device) -> Self {
         // The warp's channels, then delta.
         let field = BlendField::new(config, config.warp_outputs() + 1, device);

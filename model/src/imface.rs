@@ -52,7 +52,9 @@ pub struct ImFaceOutput {
 /// once per batch and reused for any number of points (meshing evaluates millions).
 #[derive(Clone, Debug)]
 pub struct Conditioned {
+    /// eta(z_exp, z_id) `[B, 5, 3]`.
     pub landmarks: Tensor<3>,
+    /// eta'(z_id) `[B, 5, 3]` (absent without disentangled fields).
     pub landmarks_neutral: Option<Tensor<3>>,
     pub(crate) template_landmarks: Tensor<3>,
     pub(crate) exp_params: Option<Vec<LayerParams>>,
@@ -61,11 +63,14 @@ pub struct Conditioned {
     pub(crate) neutral: Vec<bool>,
 }
 
+/// The whole ImFace network: ExpNet, IDNet, TempNet and the landmark nets.
 #[derive(Module, Debug)]
 pub struct ImFace {
     /// Absent without disentangled fields.
     pub exp_net: Option<ExpNet>,
+    /// IDNet: canonical to template space, and the SDF residual delta.
     pub id_net: IdNet,
+    /// TempNet: the template SDF s0.
     pub temp_net: TempNet,
     /// eta(z_exp, z_id).
     pub landmark_net: LandmarkNet,
@@ -73,11 +78,13 @@ pub struct ImFace {
     pub neutral_landmark_net: Option<LandmarkNet>,
     /// l'' `[5, 3]`: fixed, not trained.
     pub template_landmarks: Param<Tensor<2>>,
+    /// The config the network was built from.
     #[module(skip)]
     pub config: ModelConfig,
 }
 
 impl ImFace {
+    /// A freshly initialised network for `config` on `device`.
     pub fn new(config: &ModelConfig, device: &Device) -> Self {
         let d = config.embeddings.dim;
         let disentangle = config.disentangle;
@@ -217,6 +224,8 @@ impl ImFace {
         self.sdf_conditioned(&cond, points)
     }
 
+    /// f(p) `[B, N]` at `points [B, N, 3]` for codes already conditioned (see
+    /// [`ImFace::condition`]), without any Jacobian.
     pub fn sdf_conditioned(&self, cond: &Conditioned, points: Tensor<3>) -> Tensor<2> {
         let [b, n, _] = points.dims();
         let (canonical, _) = self.expression_warp(cond, points, false);

@@ -18,11 +18,14 @@ use burn::tensor::Tensor;
 /// A value and, optionally, its derivatives with respect to the point.
 #[derive(Clone, Debug)]
 pub struct Jet<const D: usize> {
+    /// The value, row axis of size 1 (e.g. `[B, 1, N, C]`).
     pub value: Tensor<D>,
+    /// d value / d p, row axis of size 3 (possibly broadcast); `None`: plain evaluation.
     pub derivatives: Option<Tensor<D>>,
 }
 
 impl<const D: usize> Jet<D> {
+    /// A jet of this value and derivatives.
     pub fn new(value: Tensor<D>, derivatives: Option<Tensor<D>>) -> Self {
         Self { value, derivatives }
     }
@@ -32,6 +35,7 @@ impl<const D: usize> Jet<D> {
         Self::new(value, None)
     }
 
+    /// Whether the jet carries derivatives.
     pub fn has_derivatives(&self) -> bool {
         self.derivatives.is_some()
     }
@@ -120,6 +124,7 @@ impl<const D: usize> Jet<D> {
         )
     }
 
+    /// max(u, 0); derivative 1 or 0.
     pub fn relu(self) -> Self {
         self.leaky_relu(0.0)
     }
@@ -168,6 +173,7 @@ impl<const D: usize> Jet<D> {
         Self::new(y * gamma + beta, derivatives)
     }
 
+    /// `factor` u, value and derivatives alike.
     pub fn scale(self, factor: f64) -> Self {
         Self::new(
             self.value.mul_scalar(factor),

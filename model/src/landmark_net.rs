@@ -9,7 +9,9 @@ use burn::tensor::{Device, Tensor, activation::leaky_relu};
 /// Linear(in, H)-LeakyReLU-Linear(H, H)-LeakyReLU-Linear(H, 15).
 #[derive(Module, Debug)]
 pub struct LandmarkNet {
+    /// The three linear layers.
     pub linears: Vec<Linear>,
+    /// Negative slope of the LeakyReLUs.
     #[module(skip)]
     pub leaky_slope: f64,
     /// Outputs are offsets from the template landmarks (`LandmarkNetConfig::around_template`).
@@ -18,6 +20,7 @@ pub struct LandmarkNet {
 }
 
 impl LandmarkNet {
+    /// A freshly initialised landmark net on codes of `inputs` channels.
     pub fn new(config: &LandmarkNetConfig, inputs: usize, device: &Device) -> Self {
         let h = config.width;
         let sizes = [(inputs, h), (h, h), (h, 3 * LANDMARKS)];
@@ -51,6 +54,7 @@ impl LandmarkNet {
         }
     }
 
+    /// Parameter count of a landmark net on codes of `inputs` channels.
     pub fn parameters(config: &LandmarkNetConfig, inputs: usize) -> usize {
         let h = config.width;
         (inputs * h + h) + (h * h + h) + (h * 3 * LANDMARKS + 3 * LANDMARKS)

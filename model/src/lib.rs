@@ -24,6 +24,7 @@
 //! `ImFace::forward` returns s, grad_p s, grad_p' T(I(p')), delta, p', p'' and the landmarks;
 //! `ImFace::sdf` (or `condition` + `sdf_conditioned`, or `parallel::sdf_many`) evaluates
 //! without the Jacobian for meshing; `ImFace::warp_points` maps landmarks through E and I.
+#![warn(missing_docs)]
 
 pub mod backend;
 pub mod blend_field;

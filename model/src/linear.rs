@@ -8,7 +8,9 @@ use burn::tensor::{Device, Tensor};
 /// y = x W + b with W `[in, out]`.
 #[derive(Module, Debug)]
 pub struct Linear {
+    /// W `[in, out]`.
     pub weight: Param<Tensor<2>>,
+    /// b `[out]`.
     pub bias: Param<Tensor<1>>,
 }
 
@@ -22,6 +24,7 @@ impl Linear {
         )
     }
 
+    /// A layer of these weights `[in, out]` and bias `[out]`.
     pub fn from_tensors(weight: Tensor<2>, bias: Tensor<1>) -> Self {
         Self {
             weight: Param::from_tensor(weight),
@@ -29,10 +32,12 @@ impl Linear {
         }
     }
 
+    /// Input channels.
     pub fn inputs(&self) -> usize {
         self.weight.dims()[0]
     }
 
+    /// Output channels.
     pub fn outputs(&self) -> usize {
         self.weight.dims()[1]
     }

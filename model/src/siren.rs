@@ -19,9 +19,13 @@ pub struct LayerParams {
 /// The layer sizes of a SIREN: `hidden_layers + 1` sine layers of `width`, then a linear one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SirenShape {
+    /// Input channels (after positional encoding).
     pub inputs: usize,
+    /// Channels of every sine layer.
     pub width: usize,
+    /// Sine layers after the first.
     pub hidden_layers: usize,
+    /// Channels of the linear output layer.
     pub outputs: usize,
 }
 

@@ -12,13 +12,18 @@ use burn::tensor::{Device, Tensor, TensorData};
 /// One layer of the G template mini-nets: `[1, G, in, out]`, broadcast over the samples.
 #[derive(Module, Debug)]
 pub struct TempLayer {
+    /// `[1, G, in, out]`.
     pub weight: Param<Tensor<4>>,
+    /// `[1, G, 1, out]`.
     pub bias: Param<Tensor<4>>,
 }
 
+/// TempNet: the template mini-nets' ordinary weights, their blend field and the base sphere.
 #[derive(Module, Debug)]
 pub struct TempNet {
+    /// The layers of the G template mini-nets, first to last.
     pub layers: Vec<TempLayer>,
+    /// The blend field of the template SDF (one output).
     pub field: BlendField,
     /// (cx, cy, cz, r) of the template's base sphere (`ModelConfig::template_sphere`): fixed,
     /// fitted to the training surfaces (`ImFace::set_template_sphere`).

@@ -190,7 +190,7 @@ fn wgpu_parameter_gradients_match_flex() {
             ),
             normals: t(&|i| (i as f32 * 1.3).cos(), [b, n, 3]),
             landmarks: t(&|i| (i as f32 * 0.9).sin() * 0.4, [b, 5, 3]),
-            neutral_landmarks: t(&|i| (i as f32 * 0.8).sin() * 0.4, [b, 5, 3]),
+            neutral_landmarks: Some(t(&|i| (i as f32 * 0.8).sin() * 0.4, [b, 5, 3])),
             neutral: vec![true, false],
         };
         (batch, z(0.0), z(1.0))

@@ -42,7 +42,7 @@ fn two_devices_sum_to_the_one_device_gradient() {
         ),
         normals: t3(&|i| (i as f64 * 1.3).cos(), [b, n, 3]),
         landmarks: t3(&|i| (i as f64 * 0.9).sin() * 0.4, [b, 5, 3]),
-        neutral_landmarks: t3(&|i| (i as f64 * 0.8).sin() * 0.4, [b, 5, 3]),
+        neutral_landmarks: Some(t3(&|i| (i as f64 * 0.8).sin() * 0.4, [b, 5, 3])),
         neutral: vec![true, false, false, true],
     };
     let w = LossWeights::default();

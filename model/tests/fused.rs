@@ -78,7 +78,7 @@ fn fused_and_plain_kernels_agree_on_the_whole_model() {
             sdf: uniform([b, n], 0.1, &dev),
             normals: normal([b, n, 3], 0.6, &dev),
             landmarks: uniform([b, LANDMARKS, 3], 0.5, &dev),
-            neutral_landmarks: uniform([b, LANDMARKS, 3], 0.5, &dev),
+            neutral_landmarks: Some(uniform([b, LANDMARKS, 3], 0.5, &dev)),
             neutral: vec![false, true],
         };
         let run = |fused: bool| {

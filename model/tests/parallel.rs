@@ -55,7 +55,7 @@ fn parts_on_threads_sum_to_the_whole_batch_gradient() {
         sdf: uniform([b, n], 0.1, &device),
         normals: normal([b, n, 3], 0.6, &device),
         landmarks: uniform([b, LANDMARKS, 3], 0.5, &device),
-        neutral_landmarks: uniform([b, LANDMARKS, 3], 0.5, &device),
+        neutral_landmarks: Some(uniform([b, LANDMARKS, 3], 0.5, &device)),
         neutral: vec![true, false, false, false],
     };
     let weights = LossWeights::default();

@@ -230,7 +230,7 @@ fn parameter_gradients_agree_in_both_modes() {
             sdf: uniform([b, n], 0.1, &device),
             normals: normal([b, n, 3], 0.6, &device),
             landmarks: uniform([b, LANDMARKS, 3], 0.5, &device),
-            neutral_landmarks: uniform([b, LANDMARKS, 3], 0.5, &device),
+            neutral_landmarks: Some(uniform([b, LANDMARKS, 3], 0.5, &device)),
             neutral: vec![false, true, false],
         };
         let weights = LossWeights {

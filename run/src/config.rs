@@ -1,8 +1,8 @@
 //! One TOML file describes a training run (`configs/*.toml`): data, model,
 //! losses, optimisation, output and backend. Unknown keys are errors that
 //! name the key and the file; `--set section.key=value` overrides any key.
+use crate::error::{Context, Result};
 use crate::schedule::StepDecay;
-use anyhow::{Context, Result};
 use imface_data::config_file;
 pub use imface_data::config_file::Override;
 use imface_model::ModelConfig;
@@ -13,20 +13,28 @@ use std::path::{Path, PathBuf};
 /// `configs/demo.toml`, embedded so that `imface demo` runs from any directory.
 pub const DEMO_CONFIG: &str = include_str!("../../configs/demo.toml");
 
+/// A training run's config (`config.toml`), one section per concern.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
+    /// `[data]`: the training scans and how each batch samples them.
     pub data: DataConfig,
+    /// `[model]`: the network (paper defaults when absent).
     #[serde(default)]
     pub model: ModelConfig,
+    /// `[losses]`: the loss weights (paper defaults when absent).
     #[serde(default)]
     pub losses: LossWeights,
+    /// `[optim]`: learning rate, schedule, epochs, batch size, seed.
     pub optim: OptimConfig,
+    /// `[output]`: the run directory.
     pub output: OutputConfig,
+    /// `[backend]`: the backend and devices (flex when absent).
     #[serde(default)]
     pub backend: BackendConfig,
 }
 
+/// `[data]`: which preprocessed scans to train on and how batches sample their points.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DataConfig {
@@ -47,23 +55,30 @@ pub struct DataConfig {
     pub max_surface_per_scan: usize,
 }
 
+/// `[optim]`: Adam's learning rate and its step decay, the epochs and batches, the seed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OptimConfig {
+    /// Initial learning rate (paper: 1e-4).
     pub lr: f64,
     /// Epoch (0-based) of the first decay.
     pub decay_start: usize,
+    /// Epochs between decays (0: no decay).
     pub decay_every: usize,
+    /// Factor the learning rate is multiplied by at each decay.
     pub decay_factor: f64,
+    /// Epochs to train.
     pub epochs: usize,
     /// Scans per batch.
     pub batch_scans: usize,
+    /// Seed of the initialisation and of the batches' shuffling and point draws.
     pub seed: u64,
     /// Save a checkpoint every this many epochs (and at the end).
     pub checkpoint_every: usize,
 }
 
 impl OptimConfig {
+    /// The learning-rate schedule of these settings.
     pub fn schedule(&self) -> StepDecay {
         StepDecay {
             lr: self.lr,
@@ -74,6 +89,7 @@ impl OptimConfig {
     }
 }
 
+/// `[output]`: where the run is written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OutputConfig {
@@ -81,11 +97,12 @@ pub struct OutputConfig {
     pub dir: PathBuf,
 }
 
+/// `[backend]`: which Burn backend trains, on which devices.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BackendConfig {
-    /// `flex`, `ndarray`, `wgpu` or `cuda` (checked when the config is read).
-    pub kind: String,
+    /// `flex`, `ndarray`, `wgpu` or `cuda`.
+    pub kind: imface_model::backend::BackendKind,
     /// Data parallelism over several devices (`wgpu:0`, `wgpu:1`, ...; the CPU backends are one
     /// device each and thread inside it): each batch's parts are spread over them and their
     /// gradients summed on the first. Empty: the one device of `kind`.
@@ -95,7 +112,7 @@ pub struct BackendConfig {
 impl Default for BackendConfig {
     fn default() -> Self {
         Self {
-            kind: "flex".into(),
+            kind: imface_model::backend::BackendKind::Flex,
             devices: vec![],
         }
     }
@@ -117,7 +134,7 @@ impl TrainConfig {
         config
             .model
             .validate()
-            .map_err(|m| anyhow::anyhow!("invalid config {origin}: [model] {m}"))?;
+            .map_err(|m| crate::err!("invalid config {origin}: [model] {m}"))?;
         config
             .check()
             .map_err(|m| config_file::blame(text, origin, overrides, &m))?;
@@ -126,13 +143,6 @@ impl TrainConfig {
 
     fn check(&self) -> std::result::Result<(), String> {
         // Backend names are checked here, before any data is loaded.
-        if let Err(e) = self
-            .backend
-            .kind
-            .parse::<imface_model::backend::BackendKind>()
-        {
-            return Err(format!("backend.kind: {e}"));
-        }
         for d in &self.backend.devices {
             let kind = d.split_once(':').map_or(d.as_str(), |(k, _)| k);
             if let Err(e) = kind.trim().parse::<imface_model::backend::BackendKind>() {
@@ -184,6 +194,7 @@ impl TrainConfig {
         Ok(())
     }
 
+    /// The config as TOML text (what a run's `config.toml` holds).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a train config always serialises")
     }

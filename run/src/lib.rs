@@ -3,8 +3,10 @@
 //! rows (`codes.json`), the file names, the trained module (network and codes) and loading
 //! it. Training (`imface-train`) writes runs; inference (`imface-infer`) reads them without
 //! depending on the trainer.
+#![warn(missing_docs)]
 pub mod code_names;
 pub mod config;
+pub mod error;
 pub mod files;
 pub mod load;
 pub mod schedule;
@@ -12,5 +14,6 @@ pub mod trainable;
 
 pub use code_names::CodeNames;
 pub use config::TrainConfig;
+pub use error::{Error, Result};
 pub use load::{load_trained, load_trained_from};
 pub use trainable::Trainable;

@@ -1,9 +1,9 @@
 //! Loading a finished run's trained module, and the seeded initialisation that loading and
 //! training share.
 use crate::config::TrainConfig;
+use crate::error::{Context, Result};
 use crate::files::{CONFIG, MODEL};
 use crate::trainable::Trainable;
-use anyhow::{Context, Result};
 use burn::module::Module;
 use burn::store::ModuleRecord;
 use imface_model::{Embeddings, ImFace};

@@ -3,12 +3,17 @@
 //! epochs after epoch 200).
 use serde::{Deserialize, Serialize};
 
+/// A constant learning rate, then a step decay.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StepDecay {
+    /// The learning rate before the first decay.
     pub lr: f64,
+    /// Epoch (0-based) of the first decay.
     pub start: usize,
+    /// Epochs between decays (0: never decays).
     pub every: usize,
+    /// Factor applied at each decay.
     pub factor: f64,
 }
 

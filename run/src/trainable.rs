@@ -4,8 +4,11 @@
 use burn::module::Module;
 use imface_model::{Embeddings, ImFace};
 
+/// The network and the training scans' codes, as one module.
 #[derive(Module, Debug)]
 pub struct Trainable {
+    /// The ImFace network.
     pub net: ImFace,
+    /// z_exp and z_id of the training scans and identities.
     pub codes: Embeddings,
 }

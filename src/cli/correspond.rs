@@ -6,10 +6,10 @@ use anyhow::{Result, bail};
 use imface_data::io::atomic;
 use imface_data::io::npy::{Array2, write_npy};
 use imface_data::io::write_mesh;
-use imface_infer::MeshOptions;
+use imface_geometry::MeshOptions;
+use imface_geometry::picture::render::{RenderOptions, render_panels};
 use imface_infer::codes::resolve;
 use imface_infer::correspond::correspond;
-use imface_infer::render::{RenderOptions, render_panels};
 use imface_model::backend::BackendKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -24,7 +24,7 @@ pub struct CorrespondArgs {
     /// Writes a.ply, b.ply, correspondence.npy, correspondence.png, summary.json.
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(imface_geometry::meshing::MESH_RESOLUTIONS))]
     pub resolution: u32,
     /// Side of the painted squares, mm.
     #[arg(long, default_value_t = 10.0)]
@@ -64,7 +64,7 @@ pub fn run(a: &CorrespondArgs) -> Result<ExitCode> {
         &Array2::new(c.b_to_a.len(), 2, rows),
     )?;
     let img = render_panels(&[c.a.clone(), c.b.clone()], &RenderOptions::default(), None)?;
-    img.write_png(&a.out.join("correspondence.png"))?;
+    imface_data::io::atomic::write_bytes(&a.out.join("correspondence.png"), &img.png_bytes()?)?;
     let mut d: Vec<f64> = c.template_distance.iter().map(|x| x * 100.0).collect();
     d.sort_by(f64::total_cmp);
     let mean = d.iter().sum::<f64>() / d.len() as f64;

@@ -2,11 +2,11 @@
 //! z_exp), or interpolate from A to B; codes, meshes and a strip of renders.
 use super::model_arg::ModelArg;
 use anyhow::{Result, bail};
-use imface_infer::MeshOptions;
+use imface_geometry::MeshOptions;
+use imface_geometry::picture::render::{RenderOptions, render_panels};
 use imface_infer::codes::{FaceCodes, resolve};
 use imface_infer::edit::{interpolate, transfer_expression};
 use imface_infer::face_mesh::write_face;
-use imface_infer::render::{RenderOptions, render_panels};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::BackendKind;
 use std::path::{Path, PathBuf};
@@ -31,7 +31,7 @@ pub struct EditArgs {
     /// Writes <name>/codes.json, <name>/mesh.obj and edit.png.
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(imface_geometry::meshing::MESH_RESOLUTIONS))]
     pub resolution: u32,
 }
 
@@ -66,7 +66,7 @@ pub fn run(a: &EditArgs) -> Result<ExitCode> {
             }
             (0..a.frames)
                 .map(|k| interpolate(&face_a, &face_b, k as f32 / (a.frames - 1) as f32))
-                .collect::<Result<_>>()?
+                .collect::<Result<_, _>>()?
         }
         _ => bail!("give --expression-of B or --interpolate-to B"),
     };
@@ -81,7 +81,7 @@ pub fn run(a: &EditArgs) -> Result<ExitCode> {
         println!("{} -> {}", f.name, dir.display());
     }
     let img = render_panels(&meshes, &RenderOptions::default(), None)?;
-    img.write_png(&a.out.join("edit.png"))?;
+    imface_data::io::atomic::write_bytes(&a.out.join("edit.png"), &img.png_bytes()?)?;
     println!("renders -> {}", a.out.join("edit.png").display());
     Ok(ExitCode::SUCCESS)
 }

@@ -1,8 +1,8 @@
 //! `imface eval`: the paper's metrics of reconstructions against the
 //! preprocessed ground truth (Chamfer in mm, F-score at 1 mm).
 use anyhow::Result;
+use imface_geometry::registration::icp::IcpOptions;
 use imface_infer::eval::{CSV, EvalOptions, JSON, MARKDOWN, evaluate, pair_up, write_report};
-use imface_infer::icp::IcpOptions;
 use std::path::PathBuf;
 use std::process::ExitCode;
 

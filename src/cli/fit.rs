@@ -7,12 +7,12 @@ use super::model_arg::ModelArg;
 use anyhow::Result;
 use imface_data::config_file::Override;
 use imface_data::preprocess::run::scan_name_dir;
-use imface_infer::MeshOptions;
+use imface_geometry::MeshOptions;
+use imface_geometry::meshing::MESH_RESOLUTIONS;
 use imface_infer::codes::CODES_FILE;
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::run::{FitRunOptions, FitStatus, fit_run};
 use imface_infer::fit::{DEFAULT_CONFIG, FitConfig, InputKind};
-use imface_infer::meshing::MESH_RESOLUTIONS;
 use imface_model::backend::BackendKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -101,7 +101,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
     }
     println!(
         "fit: {} scans fitted, {} already done, {} failed in {:.1} s -> {}",
-        summary.scans_ok,
+        summary.scans_ok - summary.scans_skipped,
         summary.scans_skipped,
         summary.scans_failed,
         summary.seconds,

@@ -5,7 +5,7 @@
 use super::model_arg::ModelArg;
 use anyhow::{Context, Result, bail};
 use imface_data::io::write_mesh;
-use imface_infer::MeshOptions;
+use imface_geometry::MeshOptions;
 use imface_infer::codes::resolve;
 use imface_infer::face_mesh::{MESH_FILE, mesh_face};
 use imface_model::backend::BackendKind;
@@ -26,7 +26,7 @@ pub struct MeshArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Cells per axis over [-1, 1].
-    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(imface_geometry::meshing::MESH_RESOLUTIONS))]
     pub resolution: u32,
     #[arg(long, default_value = "flex")]
     pub backend: String,

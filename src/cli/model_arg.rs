@@ -16,6 +16,6 @@ impl ModelArg {
     /// Finds the model and loads it onto a device of `kind` (f32).
     pub fn load(&self, kind: BackendKind) -> Result<TrainedModel> {
         let run = imface_infer::shipped::resolve(self.model.as_deref())?;
-        TrainedModel::load(&run, &device(kind, Precision::F32)?)
+        Ok(TrainedModel::load(&run, &device(kind, Precision::F32)?)?)
     }
 }

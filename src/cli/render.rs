@@ -2,9 +2,9 @@
 //! `--error-to GT` their per-vertex error heatmaps with a colour bar in mm.
 use anyhow::{Context, Result};
 use imface_data::io::read_mesh;
-use imface_infer::heatmap::{HeatmapOptions, error_heatmap};
-use imface_infer::icp::IcpOptions;
-use imface_infer::render::{RenderOptions, render_panels};
+use imface_geometry::picture::heatmap::{HeatmapOptions, error_heatmap};
+use imface_geometry::picture::render::{RenderOptions, render_panels};
+use imface_geometry::registration::icp::IcpOptions;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -94,7 +94,7 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
         }
     };
     let img = render_panels(&meshes, &opts, bar)?;
-    img.write_png(&a.out)?;
+    imface_data::io::atomic::write_bytes(&a.out, &img.png_bytes()?)?;
     println!("wrote {} ({}x{})", a.out.display(), img.width, img.height);
     Ok(ExitCode::SUCCESS)
 }

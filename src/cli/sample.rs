@@ -3,9 +3,9 @@
 //! -30, -3, 0, +3, +30 sigma (the supplement's figure), rendered as a grid.
 use super::model_arg::ModelArg;
 use anyhow::{Result, bail};
-use imface_infer::MeshOptions;
+use imface_geometry::MeshOptions;
+use imface_geometry::picture::render::{RenderOptions, render_panels, stack_rows};
 use imface_infer::face_mesh::write_face;
-use imface_infer::render::{RenderOptions, render_panels, stack_rows};
 use imface_infer::sample::CodeSpace;
 use imface_model::backend::BackendKind;
 use indicatif::ProgressBar;
@@ -28,7 +28,7 @@ pub struct SampleArgs {
     /// Multiples of sigma on each side of the mean.
     #[arg(long, value_delimiter = ',', default_value = "3,30")]
     pub sigmas: Vec<f64>,
-    #[arg(long, default_value_t = 96, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
+    #[arg(long, default_value_t = 96, value_parser = clap::value_parser!(u32).range(imface_geometry::meshing::MESH_RESOLUTIONS))]
     pub resolution: u32,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -75,7 +75,10 @@ pub fn run(a: &SampleArgs) -> Result<ExitCode> {
         bar.inc(1);
     }
     if !random.is_empty() {
-        render_panels(&random, &render, None)?.write_png(&a.out.join("random.png"))?;
+        imface_data::io::atomic::write_bytes(
+            &a.out.join("random.png"),
+            &render_panels(&random, &render, None)?.png_bytes()?,
+        )?;
     }
     let mut images = vec![];
     let mut labels = vec![];
@@ -105,7 +108,10 @@ pub fn run(a: &SampleArgs) -> Result<ExitCode> {
     bar.finish_and_clear();
     if !images.is_empty() {
         let header: Vec<String> = columns.iter().map(|c| format!("{c:+}s")).collect();
-        stack_rows(&images, &labels, &header, a.size).write_png(&a.out.join("components.png"))?;
+        imface_data::io::atomic::write_bytes(
+            &a.out.join("components.png"),
+            &stack_rows(&images, &labels, &header, a.size).png_bytes()?,
+        )?;
     }
     println!(
         "{} random faces and {} component rows ({} identity, {} expression components learnt) -> {}",

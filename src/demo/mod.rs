@@ -15,22 +15,23 @@
 pub mod report;
 
 use anyhow::{Result, bail};
+use imface_data::ScanId;
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::{IctKit, locate};
 use imface_data::io::{atomic, read_mesh};
 use imface_data::preprocess::{PreprocessConfig, RunOptions, run as preprocess};
 use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
-use imface_infer::MeshOptions;
+use imface_geometry::MeshOptions;
+use imface_geometry::picture::heatmap::{HeatmapOptions, error_heatmap};
+use imface_geometry::picture::render::{RenderOptions, render_panels};
+use imface_geometry::registration::icp::IcpOptions;
 use imface_infer::baseline::fit::fit_directory;
 use imface_infer::baseline::{BuildOptions, FitOptions, PcaModel, build_model};
 use imface_infer::eval::{EvalOptions, EvalReport, evaluate, pair_up, write_report};
 use imface_infer::face_mesh::{MESH_FILE, mesh_missing};
 use imface_infer::fit::run::{FitRunOptions, fit_run};
 use imface_infer::fit::{DEFAULT_CONFIG as FIT_CONFIG, FitConfig};
-use imface_infer::heatmap::{HeatmapOptions, error_heatmap};
-use imface_infer::icp::IcpOptions;
-use imface_infer::render::{RenderOptions, render_panels};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_train::config::DEMO_CONFIG;
@@ -44,11 +45,13 @@ use std::time::Instant;
 /// The demo's target mean Chamfer distance on the held-out scans (issue 5).
 const TARGET_CHAMFER_MM: f64 = 1.0;
 
+/// The options of `imface demo`.
 #[derive(clap::Args)]
 pub struct DemoOptions {
     /// ICT-FaceKit directory (else $IMFACE_ICT, else the user data directory).
     #[arg(long)]
     pub ict: Option<PathBuf>,
+    /// Output directory (scans, samples, run, fits, evaluations, renders, report).
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
     /// Training identities (the paper's 15 training expressions each).
@@ -72,6 +75,7 @@ pub struct DemoOptions {
         default_value = "neutral,smile,mouth_stretch,anger,jaw_left,eye_closed"
     )]
     pub test_expressions: String,
+    /// Seed of the synthetic scans.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Preprocessing settings (default: the embedded configs/preprocess.toml).
@@ -87,7 +91,7 @@ pub struct DemoOptions {
     #[arg(long = "fit-set")]
     pub fit_set: Vec<String>,
     /// Marching-cubes resolution of the fitted meshes.
-    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(imface_infer::meshing::MESH_RESOLUTIONS))]
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(imface_geometry::meshing::MESH_RESOLUTIONS))]
     pub resolution: u32,
     /// Points sampled per mesh for the metrics (the protocol's 150,000).
     #[arg(long, default_value_t = 150_000)]
@@ -447,7 +451,10 @@ fn fit_and_evaluate(
         )?;
         println!(
             "fit ({label}): {} held-out scans fitted ({} already done, {} failed) in {:.0} s",
-            s.scans_ok, s.scans_skipped, s.scans_failed, s.seconds
+            s.scans_ok - s.scans_skipped,
+            s.scans_skipped,
+            s.scans_failed,
+            s.seconds
         );
         if s.scans_failed > 0 {
             bail!(
@@ -533,7 +540,7 @@ fn renders(
     let first = imface
         .scans
         .first()
-        .map(|s| s.id.split('/').next().unwrap_or_default().to_string());
+        .map(|s| ScanId::identity_of(&s.id).to_string());
     let mut pictures = vec![];
     std::fs::create_dir_all(&dir)?;
     let opts = RenderOptions {
@@ -544,7 +551,7 @@ fn renders(
     for s in imface
         .scans
         .iter()
-        .filter(|s| Some(s.id.split('/').next().unwrap_or_default().to_string()) == first)
+        .filter(|s| first.as_deref() == Some(ScanId::identity_of(&s.id)))
     {
         let gt_mesh = read_mesh(&gt.join(&s.id).join(MESH_FILE))?;
         let mut labels = vec!["ImFace".to_string()];
@@ -569,7 +576,7 @@ fn renders(
         }
         let img = render_panels(&panels, &opts, Some(max_mm))?;
         let name = format!("{}.png", s.id.replace('/', "_"));
-        img.write_png(&dir.join(&name))?;
+        imface_data::io::atomic::write_bytes(&dir.join(&name), &img.png_bytes()?)?;
         pictures.push((
             format!(
                 "{}: ground truth, {}; their errors (0-{max_mm} mm)",

@@ -1,8 +1,8 @@
 //! The demo's comparison report: the model it trained, the shipped model and the linear PCA
 //! baseline on the same held-out scans, per expression and overall, as Markdown
 //! (`report.md`) and JSON (`metrics.json`).
+use imface_geometry::metrics::{Metrics, mean_metrics};
 use imface_infer::eval::EvalReport;
-use imface_infer::metrics::{Metrics, mean_metrics};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -11,7 +11,7 @@ use std::fmt::Write as _;
 pub fn per_expression(report: &EvalReport) -> BTreeMap<String, Metrics> {
     let mut groups: BTreeMap<String, Vec<Metrics>> = BTreeMap::new();
     for s in &report.scans {
-        let expr = s.id.split_once('/').map_or(s.id.as_str(), |(_, e)| e);
+        let expr = imface_data::ScanId::expression_of(&s.id);
         groups.entry(expr.to_string()).or_default().push(s.metrics);
     }
     groups
@@ -44,6 +44,7 @@ pub struct Method<'a> {
     pub key: &'a str,
     /// Column heading.
     pub label: &'a str,
+    /// The method's evaluation.
     pub report: &'a EvalReport,
 }
 

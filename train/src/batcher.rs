@@ -12,19 +12,29 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// Draws the batches of each epoch from a training set, reproducibly from a seed.
 pub struct Batcher<'a> {
+    /// The scans to draw from.
     pub set: &'a TrainingSet,
+    /// B, scans per batch (the last batch of an epoch may have fewer).
     pub batch_scans: usize,
+    /// N, points per scan per batch.
     pub points_per_scan: usize,
+    /// Share of the N points drawn from the surface samples; the rest are free.
     pub surface_fraction: f64,
+    /// Base seed of the epochs' orders and the batches' draws.
     pub seed: u64,
 }
 
 /// One batch with the code indices of its scans.
 pub struct IndexedBatch {
+    /// Points, targets and landmarks `[B, N, ..]`.
     pub batch: Batch,
+    /// Row of each scan in the training set (and in the per-scan z_exp table).
     pub scans: Vec<usize>,
+    /// z_id row of each scan.
     pub identities: Vec<usize>,
+    /// Expression category of each scan.
     pub expressions: Vec<usize>,
 }
 
@@ -43,6 +53,8 @@ impl Batcher<'_> {
             .collect()
     }
 
+    /// Batch `index` of `epoch`, of the scans `scans` (one entry of [`Batcher::epoch_plan`]),
+    /// on `device`.
     pub fn batch(
         &self,
         epoch: usize,
@@ -83,7 +95,7 @@ impl Batcher<'_> {
                 sdf: Tensor::<2>::from_data(TensorData::new(sdf, [b, n]), device),
                 normals: t3(normals, [b, n, 3]),
                 landmarks: t3(landmarks, [b, 5, 3]),
-                neutral_landmarks: t3(neutral_landmarks, [b, 5, 3]),
+                neutral_landmarks: Some(t3(neutral_landmarks, [b, 5, 3])),
                 neutral: scans.iter().map(|&s| self.set.scans[s].neutral).collect(),
             },
             scans: scans.to_vec(),

@@ -5,24 +5,55 @@
 //! renamed when complete; only then does `latest.json` (itself replaced
 //! atomically) point at it. A kill at any moment leaves the previous
 //! checkpoint in force, and a half-written one is never taken for a good
-//! one. The two newest checkpoints are kept.
+//! one. When to write one and how many to keep is a [`CheckpointPolicy`], apart from the
+//! storage, as burn-train keeps its checkpointing strategy apart from its checkpointer.
 use crate::metrics::EpochMetrics;
-use anyhow::{Context, Result, bail};
 use burn::tensor::Bytes;
 use imface_data::io::atomic;
+use imface_run::error::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// The checkpoints' directory under the run.
 pub const DIR: &str = "checkpoints";
+/// The pointer to the newest complete checkpoint, in [`DIR`].
 pub const LATEST: &str = "latest.json";
-const KEEP: usize = 2;
 
+/// When checkpoints are written and how many are kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CheckpointPolicy {
+    /// A checkpoint after every `every`-th epoch, and after the last.
+    pub every: usize,
+    /// The newest `keep` checkpoints are kept (two: a kill while writing one, or a corrupt
+    /// newest one, still leaves one to resume from).
+    pub keep: usize,
+}
+
+impl CheckpointPolicy {
+    /// Every `every` epochs (at least 1), two kept.
+    pub fn every(every: usize) -> Self {
+        Self {
+            every: every.max(1),
+            keep: 2,
+        }
+    }
+
+    /// Whether to write a checkpoint once `epochs_done` of `epochs` are done.
+    pub fn due(&self, epochs_done: usize, epochs: usize) -> bool {
+        epochs_done.is_multiple_of(self.every) || epochs_done == epochs
+    }
+}
+
+/// Where training stands (`state.json`): what a resumed run continues from.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct TrainState {
     /// Epochs completed.
     pub epochs_done: usize,
+    /// Optimiser steps taken.
     pub steps: usize,
+    /// Training time so far, summed over the epochs.
     pub seconds: f64,
+    /// The metrics of every completed epoch.
     pub history: Vec<EpochMetrics>,
 }
 
@@ -32,10 +63,15 @@ struct Latest {
     epochs_done: usize,
 }
 
+/// A checkpoint read back.
 pub struct Checkpoint {
+    /// `model.bpk`: network and codes (burnpack).
     pub model: Bytes,
+    /// `optim.bpk`: Adam's state (burnpack).
     pub optim: Bytes,
+    /// `state.json`.
     pub state: TrainState,
+    /// The checkpoint's directory.
     pub dir: PathBuf,
 }
 
@@ -43,8 +79,14 @@ fn name(epochs: usize) -> String {
     format!("epoch-{epochs:06}")
 }
 
-/// Writes a checkpoint of `epochs_done` epochs.
-pub fn save(run: &Path, model: &[u8], optim: &[u8], state: &TrainState) -> Result<PathBuf> {
+/// Writes a checkpoint of `epochs_done` epochs, keeping the newest `policy.keep`.
+pub fn save(
+    run: &Path,
+    model: &[u8],
+    optim: &[u8],
+    state: &TrainState,
+    policy: &CheckpointPolicy,
+) -> Result<PathBuf> {
     let root = run.join(DIR);
     std::fs::create_dir_all(&root).with_context(|| format!("cannot create {}", root.display()))?;
     let final_dir = root.join(name(state.epochs_done));
@@ -67,11 +109,11 @@ pub fn save(run: &Path, model: &[u8], optim: &[u8], state: &TrainState) -> Resul
         epochs_done: state.epochs_done,
     };
     atomic::write_json(&root.join(LATEST), &latest)?;
-    prune(&root, state.epochs_done);
+    prune(&root, state.epochs_done, policy.keep.max(1));
     Ok(final_dir)
 }
 
-fn prune(root: &Path, newest: usize) {
+fn prune(root: &Path, newest: usize, keep: usize) {
     let Ok(entries) = std::fs::read_dir(root) else {
         return;
     };
@@ -89,7 +131,7 @@ fn prune(root: &Path, newest: usize) {
         .filter(|(n, _)| *n <= newest)
         .collect();
     done.sort();
-    let excess = done.len().saturating_sub(KEEP);
+    let excess = done.len().saturating_sub(keep);
     for (_, p) in done.into_iter().take(excess) {
         std::fs::remove_dir_all(p).ok();
     }
@@ -193,4 +235,37 @@ pub fn restore_newest<T>(
         run.display(),
         refused.join("\n  ")
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_policy_checkpoints_every_nth_and_the_last_epoch_and_keeps_the_newest() {
+        let policy = CheckpointPolicy { every: 3, keep: 2 };
+        let due: Vec<usize> = (1..=8).filter(|&e| policy.due(e, 8)).collect();
+        assert_eq!(due, vec![3, 6, 8]);
+        assert_eq!(CheckpointPolicy::every(0).every, 1);
+        let run = std::env::temp_dir().join(format!("imface-policy-{}", std::process::id()));
+        std::fs::remove_dir_all(&run).ok();
+        let state = |e: usize| TrainState {
+            epochs_done: e,
+            steps: e,
+            seconds: 0.0,
+            history: vec![],
+        };
+        for e in due {
+            save(&run, b"m", b"o", &state(e), &policy).unwrap();
+        }
+        let mut kept: Vec<String> = std::fs::read_dir(run.join(DIR))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with("epoch-"))
+            .collect();
+        kept.sort();
+        assert_eq!(kept, vec!["epoch-000006", "epoch-000008"]);
+        assert_eq!(load_latest(&run).unwrap().state.epochs_done, 8);
+        std::fs::remove_dir_all(&run).ok();
+    }
 }

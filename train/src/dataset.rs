@@ -1,33 +1,42 @@
 //! The training set: the preprocessed scans (`imface preprocess` output)
 //! held in memory with their identity, expression and landmarks, and the
 //! index tables of the auto-decoder codes.
-use anyhow::{Context, Result, bail};
-use imface_data::Landmarks;
-use imface_data::io::npy::{Array2, read_samples};
+use imface_data::io::npy::Array2;
 use imface_data::preprocess::PreprocessConfig;
-use imface_data::preprocess::run::{RunSummary, SUMMARY, Status};
+use imface_data::preprocess::layout;
+use imface_data::preprocess::run::{SUMMARY, Status};
 use imface_run::config::DataConfig;
+use imface_run::error::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
 pub use imface_data::preprocess::run::NEUTRAL;
 pub use imface_run::CodeNames;
 
+/// One training scan in memory.
 pub struct TrainScan {
+    /// The scan's name, `<identity>/<expression>`.
     pub name: String,
+    /// Index into the identities of [`TrainingSet::names`] (its z_id row).
     pub identity: usize,
-    /// Index into [`TrainingSet::expressions`].
+    /// Index into the expression names (`CodeNames::expressions` of [`TrainingSet::names`]).
     pub expression: usize,
+    /// Whether it is its person's neutral scan.
     pub neutral: bool,
     /// `n x 6`: x y z nx ny nz.
     pub surface: Array2,
     /// `m x 7`: x y z sdf gx gy gz.
     pub free: Array2,
+    /// The five landmarks, normalised.
     pub landmarks: [[f32; 3]; 5],
 }
 
+/// The selected scans of a preprocessed-data directory, with the code tables' row names.
 pub struct TrainingSet {
+    /// The preprocessed-data directory.
     pub dir: PathBuf,
+    /// Every scan, sorted by identity then expression (row i is z_exp row i).
     pub scans: Vec<TrainScan>,
+    /// The names of the code tables' rows.
     pub names: CodeNames,
     /// For each identity, the landmarks of its neutral scan (or, when it has
     /// none, the mean of its scans' landmarks).
@@ -37,13 +46,8 @@ pub struct TrainingSet {
     pub preprocess: PreprocessConfig,
 }
 
-fn read_landmarks(path: &Path) -> Result<[[f32; 3]; 5]> {
-    let lm = Landmarks::read_coordinates(path)?;
-    let five = lm.five(path)?;
-    Ok(five.map(|p| [p.x as f32, p.y as f32, p.z as f32]))
-}
-
 impl TrainingSet {
+    /// Reads the finished scans `cfg` selects into memory.
     pub fn load(cfg: &DataConfig) -> Result<Self> {
         let dir = &cfg.dir;
         if !dir.is_dir() {
@@ -52,15 +56,8 @@ impl TrainingSet {
                 dir.display()
             );
         }
+        let summary = layout::read_summary(dir)?;
         let summary_path = dir.join(SUMMARY);
-        let text = std::fs::read_to_string(&summary_path).with_context(|| {
-            format!(
-                "{} has no {SUMMARY}: is it an `imface preprocess` output?",
-                dir.display()
-            )
-        })?;
-        let summary: RunSummary = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a preprocessing summary", summary_path.display()))?;
         let wanted = |list: &[String], x: &str| list.is_empty() || list.iter().any(|w| w == x);
         let mut entries: Vec<_> = summary
             .scans
@@ -92,16 +89,7 @@ impl TrainingSet {
         }
         let mut scans = Vec::with_capacity(entries.len());
         for e in &entries {
-            let sdir = e.dir(dir);
-            let mut surface = read_samples(&sdir.join("surface.npy"))?;
-            let free = read_samples(&sdir.join("free.npy"))?;
-            if surface.cols != 6 || free.cols != 7 || surface.rows == 0 || free.rows == 0 {
-                bail!("{}: sample arrays have unexpected shapes", sdir.display());
-            }
-            if cfg.max_surface_per_scan > 0 && surface.rows > cfg.max_surface_per_scan {
-                surface.rows = cfg.max_surface_per_scan;
-                surface.data.truncate(surface.rows * 6);
-            }
+            let (surface, free, landmarks) = read_training_scan(&e.dir(dir), cfg)?;
             scans.push(TrainScan {
                 name: e.id.clone(),
                 identity: names
@@ -117,28 +105,11 @@ impl TrainingSet {
                 neutral: e.expression == NEUTRAL,
                 surface,
                 free,
-                landmarks: read_landmarks(&sdir.join("landmarks.txt"))?,
+                landmarks,
             });
             names.scans.push(e.id.clone());
         }
-        let neutral_landmarks = (0..names.identities.len())
-            .map(|i| {
-                let own: Vec<&TrainScan> = scans.iter().filter(|s| s.identity == i).collect();
-                if let Some(n) = own.iter().find(|s| s.neutral) {
-                    return n.landmarks;
-                }
-                tracing::warn!(identity = %names.identities[i], "no neutral scan; using the mean landmarks");
-                let mut m = [[0f32; 3]; 5];
-                for s in &own {
-                    for (k, p) in s.landmarks.iter().enumerate() {
-                        for c in 0..3 {
-                            m[k][c] += p[c] / own.len() as f32;
-                        }
-                    }
-                }
-                m
-            })
-            .collect();
+        let neutral_landmarks = neutral_landmarks(&scans, &names);
         Ok(Self {
             dir: dir.clone(),
             scans,
@@ -239,6 +210,49 @@ fn solve4(mut a: [[f64; 4]; 4], mut b: [f64; 4]) -> Option<[f64; 4]> {
         x[row] = (b[row] - s) / a[row][row];
     }
     Some(x)
+}
+
+/// Each identity's neutral landmarks: its neutral scan's, else (no neutral scan) the mean of its
+/// scans' landmarks, with a warning.
+fn neutral_landmarks(scans: &[TrainScan], names: &CodeNames) -> Vec<[[f32; 3]; 5]> {
+    (0..names.identities.len())
+        .map(|i| {
+            let own: Vec<&TrainScan> = scans.iter().filter(|s| s.identity == i).collect();
+            if let Some(n) = own.iter().find(|s| s.neutral) {
+                return n.landmarks;
+            }
+            tracing::warn!(identity = %names.identities[i], "no neutral scan; using the mean landmarks");
+            let mut m = [[0f32; 3]; 5];
+            for s in &own {
+                for (k, p) in s.landmarks.iter().enumerate() {
+                    for c in 0..3 {
+                        m[k][c] += p[c] / own.len() as f32;
+                    }
+                }
+            }
+            m
+        })
+    .collect()
+}
+
+/// A training scan's samples (the surface ones capped at `max_surface_per_scan`) and landmarks,
+/// every one of them required.
+fn read_training_scan(sdir: &Path, cfg: &DataConfig) -> Result<(Array2, Array2, [[f32; 3]; 5])> {
+    let samples = layout::read_scan(sdir)?;
+    let (mut surface, free) = (samples.surface, samples.free);
+    if free.rows == 0 {
+        bail!("{}: no free-space samples", sdir.display());
+    }
+    let landmarks = samples
+        .landmarks
+        .with_context(|| format!("{}: no {}", sdir.display(), layout::LANDMARKS))?;
+    if cfg.max_surface_per_scan > 0 && surface.rows > cfg.max_surface_per_scan {
+        surface.rows = cfg.max_surface_per_scan;
+        surface
+            .data
+            .truncate(surface.rows * layout::SURFACE_COLUMNS);
+    }
+    Ok((surface, free, landmarks))
 }
 
 #[cfg(test)]

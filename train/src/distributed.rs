@@ -21,10 +21,10 @@
 //!
 //! A node that stops (killed, crashed, network down) makes the others fail within
 //! `timeout` with a message naming it, instead of hanging.
-use anyhow::{Context, Result, anyhow, bail};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
+use imface_run::error::{Context, Result, bail, err};
 use std::io::{ErrorKind, Read, Write};
 use std::net::{TcpListener, TcpStream, ToSocketAddrs};
 use std::time::{Duration, Instant};
@@ -135,7 +135,7 @@ impl Group {
                         let (rank, theirs) = hello
                             .split_once(' ')
                             .and_then(|(r, f)| Some((r.parse::<usize>().ok()?, f)))
-                            .ok_or_else(|| anyhow!("{from} is not an imface node ({hello:?})"))?;
+                            .ok_or_else(|| err!("{from} is not an imface node ({hello:?})"))?;
                         let problem = if rank == 0 || rank >= spec.nodes {
                             Some(format!("rank {rank} is not in 1..{}", spec.nodes))
                         } else if joined[rank - 1].is_some() {
@@ -185,7 +185,7 @@ impl Group {
                 .to_socket_addrs()
                 .with_context(|| format!("--coordinator {}: not an address", spec.coordinator))?
                 .next()
-                .ok_or_else(|| anyhow!("--coordinator {}: no address", spec.coordinator))?;
+                .ok_or_else(|| err!("--coordinator {}: no address", spec.coordinator))?;
             let mut s = loop {
                 match TcpStream::connect_timeout(&addr, Duration::from_secs(1)) {
                     Ok(s) => break s,
@@ -216,6 +216,7 @@ impl Group {
         Ok(group)
     }
 
+    /// This node's rank (0: the coordinator).
     pub fn rank(&self) -> usize {
         self.rank
     }
@@ -226,7 +227,7 @@ impl Group {
     }
 
     /// What an I/O error on the link to `peer` means to the user.
-    fn lost(&self, peer: usize, e: std::io::Error) -> anyhow::Error {
+    fn lost(&self, peer: usize, e: std::io::Error) -> imface_run::Error {
         let what = match e.kind() {
             ErrorKind::WouldBlock | ErrorKind::TimedOut => "sent nothing in time".to_string(),
             ErrorKind::UnexpectedEof | ErrorKind::ConnectionReset | ErrorKind::BrokenPipe => {
@@ -234,7 +235,7 @@ impl Group {
             }
             _ => e.to_string(),
         };
-        anyhow!(
+        err!(
             "rank {peer} {what}: it stopped or the network failed; \
              restart every node with --resume (coordinator {})",
             self.coordinator

@@ -1,6 +1,8 @@
-//! Training of ImFace on preprocessed scans: the run configuration, the
-//! training set and its batcher, the learning-rate schedule, checkpoints
-//! that survive a kill, per-epoch metrics with a PNG plot, and the loop.
+//! Training of ImFace on preprocessed scans: the training set (`dataset`) and its batcher, the
+//! [`Trainer`] (open a fresh or resumed run, step, end each epoch, finish), checkpoints that
+//! survive a kill and the policy of when to write and how many to keep (`checkpoint`),
+//! per-epoch metrics and the loss plot, and training across processes (`distributed`). The run
+//! configuration and format are `imface-run`'s.
 //!
 //! The loop is written here rather than on burn-train's `Learner`: the
 //! auto-decoder codes (one z_exp per scan, one z_id per identity) are
@@ -10,6 +12,7 @@
 //! not give the last one, and its dashboards cost build time on 2 cores.
 //! Burn's own optimiser (Adam), its records (burnpack) and its autodiff are
 //! used as they are.
+#![warn(missing_docs)]
 pub mod batcher;
 pub mod checkpoint;
 pub mod dataset;
@@ -21,4 +24,4 @@ pub mod trainer;
 // The run format lives in imface-run; these keep its items where training code looks.
 pub use config::TrainConfig;
 pub use imface_run::{config, schedule, trainable};
-pub use trainer::{TrainOptions, TrainSummary, train};
+pub use trainer::{TrainOptions, TrainSummary, Trainer, train};

@@ -1,7 +1,8 @@
-//! The training loop: per epoch, batches of B scans x N points, the seven
-//! losses of the paper with exact input gradients, backward, Adam; metrics,
-//! plot and checkpoints at epoch boundaries; the self-contained run
-//! directory at the end.
+//! The training loop as a [`Trainer`]: [`Trainer::open`] (a fresh run, or a resumed one),
+//! [`Trainer::step`] (one batch of B scans x N points: the seven losses of the paper with exact
+//! input gradients, backward, Adam), [`Trainer::end_epoch`] (metrics, plot and checkpoints by
+//! the [`CheckpointPolicy`]) and [`Trainer::finish`] (the self-contained run directory).
+//! [`train`] runs them all.
 //!
 //! Run directory:
 //! - `config.toml`: the resolved run config (code counts filled in);
@@ -12,21 +13,21 @@
 //! - `checkpoints/`: see [`crate::checkpoint`];
 //! - `summary.json`: steps, seconds, final losses, points/s.
 use crate::batcher::Batcher;
-use crate::checkpoint::{self, TrainState};
+use crate::checkpoint::{self, CheckpointPolicy, TrainState};
 use crate::config::TrainConfig;
 use crate::dataset::TrainingSet;
 use crate::distributed::{Group, NodeSpec, flatten, unflatten};
 use crate::metrics::{EpochMetrics, TERMS};
 use crate::trainable::Trainable;
-use anyhow::{Context, Result, bail};
 use burn::module::Module;
-use burn::optim::AdamConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::ModuleRecord;
 use imface_data::io::atomic;
-use imface_model::backend::{BackendKind, Precision, device, device_from_spec};
+use imface_model::backend::{Precision, device, device_from_spec};
 use imface_model::losses::loss_terms;
 use imface_model::parallel::{gradients_across, parts_with};
 use imface_model::{Embeddings, ImFace};
+use imface_run::error::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::sync::Mutex;
@@ -39,6 +40,7 @@ pub use imface_run::load::{load_trained, load_trained_from, seeded};
 /// Points per part of a batch: bounds the memory autodiff holds per thread.
 const PART_POINTS: usize = 16_384;
 
+/// How a run is started: fresh or resumed, with or without a bar, on which node.
 #[derive(Debug, Clone, Default)]
 pub struct TrainOptions {
     /// Continue from the run directory's last checkpoint.
@@ -50,291 +52,301 @@ pub struct TrainOptions {
     pub node: Option<NodeSpec>,
 }
 
+/// A finished run's summary (`summary.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrainSummary {
+    /// Epochs trained, over all sessions of the run.
     pub epochs: usize,
+    /// Optimiser steps taken.
     pub steps: usize,
+    /// Training time, summed over the epochs.
     pub seconds: f64,
+    /// Training points processed per second, over the whole run.
     pub points_per_second: f64,
+    /// Training scans.
     pub scans: usize,
+    /// Training identities.
     pub identities: usize,
+    /// The last epoch's weighted total loss (NaN without epochs).
     pub final_total: f64,
+    /// The last epoch's unweighted terms, by name.
     pub final_losses: serde_json::Map<String, serde_json::Value>,
+    /// The metrics of every epoch.
     pub history: Vec<EpochMetrics>,
 }
 
 /// Trains (or, with `opts.resume`, continues) the run `cfg` describes.
 pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
-    let run = cfg.output.dir.as_path();
-    let epochs_wanted = cfg.optim.epochs;
-    let node = opts.node.clone().unwrap_or(NodeSpec {
-        nodes: 1,
-        rank: 0,
-        coordinator: String::new(),
-        timeout: std::time::Duration::from_secs(300),
-    });
-    node.validate()?;
-    // Only rank 0 reads and writes the run directory; the others get its weights over the
-    // network and write nothing.
-    let writes = node.rank == 0;
-    let has_checkpoint = run.join(checkpoint::DIR).join(checkpoint::LATEST).is_file();
-    if writes && !opts.resume && (has_checkpoint || run.join(MODEL).is_file()) {
-        bail!(
-            "{} already holds a training run; continue it with --resume {0} or choose another --out",
-            run.display()
-        );
+    let mut trainer = Trainer::open(cfg, opts)?;
+    while let Some(epoch) = trainer.next_epoch() {
+        let start = Instant::now();
+        let mut sums = EpochSums::default();
+        for (index, scans) in trainer.epoch_plan(epoch).iter().enumerate() {
+            let step = trainer.step(epoch, index, scans)?;
+            sums.add(&step);
+        }
+        trainer.end_epoch(epoch, sums, start.elapsed().as_secs_f64())?;
     }
-    let set = TrainingSet::load(&cfg.data)?;
-    let mut model_cfg = cfg.model.clone();
-    model_cfg.embeddings.identities = set.names.identities.len();
-    model_cfg.embeddings.scans = set.scans.len();
-    model_cfg.embeddings.expressions = set.names.expressions.len();
-    let mut resolved = cfg.clone();
-    resolved.model = model_cfg.clone();
-    // Every node must train the same config (its run directory aside) on the same scans.
-    let fingerprint = {
-        let mut same = resolved.clone();
-        same.output.dir = Default::default();
-        let names = serde_json::to_string(&set.names).unwrap_or_default();
-        imface_data::fingerprint::hex(format!("{}{names}", same.to_toml()).as_bytes())
-    };
-    let mut group = Group::connect(&node, &fingerprint)?;
+    trainer.finish()
+}
 
-    imface_model::backend::tune_allocator();
-    let kind: BackendKind = cfg.backend.kind.parse()?;
-    let devices: Vec<burn::tensor::Device> = if cfg.backend.devices.is_empty() {
-        vec![device(kind, Precision::F32)?]
-    } else {
-        cfg.backend
-            .devices
-            .iter()
-            .map(|d| device_from_spec(d, Precision::F32))
-            .collect::<Result<_, _>>()?
-    };
-    let plain = devices[0].clone();
-    let dev = plain.clone().autodiff();
-    let mut model = seeded(&plain, cfg.optim.seed, || {
-        let mut net =
-            ImFace::new(&model_cfg, &dev).set_template_landmarks(set.template_landmarks());
-        if let Some(sphere) = set.template_sphere() {
-            net = net.set_template_sphere(sphere);
+/// What one step measured: its batch's total and unweighted terms (means over its scans).
+#[derive(Debug, Clone, Copy)]
+pub struct StepLoss {
+    /// Scans in the batch.
+    pub scans: usize,
+    /// Points in the batch (scans x points per scan).
+    pub points: usize,
+    /// The weighted total loss.
+    pub total: f64,
+    /// The unweighted terms, in the order of [`TERMS`].
+    pub terms: [f64; TERMS.len()],
+}
+
+/// An epoch's running sums of its steps, weighted by their scans.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct EpochSums {
+    scans: f64,
+    points: usize,
+    total: f64,
+    terms: [f64; TERMS.len()],
+}
+
+impl EpochSums {
+    /// Adds a step, weighted by its scans.
+    pub fn add(&mut self, step: &StepLoss) {
+        let w = step.scans as f64;
+        for (s, v) in self.terms.iter_mut().zip(step.terms) {
+            *s += w * v;
         }
-        let codes = Embeddings::new(&model_cfg, &dev);
-        Trainable { net, codes }
-    })
-    .train();
-    let mut optim = AdamConfig::new().init();
-    let mut state = TrainState {
-        epochs_done: 0,
-        steps: 0,
-        seconds: 0.0,
-        history: vec![],
-    };
+        self.total += w * step.total;
+        self.scans += w;
+        self.points += step.points;
+    }
+}
 
-    if opts.resume && writes {
-        (model, optim, state) = checkpoint::restore_newest(run, |ck| {
-            let record = ModuleRecord::from_bytes(ck.model).with_context(|| {
-                format!("{}: unreadable model.bpk (truncated?)", ck.dir.display())
-            })?;
-            let restored = model.clone().try_load_record(record).with_context(|| {
-                format!("{}: model.bpk does not fit this config", ck.dir.display())
-            })?;
-            let optim = AdamConfig::new()
-                .init()
-                .from_bytes(ck.optim)
-                .with_context(|| {
-                    format!("{}: unreadable optim.bpk (truncated?)", ck.dir.display())
-                })?;
-            tracing::info!(
-                epochs_done = ck.state.epochs_done,
-                "resumed from {}",
-                ck.dir.display()
-            );
-            Ok((restored, optim, ck.state))
-        })?;
-        if epochs_wanted < state.epochs_done {
+/// A training run in progress: its data, network, optimiser and progress, on rank 0 also
+/// its run directory.
+pub struct Trainer {
+    cfg: TrainConfig,
+    set: TrainingSet,
+    node: NodeSpec,
+    group: Group,
+    devices: Vec<burn::tensor::Device>,
+    plain: burn::tensor::Device,
+    model: Trainable,
+    optim: ModuleOptimizer,
+    state: TrainState,
+    /// The core count that decides how batches are cut into parts: rank 0's on every node.
+    partition_threads: usize,
+    policy: CheckpointPolicy,
+    bar: ProgressBar,
+}
+
+impl Trainer {
+    /// Opens the run `cfg` describes: a fresh one (its run directory created and its inputs
+    /// written), or with `opts.resume` the newest usable checkpoint of it; on several nodes,
+    /// rank 0's state on every node.
+    pub fn open(cfg: &TrainConfig, opts: &TrainOptions) -> Result<Trainer> {
+        let run = cfg.output.dir.as_path();
+        let epochs_wanted = cfg.optim.epochs;
+        let node = opts.node.clone().unwrap_or(NodeSpec {
+            nodes: 1,
+            rank: 0,
+            coordinator: String::new(),
+            timeout: std::time::Duration::from_secs(300),
+        });
+        node.validate()?;
+        // Only rank 0 reads and writes the run directory; the others get its weights over the
+        // network and write nothing.
+        let writes = node.rank == 0;
+        let has_checkpoint = run.join(checkpoint::DIR).join(checkpoint::LATEST).is_file();
+        if writes && !opts.resume && (has_checkpoint || run.join(MODEL).is_file()) {
             bail!(
-                "{} has trained {} epochs already; --epochs {epochs_wanted} cannot shorten it \
-                 (give more than {1} to extend it)",
-                run.display(),
-                state.epochs_done
-            );
-        }
-        if epochs_wanted == state.epochs_done {
-            tracing::info!(
-                "{} has trained its {epochs_wanted} epochs; writing its final outputs only (give --epochs N to extend it)",
+                "{} already holds a training run; continue it with --resume {0} or choose another --out",
                 run.display()
             );
         }
-    } else if writes {
-        std::fs::create_dir_all(run).with_context(|| format!("cannot create {}", run.display()))?;
-        atomic::remove_stale_temporaries(run)?;
-        atomic::write_bytes(&run.join(CONFIG), resolved.to_toml().as_bytes())?;
-        atomic::write_json(&run.join(CODES), &set.names)?;
-        atomic::write_json(&run.join(TEMPLATE_LANDMARKS), &set.template_landmarks())?;
-        let pre = toml::to_string(&set.preprocess).context("preprocessing settings as TOML")?;
-        atomic::write_bytes(&run.join(PREPROCESS), pre.as_bytes())?;
-    }
-    // The core count that decides how batches are cut into parts: rank 0's on every node.
-    let mut partition_threads = imface_model::parallel::threads();
-    if node.nodes > 1 {
-        let theirs = group.broadcast((partition_threads as u64).to_le_bytes().to_vec())?;
-        partition_threads = u64::from_le_bytes(
-            theirs
-                .try_into()
-                .map_err(|_| anyhow::anyhow!("rank 0 sent no core count"))?,
-        ) as usize;
-        // Rank 0's weights, optimiser state and progress (fresh or resumed) on every node.
-        let model_bytes = group.broadcast(if writes {
-            model.clone().into_record().into_bytes()?.to_vec()
-        } else {
-            vec![]
-        })?;
-        let optim_bytes = group.broadcast(if writes {
-            optim.into_bytes()?.to_vec()
-        } else {
-            vec![]
-        })?;
-        let state_bytes = group.broadcast(if writes {
-            serde_json::to_vec(&state)?
-        } else {
-            vec![]
-        })?;
-        let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(model_bytes))
-            .context("the weights rank 0 sent")?;
-        model = model
-            .try_load_record(record)
-            .context("the weights rank 0 sent")?;
-        optim = AdamConfig::new()
-            .init()
-            .from_bytes(burn::tensor::Bytes::from_bytes_vec(optim_bytes))
-            .context("the optimiser state rank 0 sent")?;
-        state = serde_json::from_slice(&state_bytes).context("the progress rank 0 sent")?;
+        let set = TrainingSet::load(&cfg.data)?;
+        let (resolved, fingerprint) = resolve(cfg, &set);
+        let model_cfg = resolved.model.clone();
+        let mut group = Group::connect(&node, &fingerprint)?;
+
+        imface_model::backend::tune_allocator();
+        let devices = devices(cfg)?;
+        let plain = devices[0].clone();
+        let mut model = fresh_model(&model_cfg, &set, cfg.optim.seed, &plain);
+        let mut optim = AdamConfig::new().init();
+        let mut state = TrainState {
+            epochs_done: 0,
+            steps: 0,
+            seconds: 0.0,
+            history: vec![],
+        };
+
+        if opts.resume && writes {
+            (model, optim, state) = resume(run, model, epochs_wanted)?;
+        } else if writes {
+            write_inputs(run, &resolved, &set)?;
+        }
+        let mut partition_threads = imface_model::parallel::threads();
+        if node.nodes > 1 {
+            (partition_threads, model, optim, state) =
+                from_rank_zero(&mut group, partition_threads, model, optim, state)?;
+        }
+        let mut trainer = Trainer {
+            cfg: cfg.clone(),
+            set,
+            node,
+            group,
+            devices,
+            plain,
+            model,
+            optim,
+            state,
+            partition_threads,
+            policy: CheckpointPolicy::every(cfg.optim.checkpoint_every),
+            bar: ProgressBar::hidden(),
+        };
+        if opts.progress {
+            let epochs_left = cfg.optim.epochs.saturating_sub(trainer.state.epochs_done);
+            let steps = epochs_left * trainer.epoch_plan(0).len();
+            trainer.bar = ProgressBar::new(steps as u64).with_style(
+                ProgressStyle::with_template(
+                    "train {bar:30} {pos}/{len} steps {elapsed}/{duration} {msg}",
+                )
+                .expect("valid template"),
+            );
+        }
+        Ok(trainer)
     }
 
-    let batcher = Batcher {
-        set: &set,
-        batch_scans: cfg.optim.batch_scans,
-        points_per_scan: cfg.data.points_per_scan,
-        surface_fraction: cfg.data.surface_fraction,
-        seed: cfg.optim.seed,
-    };
-    let schedule = cfg.optim.schedule();
-    let epochs = cfg.optim.epochs;
-    let steps_per_epoch = batcher.epoch_plan(0).len();
-    let bar = if opts.progress {
-        ProgressBar::new((epochs.saturating_sub(state.epochs_done) * steps_per_epoch) as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("train {bar:30} {pos}/{len} steps {elapsed}/{duration} {msg}")
-            .expect("valid template"),
-    );
-    for epoch in state.epochs_done..epochs {
-        let start = Instant::now();
-        let lr = schedule.at(epoch);
-        let mut sums = [0f64; TERMS.len()];
-        let mut total_sum = 0.0;
-        let mut points = 0usize;
-        for (index, scans) in batcher.epoch_plan(epoch).iter().enumerate() {
-            // Batch data on the plain device; the parts of the batch run forward and
-            // backward on their own threads (see imface_model::parallel).
-            let ib = batcher.batch(epoch, index, scans, &plain);
-            let exp_rows: Vec<usize> = ib
-                .scans
-                .iter()
-                .zip(&ib.expressions)
-                .map(|(s, c)| model.codes.expression_index(*s, *c))
-                .collect();
-            let b = scans.len();
-            // The batch cut into parts as one process would cut it (on rank 0's core count),
-            // for the threads and devices; a node computes every `nodes`-th part, so the run
-            // sums exactly the parts' gradients of a one-process run. `first` counts in the
-            // whole batch.
-            let parts: Vec<(usize, imface_model::losses::Batch)> = ib
-                .batch
-                .split(
-                    parts_with(b, cfg.data.points_per_scan, PART_POINTS, partition_threads)
-                        .max(devices.len()),
-                )
-                .into_iter()
-                .enumerate()
-                .filter(|(j, _)| j % node.nodes == node.rank)
-                .map(|(_, part)| part)
-                .collect();
-            let term_sums = Mutex::new([0f64; TERMS.len()]);
-            let (grads, total_value) = if parts.is_empty() {
-                (burn::optim::GradientsParams::new(), 0.0)
-            } else {
-                gradients_across(&model, parts, &devices, |m, (first, part), dev| {
-                    let part = part.to_device(dev);
-                    let rows = first..first + part.neutral.len();
-                    let (z_exp, z_id) = m
-                        .codes
-                        .lookup(&exp_rows[rows.clone()], &ib.identities[rows]);
-                    let terms = loss_terms(&m.net, z_exp, z_id, &part);
-                    let share = part.neutral.len() as f64 / b as f64;
-                    let values = [
-                        &terms.sdf,
-                        &terms.normal,
-                        &terms.eikonal,
-                        &terms.eikonal_canonical,
-                        &terms.embedding,
-                        &terms.landmark_generation,
-                        &terms.landmark_consistency,
-                        &terms.residual,
-                        &terms.neutral_deformation,
-                    ]
-                    .map(|t| t.clone().into_scalar::<f32>() as f64 * share);
-                    let mut sums = term_sums.lock().expect("no thread panicked");
-                    for (s, v) in sums.iter_mut().zip(values) {
-                        *s += v;
-                    }
-                    terms.total(&cfg.losses).mul_scalar(share)
-                })
-            };
-            let mut term_sums = term_sums.into_inner().expect("no thread panicked");
-            let (grads, total_value) = if node.nodes > 1 {
-                // Gradients, term sums and the total summed over the nodes.
-                let mut all = flatten(&model, &grads);
-                let n = all.len();
-                all.extend(term_sums);
-                all.push(total_value);
-                group.all_reduce_sum(&mut all)?;
-                term_sums.copy_from_slice(&all[n..n + TERMS.len()]);
-                (unflatten(&model, &all[..n], &plain), all[n + TERMS.len()])
-            } else {
-                (grads, total_value)
-            };
-            if !total_value.is_finite() {
-                bail!(
-                    "the loss became {total_value} at epoch {} step {index}; lower optim.lr",
-                    epoch + 1
-                );
-            }
-            let w = b as f64;
-            for (s, v) in sums.iter_mut().zip(term_sums) {
-                *s += w * v;
-            }
-            total_sum += w * total_value;
-            points += b * cfg.data.points_per_scan;
-            model = optim.step(lr, model, grads);
-            state.steps += 1;
-            bar.inc(1);
-            bar.set_message(format!("epoch {} loss {total_value:.4e}", epoch + 1));
+    /// The epoch to train next (0-based), None once the config's epochs are done.
+    pub fn next_epoch(&self) -> Option<usize> {
+        (self.state.epochs_done < self.cfg.optim.epochs).then_some(self.state.epochs_done)
+    }
+
+    fn batcher(&self) -> Batcher<'_> {
+        Batcher {
+            set: &self.set,
+            batch_scans: self.cfg.optim.batch_scans,
+            points_per_scan: self.cfg.data.points_per_scan,
+            surface_fraction: self.cfg.data.surface_fraction,
+            seed: self.cfg.optim.seed,
         }
-        let seconds = start.elapsed().as_secs_f64();
-        let n = set.scans.len() as f64;
+    }
+
+    /// The batches of `epoch`: the scan indices of each step, in order.
+    pub fn epoch_plan(&self, epoch: usize) -> Vec<Vec<usize>> {
+        self.batcher().epoch_plan(epoch)
+    }
+
+    /// One step of `epoch`: the batch of `scans` (its `index`-th), forward and backward on the
+    /// threads and devices (see imface_model::parallel), gradients summed over the nodes,
+    /// Adam.
+    pub fn step(&mut self, epoch: usize, index: usize, scans: &[usize]) -> Result<StepLoss> {
+        let lr = self.cfg.optim.schedule().at(epoch);
+        let ib = self.batcher().batch(epoch, index, scans, &self.plain);
+        let model = &self.model;
+        let exp_rows: Vec<usize> = ib
+            .scans
+            .iter()
+            .zip(&ib.expressions)
+            .map(|(s, c)| model.codes.expression_index(*s, *c))
+            .collect();
+        let b = scans.len();
+        let (node, devices) = (&self.node, &self.devices);
+        // The batch cut into parts as one process would cut it (on rank 0's core count),
+        // for the threads and devices; a node computes every `nodes`-th part, so the run
+        // sums exactly the parts' gradients of a one-process run. `first` counts in the
+        // whole batch.
+        let points_per_scan = self.cfg.data.points_per_scan;
+        let count = parts_with(b, points_per_scan, PART_POINTS, self.partition_threads);
+        let parts: Vec<(usize, imface_model::losses::Batch)> = ib
+            .batch
+            .split(count.max(devices.len()))
+            .into_iter()
+            .enumerate()
+            .filter(|(j, _)| j % node.nodes == node.rank)
+            .map(|(_, part)| part)
+            .collect();
+        let term_sums = Mutex::new([0f64; TERMS.len()]);
+        let losses = &self.cfg.losses;
+        let (grads, total) = if parts.is_empty() {
+            (GradientsParams::new(), 0.0)
+        } else {
+            gradients_across(model, parts, devices, |m, (first, part), dev| {
+                let part = part.to_device(dev);
+                let rows = first..first + part.neutral.len();
+                let (z_exp, z_id) = m
+                    .codes
+                    .lookup(&exp_rows[rows.clone()], &ib.identities[rows]);
+                let terms = loss_terms(&m.net, z_exp, z_id, &part);
+                let share = part.neutral.len() as f64 / b as f64;
+                let values: Vec<f64> = terms
+                    .iter()
+                    .map(|(_, v)| v.clone().into_scalar::<f32>() as f64 * share)
+                    .collect();
+                let mut sums = term_sums.lock().expect("no thread panicked");
+                for (sum, value) in sums.iter_mut().zip(values) {
+                    *sum += value;
+                }
+                terms.total(losses).mul_scalar(share)
+            })
+        };
+        let mut terms = term_sums.into_inner().expect("no thread panicked");
+        let (grads, total) = if self.node.nodes > 1 {
+            // Gradients, term sums and the total summed over the nodes.
+            let mut all = flatten(&self.model, &grads);
+            let n = all.len();
+            all.extend(terms);
+            all.push(total);
+            self.group.all_reduce_sum(&mut all)?;
+            terms.copy_from_slice(&all[n..n + TERMS.len()]);
+            (
+                unflatten(&self.model, &all[..n], &self.plain),
+                all[n + TERMS.len()],
+            )
+        } else {
+            (grads, total)
+        };
+        if !total.is_finite() {
+            bail!(
+                "the loss became {total} at epoch {} step {index}; lower optim.lr",
+                epoch + 1
+            );
+        }
+        let model = self.model.clone();
+        self.model = self.optim.step(lr, model, grads);
+        self.state.steps += 1;
+        self.bar.inc(1);
+        self.bar
+            .set_message(format!("epoch {} loss {total:.4e}", epoch + 1));
+        Ok(StepLoss {
+            scans: b,
+            points: b * points_per_scan,
+            total,
+            terms,
+        })
+    }
+
+    /// Closes `epoch` (its steps summed in `sums`, `seconds` long): its metrics logged and
+    /// recorded, on rank 0 written to `metrics.jsonl`, with a checkpoint and the loss plot
+    /// when the policy says so.
+    pub fn end_epoch(&mut self, epoch: usize, sums: EpochSums, seconds: f64) -> Result<()> {
+        let epochs = self.cfg.optim.epochs;
+        let n = sums.scans.max(1.0);
         let m = EpochMetrics {
             epoch: epoch + 1,
-            lr,
-            total: total_sum / n,
-            terms: sums.iter().map(|s| s / n).collect(),
+            lr: self.cfg.optim.schedule().at(epoch),
+            total: sums.total / n,
+            terms: sums.terms.iter().map(|s| s / n).collect(),
             seconds,
-            points_per_second: points as f64 / seconds,
+            points_per_second: sums.points as f64 / seconds,
         };
         // One line per epoch for logs, CI and cluster jobs, where the bar is not drawn.
+        let writes = self.writes();
+        let state = &mut self.state;
         let mean_epoch = (state.seconds + seconds) / (state.history.len() + 1) as f64;
         let left = mean_epoch * (epochs - epoch - 1) as f64;
         let terms: Vec<String> = TERMS
@@ -342,7 +354,7 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
             .zip(&m.terms)
             .map(|(t, v)| format!("{t}={v:.3e}"))
             .collect();
-        bar.suspend(|| {
+        self.bar.suspend(|| {
             tracing::info!(
                 epoch = epoch + 1,
                 of = epochs,
@@ -357,52 +369,214 @@ pub fn train(cfg: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
         state.epochs_done = epoch + 1;
         state.seconds += seconds;
         if !writes {
-            continue;
+            return Ok(());
         }
+        let run = self.cfg.output.dir.as_path();
         let lines: String = state.history.iter().map(|m| m.json_line() + "\n").collect();
         atomic::write_bytes(&run.join(METRICS), lines.as_bytes())?;
-        if state.epochs_done.is_multiple_of(cfg.optim.checkpoint_every)
-            || state.epochs_done == epochs
-        {
-            let model_bytes = model.clone().into_record().into_bytes()?;
-            let optim_bytes = optim.into_bytes()?;
-            checkpoint::save(run, &model_bytes, &optim_bytes, &state)?;
+        if self.policy.due(state.epochs_done, epochs) {
+            let model_bytes = self.model.clone().into_record().into_bytes()?;
+            let optim_bytes = self.optim.into_bytes()?;
+            checkpoint::save(run, &model_bytes, &optim_bytes, state, &self.policy)?;
             crate::plot::write(&run.join(PLOT), &state.history)?;
         }
+        Ok(())
     }
-    bar.finish_and_clear();
-    if writes {
-        let bytes = model.clone().into_record().into_bytes()?;
-        atomic::write_bytes(&run.join(MODEL), &bytes)?;
-        crate::plot::write(&run.join(PLOT), &state.history)?;
+
+    /// Only rank 0 reads and writes the run directory.
+    fn writes(&self) -> bool {
+        self.node.rank == 0
     }
-    let last = state.history.last().cloned();
-    let total_points: f64 = state
-        .history
+
+    /// Writes the finished run (the model, the loss plot, `summary.json`) on rank 0, and
+    /// returns its summary.
+    pub fn finish(self) -> Result<TrainSummary> {
+        self.bar.finish_and_clear();
+        let run = self.cfg.output.dir.as_path();
+        let writes = self.writes();
+        if writes {
+            let bytes = self.model.clone().into_record().into_bytes()?;
+            atomic::write_bytes(&run.join(MODEL), &bytes)?;
+            crate::plot::write(&run.join(PLOT), &self.state.history)?;
+        }
+        let state = self.state;
+        let last = state.history.last().cloned();
+        let total_points: f64 = state
+            .history
+            .iter()
+            .map(|m| m.points_per_second * m.seconds)
+            .sum();
+        let summary = TrainSummary {
+            epochs: state.epochs_done,
+            steps: state.steps,
+            seconds: state.seconds,
+            points_per_second: total_points / state.seconds.max(1e-12),
+            scans: self.set.scans.len(),
+            identities: self.set.names.identities.len(),
+            final_total: last.as_ref().map_or(f64::NAN, |m| m.total),
+            final_losses: last
+                .as_ref()
+                .map(|m| {
+                    TERMS
+                        .iter()
+                        .map(|t| (t.to_string(), m.term(t).into()))
+                        .collect()
+                })
+                .unwrap_or_default(),
+            history: state.history,
+        };
+        if writes {
+            atomic::write_json(&run.join(SUMMARY), &summary)?;
+        }
+        Ok(summary)
+    }
+}
+
+/// The newest usable checkpoint of `run` restored into `model` (the fresh network of the same
+/// config), with its optimiser and progress; refused when it has trained more than
+/// `epochs_wanted` epochs already.
+fn resume(
+    run: &std::path::Path,
+    model: Trainable,
+    epochs_wanted: usize,
+) -> Result<(Trainable, ModuleOptimizer, TrainState)> {
+    let (model, optim, state) = checkpoint::restore_newest(run, |ck| {
+        let record = ModuleRecord::from_bytes(ck.model)
+            .with_context(|| format!("{}: unreadable model.bpk (truncated?)", ck.dir.display()))?;
+        let restored = model
+            .clone()
+            .try_load_record(record)
+            .with_context(|| format!("{}: model.bpk does not fit this config", ck.dir.display()))?;
+        let optim = AdamConfig::new()
+            .init()
+            .from_bytes(ck.optim)
+            .with_context(|| format!("{}: unreadable optim.bpk (truncated?)", ck.dir.display()))?;
+        tracing::info!(
+            epochs_done = ck.state.epochs_done,
+            "resumed from {}",
+            ck.dir.display()
+        );
+        Ok((restored, optim, ck.state))
+    })?;
+    if epochs_wanted < state.epochs_done {
+        bail!(
+            "{} has trained {} epochs already; --epochs {epochs_wanted} cannot shorten it \
+             (give more than {1} to extend it)",
+            run.display(),
+            state.epochs_done
+        );
+    }
+    if epochs_wanted == state.epochs_done {
+        tracing::info!(
+            "{} has trained its {epochs_wanted} epochs; writing its final outputs only (give --epochs N to extend it)",
+            run.display()
+        );
+    }
+    Ok((model, optim, state))
+}
+
+/// A fresh run directory's inputs: the resolved config, the code names, the template
+/// landmarks and the training data's preprocessing settings.
+fn write_inputs(run: &std::path::Path, resolved: &TrainConfig, set: &TrainingSet) -> Result<()> {
+    std::fs::create_dir_all(run).with_context(|| format!("cannot create {}", run.display()))?;
+    atomic::remove_stale_temporaries(run)?;
+    atomic::write_bytes(&run.join(CONFIG), resolved.to_toml().as_bytes())?;
+    atomic::write_json(&run.join(CODES), &set.names)?;
+    atomic::write_json(&run.join(TEMPLATE_LANDMARKS), &set.template_landmarks())?;
+    let pre = toml::to_string(&set.preprocess).context("preprocessing settings as TOML")?;
+    atomic::write_bytes(&run.join(PREPROCESS), pre.as_bytes())?;
+    Ok(())
+}
+
+/// Rank 0's core count (which decides how batches are cut into parts), weights, optimiser
+/// state and progress (fresh or resumed) on every node; rank 0 sends its own.
+fn from_rank_zero(
+    group: &mut Group,
+    threads: usize,
+    model: Trainable,
+    optim: ModuleOptimizer,
+    state: TrainState,
+) -> Result<(usize, Trainable, ModuleOptimizer, TrainState)> {
+    let sends = group.rank() == 0;
+    let theirs = group.broadcast((threads as u64).to_le_bytes().to_vec())?;
+    let threads = u64::from_le_bytes(
+        theirs
+            .try_into()
+            .map_err(|_| imface_run::err!("rank 0 sent no core count"))?,
+    ) as usize;
+    let model_bytes = group.broadcast(if sends {
+        model.clone().into_record().into_bytes()?.to_vec()
+    } else {
+        vec![]
+    })?;
+    let optim_bytes = group.broadcast(if sends {
+        optim.into_bytes()?.to_vec()
+    } else {
+        vec![]
+    })?;
+    let state_bytes = group.broadcast(if sends {
+        serde_json::to_vec(&state)?
+    } else {
+        vec![]
+    })?;
+    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(model_bytes))
+        .context("the weights rank 0 sent")?;
+    let model = model
+        .try_load_record(record)
+        .context("the weights rank 0 sent")?;
+    let optim = AdamConfig::new()
+        .init()
+        .from_bytes(burn::tensor::Bytes::from_bytes_vec(optim_bytes))
+        .context("the optimiser state rank 0 sent")?;
+    let state = serde_json::from_slice(&state_bytes).context("the progress rank 0 sent")?;
+    Ok((threads, model, optim, state))
+}
+
+/// The devices the config names (`backend.devices`), else one of `backend.kind`.
+fn devices(cfg: &TrainConfig) -> Result<Vec<burn::tensor::Device>> {
+    if cfg.backend.devices.is_empty() {
+        return Ok(vec![device(cfg.backend.kind, Precision::F32)?]);
+    }
+    Ok(cfg
+        .backend
+        .devices
         .iter()
-        .map(|m| m.points_per_second * m.seconds)
-        .sum();
-    let summary = TrainSummary {
-        epochs: state.epochs_done,
-        steps: state.steps,
-        seconds: state.seconds,
-        points_per_second: total_points / state.seconds.max(1e-12),
-        scans: set.scans.len(),
-        identities: set.names.identities.len(),
-        final_total: last.as_ref().map_or(f64::NAN, |m| m.total),
-        final_losses: last
-            .as_ref()
-            .map(|m| {
-                TERMS
-                    .iter()
-                    .map(|t| (t.to_string(), m.term(t).into()))
-                    .collect()
-            })
-            .unwrap_or_default(),
-        history: state.history,
-    };
-    if writes {
-        atomic::write_json(&run.join(SUMMARY), &summary)?;
-    }
-    Ok(summary)
+        .map(|d| device_from_spec(d, Precision::F32))
+        .collect::<Result<_, _>>()?)
+}
+
+/// The network and codes of `model_cfg` as `seed` draws them, on the autodiff device of
+/// `plain`, with the training set's template landmarks (and sphere).
+fn fresh_model(
+    model_cfg: &imface_model::ModelConfig,
+    set: &TrainingSet,
+    seed: u64,
+    plain: &burn::tensor::Device,
+) -> Trainable {
+    let dev = plain.clone().autodiff();
+    seeded(plain, seed, || {
+        let mut net = ImFace::new(model_cfg, &dev).set_template_landmarks(set.template_landmarks());
+        if let Some(sphere) = set.template_sphere() {
+            net = net.set_template_sphere(sphere);
+        }
+        let codes = Embeddings::new(model_cfg, &dev);
+        Trainable { net, codes }
+    })
+    .train()
+}
+
+/// `cfg` with the code counts of `set` filled in, and the fingerprint that every node of a run
+/// must share: the same config (its run directory aside) on the same scans.
+fn resolve(cfg: &TrainConfig, set: &TrainingSet) -> (TrainConfig, String) {
+    let mut resolved = cfg.clone();
+    let counts = &mut resolved.model.embeddings;
+    counts.identities = set.names.identities.len();
+    counts.scans = set.scans.len();
+    counts.expressions = set.names.expressions.len();
+    let mut same = resolved.clone();
+    same.output.dir = Default::default();
+    let names = serde_json::to_string(&set.names).unwrap_or_default();
+    let fingerprint =
+        imface_data::fingerprint::hex(format!("{}{names}", same.to_toml()).as_bytes());
+    (resolved, fingerprint)
 }

@@ -1,23 +1,31 @@
 //! NumPy `.npy` (format 1.0) for 2-D little-endian float32 arrays: the sample
 //! files of the preprocessing pipeline, readable with `numpy.load`. The format
 //! is a fixed magic, a Python-dict header padded to 64 bytes, then raw data,
-//! so owning it costs less than a dependency.
+//! so owning it costs less than a dependency: npyz and ndarray-npy were
+//! measured slower to read (5.5 and 2.2 ms against 1.5 ms for 250,000 x 6),
+//! bring a pest parser (11 crates, ~70 s of build), name no file in their
+//! errors, and npyz accepts trailing bytes and overflowing shapes.
 use crate::{DataError, error::Result};
 use std::path::Path;
 
 /// A row-major 2-D float32 array.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Array2 {
+    /// Number of rows.
     pub rows: usize,
+    /// Number of columns.
     pub cols: usize,
+    /// `rows * cols` values, row by row.
     pub data: Vec<f32>,
 }
 
 impl Array2 {
+    /// The `rows x cols` array of `data` (panics unless the length matches).
     pub fn new(rows: usize, cols: usize, data: Vec<f32>) -> Self {
         assert_eq!(rows * cols, data.len(), "array shape does not match data");
         Self { rows, cols, data }
     }
+    /// Row `r`, `cols` values.
     pub fn row(&self, r: usize) -> &[f32] {
         &self.data[r * self.cols..(r + 1) * self.cols]
     }
@@ -25,6 +33,7 @@ impl Array2 {
 
 const MAGIC: &[u8] = b"\x93NUMPY\x01\x00";
 
+/// The bytes of `a` as a `.npy` file (`<f4`, C order).
 pub fn npy_bytes(a: &Array2) -> Vec<u8> {
     let mut header = format!(
         "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
@@ -75,6 +84,7 @@ pub fn read_samples(path: &Path) -> Result<Array2> {
     Ok(a)
 }
 
+/// Parses the bytes of a 2-D `<f4` C-order `.npy` file; `path` names it in errors.
 pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Array2> {
     let bad = |m: &str| DataError::invalid(path, format!("npy: {m}"));
     if bytes.len() < 10 || &bytes[..8] != MAGIC {

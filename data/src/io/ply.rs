@@ -119,6 +119,7 @@ pub fn read_ply(path: &Path) -> Result<TriMesh> {
     parse_ply(&bytes, path)
 }
 
+/// Parses the bytes of a PLY file (ASCII or binary little-endian); `path` names it in errors.
 pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
     let bad = |msg: &str| DataError::invalid(path, format!("PLY: {msg}"));
     let end = find(bytes, b"end_header\n").ok_or_else(|| bad("no end_header"))?;

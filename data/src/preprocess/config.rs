@@ -4,18 +4,26 @@ use crate::{DataError, error::Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// The text of `configs/preprocess.toml`, embedded at build time: the defaults.
 pub const DEFAULT_CONFIG: &str = include_str!("../../../configs/preprocess.toml");
 
+/// Every preprocessing setting, one section per stage.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct PreprocessConfig {
+    /// `[align]`: the five-landmark rigid fit.
     pub align: AlignConfig,
+    /// `[crop]`: origin and sphere crop.
     pub crop: CropConfig,
+    /// `[hidden]`: hidden-surface removal.
     pub hidden: HiddenConfig,
+    /// `[retriangulate]`: the x-y height-field retriangulation.
     pub retriangulate: RetriangulateConfig,
+    /// `[samples]`: how many SDF samples, from which seed.
     pub samples: SampleConfig,
 }
 
+/// `[align]`: the least-squares fit of the five landmarks to a frontal reference.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct AlignConfig {
@@ -33,6 +41,7 @@ impl AlignConfig {
     }
 }
 
+/// `[crop]`: where the origin goes and the sphere kept around it.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct CropConfig {
@@ -42,6 +51,7 @@ pub struct CropConfig {
     pub radius_mm: f64,
 }
 
+/// `[hidden]`: removal of surface hidden from +z, by rays against a BVH.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct HiddenConfig {
@@ -53,6 +63,7 @@ pub struct HiddenConfig {
     pub min_distance: f64,
 }
 
+/// `[retriangulate]`: the Delaunay retriangulation on x-y.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RetriangulateConfig {
@@ -61,10 +72,13 @@ pub struct RetriangulateConfig {
     pub max_edge_factor: f64,
 }
 
+/// `[samples]`: SDF samples per scan.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct SampleConfig {
+    /// Points on the surface (with normals) per scan.
     pub surface: usize,
+    /// Free points in the unit ball (with signed distances) per scan.
     pub free: usize,
     /// Base seed; each scan's stream also depends on its identity/expression.
     pub seed: u64,
@@ -78,11 +92,13 @@ impl Default for PreprocessConfig {
 }
 
 impl PreprocessConfig {
+    /// Reads and checks a config file.
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
         Self::parse(&text, path)
     }
 
+    /// Parses and checks a config's TOML text; errors name `path`, line and key.
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let origin = path.display().to_string();
         let c: Self = crate::config_file::parse(text, &origin, &[])?;

@@ -9,6 +9,8 @@ use crate::TriMesh;
 use glam::DVec3;
 use std::collections::HashMap;
 
+/// The part of `mesh` inside the sphere of `radius` around the origin, crossing triangles
+/// clipped at the sphere.
 pub fn crop_to_sphere(mesh: &TriMesh, radius: f64) -> TriMesh {
     let r2 = radius * radius;
     let inside: Vec<bool> = mesh

@@ -2,15 +2,18 @@
 //! the viewer) hits a triangle that does not contain it. Triangles with a
 //! hidden vertex are removed and the test is repeated on what is left until
 //! no vertex is hidden, which leaves a surface seen entirely from the front.
-use super::bvh::Bvh;
 use super::config::HiddenConfig;
 use crate::TriMesh;
 use glam::DVec3;
+use imface_geometry::partitioning::Bvh;
 use rayon::prelude::*;
 
+/// What hidden-surface removal did.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HiddenStats {
+    /// Remove-and-retest rounds run.
     pub iterations: usize,
+    /// Vertices removed over all rounds (hidden, or left in no triangle).
     pub removed_vertices: usize,
 }
 

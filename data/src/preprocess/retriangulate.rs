@@ -13,10 +13,10 @@
 //! points happen to land on the far side). The footprint is that of the
 //! cropped scan, not of the visible part, so the gaps hidden-surface removal
 //! leaves under overhangs (the nose, the chin) are bridged, as they must be.
-use super::bvh::Bvh;
 use super::config::RetriangulateConfig;
 use crate::TriMesh;
 use glam::{DVec2, DVec3};
+use imface_geometry::partitioning::Bvh;
 use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 
 struct Site {
@@ -31,10 +31,14 @@ impl HasPosition for Site {
     }
 }
 
+/// What retriangulation made and dropped.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RetriangulateStats {
+    /// Triangles of the x-y Delaunay triangulation, before dropping any.
     pub delaunay_triangles: usize,
+    /// Triangles dropped for not lying over the scan's footprint.
     pub dropped_off_footprint: usize,
+    /// Triangles dropped for an x-y edge over `max_edge_factor` median edges.
     pub dropped_long_edge: usize,
     /// Vertices sharing an x-y position with an earlier one (dropped).
     pub duplicate_sites: usize,

@@ -3,20 +3,13 @@
 //! every file atomically, and reporting each failure with its file and
 //! reason while the other scans still finish.
 //!
-//! Output, per scan, in `<out>/<identity>/<expression>/`:
-//! - `surface.npy`: float32 `(N, 6)`, columns x y z nx ny nz (s = 0);
-//! - `free.npy`: float32 `(M, 7)`, columns x y z sdf gx gy gz;
-//! - `mesh.obj`: the pseudo-watertight mesh, normalised units;
-//! - `landmarks.txt`: the five landmarks, normalised (`x y z` lines);
-//! - `landmarks_all.txt`: all 5 or 68 landmarks, normalised;
-//! - `transform.json`: raw (mm) to normalised, x' = s R x + t;
-//! - `scan.json`: this scan's summary, written last: its presence marks the
-//!   scan finished.
-//!
-//! and `<out>/summary.json` over all scans.
+//! Output: the layout of [`super::layout`].
 use super::config::PreprocessConfig;
+use super::layout;
 use super::scan::{StageCounts, StageSeconds, preprocess_scan};
+use crate::ScanId;
 use crate::io::{atomic, npy::write_npy, obj::write_obj};
+use crate::job::{Counts, JobRecord, finished};
 use crate::sources::ScanRecord;
 use crate::{DataError, error::Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -25,9 +18,12 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// A scan's [`ScanSummary`], written last in its directory: it marks the scan finished.
 pub const SCAN_DONE: &str = "scan.json";
+/// The run's [`RunSummary`], at the top of the output directory.
 pub const SUMMARY: &str = "summary.json";
 
+/// How [`run`] works through the scans.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
     /// Worker threads (all cores when `None`).
@@ -36,20 +32,22 @@ pub struct RunOptions {
     pub force: bool,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Status {
-    Ok,
-    Failed,
-}
+pub use crate::job::Status;
 
+/// One scan's record (`scan.json`): where it came from, how it ended, and what each stage did.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScanSummary {
+    /// The scan's name, `<identity>/<expression>`.
     pub id: String,
+    /// The person.
     pub identity: String,
+    /// The expression.
     pub expression: String,
+    /// The raw mesh file it was made from.
     pub source: PathBuf,
+    /// Whether it finished or failed.
     pub status: Status,
+    /// Why it failed, when it did.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub error: Option<String>,
     /// True when this run found the scan finished and left it alone.
@@ -57,48 +55,53 @@ pub struct ScanSummary {
     pub skipped: bool,
     /// Settings fingerprint; a finished scan is redone when it changes.
     pub config_hash: String,
+    /// Mesh size after each stage.
     pub counts: StageCounts,
+    /// Rounds of hidden-surface removal.
     pub hidden_iterations: usize,
+    /// Rows written to `surface.npy`.
     pub surface_samples: usize,
+    /// Rows written to `free.npy`.
     pub free_samples: usize,
+    /// Wall time of the whole scan.
     pub seconds: f64,
+    /// Wall time per stage.
     pub stage_seconds: StageSeconds,
 }
 
+/// The run's record (`summary.json`): the totals, the settings and every scan.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunSummary {
+    /// Scans finished, by this run or an earlier one.
     pub scans_ok: usize,
+    /// Scans that failed (each with its error in `scans`).
     pub scans_failed: usize,
+    /// Of the finished scans, those an earlier run finished.
     pub scans_skipped: usize,
+    /// Wall time of the run.
     pub seconds: f64,
+    /// The settings every scan was made with.
     pub config: PreprocessConfig,
+    /// Every scan's record, in input order.
     pub scans: Vec<ScanSummary>,
 }
 
-/// The expression name of a person's neutral scan (its ExpNet is bypassed, E(p) = p, and its
-/// landmarks are the person's neutral landmarks).
-pub const NEUTRAL: &str = "neutral";
+pub use crate::scan_id::NEUTRAL;
 
 /// Directory of a scan's outputs.
 pub fn scan_dir(out: &Path, record: &ScanRecord) -> PathBuf {
-    scan_dir_of(out, &record.identity, &record.expression)
+    record.scan_id().dir(out)
 }
 
-/// Directory of the outputs of scan `identity`/`expression` under `out`: the one place
-/// that turns names into directories, for the writer and every reader alike (a name such
-/// as `john doe` lives in `john_doe/`).
+/// Directory of the outputs of scan `identity`/`expression` under `out` ([`ScanId::dir`]).
 pub fn scan_dir_of(out: &Path, identity: &str, expression: &str) -> PathBuf {
-    out.join(path_component(identity))
-        .join(path_component(expression))
+    ScanId::new(identity, expression).dir(out)
 }
 
-/// Directory of scan `name` (`identity/expression`, or one name) under `out`, with the
-/// same sanitising as [`scan_dir_of`], for outputs keyed by scan name (fits, meshes).
+/// Directory of scan `name` (`identity/expression`, or one name) under `out`
+/// ([`ScanId::dir_of_name`]), for outputs keyed by scan name (fits, meshes).
 pub fn scan_name_dir(out: &Path, name: &str) -> PathBuf {
-    match name.split_once('/') {
-        Some((identity, expression)) => scan_dir_of(out, identity, expression),
-        None => out.join(path_component(name)),
-    }
+    ScanId::dir_of_name(out, name)
 }
 
 impl ScanSummary {
@@ -147,25 +150,7 @@ pub fn check_scan_names(records: &[ScanRecord]) -> Result<()> {
     Ok(())
 }
 
-/// A name safe as one path component.
-fn path_component(s: &str) -> String {
-    let c: String = s
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || "-_.".contains(c) {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    if c.is_empty() || c.chars().all(|c| c == '.') {
-        format!("_{c}")
-    } else {
-        c
-    }
-}
-
+/// The settings fingerprint (FNV-1a of the config's JSON, 16 hex digits).
 pub fn config_hash(cfg: &PreprocessConfig) -> String {
     crate::fingerprint::hex(serde_json::to_string(cfg).unwrap_or_default().as_bytes())
 }
@@ -175,10 +160,19 @@ pub fn scan_seed(cfg: &PreprocessConfig, record: &ScanRecord) -> u64 {
     cfg.samples.seed ^ crate::fingerprint::fnv1a(record.id().as_bytes())
 }
 
-fn finished(dir: &Path, hash: &str) -> Option<ScanSummary> {
-    let text = std::fs::read_to_string(dir.join(SCAN_DONE)).ok()?;
-    let s: ScanSummary = serde_json::from_str(&text).ok()?;
-    (s.status == Status::Ok && s.config_hash == hash).then_some(s)
+impl JobRecord for ScanSummary {
+    fn status(&self) -> Status {
+        self.status
+    }
+    fn fingerprint(&self) -> &str {
+        &self.config_hash
+    }
+    fn skipped(&self) -> bool {
+        self.skipped
+    }
+    fn set_skipped(&mut self) {
+        self.skipped = true;
+    }
 }
 
 fn process(
@@ -201,12 +195,12 @@ fn process(
     if marker.exists() {
         std::fs::remove_file(&marker).map_err(|e| DataError::io(&marker, e))?;
     }
-    write_npy(&dir.join("surface.npy"), &r.surface)?;
-    write_npy(&dir.join("free.npy"), &r.free)?;
-    write_obj(&dir.join("mesh.obj"), &r.mesh)?;
-    crate::Landmarks(r.landmarks5.to_vec()).write(&dir.join("landmarks.txt"))?;
-    r.landmarks.write(&dir.join("landmarks_all.txt"))?;
-    atomic::write_json(&dir.join("transform.json"), &r.transform)?;
+    write_npy(&dir.join(layout::SURFACE), &r.surface)?;
+    write_npy(&dir.join(layout::FREE), &r.free)?;
+    write_obj(&dir.join(layout::MESH), &r.mesh)?;
+    crate::Landmarks(r.landmarks5.to_vec()).write(&dir.join(layout::LANDMARKS))?;
+    r.landmarks.write(&dir.join(layout::LANDMARKS_ALL))?;
+    atomic::write_json(&dir.join(layout::TRANSFORM), &r.transform)?;
     r.seconds.write = t.elapsed().as_secs_f64();
     let summary = ScanSummary {
         id: record.id(),
@@ -252,11 +246,9 @@ pub fn run(
             .par_iter()
             .map(|record| {
                 let dir = scan_dir(out, record);
-                let summary = match finished(&dir, &hash).filter(|_| !opts.force) {
-                    Some(mut done) => {
-                        done.skipped = true;
-                        done
-                    }
+                let done = finished(&dir.join(SCAN_DONE), &hash).filter(|_| !opts.force);
+                let summary = match done {
+                    Some(done) => done,
                     None => process(record, out, cfg, &hash).unwrap_or_else(|e| {
                         tracing::warn!(scan = %record.id(), "failed: {e}");
                         bar.println(format!("failed {}: {e}", record.id()));
@@ -277,10 +269,11 @@ pub fn run(
         None => work(),
     };
     bar.finish_and_clear();
+    let counts = Counts::of(&scans);
     let summary = RunSummary {
-        scans_ok: scans.iter().filter(|s| s.status == Status::Ok).count(),
-        scans_failed: scans.iter().filter(|s| s.status == Status::Failed).count(),
-        scans_skipped: scans.iter().filter(|s| s.skipped).count(),
+        scans_ok: counts.ok,
+        scans_failed: counts.failed,
+        scans_skipped: counts.skipped,
         seconds: start.elapsed().as_secs_f64(),
         config: cfg.clone(),
         scans,

@@ -5,48 +5,23 @@
 //!   mesh point, signed by the distance vector against +z (positive in
 //!   front of the face), and the SDF's gradient direction
 //!   sign * (p - closest) / |p - closest|, which always has g_z >= 0.
-use super::bvh::Bvh;
 use crate::TriMesh;
 use crate::io::npy::Array2;
 use glam::DVec3;
+use imface_geometry::partitioning::Bvh;
+use imface_geometry::sampling::surface_rows;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 /// Columns of the surface array: x y z nx ny nz.
-pub const SURFACE_COLUMNS: usize = 6;
+pub const SURFACE_COLUMNS: usize = imface_geometry::sampling::SURFACE_COLUMNS;
 /// Columns of the free array: x y z sdf gx gy gz.
 pub const FREE_COLUMNS: usize = 7;
 
-/// Area-uniform surface samples; an `n x 6` array.
+/// Area-uniform surface samples; an `n x 6` array (`imface_geometry::sampling`'s rows).
 pub fn sample_surface(mesh: &TriMesh, n: usize, seed: u64) -> Array2 {
-    let mut cdf = Vec::with_capacity(mesh.triangles.len());
-    let mut total = 0.0;
-    for t in 0..mesh.triangles.len() {
-        total += mesh.face_normal(t).length();
-        cdf.push(total);
-    }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut data = Vec::with_capacity(n * SURFACE_COLUMNS);
-    for _ in 0..n {
-        let pick = rng.random::<f64>() * total;
-        let t = cdf.partition_point(|c| *c <= pick).min(cdf.len() - 1);
-        let [a, b, c] = mesh.corners(t);
-        // Uniform barycentric coordinates by the square-root map.
-        let (r1, r2) = (rng.random::<f64>().sqrt(), rng.random::<f64>());
-        let p = a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2);
-        let mut normal = mesh.face_normal(t).normalize_or_zero();
-        if normal.z < 0.0 {
-            normal = -normal;
-        }
-        data.extend(
-            p.to_array()
-                .iter()
-                .chain(&normal.to_array())
-                .map(|v| *v as f32),
-        );
-    }
-    Array2::new(n, SURFACE_COLUMNS, data)
+    Array2::new(n, SURFACE_COLUMNS, surface_rows(mesh, n, seed))
 }
 
 /// Signed distance and gradient direction of one point.

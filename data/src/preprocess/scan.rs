@@ -1,6 +1,4 @@
 //! One scan through the whole pipeline, in memory.
-use super::align::{Similarity, fit};
-use super::bvh::Bvh;
 use super::config::PreprocessConfig;
 use super::crop::crop_to_sphere;
 use super::face_frame::{check_crop, check_landmarks};
@@ -11,6 +9,8 @@ use crate::io::npy::Array2;
 use crate::landmarks::NOSE_TIP;
 use crate::{DataError, Landmarks, TriMesh, error::Result};
 use glam::{DQuat, DVec3};
+use imface_geometry::partitioning::Bvh;
+use imface_geometry::registration::align::{Similarity, fit};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
@@ -18,7 +18,9 @@ use std::time::Instant;
 /// Vertex and triangle counts of a mesh.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Counts {
+    /// Number of vertices.
     pub vertices: usize,
+    /// Number of triangles.
     pub triangles: usize,
 }
 
@@ -31,26 +33,39 @@ impl From<&TriMesh> for Counts {
     }
 }
 
+/// The mesh's size after each stage.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageCounts {
+    /// The scan as read.
     pub raw: Counts,
+    /// After alignment and the sphere crop.
     pub cropped: Counts,
+    /// After hidden-surface removal.
     pub visible: Counts,
+    /// After retriangulation into the pseudo-watertight mesh.
     pub watertight: Counts,
 }
 
 /// Seconds spent in each stage.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageSeconds {
+    /// Reading the mesh and landmarks.
     pub load: f64,
+    /// Landmark checks, alignment and crop.
     pub align_crop: f64,
+    /// Hidden-surface removal.
     pub hidden: f64,
+    /// Retriangulation.
     pub retriangulate: f64,
+    /// Sampling the surface.
     pub surface_samples: f64,
+    /// Sampling free points and their signed distances.
     pub free_samples: f64,
+    /// Writing the scan's files.
     pub write: f64,
 }
 
+/// One preprocessed scan in memory: its samples, mesh, landmarks and what each stage did.
 pub struct ScanOutput {
     /// `surface x 6`: x y z nx ny nz.
     pub surface: Array2,
@@ -64,9 +79,13 @@ pub struct ScanOutput {
     pub landmarks: Landmarks,
     /// Raw scan coordinates (mm) to normalised coordinates.
     pub transform: Similarity,
+    /// Mesh size after each stage.
     pub counts: StageCounts,
+    /// What hidden-surface removal did.
     pub hidden: HiddenStats,
+    /// What retriangulation made and dropped.
     pub retriangulate: RetriangulateStats,
+    /// Time per stage (`write` is filled in by the caller that writes the files).
     pub seconds: StageSeconds,
 }
 

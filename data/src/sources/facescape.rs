@@ -6,6 +6,7 @@ use super::{LandmarkSource, ScanRecord, read_dir_sorted};
 use crate::{Landmarks, error::Result};
 use std::path::Path;
 
+/// The landmark vertex-index file under the root, unless another is named.
 pub const LANDMARK_INDEX_FILE: &str = "landmark_indices.txt";
 
 /// True when some sub-directory of `root` has a `models_reg` folder.

@@ -7,9 +7,12 @@ use super::{LandmarkSource, ScanRecord, read_dir_sorted};
 use crate::{DataError, error::Result};
 use std::path::{Path, PathBuf};
 
+/// The optional manifest in the scan directory (`mesh,identity,expression[,landmarks]`).
 pub const MANIFEST: &str = "manifest.csv";
+/// Landmark sidecar suffixes tried after a mesh's stem, in this order.
 pub const SIDECAR_SUFFIXES: [&str; 3] = [".landmarks.txt", ".bnd", ".lmk.txt"];
 
+/// How to name scans of a directory without a manifest.
 pub struct GenericOptions {
     /// File-stem pattern with `{identity}` and `{expression}` placeholders.
     pub pattern: String,
@@ -23,6 +26,8 @@ impl Default for GenericOptions {
     }
 }
 
+/// The scans of `dir`: the manifest's rows if there is one, else every OBJ or PLY file named
+/// by `opts.pattern`, in file-name order.
 pub fn discover(dir: &Path, opts: &GenericOptions) -> Result<Vec<ScanRecord>> {
     let manifest = dir.join(MANIFEST);
     if manifest.is_file() {
@@ -100,8 +105,9 @@ pub fn parse_manifest(text: &str, dir: &Path, manifest: &Path) -> Result<Vec<Sca
                 format!("mesh {} does not exist", mesh.display()),
             ));
         }
-        let out_dir = crate::preprocess::run::scan_dir_of(Path::new(""), f[1], f[2]);
-        let name = format!("{}/{}", f[1], f[2]);
+        let id = crate::ScanId::new(f[1], f[2]);
+        let out_dir = id.dir(Path::new(""));
+        let name = id.to_string();
         if let Some((row, other)) = rows.insert(out_dir.clone(), (i + 1, name.clone())) {
             let problem = if other == name {
                 format!("scan {name} is listed twice (rows {row} and {})", i + 1)

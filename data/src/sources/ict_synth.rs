@@ -22,27 +22,38 @@ use std::path::{Path, PathBuf};
 
 /// The kit is in centimetres, scans are in millimetres.
 pub const MM_PER_KIT_UNIT: f64 = 10.0;
+/// The manifest written beside the scans, from which every scan can be rebuilt.
 pub const MANIFEST: &str = "synth.json";
 
+/// What [`synthesize`] makes: how many people, which expressions, from which seed.
 pub struct SynthOptions {
+    /// Number of identities to synthesise.
     pub identities: usize,
     /// Number of the first identity (identities are named `001`, `002`, ...).
     pub first_identity: usize,
+    /// Base seed of every random stream.
     pub seed: u64,
     /// `all`, `train` or a comma-separated list.
     pub expressions: String,
+    /// The expressions as blendshape mixes, with jitter and spill.
     pub table: ExpressionTable,
 }
 
+/// One synthetic person, as recorded in the manifest.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct SynthIdentity {
+    /// Identity name (`001`, ...).
     pub name: String,
+    /// Coefficients of the kit's identity shapes, one per shape.
     pub coefficients: Vec<f64>,
 }
 
+/// One synthetic scan, as recorded in the manifest.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct SynthScan {
+    /// Name of the scan's identity.
     pub identity: String,
+    /// Name of the scan's expression.
     pub expression: String,
     /// Mesh path relative to the output directory.
     pub file: String,
@@ -50,18 +61,27 @@ pub struct SynthScan {
     pub weights: BTreeMap<String, f64>,
 }
 
+/// `synth.json`: everything needed to rebuild each scan of a synthesis run exactly.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct SynthManifest {
+    /// Base seed of the run.
     pub seed: u64,
+    /// The kit directory the scans were made from.
     pub kit: PathBuf,
+    /// Units of the written meshes (`mm`).
     pub units: String,
+    /// The expression table's multiplicative weight jitter.
     pub jitter: f64,
+    /// The expression table's spill activation of other blendshapes.
     pub spill: f64,
+    /// Every identity of the run.
     pub identities: Vec<SynthIdentity>,
+    /// Every scan of the run.
     pub scans: Vec<SynthScan>,
 }
 
 impl SynthManifest {
+    /// Reads a `synth.json`.
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
         Self::parse(&text, path)

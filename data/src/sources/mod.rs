@@ -8,28 +8,44 @@ pub mod ict_synth;
 use crate::{DataError, Landmarks, TriMesh, error::Result, io::read_mesh};
 use std::path::{Path, PathBuf};
 
+/// Where a scan's landmarks come from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum LandmarkSource {
     /// Vertex indices into the scan's own mesh (shared topology).
-    Vertices { indices: Vec<usize>, file: PathBuf },
+    Vertices {
+        /// The landmark vertices (5 or 68).
+        indices: Vec<usize>,
+        /// The index file they were read from, for messages.
+        file: PathBuf,
+    },
     /// A sidecar text file of `x y z` lines.
     Coordinates(PathBuf),
     /// No landmarks found; preprocessing reports the scan as failed.
     Missing(String),
 }
 
+/// One scan a source found: its mesh file, person, expression and landmarks.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScanRecord {
+    /// The person.
     pub identity: String,
+    /// The expression.
     pub expression: String,
+    /// The mesh file (OBJ or PLY).
     pub mesh: PathBuf,
+    /// Where its landmarks are.
     pub landmarks: LandmarkSource,
 }
 
 impl ScanRecord {
-    /// A stable name, `<identity>/<expression>`, also the output sub-directory.
+    /// Its person and expression.
+    pub fn scan_id(&self) -> crate::ScanId {
+        crate::ScanId::new(&self.identity, &self.expression)
+    }
+
+    /// A stable name, `<identity>/<expression>` (its directory is [`crate::ScanId::dir`]).
     pub fn id(&self) -> String {
-        format!("{}/{}", self.identity, self.expression)
+        self.scan_id().to_string()
     }
 
     /// Reads the mesh and its landmarks.
@@ -59,12 +75,16 @@ pub enum Layout {
     /// FaceScape when some `<id>/models_reg` folder exists, else generic.
     #[default]
     Auto,
+    /// `<id>/models_reg/<k>_<expression>.obj` with a landmark vertex-index file.
     FaceScape,
+    /// Meshes with sidecar landmarks, named by a manifest or a file-name pattern.
     Generic,
 }
 
+/// How [`discover_with`] reads a scan directory.
 #[derive(Debug, Clone, Default)]
 pub struct DiscoverOptions {
+    /// Which layout to read.
     pub layout: Layout,
     /// Generic layout: file-stem pattern (default `{identity}_{expression}`).
     pub pattern: Option<String>,

@@ -2,14 +2,15 @@
 //! synth scans, FaceScape TU models).
 use super::linalg::symmetric_eigen;
 use super::model::PcaModel;
-use anyhow::{Result, bail, ensure};
 use glam::DVec3;
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::ScanRecord;
+use imface_run::error::{Result, bail, ensure};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 
+/// How many components [`build_model`] keeps and in which frame it builds.
 #[derive(Debug, Clone)]
 pub struct BuildOptions {
     /// At most this many identity components (ImFace's z_id has 128).

@@ -13,22 +13,25 @@
 //! enough for the closest points to mean something.
 use super::linalg::cholesky_solve;
 use super::model::PcaModel;
-use anyhow::{Result, anyhow, ensure};
 use glam::DVec3;
-use imface_data::TriMesh;
-use imface_data::preprocess::bvh::Bvh;
 use imface_data::preprocess::crop::crop_to_sphere;
+use imface_data::{ScanId, TriMesh};
+use imface_geometry::partitioning::bvh::Bvh;
+use imface_run::error::{Result, ensure, err};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;
 
+/// How [`fit_scan`] fits the PCA model and what mesh it returns.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct FitOptions {
     /// Closest-point iterations after the landmark-only start.
     pub iterations: usize,
     /// Model vertices used for the surface term (evenly strided).
     pub vertices: usize,
+    /// w_l, the weight of the landmark term against the surface term.
     pub landmark_weight: f64,
+    /// reg, the weight of the coefficient prior sum_k (c_k / sigma_k)^2.
     pub regularisation: f64,
     /// Pairs farther apart are ignored (normalised units; 0.05 = 5 mm) in
     /// the last iterations; the first allow 4x this, shrinking geometrically
@@ -60,16 +63,21 @@ impl Default for FitOptions {
     }
 }
 
+/// A fitted scan: coefficients, mesh and residuals.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FitResult {
     /// Identity coefficients, then expression coefficients.
     pub coefficients: Vec<f64>,
+    /// The fitted mesh (cropped and made a height field as the options say).
     #[serde(skip)]
     pub mesh: TriMesh,
+    /// Closest-point iterations run (after the landmark-only start).
     pub iterations: usize,
     /// RMS distance of the paired vertices to the target, mm (x 100).
     pub surface_rms: f64,
+    /// RMS distance of the five model landmarks to the scan's, mm (x 100).
     pub landmark_rms: f64,
+    /// Model vertices paired with a target point in the last iteration.
     pub paired_vertices: usize,
 }
 
@@ -231,7 +239,7 @@ pub fn fit_scan(
         }
         if k > 0 {
             c = cholesky_solve(&a, &rhs, k)
-                .ok_or_else(|| anyhow!("the fitting system is singular"))?;
+                .ok_or_else(|| err!("the fitting system is singular"))?;
         }
         result.iterations = it;
     }
@@ -252,7 +260,7 @@ pub fn fit_scan(
                 &mesh,
                 &cfg.retriangulate,
             )
-            .map_err(|e| anyhow!("re-triangulating the fitted mesh: {e}"))?;
+            .map_err(|e| err!("re-triangulating the fitted mesh: {e}"))?;
             mesh = watertight;
         }
     }
@@ -278,7 +286,7 @@ pub fn fit_directory(
             identities.is_empty()
                 || identities
                     .iter()
-                    .any(|i| id.split('/').next() == Some(i.as_str()))
+                    .any(|i| ScanId::identity_of(id) == i.as_str())
         })
         .collect();
     ensure!(
@@ -295,10 +303,10 @@ pub fn fit_directory(
     );
     let fit_one = |mesh_path: &Path, dir: &Path| -> Result<FitResult> {
         let target = imface_data::io::read_mesh(mesh_path)?;
-        let lm_path = mesh_path.with_file_name("landmarks.txt");
+        let lm_path = mesh_path.with_file_name(imface_data::preprocess::layout::LANDMARKS);
         let five = imface_data::Landmarks::read_coordinates(&lm_path)?.five(&lm_path)?;
         let r = fit_scan(model, &target, &five, opts)
-            .map_err(|e| anyhow!("{}: {e:#}", mesh_path.display()))?;
+            .map_err(|e| err!("{}: {e:#}", mesh_path.display()))?;
         imface_data::io::write_mesh(&dir.join("mesh.obj"), &r.mesh)?;
         imface_data::io::atomic::write_json(&dir.join("fit.json"), &r)?;
         Ok(r)

@@ -1,63 +1,22 @@
-//! Dense symmetric linear algebra for the baseline: eigen-decomposition by
-//! cyclic Jacobi rotations (the Gram matrix of at most a few hundred scans:
-//! exact and dependency-free) and a Cholesky solve (the normal equations of
-//! fitting, at most 256 unknowns).
+//! Dense symmetric linear algebra for the baseline, on nalgebra: the eigen-decomposition of the
+//! Gram matrix of the training scans (one row and column per scan) and a Cholesky solve (the
+//! normal equations of fitting, at most 256 unknowns). The hand-written cyclic Jacobi this
+//! replaced was exact but O(n^3) per sweep with cache-missing strided updates: ~6 minutes at
+//! n = 1,000 and ~80 at 2,000 against nalgebra's 2.3 s and 23 s (measured 2026-12-16, one
+//! thread; faer is 6x faster still but adds ~5 minutes of cold build on 2 cores, nalgebra ~40 s).
+use nalgebra::{DMatrix, DVector};
 
 /// Eigenvalues (descending) and unit eigenvectors (`vectors[i]` belongs to
 /// `values[i]`) of the symmetric `n x n` row-major matrix `a`.
-pub fn symmetric_eigen(mut a: Vec<f64>, n: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
+pub fn symmetric_eigen(a: Vec<f64>, n: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
     assert_eq!(a.len(), n * n);
-    let mut v = vec![0.0; n * n];
-    for i in 0..n {
-        v[i * n + i] = 1.0;
-    }
-    let norm: f64 = a.iter().map(|x| x * x).sum::<f64>().max(1e-300);
-    for _sweep in 0..60 {
-        let off: f64 = (0..n)
-            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
-            .map(|(i, j)| a[i * n + j] * a[i * n + j])
-            .sum();
-        if off <= 1e-26 * norm {
-            break;
-        }
-        for p in 0..n {
-            for q in p + 1..n {
-                let apq = a[p * n + q];
-                if apq.abs() < 1e-300 {
-                    continue;
-                }
-                let theta = (a[q * n + q] - a[p * n + p]) / (2.0 * apq);
-                let t = if theta == 0.0 {
-                    1.0
-                } else {
-                    theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt())
-                };
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for k in 0..n {
-                    let (akp, akq) = (a[k * n + p], a[k * n + q]);
-                    a[k * n + p] = c * akp - s * akq;
-                    a[k * n + q] = s * akp + c * akq;
-                }
-                for k in 0..n {
-                    let (apk, aqk) = (a[p * n + k], a[q * n + k]);
-                    a[p * n + k] = c * apk - s * aqk;
-                    a[q * n + k] = s * apk + c * aqk;
-                }
-                for k in 0..n {
-                    let (vkp, vkq) = (v[k * n + p], v[k * n + q]);
-                    v[k * n + p] = c * vkp - s * vkq;
-                    v[k * n + q] = s * vkp + c * vkq;
-                }
-            }
-        }
-    }
+    let eigen = DMatrix::from_row_slice(n, n, &a).symmetric_eigen();
     let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&i, &j| a[j * n + j].total_cmp(&a[i * n + i]));
-    let values = order.iter().map(|&i| a[i * n + i]).collect();
+    order.sort_by(|&i, &j| eigen.eigenvalues[j].total_cmp(&eigen.eigenvalues[i]));
+    let values = order.iter().map(|&i| eigen.eigenvalues[i]).collect();
     let vectors = order
         .iter()
-        .map(|&i| (0..n).map(|k| v[k * n + i]).collect())
+        .map(|&i| eigen.eigenvectors.column(i).iter().copied().collect())
         .collect();
     (values, vectors)
 }
@@ -65,32 +24,12 @@ pub fn symmetric_eigen(mut a: Vec<f64>, n: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
 /// Solves `a x = b` for a symmetric positive definite `n x n` row-major
 /// `a`; `None` when it is not.
 pub fn cholesky_solve(a: &[f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
-    let mut l = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..=i {
-            let s: f64 = (0..j).map(|k| l[i * n + k] * l[j * n + k]).sum();
-            if i == j {
-                let d = a[i * n + i] - s;
-                if d <= 0.0 || !d.is_finite() {
-                    return None;
-                }
-                l[i * n + i] = d.sqrt();
-            } else {
-                l[i * n + j] = (a[i * n + j] - s) / l[j * n + j];
-            }
-        }
+    if a.iter().chain(b).any(|x| !x.is_finite()) {
+        return None;
     }
-    let mut y = vec![0.0; n];
-    for i in 0..n {
-        let s: f64 = (0..i).map(|k| l[i * n + k] * y[k]).sum();
-        y[i] = (b[i] - s) / l[i * n + i];
-    }
-    let mut x = vec![0.0; n];
-    for i in (0..n).rev() {
-        let s: f64 = (i + 1..n).map(|k| l[k * n + i] * x[k]).sum();
-        x[i] = (y[i] - s) / l[i * n + i];
-    }
-    Some(x)
+    let cholesky = DMatrix::from_row_slice(n, n, a).cholesky()?;
+    let x = cholesky.solve(&DVector::from_column_slice(b));
+    Some(x.iter().copied().collect())
 }
 
 #[cfg(test)]
@@ -117,6 +56,13 @@ mod tests {
             }
         }
         assert!(vals.windows(2).all(|w| w[0] >= w[1]));
+        for (i, u) in vecs.iter().enumerate() {
+            for (j, v) in vecs.iter().enumerate() {
+                let dot: f64 = u.iter().zip(v).map(|(a, b)| a * b).sum();
+                let expect = if i == j { 1.0 } else { 0.0 };
+                assert!((dot - expect).abs() < 1e-10, "{i} {j}: {dot}");
+            }
+        }
     }
 
     #[test]

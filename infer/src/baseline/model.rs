@@ -10,53 +10,77 @@
 //!
 //! Coordinates are in the normalised frame of `imface preprocess`
 //! (1 unit = 100 mm). With numpy: `mean + a @ identity + b @ expression`.
-use anyhow::{Context, Result, bail, ensure};
 use glam::DVec3;
 use imface_data::TriMesh;
 use imface_data::io::npy::{Array2, read_npy, write_npy};
 use imface_data::io::{atomic, read_mesh, write_mesh};
+use imface_run::error::{Context, Result, bail, ensure};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// The `format` tag of model headers this version reads and writes.
 pub const FORMAT: &str = "imface-pca/1";
+/// The header file of a model directory.
 pub const HEADER: &str = "pca.json";
+/// The mean face, float32 `(1, 3V)`.
 pub const MEAN: &str = "mean.npy";
+/// The identity components, float32 `(K_id, 3V)`.
 pub const IDENTITY: &str = "identity.npy";
+/// The expression components, float32 `(K_exp, 3V)`.
 pub const EXPRESSION: &str = "expression.npy";
+/// The mean face as a mesh.
 pub const TEMPLATE: &str = "template.obj";
 
+/// `pca.json`: what the arrays of a model directory are and where they came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Header {
+    /// [`FORMAT`].
     pub format: String,
+    /// The coordinate frame, in words.
     pub frame: String,
+    /// V, the vertices of the topology.
     pub vertices: usize,
+    /// K_id, rows of `identity.npy`.
     pub identity_components: usize,
+    /// K_exp, rows of `expression.npy`.
     pub expression_components: usize,
     /// Standard deviation of each identity coefficient over the training set.
     pub identity_sigma: Vec<f64>,
+    /// Standard deviation of each expression coefficient over the training set.
     pub expression_sigma: Vec<f64>,
     /// Vertices at the five landmarks (eye corners, nose tip, mouth corners).
     pub landmark_vertices: [u32; 5],
+    /// Scans the model was built from.
     pub training_scans: usize,
+    /// Identities among them.
     pub training_identities: usize,
 }
 
+/// The PCA morphable model x(a, b) = mean + U_id a + U_exp b, in the normalised frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PcaModel {
+    /// The shared topology's triangles.
     pub triangles: Vec<[u32; 3]>,
     /// 3V coordinates.
     pub mean: Vec<f64>,
     /// Unit-norm rows of 3V.
     pub identity: Vec<Vec<f64>>,
+    /// Standard deviation of each identity coefficient.
     pub identity_sigma: Vec<f64>,
+    /// Unit-norm rows of 3V.
     pub expression: Vec<Vec<f64>>,
+    /// Standard deviation of each expression coefficient.
     pub expression_sigma: Vec<f64>,
+    /// Vertices at the five landmarks.
     pub landmark_vertices: [u32; 5],
+    /// Scans the model was built from.
     pub training_scans: usize,
+    /// Identities among them.
     pub training_identities: usize,
 }
 
 impl PcaModel {
+    /// V, the vertices of the topology.
     pub fn vertex_count(&self) -> usize {
         self.mean.len() / 3
     }
@@ -73,6 +97,7 @@ impl PcaModel {
             )
     }
 
+    /// K_id + K_exp, the coefficients of a face.
     pub fn components(&self) -> usize {
         self.identity.len() + self.expression.len()
     }
@@ -90,6 +115,7 @@ impl PcaModel {
         x.chunks(3).map(|p| DVec3::new(p[0], p[1], p[2])).collect()
     }
 
+    /// The mesh for coefficients `c` (identity then expression; missing ones are 0).
     pub fn mesh(&self, c: &[f64]) -> TriMesh {
         TriMesh::new(self.shape(c), self.triangles.clone())
     }
@@ -127,6 +153,7 @@ impl PcaModel {
         Ok(())
     }
 
+    /// Reads a model directory, checking its format and array shapes.
     pub fn load(dir: &Path) -> Result<Self> {
         let hp = dir.join(HEADER);
         let text = std::fs::read_to_string(&hp)

@@ -19,18 +19,22 @@ pub use targets::{FitTarget, InputKind, load_targets};
 use crate::codes::{FaceCodes, Origin};
 use crate::sample::{CodeGaussian, CodeSpace};
 use crate::trained::{TrainedModel, to_vec};
-use anyhow::{Context, Result, bail};
 use burn::module::{Module, Param};
 use burn::optim::AdamConfig;
 use burn::tensor::{Device, Tensor, TensorData};
 use imface_data::config_file::{self, Override};
 use imface_data::seed::mix;
+use imface_model::losses::{
+    Batch, LossWeights, ScanTerms, TERM_COUNT, TargetWeights, Term, scan_terms,
+};
 use imface_model::parallel::{gradients, threads};
+use imface_run::error::{Context, Result, bail};
 use indicatif::ProgressBar;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
@@ -43,19 +47,25 @@ pub const DEFAULT_CONFIG: &str = include_str!("../../../configs/fit.toml");
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FitWeights {
+    /// The SDF term |f(p) - s_gt|.
     pub sdf: f64,
+    /// The normal term, where the scan has normals.
     pub normal: f64,
     /// Each of the two eikonal terms (observed and canonical space).
     pub eikonal: f64,
+    /// The embedding term (see [`CodePrior`]).
     pub embedding: f64,
     /// L1 between the generated landmarks eta(z) and the scan's.
     pub landmark: f64,
+    /// The SDF residual |delta|.
     pub residual: f64,
 }
 
+/// Test-time fitting settings (`configs/fit.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FitConfig {
+    /// Adam steps per scan.
     pub steps: usize,
     /// Adam's initial learning rate.
     pub lr: f64,
@@ -70,6 +80,7 @@ pub struct FitConfig {
     pub scans_per_group: usize,
     /// Std of the fresh codes, N(0, std^2) as in training.
     pub init_std: f64,
+    /// Base seed of the fresh codes and the drawn points (mixed with each scan's name).
     pub seed: u64,
     /// None: the model's training weights.
     pub weights: Option<FitWeights>,
@@ -110,6 +121,7 @@ impl FitConfig {
         Ok(cfg)
     }
 
+    /// [`FitConfig::parse`] of the file at `path`.
     pub fn load(path: &Path, overrides: &[Override]) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?;
@@ -176,38 +188,38 @@ impl Default for FitConfig {
     }
 }
 
-/// The fitting terms of one scan (unweighted) at the last step.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct FitTerms {
-    pub sdf: f64,
-    pub normal: f64,
-    pub eikonal: f64,
-    pub embedding: f64,
-    pub landmark: f64,
-    pub residual: f64,
+/// The fitting terms of one scan (unweighted) at the last step, by the model's term names
+/// (`imface_model::losses::Term`); the terms fitting does not compute are left out.
+pub type FitTerms = BTreeMap<String, f64>;
+
+/// One scan's terms as numbers, in the order of [`Term::ALL`] (0 where not computed).
+type TermRow = [f32; TERM_COUNT];
+
+/// The named terms of `row` that fitting weighs.
+fn named_terms(row: &TermRow, w: &LossWeights) -> FitTerms {
+    Term::ALL
+        .into_iter()
+        .filter(|t| t.weight(w) != 0.0)
+        .map(|t| (t.name().to_string(), row[t.index()] as f64))
+        .collect()
 }
 
-const TERMS: usize = 6;
-
-impl FitTerms {
-    fn from_row(r: &[f32]) -> Self {
-        Self {
-            sdf: r[0] as f64,
-            normal: r[1] as f64,
-            eikonal: r[2] as f64,
-            embedding: r[3] as f64,
-            landmark: r[4] as f64,
-            residual: r[5] as f64,
-        }
-    }
+/// `sum_i lambda_i L_i` of one scan's row.
+fn weighted(row: &TermRow, w: &LossWeights) -> f64 {
+    Term::ALL
+        .into_iter()
+        .map(|t| row[t.index()] as f64 * t.weight(w))
+        .sum()
 }
 
 /// One fitted scan.
 #[derive(Debug, Clone)]
 pub struct FitOutcome {
+    /// The fitted codes.
     pub codes: FaceCodes,
     /// The weighted loss at the last step.
     pub loss: f64,
+    /// The unweighted terms at the last step, by name.
     pub terms: FitTerms,
     /// The weighted loss at the first step.
     pub initial_loss: f64,
@@ -222,15 +234,12 @@ struct FitCodes {
     z_id: Param<Tensor<2>>,
 }
 
-/// One step's data for a group, on the plain device.
+/// One step's data for a group, on the plain device: the points and targets in the training
+/// losses' layout (no neutral landmarks: a new scan's person has no known neutral scan), with
+/// the weights of the targets a scan lacks.
 struct StepBatch {
-    points: Tensor<3>,
-    sdf: Tensor<2>,
-    sdf_weight: Tensor<2>,
-    normals: Tensor<3>,
-    normal_weight: Tensor<2>,
-    landmarks: Tensor<3>,
-    landmark_weight: Tensor<2>,
+    batch: Batch,
+    weights: TargetWeights,
 }
 
 /// One part of a step, run on its own thread: scans `first..first + len`, points
@@ -284,16 +293,23 @@ fn plan_parts(scans: usize, points: usize, threads: usize) -> Vec<Part> {
 
 impl StepBatch {
     fn part(&self, p: &Part) -> StepBatch {
-        let pts = |t: Tensor<3>| t.narrow(0, p.first, p.len).narrow(1, p.p0, p.plen);
-        let per_point = |t: Tensor<2>| t.narrow(0, p.first, p.len).narrow(1, p.p0, p.plen);
+        let pts = |t: &Tensor<3>| t.clone().narrow(0, p.first, p.len).narrow(1, p.p0, p.plen);
+        let per_point = |t: &Tensor<2>| t.clone().narrow(0, p.first, p.len).narrow(1, p.p0, p.plen);
+        let (b, w) = (&self.batch, &self.weights);
         StepBatch {
-            points: pts(self.points.clone()),
-            sdf: per_point(self.sdf.clone()),
-            sdf_weight: per_point(self.sdf_weight.clone()),
-            normals: pts(self.normals.clone()),
-            normal_weight: per_point(self.normal_weight.clone()),
-            landmarks: self.landmarks.clone().narrow(0, p.first, p.len),
-            landmark_weight: self.landmark_weight.clone().narrow(0, p.first, p.len),
+            batch: Batch {
+                points: pts(&b.points),
+                sdf: per_point(&b.sdf),
+                normals: pts(&b.normals),
+                landmarks: b.landmarks.clone().narrow(0, p.first, p.len),
+                neutral_landmarks: None,
+                neutral: b.neutral[p.first..p.first + p.len].to_vec(),
+            },
+            weights: TargetWeights {
+                sdf: per_point(&w.sdf),
+                normal: per_point(&w.normal),
+                landmarks: w.landmarks.clone().narrow(0, p.first, p.len),
+            },
         }
     }
 }
@@ -378,58 +394,45 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
     let t2 = |v: Vec<f32>, d: [usize; 2]| Tensor::<2>::from_data(TensorData::new(v, d), device);
     let t3 = |v: Vec<f32>, d: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v, d), device);
     StepBatch {
-        points: t3(points, [s, n, 3]),
-        sdf: t2(sdf, [s, n]),
-        sdf_weight: t2(sdf_w, [s, n]),
-        normals: t3(normals, [s, n, 3]),
-        normal_weight: t2(normal_w, [s, n]),
-        landmarks: t3(landmarks, [s, 5, 3]),
-        landmark_weight: t2(landmark_w, [s, 1]),
+        batch: Batch {
+            points: t3(points, [s, n, 3]),
+            sdf: t2(sdf, [s, n]),
+            normals: t3(normals, [s, n, 3]),
+            landmarks: t3(landmarks, [s, 5, 3]),
+            neutral_landmarks: None,
+            neutral: group.iter().map(|t| t.neutral).collect(),
+        },
+        weights: TargetWeights {
+            sdf: t2(sdf_w, [s, n]),
+            normal: t2(normal_w, [s, n]),
+            landmarks: t2(landmark_w, [s, 1]),
+        },
     }
 }
 
-fn norm3(v: Tensor<3>) -> Tensor<3> {
-    v.square().sum_dim(2).add_scalar(1e-12).sqrt()
-}
-
-/// Per-scan terms `[S, 6]` (sdf, normal, eikonal, embedding, landmark, residual).
-fn scan_terms(
+/// The training losses' terms of a step per scan (`imface_model::losses::scan_terms`), with the
+/// embedding term under the codes' Gaussian `prior` where one is given.
+fn fit_terms(
     net: &imface_model::ImFace,
     z_exp: Tensor<2>,
     z_id: Tensor<2>,
-    neutral: &[bool],
-    b: &StepBatch,
+    step: &StepBatch,
     prior: Option<&PriorTensors>,
-) -> Tensor<2> {
-    let s = neutral.len();
-    let cond = net.condition(z_exp.clone(), z_id.clone(), neutral);
-    let out = net.forward_conditioned(&cond, b.points.clone());
-    let weighted_mean =
-        |v: Tensor<2>, w: Tensor<2>| (v * w.clone()).sum_dim(1) / w.sum_dim(1).clamp_min(1.0);
-    let sdf = weighted_mean((out.sdf - b.sdf.clone()).abs(), b.sdf_weight.clone());
-    let dot = (out.grad_sdf.clone() * b.normals.clone()).sum_dim(2);
-    let cos = dot / (norm3(out.grad_sdf.clone()) * norm3(b.normals.clone()));
-    let cos: Tensor<2> = cos.squeeze_dim(2);
-    let normal = weighted_mean(cos.neg().add_scalar(1.0), b.normal_weight.clone());
-    let eik = |g: Tensor<3>| -> Tensor<2> {
-        norm3(g)
-            .sub_scalar(1.0)
-            .abs()
-            .squeeze_dim::<2>(2)
-            .mean_dim(1)
-    };
-    let eikonal = eik(out.grad_sdf) + eik(out.grad_canonical);
-    let embedding = match prior {
-        None => z_exp.square().mean_dim(1) + z_id.square().mean_dim(1),
-        Some(p) => p.expression.term(z_exp) + p.identity.term(z_id),
-    };
-    let landmark = (out.landmarks - b.landmarks.clone())
-        .abs()
-        .reshape([s, 15])
-        .mean_dim(1)
-        * b.landmark_weight.clone();
-    let residual = out.delta.abs().mean_dim(1);
-    Tensor::cat(vec![sdf, normal, eikonal, embedding, landmark, residual], 1)
+) -> ScanTerms {
+    let mut terms = scan_terms(
+        net,
+        z_exp.clone(),
+        z_id.clone(),
+        &step.batch,
+        Some(&step.weights),
+    );
+    if let Some(p) = prior {
+        terms.set(
+            Term::Embedding,
+            p.expression.term(z_exp) + p.identity.term(z_id),
+        );
+    }
+    terms
 }
 
 /// One code's Gaussian prior on the autodiff device: its mean `[1, d]` and `M` `[d, d]`.
@@ -482,15 +485,22 @@ impl PriorTensors {
     }
 }
 
-fn weight_row(w: &FitWeights) -> [f64; TERMS] {
-    [
-        w.sdf,
-        w.normal,
-        w.eikonal,
-        w.embedding,
-        w.landmark,
-        w.residual,
-    ]
+impl FitWeights {
+    /// As the training losses' weights: the landmark term is the landmark generation term (the
+    /// scan's landmarks only); the consistency and neutral terms concern the network, not the
+    /// codes, and weigh 0.
+    pub fn loss_weights(&self) -> LossWeights {
+        LossWeights {
+            sdf: self.sdf,
+            normal: self.normal,
+            eikonal: self.eikonal,
+            embedding: self.embedding,
+            landmark_generation: self.landmark,
+            landmark_consistency: 0.0,
+            residual: self.residual,
+            neutral_deformation: 0.0,
+        }
+    }
 }
 
 /// The weights in effect: the config's, else the model's training lambdas.
@@ -579,7 +589,7 @@ fn fit_group(
     prior: Option<&PriorTensors>,
     bar: &ProgressBar,
 ) -> Result<GroupFit> {
-    let w = weight_row(&weights(model, cfg));
+    let w = weights(model, cfg).loss_weights();
     let plain = model.device.clone();
     let ad = plain.clone().autodiff();
     // Frozen weights: no gradient is computed for them, only through them.
@@ -587,64 +597,33 @@ fn fit_group(
     let d = model.code_dim();
     let start = Instant::now();
     let s = group.len();
-    let neutral: Vec<bool> = group.iter().map(|t| t.neutral).collect();
-    let init = |which: u64, mean: Option<&GaussianTensors>| {
-        // With the codes prior the fit starts from the training codes' mean face.
-        let data: Vec<f32> = group
-            .iter()
-            .flat_map(|t| {
-                let noise = initial_code(&t.name, which, d, cfg);
-                match mean {
-                    Some(g) => noise.iter().zip(&g.mean_row).map(|(n, m)| n + m).collect(),
-                    None => noise,
-                }
-            })
-            .collect();
-        Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), &ad))
-    };
-    let mut codes = FitCodes {
-        z_exp: init(0, prior.map(|p| &p.expression)),
-        z_id: init(1, prior.map(|p| &p.identity)),
-    }
-    .train();
+    let mut codes = initial_codes(group, cfg, d, prior, &ad);
     let mut optim = AdamConfig::new().init();
     let mut first_loss = vec![f64::NAN; s];
-    let mut last_terms = vec![[0f32; TERMS]; s];
+    let mut last_terms: Vec<TermRow> = vec![[0.0; TERM_COUNT]; s];
     let parts = plan_parts(s, cfg.points_per_scan, threads());
-    let weighted =
-        |row: &[f32; TERMS]| -> f64 { row.iter().zip(&w).map(|(v, w)| *v as f64 * w).sum() };
     for step in 0..cfg.steps {
         let batch = draw(group, step, cfg, &plain);
-        let rows = Mutex::new(vec![[0f32; TERMS]; s]);
+        let rows = Mutex::new(vec![[0f32; TERM_COUNT]; s]);
         let (grads, total) = gradients(&codes, parts.clone(), |m: &FitCodes, part: Part| {
             let local = net.clone().train();
             let z_exp = m.z_exp.val().narrow(0, part.first, part.len);
             let z_id = m.z_id.val().narrow(0, part.first, part.len);
-            let terms = scan_terms(
-                &local,
-                z_exp,
-                z_id,
-                &neutral[part.first..part.first + part.len],
-                &batch.part(&part),
-                prior,
-            );
-            let values = terms.clone().try_into_vec_as::<f32>().expect("float data");
+            let terms = fit_terms(&local, z_exp, z_id, &batch.part(&part), prior);
+            let (names, stacked) = terms.stacked();
+            let values = stacked.try_into_vec_as::<f32>().expect("float data");
             let mut rows = rows.lock().expect("no thread panicked");
-            for (i, r) in values.chunks(TERMS).enumerate() {
-                for (acc, v) in rows[part.first + i].iter_mut().zip(r) {
-                    *acc += part.weight as f32 * v;
+            for (i, r) in values.chunks(names.len()).enumerate() {
+                for (t, v) in names.iter().zip(r) {
+                    rows[part.first + i][t.index()] += part.weight as f32 * v;
                 }
             }
-            let wt = Tensor::<2>::from_data(
-                TensorData::new(w.map(|x| (x * part.weight) as f32).to_vec(), [1, TERMS]),
-                &terms.device(),
-            );
-            (terms * wt).sum()
+            terms.weighted(&w).sum().mul_scalar(part.weight)
         });
         let rows = rows.into_inner().expect("no thread panicked");
         let diverged: Vec<(usize, f64)> = rows
             .iter()
-            .map(weighted)
+            .map(|r| weighted(r, &w))
             .enumerate()
             .filter(|(_, loss)| !loss.is_finite())
             .collect();
@@ -661,7 +640,7 @@ fn fit_group(
         }
         if step == 0 {
             for (f, r) in first_loss.iter_mut().zip(&rows) {
-                *f = weighted(r);
+                *f = weighted(r, &w);
             }
         }
         last_terms = rows;
@@ -670,33 +649,179 @@ fn fit_group(
         bar.set_message(format!("loss {:.4e}", total / s as f64));
     }
     let seconds = start.elapsed().as_secs_f64() / s as f64;
-    let z_exp = to_vec(codes.z_exp.val());
-    let z_id = to_vec(codes.z_id.val());
+    let (z_exp, z_id) = (to_vec(codes.z_exp.val()), to_vec(codes.z_id.val()));
+    let outcome = |(i, t): (usize, &&FitTarget)| FitOutcome {
+        codes: FaceCodes::new(
+            model,
+            &t.name,
+            t.neutral,
+            z_exp[i * d..(i + 1) * d].to_vec(),
+            z_id[i * d..(i + 1) * d].to_vec(),
+            Origin::Fit,
+        ),
+        loss: weighted(&last_terms[i], &w),
+        terms: named_terms(&last_terms[i], &w),
+        initial_loss: first_loss[i],
+        seconds,
+    };
     Ok(GroupFit::Done(
-        group
-            .iter()
-            .enumerate()
-            .map(|(i, t)| FitOutcome {
-                codes: FaceCodes::new(
-                    model,
-                    &t.name,
-                    t.neutral,
-                    z_exp[i * d..(i + 1) * d].to_vec(),
-                    z_id[i * d..(i + 1) * d].to_vec(),
-                    Origin::Fit,
-                ),
-                loss: weighted(&last_terms[i]),
-                terms: FitTerms::from_row(&last_terms[i]),
-                initial_loss: first_loss[i],
-                seconds,
-            })
-            .collect(),
+        group.iter().enumerate().map(outcome).collect(),
     ))
+}
+
+/// The starting codes of a group on the autodiff device `ad`: each scan's seeded noise
+/// ([`initial_code`]), around the training codes' mean face under the codes prior.
+fn initial_codes(
+    group: &[&FitTarget],
+    cfg: &FitConfig,
+    d: usize,
+    prior: Option<&PriorTensors>,
+    ad: &Device,
+) -> FitCodes {
+    let s = group.len();
+    let init = |which: u64, mean: Option<&GaussianTensors>| {
+        let data: Vec<f32> = group
+            .iter()
+            .flat_map(|t| {
+                let noise = initial_code(&t.name, which, d, cfg);
+                match mean {
+                    Some(g) => noise.iter().zip(&g.mean_row).map(|(n, m)| n + m).collect(),
+                    None => noise,
+                }
+            })
+            .collect();
+        Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), ad))
+    };
+    FitCodes {
+        z_exp: init(0, prior.map(|p| &p.expression)),
+        z_id: init(1, prior.map(|p| &p.identity)),
+    }
+    .train()
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{FitConfig, plan_parts};
+    use super::{FitConfig, FitTarget, StepBatch, draw, fit_terms, plan_parts, weighted};
+    use burn::tensor::{Tensor, TensorData};
+    use imface_data::io::npy::Array2;
+    use imface_model::backend::{BackendKind, Precision, device};
+    use imface_model::losses::{Batch, TERM_COUNT, Term, loss_terms};
+    use imface_model::{ImFace, ModelConfig};
+
+    /// A scan with every target known: surface points with normals, free-space samples with
+    /// their SDF and gradient, landmarks.
+    fn target(name: &str, neutral: bool) -> FitTarget {
+        let wave = |k: usize, f: f32| ((k as f32) * f).sin() * 0.4;
+        let surface: Vec<f32> = (0..40)
+            .flat_map(|k| {
+                let n = [wave(k, 0.3), wave(k, 0.7), 0.8];
+                let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                [
+                    wave(k, 1.1),
+                    wave(k, 1.7),
+                    wave(k, 2.3),
+                    n[0] / len,
+                    n[1] / len,
+                    n[2] / len,
+                ]
+            })
+            .collect();
+        let free: Vec<f32> = (0..40)
+            .flat_map(|k| {
+                [
+                    wave(k, 0.9),
+                    wave(k, 1.3),
+                    wave(k, 0.5),
+                    wave(k, 3.1),
+                    0.0,
+                    0.6,
+                    0.8,
+                ]
+            })
+            .collect();
+        FitTarget {
+            name: name.into(),
+            neutral,
+            surface: Array2::new(40, 6, surface),
+            free: Some(Array2::new(40, 7, free)),
+            landmarks: Some(std::array::from_fn(|i| {
+                std::array::from_fn(|c| wave(3 * i + c, 0.8))
+            })),
+            source: "test".into(),
+        }
+    }
+
+    #[test]
+    fn a_fit_step_has_the_training_terms_of_the_same_codes() {
+        let dev = device(BackendKind::Flex, Precision::F64).unwrap();
+        let net = ImFace::new(&ModelConfig::tiny(), &dev);
+        let cfg = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
+        let targets = [target("a/smile", false), target("a/neutral", true)];
+        let group: Vec<&FitTarget> = targets.iter().collect();
+        let step: StepBatch = draw(&group, 3, &cfg, &dev);
+        let d = net.config.embeddings.dim;
+        let code = |k: usize| {
+            let v: Vec<f64> = (0..2 * d)
+                .map(|i| ((i + k) as f64 * 0.37).sin() * 0.3)
+                .collect();
+            Tensor::<2>::from_data(TensorData::new(v, [2, d]), &dev)
+        };
+        let (z_exp, z_id) = (code(0), code(7));
+        let fitted = fit_terms(&net, z_exp.clone(), z_id.clone(), &step, None);
+        let (names, stacked) = fitted.stacked();
+        let values = stacked.try_into_vec_as::<f64>().unwrap();
+        // The training losses of each scan alone, on the same points and codes, with no neutral
+        // landmarks known (as for any new scan).
+        for scan in 0..2 {
+            let b = &step.batch;
+            let one = Batch {
+                points: b.points.clone().narrow(0, scan, 1),
+                sdf: b.sdf.clone().narrow(0, scan, 1),
+                normals: b.normals.clone().narrow(0, scan, 1),
+                landmarks: b.landmarks.clone().narrow(0, scan, 1),
+                neutral_landmarks: None,
+                neutral: vec![targets[scan].neutral],
+            };
+            let training = loss_terms(
+                &net,
+                z_exp.clone().narrow(0, scan, 1),
+                z_id.clone().narrow(0, scan, 1),
+                &one,
+            );
+            let mut row = [0f32; TERM_COUNT];
+            for (k, term) in names.iter().enumerate() {
+                let fit_value = values[scan * names.len() + k];
+                let train_value = training.get(*term).clone().into_scalar::<f64>();
+                assert!(
+                    (fit_value - train_value).abs() <= 1e-12 * train_value.abs().max(1.0),
+                    "{}: fit {fit_value} vs training {train_value}",
+                    term.name()
+                );
+                row[term.index()] = fit_value as f32;
+            }
+            // The fit weighs the terms with the training lambdas it was given: its objective
+            // is the training total under those weights.
+            let w = cfg.weights.clone().unwrap().loss_weights();
+            let train_total = training.total(&w).into_scalar::<f64>();
+            let fit_total = weighted(&row, &w);
+            assert!(
+                (fit_total - train_total).abs() <= 1e-5 * train_total.abs(),
+                "{fit_total} vs {train_total}"
+            );
+        }
+        // Every term a fit needs was computed; the consistency term, which needs the person's
+        // neutral scan, was not.
+        for t in [
+            Term::Sdf,
+            Term::Normal,
+            Term::Eikonal,
+            Term::EikonalCanonical,
+            Term::Embedding,
+        ] {
+            assert!(names.contains(&t), "{}", t.name());
+        }
+        assert!(!names.contains(&Term::LandmarkConsistency));
+    }
 
     #[test]
     fn out_of_range_settings_are_errors_that_name_the_key() {

@@ -8,53 +8,66 @@
 //! the scan's `mesh.obj`, made from its old codes); raw input scans
 //! are preprocessed into `<out>/preprocessed/` (their ground-truth meshes).
 use super::targets::{FitTarget, InputKind, load_targets};
-use super::{FitConfig, FitTerms, fit, weights};
+use super::{FitConfig, FitOutcome, FitTerms, fit, weights};
 use crate::codes::CODES_FILE;
 use crate::trained::TrainedModel;
-use anyhow::{Context, Result, bail};
 use imface_data::io::atomic;
+use imface_data::job::{self, Counts, JobRecord};
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::run::{RunSummary, SUMMARY, scan_name_dir};
+use imface_run::error::{Context, Result, bail};
 use imface_run::files::PREPROCESS;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// A scan's [`FittedScan`] in its output directory, written last: it marks the scan fitted.
 pub const FIT_FILE: &str = "fit.json";
+/// Where raw input scans are preprocessed to, under the output directory.
 pub const PREPROCESSED: &str = "preprocessed";
 
+/// How [`fit_run`] reads its input and reports progress.
 #[derive(Debug, Clone, Default)]
 pub struct FitRunOptions {
+    /// What the input path holds.
     pub kind: InputKind,
     /// Refit scans that are already finished.
     pub force: bool,
+    /// Show a progress bar.
     pub progress: bool,
     /// Settings for raw scans; default: those of the model's training data.
     pub preprocess: Option<PreprocessConfig>,
 }
 
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum FitStatus {
-    Ok,
-    Skipped,
-    Failed,
-}
+/// How a scan's fit ended (the resumable-job status of `imface_data::job`).
+pub use imface_data::job::Status as FitStatus;
 
 /// One scan of a fitting run (also its `fit.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FittedScan {
+    /// The target's name (`<identity>/<expression>` or a point cloud's stem).
     pub name: String,
+    /// Whether the fit finished or failed.
     pub status: FitStatus,
+    /// Why it failed, when it did.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// Where the target was read from.
     pub source: PathBuf,
     /// Model fingerprint and fitting settings; a finished scan is refitted when it changes.
     pub settings: String,
+    /// True when this run found the scan fitted with the same model and settings and left it
+    /// alone.
+    #[serde(default)]
+    pub skipped: bool,
+    /// The weighted loss at the first step (NaN for a failed fit).
     pub initial_loss: f64,
+    /// The weighted loss at the last step (NaN for a failed fit).
     pub loss: f64,
+    /// The unweighted terms at the last step, by name.
     pub terms: FitTerms,
+    /// The scan's share of its group's fitting time.
     pub seconds: f64,
 }
 
@@ -67,6 +80,7 @@ impl FittedScan {
             error: Some(error),
             source,
             settings: settings.to_string(),
+            skipped: false,
             initial_loss: f64::NAN,
             loss: f64::NAN,
             terms: FitTerms::default(),
@@ -75,15 +89,24 @@ impl FittedScan {
     }
 }
 
+/// A fitting run's record (`summary.json`): the model, the settings, the totals, every scan.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FitRunSummary {
+    /// The model's run directory.
     pub model: PathBuf,
+    /// Fingerprint of the model's weights.
     pub model_fingerprint: String,
+    /// The fitting settings in effect (weights resolved).
     pub config: FitConfig,
+    /// Fitted, by this run or an earlier one.
     pub scans_ok: usize,
+    /// Of those, the ones an earlier run fitted.
     pub scans_skipped: usize,
+    /// Scans whose fit failed (each with its error in `scans`).
     pub scans_failed: usize,
+    /// Wall time of the run.
     pub seconds: f64,
+    /// Every scan's record, sorted by name.
     pub scans: Vec<FittedScan>,
 }
 
@@ -114,13 +137,27 @@ pub fn training_preprocess_config(model: &TrainedModel) -> PreprocessConfig {
         })
 }
 
+impl JobRecord for FittedScan {
+    fn status(&self) -> FitStatus {
+        self.status
+    }
+    fn fingerprint(&self) -> &str {
+        &self.settings
+    }
+    fn skipped(&self) -> bool {
+        self.skipped
+    }
+    fn set_skipped(&mut self) {
+        self.skipped = true;
+    }
+}
+
+/// The scan's record in `dir` when it was fitted with `settings` and its codes are there.
 fn finished(dir: &Path, settings: &str) -> Option<FittedScan> {
     if !dir.join(CODES_FILE).is_file() {
         return None;
     }
-    let text = std::fs::read_to_string(dir.join(FIT_FILE)).ok()?;
-    let s: FittedScan = serde_json::from_str(&text).ok()?;
-    (s.status == FitStatus::Ok && s.settings == settings).then_some(s)
+    job::finished(&dir.join(FIT_FILE), settings)
 }
 
 /// Fits every scan of `input` with `model` (on a plain device) into `out`.
@@ -179,10 +216,7 @@ fn fit_into(
     let mut todo: Vec<FitTarget> = vec![];
     for t in targets {
         match finished(&scan_name_dir(out, &t.name), &settings).filter(|_| !opts.force) {
-            Some(mut done) => {
-                done.status = FitStatus::Skipped;
-                scans.push(done);
-            }
+            Some(done) => scans.push(done),
             None => todo.push(t),
         }
     }
@@ -197,11 +231,40 @@ fn fit_into(
         )
         .expect("valid template"),
     );
+    scans.extend(fit_groups(model, &todo, out, cfg, &settings, &bar)?);
+    bar.finish_and_clear();
+    scans.sort_by(|a, b| a.name.cmp(&b.name));
+    let counts = Counts::of(&scans);
+    let summary = FitRunSummary {
+        model: model.run.clone(),
+        model_fingerprint: model.fingerprint.clone(),
+        config: effective,
+        scans_ok: counts.ok,
+        scans_skipped: counts.skipped,
+        scans_failed: counts.failed,
+        seconds: start.elapsed().as_secs_f64(),
+        scans,
+    };
+    atomic::write_json(&out.join(SUMMARY), &summary)?;
+    Ok(summary)
+}
+
+/// Fits `todo` group by group, each group's results written before the next starts (an
+/// interrupted run keeps them), with one log line per group.
+fn fit_groups(
+    model: &TrainedModel,
+    todo: &[FitTarget],
+    out: &Path,
+    cfg: &FitConfig,
+    settings: &str,
+    bar: &ProgressBar,
+) -> Result<Vec<FittedScan>> {
+    let mut scans = vec![];
     let groups = todo.len().div_ceil(cfg.scans_per_group.max(1));
     let started = std::time::Instant::now();
     for (g, group) in todo.chunks(cfg.scans_per_group.max(1)).enumerate() {
         let group_start = std::time::Instant::now();
-        let outcomes = fit(model, group, cfg, &bar)?;
+        let outcomes = fit(model, group, cfg, bar)?;
         // One line per group for logs and jobs, where the bar is not drawn.
         let mean = started.elapsed().as_secs_f64() / (g + 1) as f64;
         let losses: Vec<String> = outcomes
@@ -228,49 +291,41 @@ fn fit_into(
                 Ok(o) => o,
                 Err(error) => {
                     let source = t.source.clone();
-                    scans.push(FittedScan::failed(t.name.clone(), source, &settings, error));
+                    scans.push(FittedScan::failed(t.name.clone(), source, settings, error));
                     continue;
                 }
             };
-            let dir = scan_name_dir(out, &t.name);
-            std::fs::create_dir_all(&dir)
-                .with_context(|| format!("cannot create {}", dir.display()))?;
-            // A mesh of the scan's previous codes no longer belongs to it.
-            let stale = dir.join(crate::face_mesh::MESH_FILE);
-            if stale.is_file() {
-                std::fs::remove_file(&stale)
-                    .with_context(|| format!("cannot remove the stale {}", stale.display()))?;
-            }
-            o.codes.write(&dir.join(CODES_FILE))?;
-            let scan = FittedScan {
-                name: t.name.clone(),
-                status: FitStatus::Ok,
-                error: None,
-                source: t.source.clone(),
-                settings: settings.clone(),
-                initial_loss: o.initial_loss,
-                loss: o.loss,
-                terms: o.terms,
-                seconds: o.seconds,
-            };
-            atomic::write_json(&dir.join(FIT_FILE), &scan)?;
-            tracing::debug!(scan = %t.name, loss = o.loss, "fitted");
-            scans.push(scan);
+            scans.push(write_fit(t, o, out, settings)?);
         }
     }
-    bar.finish_and_clear();
-    scans.sort_by(|a, b| a.name.cmp(&b.name));
-    let count = |s: FitStatus| scans.iter().filter(|x| x.status == s).count();
-    let summary = FitRunSummary {
-        model: model.run.clone(),
-        model_fingerprint: model.fingerprint.clone(),
-        config: effective,
-        scans_ok: count(FitStatus::Ok),
-        scans_skipped: count(FitStatus::Skipped),
-        scans_failed: count(FitStatus::Failed),
-        seconds: start.elapsed().as_secs_f64(),
-        scans,
+    Ok(scans)
+}
+
+/// Writes a fitted scan's codes and `fit.json` into its directory under `out` (removing the
+/// mesh of its previous codes), and returns its record.
+fn write_fit(t: &FitTarget, o: FitOutcome, out: &Path, settings: &str) -> Result<FittedScan> {
+    let dir = scan_name_dir(out, &t.name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    // A mesh of the scan's previous codes no longer belongs to it.
+    let stale = dir.join(crate::face_mesh::MESH_FILE);
+    if stale.is_file() {
+        std::fs::remove_file(&stale)
+            .with_context(|| format!("cannot remove the stale {}", stale.display()))?;
+    }
+    o.codes.write(&dir.join(CODES_FILE))?;
+    let scan = FittedScan {
+        name: t.name.clone(),
+        status: FitStatus::Ok,
+        error: None,
+        source: t.source.clone(),
+        settings: settings.to_string(),
+        skipped: false,
+        initial_loss: o.initial_loss,
+        loss: o.loss,
+        terms: o.terms,
+        seconds: o.seconds,
     };
-    atomic::write_json(&out.join(SUMMARY), &summary)?;
-    Ok(summary)
+    atomic::write_json(&dir.join(FIT_FILE), &scan)?;
+    tracing::debug!(scan = %t.name, loss = o.loss, "fitted");
+    Ok(scan)
 }

@@ -11,15 +11,16 @@
 //!   `<stem>.landmarks.txt` (5 or 68 `x y z` lines, the cloud's units) aligns
 //!   the cloud like a scan and adds the landmark term; without one the cloud
 //!   must already be in the model's normalised frame.
-use anyhow::{Context, Result, bail};
 use glam::DVec3;
-use imface_data::Landmarks;
-use imface_data::io::npy::{Array2, read_samples};
+use imface_data::io::npy::Array2;
 use imface_data::io::read_mesh;
 use imface_data::preprocess::PreprocessConfig;
-use imface_data::preprocess::run::{RunOptions, RunSummary, SUMMARY, Status, run as preprocess};
+use imface_data::preprocess::layout;
+use imface_data::preprocess::run::{RunOptions, SUMMARY, Status, run as preprocess};
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::discover;
+use imface_data::{Landmarks, ScanId};
+use imface_run::error::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
 /// A scan to fit, in the model's normalised frame.
@@ -33,23 +34,28 @@ pub struct FitTarget {
     pub surface: Array2,
     /// `m x 7` (x y z sdf gx gy gz), when known.
     pub free: Option<Array2>,
+    /// The five landmarks, normalised, when known (they add the landmark term).
     pub landmarks: Option<[[f32; 3]; 5]>,
     /// Where it was read from.
     pub source: PathBuf,
 }
 
+/// What an input path of `imface fit` holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum InputKind {
     /// Decide from what the path holds.
     #[default]
     Auto,
+    /// Raw scans with landmarks, preprocessed first.
     Raw,
+    /// `imface preprocess` output, or one scan directory of it.
     Preprocessed,
+    /// Point clouds (`.ply`, `.obj`, `.xyz`).
     Points,
 }
 
 impl std::str::FromStr for InputKind {
-    type Err = anyhow::Error;
+    type Err = imface_run::Error;
     fn from_str(s: &str) -> Result<Self> {
         Ok(match s {
             "auto" => Self::Auto,
@@ -127,7 +133,7 @@ fn detect(input: &Path) -> Result<InputKind> {
     if input.is_file() {
         return Ok(InputKind::Points);
     }
-    if input.join(SUMMARY).is_file() || input.join("surface.npy").is_file() {
+    if input.join(SUMMARY).is_file() || layout::is_scan_dir(input) {
         return Ok(InputKind::Preprocessed);
     }
     if !point_files(input)?.is_empty() {
@@ -162,52 +168,28 @@ fn point_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-fn read_landmarks(path: &Path) -> Result<[[f32; 3]; 5]> {
-    let five = Landmarks::read_coordinates(path)?.five(path)?;
-    Ok(five.map(|p| [p.x as f32, p.y as f32, p.z as f32]))
-}
-
-/// One preprocessed scan directory (`surface.npy`, `free.npy`, `landmarks.txt`).
+/// One preprocessed scan directory ([`layout::read_scan`]).
 pub fn read_scan_dir(dir: &Path, name: &str, neutral: bool) -> Result<FitTarget> {
-    let surface = read_samples(&dir.join("surface.npy"))?;
-    let free = read_samples(&dir.join("free.npy"))?;
-    if surface.cols != 6 || free.cols != 7 || surface.rows == 0 {
-        bail!("{}: sample arrays have unexpected shapes", dir.display());
-    }
-    let lm = dir.join("landmarks.txt");
+    let scan = layout::read_scan(dir)?;
     Ok(FitTarget {
         name: name.to_string(),
         neutral,
-        surface,
-        free: Some(free),
-        landmarks: if lm.is_file() {
-            Some(read_landmarks(&lm)?)
-        } else {
-            None
-        },
+        surface: scan.surface,
+        free: Some(scan.free),
+        landmarks: scan.landmarks,
         source: dir.to_path_buf(),
     })
 }
 
 fn read_preprocessed(dir: &Path) -> Result<Targets> {
-    if dir.join("surface.npy").is_file() {
-        let expr = stem(dir);
-        let id = dir.parent().map(stem).unwrap_or_default();
-        let name = format!("{id}/{expr}");
+    if layout::is_scan_dir(dir) {
+        let id = layout::scan_id_of_dir(dir);
         return Ok((
-            vec![read_scan_dir(
-                dir,
-                &name,
-                expr == imface_data::preprocess::run::NEUTRAL,
-            )?],
+            vec![read_scan_dir(dir, &id.to_string(), id.is_neutral())?],
             vec![],
         ));
     }
-    let path = dir.join(SUMMARY);
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    let summary: RunSummary = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a preprocessing summary", path.display()))?;
+    let summary = layout::read_summary(dir)?;
     let mut targets = vec![];
     let mut failed = vec![];
     for s in &summary.scans {
@@ -220,12 +202,8 @@ fn read_preprocessed(dir: &Path) -> Result<Targets> {
             ));
             continue;
         }
-        let sdir = s.dir(dir);
-        match read_scan_dir(
-            &sdir,
-            &s.id,
-            s.expression == imface_data::preprocess::run::NEUTRAL,
-        ) {
+        let id = ScanId::new(&s.identity, &s.expression);
+        match read_scan_dir(&id.dir(dir), &s.id, id.is_neutral()) {
             Ok(t) => targets.push(t),
             Err(e) => failed.push((s.id.clone(), format!("{e:#}"))),
         }
@@ -248,7 +226,7 @@ fn read_xyz(path: &Path) -> Result<(Vec<DVec3>, Option<Vec<DVec3>>)> {
             .split_whitespace()
             .map(str::parse)
             .collect::<std::result::Result<_, _>>()
-            .with_context(|| format!("{}:{}: not numbers", path.display(), i + 1))?;
+            .map_err(|e| imface_data::DataError::parse(path, i + 1, format!("not numbers: {e}")))?;
         match v.len() {
             3 => points.push(DVec3::new(v[0], v[1], v[2])),
             6 => {

@@ -14,17 +14,26 @@ use burn::tensor::Tensor;
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum WarpTape {
+    /// The SE(3) warp's inputs and cross products.
     Se3 {
+        /// The input point x.
         x: Tensor<4>,
+        /// The rotation vector w.
         w: Tensor<4>,
+        /// The translation part v.
         v: Tensor<4>,
+        /// w x x.
         wx: Tensor<4>,
+        /// w x (w x x).
         wwx: Tensor<4>,
+        /// w x v.
         wv: Tensor<4>,
+        /// w x (w x v).
         wwv: Tensor<4>,
         /// (value, slope d/ds) of A, B and C.
         coefficients: [(Tensor<4>, Tensor<4>); 3],
     },
+    /// x' = x + v: the adjoint needs nothing.
     Translation,
 }
 

@@ -1,78 +1,26 @@
 //! A software rasteriser for looking at faces without a GPU: orthographic
 //! view along -z (the preprocessed frame has the face towards +z), a
 //! z-buffer, per-pixel interpolated normals with a head light, per-vertex
-//! colours (an error heatmap) when the mesh has them, and PNG output
-//! through the `png` crate (the `image` crate would cost a minute of build).
+//! colours (an error heatmap) when the mesh has them, into an [`Image`].
 //!
 //! Several meshes render side by side in one picture with the same framing,
 //! so their shapes compare directly; a colour bar with its scale in mm
 //! (a 3x5 pixel font for the digits) goes on the right of a heatmap.
-use crate::colormap::viridis;
-use anyhow::{Result, ensure};
+use crate::TriMesh;
+use crate::error::{GeometryError, Result, ensure};
+use crate::picture::colormap::viridis;
+pub use crate::picture::image::{Image, draw_text};
 use glam::DVec3;
-use imface_data::TriMesh;
-use imface_data::io::atomic;
 use rayon::prelude::*;
-use std::path::Path;
 
-/// An RGB picture.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Image {
-    pub width: u32,
-    pub height: u32,
-    pub pixels: Vec<[u8; 3]>,
-}
-
-impl Image {
-    pub fn new(width: u32, height: u32, fill: [u8; 3]) -> Self {
-        Self {
-            width,
-            height,
-            pixels: vec![fill; (width * height) as usize],
-        }
-    }
-
-    pub fn get(&self, x: u32, y: u32) -> [u8; 3] {
-        self.pixels[(y * self.width + x) as usize]
-    }
-
-    pub fn set(&mut self, x: u32, y: u32, c: [u8; 3]) {
-        if x < self.width && y < self.height {
-            self.pixels[(y * self.width + x) as usize] = c;
-        }
-    }
-
-    /// Copies `other` with its top-left corner at (x0, y0).
-    pub fn blit(&mut self, other: &Image, x0: u32, y0: u32) {
-        for y in 0..other.height {
-            for x in 0..other.width {
-                self.set(x0 + x, y0 + y, other.get(x, y));
-            }
-        }
-    }
-
-    /// Encodes as an 8-bit RGB PNG, written atomically.
-    pub fn write_png(&self, path: &Path) -> Result<()> {
-        let bytes: Vec<u8> = self.pixels.iter().flatten().copied().collect();
-        atomic::write_atomic(path, |w| {
-            let mut enc = png::Encoder::new(w, self.width, self.height);
-            enc.set_color(png::ColorType::Rgb);
-            enc.set_depth(png::BitDepth::Eight);
-            let mut writer = enc.write_header().map_err(std::io::Error::other)?;
-            writer
-                .write_image_data(&bytes)
-                .map_err(std::io::Error::other)?;
-            writer.finish().map_err(std::io::Error::other)
-        })?;
-        Ok(())
-    }
-}
-
+/// Panel size and colours of a render.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderOptions {
     /// Pixels per panel (one panel per mesh).
     pub width: u32,
+    /// Panel height in pixels.
     pub height: u32,
+    /// Colour where no mesh is.
     pub background: [u8; 3],
     /// Colour of a mesh without per-vertex colours.
     pub base_color: [u8; 3],
@@ -93,7 +41,9 @@ impl Default for RenderOptions {
 /// `half_extent` (world units).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct View {
+    /// Centre of the shown square (its z is ignored).
     pub centre: DVec3,
+    /// Half the side of the shown square, in world units.
     pub half_extent: f64,
 }
 
@@ -186,27 +136,6 @@ pub fn render(mesh: &TriMesh, view: &View, opts: &RenderOptions) -> Image {
     img
 }
 
-/// Draws `text` with its top-left at (x, y), `px` pixels per font pixel.
-pub fn draw_text(img: &mut Image, text: &str, x: u32, y: u32, px: u32, color: [u8; 3]) {
-    let mut cx = x;
-    for ch in text.chars() {
-        if let Some(g) = imface_data::font::glyph(ch) {
-            for (row, bits) in g.iter().enumerate() {
-                for col in 0..3 {
-                    if bits >> (2 - col) & 1 == 1 {
-                        for dy in 0..px {
-                            for dx in 0..px {
-                                img.set(cx + col * px + dx, y + row as u32 * px + dy, color);
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        cx += 4 * px;
-    }
-}
-
 /// A vertical colour bar for [0, max_mm], `height` pixels, labelled.
 pub fn color_bar(max_mm: f64, height: u32, background: [u8; 3]) -> Image {
     let (bar_w, margin, px) = (24u32, 16u32, 3u32);
@@ -252,7 +181,8 @@ pub fn render_panels(
         opts.height
     );
     let refs: Vec<&TriMesh> = meshes.iter().collect();
-    let view = View::fit(&refs).ok_or_else(|| anyhow::anyhow!("the meshes have no vertices"))?;
+    let view = View::fit(&refs)
+        .ok_or_else(|| GeometryError::Invalid("the meshes have no vertices".into()))?;
     let panels: Vec<Image> = meshes.par_iter().map(|m| render(m, &view, opts)).collect();
     let bar = bar_mm.map(|mm| color_bar(mm, opts.height, opts.background));
     let width = opts.width * meshes.len() as u32 + bar.as_ref().map_or(0, |b| b.width);
@@ -364,10 +294,7 @@ mod tests {
         // Bar: the top is the colour of the maximum.
         let bar_x = 1024 + 16 + 5;
         assert_eq!(img.get(bar_x, 16), viridis(1.0));
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("r.png");
-        img.write_png(&path).unwrap();
-        let bytes = std::fs::read(&path).unwrap();
+        let bytes = img.png_bytes().unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
         let decoder = png::Decoder::new(std::io::Cursor::new(bytes));
         let mut reader = decoder.read_info().unwrap();

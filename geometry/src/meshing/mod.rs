@@ -21,11 +21,14 @@
 //! Vertex normals come from the SDF gradient at the vertex: a batched
 //! gradient closure when given (a network's analytic gradient), else
 //! central finite differences of the SDF (six more evaluations a vertex).
-use crate::grid::{Grid, Ijk, box_meets_ball};
-use crate::marching_cubes::{CornerValues, cell_case, extract};
-use anyhow::{Result, bail, ensure};
+pub mod grid;
+pub mod marching_cubes;
+
+use crate::TriMesh;
+use crate::error::{GeometryError, Result, ensure};
 use glam::DVec3;
-use imface_data::TriMesh;
+use grid::{Grid, Ijk, box_meets_ball};
+use marching_cubes::{CornerValues, cell_case, extract};
 use rayon::prelude::*;
 
 /// A batched SDF: points in, one value per point out.
@@ -33,9 +36,12 @@ pub type SdfFn<'a> = dyn FnMut(&[[f32; 3]]) -> Vec<f32> + 'a;
 /// A batched SDF gradient: points in, one gradient per point out.
 pub type GradientFn<'a> = dyn FnMut(&[[f32; 3]]) -> Vec<[f32; 3]> + 'a;
 
+/// Which grid corners meshing evaluates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Strategy {
+    /// Every corner in the unit ball.
     Dense,
+    /// Coarse to fine, refining only cells near the surface (the default).
     Sparse,
 }
 
@@ -43,10 +49,12 @@ pub enum Strategy {
 /// already needs 8.6 billion corners' worth of grid addressing). i64 for clap's range parser.
 pub const MESH_RESOLUTIONS: std::ops::Range<i64> = 2..2049;
 
+/// Grid, strategy and batching of [`mesh_sdf`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MeshOptions {
     /// Cells per axis over [-1, 1] (the paper uses 256).
     pub resolution: u32,
+    /// Dense or sparse (coarse-to-fine) evaluation of the grid.
     pub strategy: Strategy,
     /// Points per SDF call.
     pub batch_size: usize,
@@ -141,11 +149,11 @@ impl Evaluator<'_, '_> {
         for chunk in points.chunks(self.batch) {
             let v = (self.sdf)(chunk);
             if v.len() != chunk.len() {
-                bail!(
+                return Err(GeometryError::Closure(format!(
                     "the SDF returned {} values for {} points",
                     v.len(),
                     chunk.len()
-                );
+                )));
             }
             out.extend(v);
             self.stats.sdf_calls += 1;
@@ -293,7 +301,7 @@ fn sparse(grid: &Grid, opts: &MeshOptions, eval: &mut Evaluator) -> Result<TriMe
         // Corners of this level's cells (clamped to the grid), in the ball,
         // not yet known.
         let corner = |cell: Ijk, c: u8| -> Ijk {
-            let o = crate::marching_cubes::corner_offset(c);
+            let o = marching_cubes::corner_offset(c);
             [0, 1, 2].map(|a| (cell[a] + o[a] * size).min(r))
         };
         cells.retain(|&cell| {
@@ -342,7 +350,7 @@ fn sparse(grid: &Grid, opts: &MeshOptions, eval: &mut Evaluator) -> Result<TriMe
             })
             .flat_map_iter(|&cell| {
                 (0..8u8).filter_map(move |c| {
-                    let o = crate::marching_cubes::corner_offset(c);
+                    let o = marching_cubes::corner_offset(c);
                     let child: Ijk = [0, 1, 2].map(|a| cell[a] + o[a] * half);
                     (child.iter().all(|&v| v < r)).then_some(child)
                 })
@@ -366,11 +374,11 @@ fn analytic_normals(mesh: &TriMesh, g: &mut GradientFn<'_>, batch: usize) -> Res
     for chunk in points.chunks(batch) {
         let v = g(chunk);
         if v.len() != chunk.len() {
-            bail!(
+            return Err(GeometryError::Closure(format!(
                 "the gradient returned {} values for {} points",
                 v.len(),
                 chunk.len()
-            );
+            )));
         }
         out.extend(
             v.iter()

@@ -12,6 +12,7 @@
 /// Corner or cell coordinates on the grid.
 pub type Ijk = [u32; 3];
 
+/// The grid of `resolution` cells per axis over [-1, 1]^3.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Grid {
     /// Cells per axis.
@@ -19,6 +20,7 @@ pub struct Grid {
 }
 
 impl Grid {
+    /// The grid of `resolution` cells per axis.
     pub fn new(resolution: u32) -> Self {
         Self { resolution }
     }
@@ -33,11 +35,13 @@ impl Grid {
         2.0 / self.resolution as f64
     }
 
+    /// Linear id of a corner (x fastest, then y, then z).
     pub fn corner_id(&self, c: Ijk) -> u64 {
         let n = self.corners_per_axis();
         c[0] as u64 + n * (c[1] as u64 + n * c[2] as u64)
     }
 
+    /// Corner coordinates of a linear corner id, the inverse of [`Grid::corner_id`].
     pub fn corner_ijk(&self, id: u64) -> Ijk {
         let n = self.corners_per_axis();
         [
@@ -47,6 +51,7 @@ impl Grid {
         ]
     }
 
+    /// Linear id of a cell, by its lowest corner (x fastest, then y, then z).
     pub fn cell_id(&self, c: Ijk) -> u64 {
         let n = self.resolution as u64;
         c[0] as u64 + n * (c[1] as u64 + n * c[2] as u64)
@@ -63,6 +68,7 @@ impl Grid {
         ]
     }
 
+    /// [`Grid::position`] rounded to f32, as the SDF closure takes it.
     pub fn position_f32(&self, c: Ijk) -> [f32; 3] {
         self.position(c).map(|v| v as f32)
     }

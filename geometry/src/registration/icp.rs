@@ -10,14 +10,16 @@
 //! given. Point to point slides along smooth surfaces slowly (hundreds of
 //! iterations on a face-like patch); point to plane converges in a few, to
 //! the same alignment, so the evaluation uses it.
-use crate::nearest::KdTree;
+use crate::partitioning::nearest::KdTree;
+use crate::registration::align::{Similarity, fit};
 use glam::DVec3;
-use imface_data::preprocess::align::{Similarity, fit};
 use rayon::prelude::*;
 use serde::Serialize;
 
+/// When [`icp`] stops and how many source points it matches.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IcpOptions {
+    /// Most match-and-fit rounds.
     pub max_iterations: usize,
     /// Stop when the mean squared distance improves by less than this
     /// fraction.
@@ -37,13 +39,16 @@ impl Default for IcpOptions {
     }
 }
 
+/// What [`icp`] found: the transform and how well it fits.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct IcpResult {
     /// Source to target (rigid: scale 1).
     pub transform: Similarity,
+    /// Match-and-fit rounds run.
     pub iterations: usize,
     /// RMS nearest-point distance of the subsample before and after.
     pub rms_before: f64,
+    /// RMS nearest-point distance of the subsample after the last round.
     pub rms_after: f64,
 }
 

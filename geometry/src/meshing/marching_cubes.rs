@@ -20,16 +20,18 @@
 //!
 //! Inside means s < 0; s = 0 counts as outside, so every crossed edge has a
 //! strict sign change and its vertex lies on the edge.
-use crate::grid::{Grid, Ijk};
+use crate::TriMesh;
+use crate::meshing::grid::{Grid, Ijk};
 use glam::DVec3;
-use imface_data::TriMesh;
 use rayon::prelude::*;
 use std::sync::OnceLock;
 
 /// A cube edge as (corner with the lower coordinate, axis).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CubeEdge {
+    /// The cube corner (0..8) the edge starts at.
     pub corner: u8,
+    /// The axis the edge runs along (0 x, 1 y, 2 z).
     pub axis: u8,
 }
 
@@ -125,6 +127,7 @@ fn triangulate_case(case: u8) -> Vec<[CubeEdge; 3]> {
 /// Corner values for marching cubes: `None` where a corner was not
 /// evaluated (outside the ball), and the cell is then skipped.
 pub trait CornerValues: Sync {
+    /// The SDF value at a grid corner, `None` if it was not evaluated.
     fn value(&self, corner: Ijk) -> Option<f32>;
 }
 

@@ -1,9 +1,11 @@
 //! Nearest-neighbour queries over a point set: a 3-d tree.
 //!
 //! Our own rather than kiddo's: evaluation needs one query (the nearest
-//! point's distance) over f64 points, kiddo changed its query API between
-//! 5 and 6 and brings generics we would not use, and a median-split 3-d tree
-//! is ~100 lines, tested below against brute force. The tree is implicit:
+//! point's distance) over f64 points, and kiddo 6.3 was measured no faster
+//! within the noise (100k queries on a 100k-point cloud: 83-134 ms against
+//! our 122-145 ms, BENCHMARKS.md) while adding 8 crates and ~55 s of build,
+//! `u32` items and an `inf` answer for an empty tree or a NaN query. A
+//! median-split 3-d tree is ~100 lines, tested below against brute force. The tree is implicit:
 //! points are reordered so that every range's median splits it on the axis
 //! `depth % 3`; no node storage at all.
 use glam::DVec3;
@@ -14,6 +16,7 @@ const LEAF: usize = 8;
 /// Below this many points the build recurses without spawning tasks.
 const PARALLEL_BUILD: usize = 1 << 14;
 
+/// An implicit 3-d tree over a point set, for nearest-neighbour queries.
 pub struct KdTree {
     points: Vec<DVec3>,
     /// Original index of each reordered point.
@@ -25,11 +28,14 @@ pub struct KdTree {
 pub struct Nearest {
     /// Index into the points the tree was built from.
     pub index: usize,
+    /// The nearest point.
     pub point: DVec3,
+    /// Squared distance from the query to `point`.
     pub distance_squared: f64,
 }
 
 impl KdTree {
+    /// The tree over a copy of `points` (built in parallel for large sets).
     pub fn new(points: &[DVec3]) -> Self {
         assert!(points.len() < u32::MAX as usize, "too many points");
         let mut items: Vec<(DVec3, u32)> = points.iter().copied().zip(0..).collect();
@@ -38,10 +44,12 @@ impl KdTree {
         Self { points, index }
     }
 
+    /// Number of points in the tree.
     pub fn len(&self) -> usize {
         self.points.len()
     }
 
+    /// Whether the tree has no points.
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
     }

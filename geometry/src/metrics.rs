@@ -7,10 +7,11 @@
 //!
 //! Distances are measured in the normalised frame and reported in mm
 //! (`mm_per_unit` = 100 for the preprocessed data).
-use crate::nearest::KdTree;
+use crate::partitioning::nearest::KdTree;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
+/// Chamfer distance (mm) and F-score (percent) of a reconstruction against its ground truth.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
     /// (gt_to_rec_mm + rec_to_gt_mm) / 2.
@@ -111,8 +112,8 @@ pub fn mean_metrics(all: &[Metrics]) -> Option<Metrics> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::TriMesh;
     use crate::sampling::sample_points;
-    use imface_data::TriMesh;
 
     /// The square [-0.5, 0.5]^2 at height z, two triangles.
     fn square(z: f64) -> TriMesh {

@@ -3,22 +3,25 @@
 //! ground-truth mesh (point to surface, the preprocessing crate's BVH), in
 //! mm, after the same rigid ICP as the evaluation so that the picture shows
 //! what the numbers measure.
-use crate::colormap::colorize;
-use crate::icp::{IcpOptions, icp};
-use crate::nearest::KdTree;
+use crate::TriMesh;
+use crate::error::{Result, ensure};
+use crate::partitioning::bvh::Bvh;
+use crate::partitioning::nearest::KdTree;
+use crate::picture::colormap::colorize;
+use crate::registration::icp::{IcpOptions, icp};
 use crate::sampling::sample_with_normals;
-use anyhow::Result;
-use imface_data::TriMesh;
-use imface_data::preprocess::bvh::Bvh;
 use rayon::prelude::*;
 
+/// Scale, colour range and alignment of [`error_heatmap`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeatmapOptions {
+    /// Millimetres per mesh unit (100 for preprocessed data).
     pub mm_per_unit: f64,
     /// Top of the colour scale; `None`: the 99th percentile of the errors.
     pub max_mm: Option<f64>,
     /// Align `mesh` to `gt` first (points sampled per mesh for ICP).
     pub icp: Option<IcpOptions>,
+    /// Points sampled on each mesh for ICP.
     pub icp_points: usize,
 }
 
@@ -58,7 +61,7 @@ pub fn error_heatmap(
         }
     }
     let bvh = Bvh::new(gt);
-    anyhow::ensure!(!bvh.is_empty(), "the ground truth has no triangles");
+    ensure!(!bvh.is_empty(), "the ground truth has no triangles");
     let errors: Vec<f64> = out
         .vertices
         .par_iter()
@@ -88,7 +91,7 @@ pub fn percentile(values: &[f64], q: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::colormap::viridis;
+    use crate::picture::colormap::viridis;
     use glam::DVec3;
 
     fn square(z: f64) -> TriMesh {

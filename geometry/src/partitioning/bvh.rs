@@ -22,6 +22,7 @@ struct Node {
     count: u32,
 }
 
+/// A BVH over a mesh's triangles, 4 triangles per leaf.
 pub struct Bvh {
     nodes: Vec<Node>,
     /// Triangle indices in leaf order.
@@ -33,12 +34,16 @@ pub struct Bvh {
 /// The result of a closest-point query.
 #[derive(Debug, Clone, Copy)]
 pub struct Closest {
+    /// The closest point on the mesh.
     pub point: DVec3,
+    /// Squared distance from the query to `point`.
     pub distance_squared: f64,
+    /// Index of the triangle `point` lies on.
     pub triangle: u32,
 }
 
 impl Bvh {
+    /// The tree over `mesh`'s triangles (a copy of their corners is kept).
     pub fn new(mesh: &TriMesh) -> Self {
         let corners: Vec<[DVec3; 3]> = (0..mesh.triangles.len()).map(|t| mesh.corners(t)).collect();
         let centroids: Vec<DVec3> = corners.iter().map(|c| (c[0] + c[1] + c[2]) / 3.0).collect();
@@ -99,6 +104,7 @@ impl Bvh {
         }
     }
 
+    /// Whether the mesh had no triangles.
     pub fn is_empty(&self) -> bool {
         self.corners.is_empty()
     }

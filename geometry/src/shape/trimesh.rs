@@ -3,9 +3,12 @@
 //! detail), triangles as vertex-index triples, optional per-vertex attributes.
 use glam::DVec3;
 
+/// An indexed triangle mesh with optional per-vertex normals and colours.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TriMesh {
+    /// Vertex positions (scan units, or the normalised frame after preprocessing).
     pub vertices: Vec<DVec3>,
+    /// Triangles as index triples into `vertices`.
     pub triangles: Vec<[u32; 3]>,
     /// Per-vertex normals, when known.
     pub normals: Option<Vec<DVec3>>,
@@ -14,6 +17,7 @@ pub struct TriMesh {
 }
 
 impl TriMesh {
+    /// A mesh of these vertices and triangles, without normals or colours.
     pub fn new(vertices: Vec<DVec3>, triangles: Vec<[u32; 3]>) -> Self {
         Self {
             vertices,
@@ -23,6 +27,7 @@ impl TriMesh {
         }
     }
 
+    /// The three vertex positions of triangle `t`.
     pub fn corners(&self, t: usize) -> [DVec3; 3] {
         let [a, b, c] = self.triangles[t];
         [
@@ -38,6 +43,7 @@ impl TriMesh {
         (b - a).cross(c - a)
     }
 
+    /// Total surface area, in mesh units squared.
     pub fn area(&self) -> f64 {
         (0..self.triangles.len())
             .map(|t| 0.5 * self.face_normal(t).length())

@@ -9,18 +9,23 @@ use serde::{Deserialize, Serialize};
 /// x -> scale * rotation * x + translation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Similarity {
+    /// Unit quaternion of the rotation.
     pub rotation: DQuat,
+    /// Added after rotating and scaling.
     pub translation: DVec3,
+    /// Uniform scale (1 for a rigid transform).
     pub scale: f64,
 }
 
 impl Similarity {
+    /// The transform that leaves every point where it is.
     pub const IDENTITY: Self = Self {
         rotation: DQuat::IDENTITY,
         translation: DVec3::ZERO,
         scale: 1.0,
     };
 
+    /// The transformed point, scale * rotation * p + translation.
     pub fn apply(&self, p: DVec3) -> DVec3 {
         self.scale * (self.rotation * p) + self.translation
     }
@@ -34,6 +39,7 @@ impl Similarity {
         }
     }
 
+    /// The linear part, scale * rotation, as a 3x3 matrix.
     pub fn matrix(&self) -> DMat3 {
         DMat3::from_quat(self.rotation) * self.scale
     }

@@ -1,0 +1,7 @@
+//! Spatial partitioning for queries: a BVH over triangles (closest point, signed distance,
+//! rays) and a k-d tree over points (nearest neighbours).
+pub mod bvh;
+pub mod nearest;
+
+pub use bvh::Bvh;
+pub use nearest::KdTree;

@@ -195,9 +195,14 @@ impl BlendField {
             .as_ref()
             .expect("a blend field has a fusion network");
         // [B, R, N, K] -> [B, R, N, K, 1]
-        let w = fusion
-            .forward(x, self.spec.fused)
-            .map_parts(|t, _| t.unsqueeze_dim::<5>(4));
+        // A value without derivatives (meshing) goes through the reverse sweep's fused ops.
+        let value_only = self.spec.fused && x.derivatives.is_none();
+        let w = if value_only && crate::backend::runs_fused_sweep(&x.value.device()) {
+            Jet::constant(crate::reverse::fusion::forward(fusion, x.value, true).0)
+        } else {
+            fusion.forward(x)
+        };
+        let w = w.map_parts(|t, _| t.unsqueeze_dim::<5>(4));
         (w * psi).sum_dim(3).map_parts(|t, _| t.squeeze_dim::<4>(3))
     }
 }

@@ -61,13 +61,9 @@ impl Fusion {
         }
     }
 
-    /// Blend weights `[B, R, N, 5]` (positive, summing to one) at the points `x [B, R, N, 3]`;
-    /// `fused`: a value without derivatives (meshing) by the fused ops of the reverse sweep.
-    pub fn forward(&self, mut x: Jet<4>, fused: bool) -> Jet<4> {
-        if fused && x.derivatives.is_none() && crate::backend::runs_fused_sweep(&x.value.device()) {
-            let (w, _) = crate::reverse::fusion::forward(self, x.value, true);
-            return Jet::constant(w);
-        }
+    /// Blend weights `[B, R, N, 5]` (positive, summing to one) at the points `x [B, R, N, 3]`,
+    /// composed of tensor ops (the fused value-only path is `reverse::fusion::forward`).
+    pub fn forward(&self, mut x: Jet<4>) -> Jet<4> {
         let last = self.linears.len() - 1;
         for (i, (linear, norm)) in self.linears.iter().zip(&self.norms).enumerate() {
             x = norm.forward(linear.forward_jet(x));

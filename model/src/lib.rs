@@ -32,6 +32,7 @@ pub mod complexity;
 pub mod config;
 pub mod embeddings;
 pub mod exp_net;
+pub mod forward;
 pub mod fusion;
 pub mod grad_check;
 pub mod hypernet;

@@ -81,7 +81,7 @@ fn fusion_network() {
         0.2,
         0.02,
     );
-    let err = jet_error(&|x| fusion.forward(x, false), points(2, 6, &device));
+    let err = jet_error(&|x| fusion.forward(x), points(2, 6, &device));
     assert_small("fusion", err);
 }
 

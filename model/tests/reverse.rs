@@ -68,7 +68,7 @@ fn fusion_adjoint_is_the_transposed_jacobian() {
     // The composed ops and the fused LayerNorm-LeakyReLU kernels.
     for fused in [false, true] {
         let err = adjoint_error(
-            &|x| fusion.forward(x, false),
+            &|x| fusion.forward(x),
             &|x, c| {
                 let (w, tape) = reverse::fusion::forward(&fusion, x, fused);
                 (w, reverse::fusion::adjoint(&tape, c))

@@ -129,21 +129,7 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
 
     imface_model::backend::tune_allocator();
     let model = TrainedModel::load(&run, &device(BackendKind::Flex, Precision::F32)?)?;
-    let fit_set: Vec<Override> = a
-        .fit_set
-        .iter()
-        .map(|s| Override::flag(format!("--fit-set {s}"), s.as_str()))
-        .collect();
-    let held_out = HeldOut {
-        gt: a.out.join("samples").join("test"),
-        fit: FitConfig::parse(FIT_CONFIG, "configs/fit.toml", &fit_set)?,
-        eval: EvalOptions {
-            points: a.eval_points,
-            icp: Some(IcpOptions::default()),
-            ..EvalOptions::default()
-        },
-        resolution: a.resolution,
-    };
+    let held_out = held_out(a)?;
     let imface_eval = fit_and_evaluate(
         &mut stages,
         "ImFace",
@@ -169,17 +155,7 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
         None => None,
     };
     let pca_fit = a.out.join("pca").join("fit");
-    stages.time("PCA baseline (build + fit)", || {
-        pca_stage(a, &pre, &held_out.gt, &pca_fit)
-    })?;
-    let pca_eval = stages.time("eval (PCA)", || {
-        evaluate_into(
-            &pca_fit,
-            &held_out.gt,
-            &a.out.join("eval").join("pca"),
-            &held_out.eval,
-        )
-    })?;
+    let pca_eval = pca_and_evaluate(a, &mut stages, &pre, &held_out, &pca_fit)?;
     let pictures = stages.time("renders", || {
         renders(
             a,
@@ -214,6 +190,48 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
     });
     write_outputs(a, &methods, &ctx)?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// The held-out scans and how they are fitted (`configs/fit.toml` with `--fit-set`), meshed and
+/// evaluated.
+fn held_out(a: &DemoOptions) -> Result<HeldOut> {
+    let fit_set: Vec<Override> = a
+        .fit_set
+        .iter()
+        .map(|s| Override::flag(format!("--fit-set {s}"), s.as_str()))
+        .collect();
+    Ok(HeldOut {
+        gt: a.out.join("samples").join("test"),
+        fit: FitConfig::parse(FIT_CONFIG, "configs/fit.toml", &fit_set)?,
+        eval: EvalOptions {
+            points: a.eval_points,
+            icp: Some(IcpOptions::default()),
+            ..EvalOptions::default()
+        },
+        resolution: a.resolution,
+    })
+}
+
+/// The PCA baseline built from the training scans, fitted to the held-out ones into `pca_fit`,
+/// and evaluated.
+fn pca_and_evaluate(
+    a: &DemoOptions,
+    stages: &mut Stages,
+    pre: &PreprocessConfig,
+    held_out: &HeldOut,
+    pca_fit: &Path,
+) -> Result<EvalReport> {
+    stages.time("PCA baseline (build + fit)", || {
+        pca_stage(a, pre, &held_out.gt, pca_fit)
+    })?;
+    stages.time("eval (PCA)", || {
+        evaluate_into(
+            pca_fit,
+            &held_out.gt,
+            &a.out.join("eval").join("pca"),
+            &held_out.eval,
+        )
+    })
 }
 
 /// Synthesises and preprocesses the training and the held-out identities; returns the

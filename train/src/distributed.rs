@@ -112,107 +112,11 @@ impl Group {
         if spec.nodes == 1 {
             return Ok(group);
         }
-        let deadline = Instant::now() + spec.timeout;
-        let configure = |s: &TcpStream| -> std::io::Result<()> {
-            s.set_nodelay(true)?;
-            s.set_read_timeout(Some(spec.timeout))?;
-            s.set_write_timeout(Some(spec.timeout))
-        };
-        if spec.rank == 0 {
-            let listener = TcpListener::bind(&spec.coordinator)
-                .with_context(|| format!("rank 0 cannot listen on {}", spec.coordinator))?;
-            listener.set_nonblocking(true)?;
-            let mut joined: Vec<Option<TcpStream>> = (1..spec.nodes).map(|_| None).collect();
-            while joined.iter().any(Option::is_none) {
-                match listener.accept() {
-                    Ok((mut s, from)) => {
-                        s.set_nonblocking(false)?;
-                        configure(&s)?;
-                        let hello = read_frame(&mut s).with_context(|| {
-                            format!("a node from {from} did not introduce itself")
-                        })?;
-                        let hello = String::from_utf8_lossy(&hello).into_owned();
-                        let (rank, theirs) = hello
-                            .split_once(' ')
-                            .and_then(|(r, f)| Some((r.parse::<usize>().ok()?, f)))
-                            .ok_or_else(|| err!("{from} is not an imface node ({hello:?})"))?;
-                        let problem = if rank == 0 || rank >= spec.nodes {
-                            Some(format!("rank {rank} is not in 1..{}", spec.nodes))
-                        } else if joined[rank - 1].is_some() {
-                            Some(format!("rank {rank} joined twice"))
-                        } else if theirs != fingerprint {
-                            Some(format!(
-                                "rank {rank} runs another config or other data than rank 0 \
-                                 (fingerprint {theirs}, rank 0 has {fingerprint})"
-                            ))
-                        } else {
-                            None
-                        };
-                        if let Some(problem) = problem {
-                            write_frame(&mut s, format!("error: {problem}").as_bytes()).ok();
-                            bail!("{problem} (from {from})");
-                        }
-                        tracing::info!(rank, %from, "node joined");
-                        joined[rank - 1] = Some(s);
-                    }
-                    Err(e) if e.kind() == ErrorKind::WouldBlock => {
-                        if Instant::now() > deadline {
-                            let missing: Vec<String> = joined
-                                .iter()
-                                .enumerate()
-                                .filter(|(_, s)| s.is_none())
-                                .map(|(i, _)| (i + 1).to_string())
-                                .collect();
-                            bail!(
-                                "ranks {} did not join {} within {} s",
-                                missing.join(", "),
-                                spec.coordinator,
-                                spec.timeout.as_secs()
-                            );
-                        }
-                        std::thread::sleep(Duration::from_millis(20));
-                    }
-                    Err(e) => return Err(e).context("accepting a node"),
-                }
-            }
-            group.links = joined.into_iter().map(|s| s.expect("all joined")).collect();
-            for s in &mut group.links {
-                write_frame(s, b"ok").context("answering a node")?;
-            }
+        group.links = if spec.rank == 0 {
+            accept_nodes(spec, fingerprint)?
         } else {
-            let addr = spec
-                .coordinator
-                .to_socket_addrs()
-                .with_context(|| format!("--coordinator {}: not an address", spec.coordinator))?
-                .next()
-                .ok_or_else(|| err!("--coordinator {}: no address", spec.coordinator))?;
-            let mut s = loop {
-                match TcpStream::connect_timeout(&addr, Duration::from_secs(1)) {
-                    Ok(s) => break s,
-                    Err(e) if Instant::now() > deadline => {
-                        return Err(e).with_context(|| {
-                            format!(
-                                "rank {} cannot reach rank 0 at {} within {} s",
-                                spec.rank,
-                                spec.coordinator,
-                                spec.timeout.as_secs()
-                            )
-                        });
-                    }
-                    Err(_) => std::thread::sleep(Duration::from_millis(100)),
-                }
-            };
-            configure(&s)?;
-            write_frame(&mut s, format!("{} {fingerprint}", spec.rank).as_bytes())?;
-            let answer = read_frame(&mut s).context("rank 0 did not answer")?;
-            if answer != b"ok" {
-                bail!(
-                    "rank 0 refused this node: {}",
-                    String::from_utf8_lossy(&answer)
-                );
-            }
-            group.links = vec![s];
-        }
+            vec![join_coordinator(spec, fingerprint)?]
+        };
         Ok(group)
     }
 
@@ -298,6 +202,117 @@ impl Group {
             read_frame(&mut self.links[0]).map_err(|e| self.lost(0, e))
         }
     }
+}
+
+/// Deadline-bound socket settings of every link.
+fn configure(s: &TcpStream, spec: &NodeSpec) -> std::io::Result<()> {
+    s.set_nodelay(true)?;
+    s.set_read_timeout(Some(spec.timeout))?;
+    s.set_write_timeout(Some(spec.timeout))
+}
+
+/// Rank 0: listens on the coordinator address until every other rank has joined with the same
+/// fingerprint (one link per rank, in rank order), and answers them "ok".
+fn accept_nodes(spec: &NodeSpec, fingerprint: &str) -> Result<Vec<TcpStream>> {
+    let deadline = Instant::now() + spec.timeout;
+    let listener = TcpListener::bind(&spec.coordinator)
+        .with_context(|| format!("rank 0 cannot listen on {}", spec.coordinator))?;
+    listener.set_nonblocking(true)?;
+    let mut joined: Vec<Option<TcpStream>> = (1..spec.nodes).map(|_| None).collect();
+    while joined.iter().any(Option::is_none) {
+        match listener.accept() {
+            Ok((mut s, from)) => {
+                s.set_nonblocking(false)?;
+                configure(&s, spec)?;
+                let hello = read_frame(&mut s)
+                    .with_context(|| format!("a node from {from} did not introduce itself"))?;
+                let hello = String::from_utf8_lossy(&hello).into_owned();
+                let (rank, theirs) = hello
+                    .split_once(' ')
+                    .and_then(|(r, f)| Some((r.parse::<usize>().ok()?, f)))
+                    .ok_or_else(|| err!("{from} is not an imface node ({hello:?})"))?;
+                let problem = if rank == 0 || rank >= spec.nodes {
+                    Some(format!("rank {rank} is not in 1..{}", spec.nodes))
+                } else if joined[rank - 1].is_some() {
+                    Some(format!("rank {rank} joined twice"))
+                } else if theirs != fingerprint {
+                    Some(format!(
+                        "rank {rank} runs another config or other data than rank 0 \
+                             (fingerprint {theirs}, rank 0 has {fingerprint})"
+                    ))
+                } else {
+                    None
+                };
+                if let Some(problem) = problem {
+                    write_frame(&mut s, format!("error: {problem}").as_bytes()).ok();
+                    bail!("{problem} (from {from})");
+                }
+                tracing::info!(rank, %from, "node joined");
+                joined[rank - 1] = Some(s);
+            }
+            Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                if Instant::now() > deadline {
+                    let missing: Vec<String> = joined
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, s)| s.is_none())
+                        .map(|(i, _)| (i + 1).to_string())
+                        .collect();
+                    bail!(
+                        "ranks {} did not join {} within {} s",
+                        missing.join(", "),
+                        spec.coordinator,
+                        spec.timeout.as_secs()
+                    );
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(e) => return Err(e).context("accepting a node"),
+        }
+    }
+    let mut links: Vec<TcpStream> = joined.into_iter().map(|s| s.expect("all joined")).collect();
+    for s in &mut links {
+        write_frame(s, b"ok").context("answering a node")?;
+    }
+    Ok(links)
+}
+
+/// A rank above 0: connects to rank 0 (retrying until the deadline), introduces itself with
+/// its rank and fingerprint, and waits for rank 0's "ok".
+fn join_coordinator(spec: &NodeSpec, fingerprint: &str) -> Result<TcpStream> {
+    let deadline = Instant::now() + spec.timeout;
+    let addr = spec
+        .coordinator
+        .to_socket_addrs()
+        .with_context(|| format!("--coordinator {}: not an address", spec.coordinator))?
+        .next()
+        .ok_or_else(|| err!("--coordinator {}: no address", spec.coordinator))?;
+    let mut s = loop {
+        match TcpStream::connect_timeout(&addr, Duration::from_secs(1)) {
+            Ok(s) => break s,
+            Err(e) if Instant::now() > deadline => {
+                return Err(e).with_context(|| {
+                    format!(
+                        "rank {} cannot reach rank 0 at {} within {} s",
+                        spec.rank,
+                        spec.coordinator,
+                        spec.timeout.as_secs()
+                    )
+                });
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(100)),
+        }
+    };
+    configure(&s, spec)?;
+    write_frame(&mut s, format!("{} {fingerprint}", spec.rank).as_bytes())?;
+    let answer = read_frame(&mut s).context("rank 0 did not answer")?;
+    if answer != b"ok" {
+        bail!(
+            "rank 0 refused this node: {}",
+            String::from_utf8_lossy(&answer)
+        );
+    }
+    Ok(s)
 }
 
 /// The gradients of `module`'s float parameters as one vector, in the module's visiting

@@ -122,6 +122,157 @@ pub fn read_ply(path: &Path) -> Result<TriMesh> {
 /// Parses the bytes of a PLY file (ASCII or binary little-endian); `path` names it in errors.
 pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
     let bad = |msg: &str| DataError::invalid(path, format!("PLY: {msg}"));
+    let (binary, elements, body) = parse_header(bytes, path)?;
+    let mut reader = Reader {
+        binary,
+        body,
+        pos: 0,
+        unparsed: None,
+        tokens: if binary {
+            Vec::new()
+        } else {
+            std::str::from_utf8(body)
+                .map_err(|_| bad("ASCII body is not text"))?
+                .split_ascii_whitespace()
+                .rev()
+                .collect()
+        },
+    };
+    let mut items = Items::default();
+    for el in &elements {
+        // A count from the file is trusted only as far as the body can hold that many items
+        // (each property takes at least one byte or token); an element without properties
+        // holds nothing to read, and a vertex without coordinates is no vertex.
+        if el.props.is_empty() {
+            if el.count > 0 && (el.name == "vertex" || el.name == "face") {
+                return Err(bad(&format!(
+                    "element {} has {} items but no properties",
+                    el.name, el.count
+                )));
+            }
+            continue;
+        }
+        if el.count.saturating_mul(el.props.len()) > reader.remaining() {
+            return Err(bad(&format!(
+                "element {} claims {} items, more than the {} {} left in the file",
+                el.name,
+                el.count,
+                reader.remaining(),
+                if binary { "bytes" } else { "values" }
+            )));
+        }
+        for item in 0..el.count {
+            read_item(el, item, &mut reader, &mut items, &bad)?;
+        }
+    }
+    let Items {
+        mut mesh,
+        normals,
+        colors,
+    } = items;
+    let n = mesh.vertices.len();
+    if let Some(t) = mesh.triangles.iter().flatten().find(|&&i| i as usize >= n) {
+        return Err(bad(&format!("face index {t} out of range ({n} vertices)")));
+    }
+    if normals.len() == n && n > 0 {
+        mesh.normals = Some(normals);
+    }
+    if colors.len() == n && n > 0 {
+        mesh.colors = Some(colors);
+    }
+    Ok(mesh)
+}
+
+/// What the body's items add up to: the mesh, and the per-vertex normals and colours read.
+#[derive(Default)]
+struct Items {
+    mesh: TriMesh,
+    normals: Vec<DVec3>,
+    colors: Vec<[u8; 3]>,
+}
+
+/// Reads item `item` of element `el` into `items`.
+fn read_item(
+    el: &Element,
+    item: usize,
+    reader: &mut Reader,
+    items: &mut Items,
+    bad: &dyn Fn(&str) -> DataError,
+) -> Result<()> {
+    // Body errors name the element, the item and where the reader stood.
+    let truncated = |reader: &Reader| {
+        bad(&format!(
+            "{} {item} of {}: {}",
+            el.name,
+            el.count,
+            reader.failure()
+        ))
+    };
+    let (mut p, mut n, mut c) = ([0.0; 3], [0.0; 3], [0u8; 3]);
+    let (mut has_n, mut has_c) = (false, false);
+    for prop in &el.props {
+        match prop {
+            Property::Scalar(name, t) => {
+                let v = reader.scalar(*t).ok_or_else(|| truncated(reader))?;
+                match name.as_str() {
+                    "x" => p[0] = v,
+                    "y" => p[1] = v,
+                    "z" => p[2] = v,
+                    "nx" => (n[0], has_n) = (v, true),
+                    "ny" => n[1] = v,
+                    "nz" => n[2] = v,
+                    "red" => (c[0], has_c) = (v as u8, true),
+                    "green" => c[1] = v as u8,
+                    "blue" => c[2] = v as u8,
+                    _ => {}
+                }
+            }
+            Property::List(name, ct, it) => {
+                let at = || format!("{} {item}, {name}", el.name);
+                let count = reader.scalar(*ct).ok_or_else(|| truncated(reader))?;
+                // A count from the file is trusted only as far as the body can hold
+                // that many items (each takes at least one byte or token).
+                if !(count >= 0.0 && count.fract() == 0.0) || count > reader.remaining() as f64 {
+                    return Err(bad(&format!(
+                        "{}: list count {count} is not a count of the items left in the file",
+                        at()
+                    )));
+                }
+                let mut idx = Vec::with_capacity(count as usize);
+                for _ in 0..count as usize {
+                    idx.push(reader.scalar(*it).ok_or_else(|| truncated(reader))?);
+                }
+                if el.name == "face" && name == "vertex_indices" {
+                    let at = at();
+                    push_polygon(&mut items.mesh.triangles, idx, &|m: &str| {
+                        bad(&format!("{at}: {m}"))
+                    })?;
+                }
+            }
+        }
+    }
+    if el.name == "vertex" {
+        let v = DVec3::from(p);
+        if !v.is_finite() {
+            return Err(bad(&format!(
+                "vertex {} (0-based, as PLY faces count) has a non-finite coordinate",
+                items.mesh.vertices.len()
+            )));
+        }
+        items.mesh.vertices.push(v);
+        if has_n {
+            items.normals.push(DVec3::from(n));
+        }
+        if has_c {
+            items.colors.push(c);
+        }
+    }
+    Ok(())
+}
+
+/// The header of a PLY file: whether its body is binary, its elements, and the body's bytes.
+fn parse_header<'a>(bytes: &'a [u8], path: &Path) -> Result<(bool, Vec<Element>, &'a [u8])> {
+    let bad = |msg: &str| DataError::invalid(path, format!("PLY: {msg}"));
     let end = find(bytes, b"end_header\n").ok_or_else(|| bad("no end_header"))?;
     let header = std::str::from_utf8(&bytes[..end]).map_err(|_| bad("header is not text"))?;
     let body = &bytes[end + b"end_header\n".len()..];
@@ -168,138 +319,26 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<TriMesh> {
         }
     }
     let binary = binary.ok_or_else(|| bad("no format line"))?;
-    let mut reader = Reader {
-        binary,
-        body,
-        pos: 0,
-        unparsed: None,
-        tokens: if binary {
-            Vec::new()
-        } else {
-            std::str::from_utf8(body)
-                .map_err(|_| bad("ASCII body is not text"))?
-                .split_ascii_whitespace()
-                .rev()
-                .collect()
-        },
+    Ok((binary, elements, body))
+}
+
+/// Appends the fan of triangles of a face's vertex list; `bad` makes the error of a value that
+/// is no vertex number.
+fn push_polygon(
+    triangles: &mut Vec<[u32; 3]>,
+    idx: Vec<f64>,
+    bad: &dyn Fn(&str) -> DataError,
+) -> Result<()> {
+    let vertex = |v: f64| {
+        (v >= 0.0 && v.fract() == 0.0 && v <= f64::from(u32::MAX))
+            .then_some(v as u32)
+            .ok_or_else(|| bad(&format!("{v} is not a vertex number")))
     };
-    let mut mesh = TriMesh::default();
-    let mut normals = Vec::new();
-    let mut colors = Vec::new();
-    for el in &elements {
-        // A count from the file is trusted only as far as the body can hold that many items
-        // (each property takes at least one byte or token); an element without properties
-        // holds nothing to read, and a vertex without coordinates is no vertex.
-        if el.props.is_empty() {
-            if el.count > 0 && (el.name == "vertex" || el.name == "face") {
-                return Err(bad(&format!(
-                    "element {} has {} items but no properties",
-                    el.name, el.count
-                )));
-            }
-            continue;
-        }
-        if el.count.saturating_mul(el.props.len()) > reader.remaining() {
-            return Err(bad(&format!(
-                "element {} claims {} items, more than the {} {} left in the file",
-                el.name,
-                el.count,
-                reader.remaining(),
-                if binary { "bytes" } else { "values" }
-            )));
-        }
-        for item in 0..el.count {
-            // Body errors name the element, the item and where the reader stood.
-            let truncated = |reader: &Reader| {
-                bad(&format!(
-                    "{} {item} of {}: {}",
-                    el.name,
-                    el.count,
-                    reader.failure()
-                ))
-            };
-            let (mut p, mut n, mut c) = ([0.0; 3], [0.0; 3], [0u8; 3]);
-            let (mut has_n, mut has_c) = (false, false);
-            for prop in &el.props {
-                match prop {
-                    Property::Scalar(name, t) => {
-                        let v = reader.scalar(*t).ok_or_else(|| truncated(&reader))?;
-                        match name.as_str() {
-                            "x" => p[0] = v,
-                            "y" => p[1] = v,
-                            "z" => p[2] = v,
-                            "nx" => (n[0], has_n) = (v, true),
-                            "ny" => n[1] = v,
-                            "nz" => n[2] = v,
-                            "red" => (c[0], has_c) = (v as u8, true),
-                            "green" => c[1] = v as u8,
-                            "blue" => c[2] = v as u8,
-                            _ => {}
-                        }
-                    }
-                    Property::List(name, ct, it) => {
-                        let at = || format!("{} {item}, {name}", el.name);
-                        let count = reader.scalar(*ct).ok_or_else(|| truncated(&reader))?;
-                        // A count from the file is trusted only as far as the body can hold
-                        // that many items (each takes at least one byte or token).
-                        if !(count >= 0.0 && count.fract() == 0.0)
-                            || count > reader.remaining() as f64
-                        {
-                            return Err(bad(&format!(
-                                "{}: list count {count} is not a count of the items left in the file",
-                                at()
-                            )));
-                        }
-                        let mut idx = Vec::with_capacity(count as usize);
-                        for _ in 0..count as usize {
-                            idx.push(reader.scalar(*it).ok_or_else(|| truncated(&reader))?);
-                        }
-                        if el.name == "face" && name == "vertex_indices" {
-                            let vertex = |v: f64| {
-                                (v >= 0.0 && v.fract() == 0.0 && v <= f64::from(u32::MAX))
-                                    .then_some(v as u32)
-                                    .ok_or_else(|| {
-                                        bad(&format!("{}: {v} is not a vertex number", at()))
-                                    })
-                            };
-                            let idx: Vec<u32> =
-                                idx.into_iter().map(vertex).collect::<Result<_>>()?;
-                            for k in 1..idx.len().saturating_sub(1) {
-                                mesh.triangles.push([idx[0], idx[k], idx[k + 1]]);
-                            }
-                        }
-                    }
-                }
-            }
-            if el.name == "vertex" {
-                let v = DVec3::from(p);
-                if !v.is_finite() {
-                    return Err(bad(&format!(
-                        "vertex {} (0-based, as PLY faces count) has a non-finite coordinate",
-                        mesh.vertices.len()
-                    )));
-                }
-                mesh.vertices.push(v);
-                if has_n {
-                    normals.push(DVec3::from(n));
-                }
-                if has_c {
-                    colors.push(c);
-                }
-            }
-        }
+    let idx: Vec<u32> = idx.into_iter().map(vertex).collect::<Result<_>>()?;
+    for k in 1..idx.len().saturating_sub(1) {
+        triangles.push([idx[0], idx[k], idx[k + 1]]);
     }
-    let n = mesh.vertices.len();
-    if let Some(t) = mesh.triangles.iter().flatten().find(|&&i| i as usize >= n) {
-        return Err(bad(&format!("face index {t} out of range ({n} vertices)")));
-    }
-    if normals.len() == n && n > 0 {
-        mesh.normals = Some(normals);
-    }
-    if colors.len() == n && n > 0 {
-        mesh.colors = Some(colors);
-    }
-    Ok(mesh)
+    Ok(())
 }
 
 struct Reader<'a> {

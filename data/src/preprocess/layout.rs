@@ -7,9 +7,12 @@
 //!   `mesh.obj` (the pseudo-watertight mesh), `landmarks.txt` (the five landmarks),
 //!   `landmarks_all.txt`, `transform.json` (raw mm to normalised) and `scan.json` (its
 //!   summary, written last: its presence marks the scan finished).
-use super::run::{RunSummary, SUMMARY};
+use super::config::PreprocessConfig;
+use super::scan::{StageCounts, StageSeconds};
 use crate::io::npy::{Array2, read_samples};
+use crate::job::JobRecord;
 use crate::{DataError, Landmarks, ScanId, error::Result};
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Surface samples of a scan (x y z nx ny nz rows).
@@ -28,6 +31,80 @@ pub const TRANSFORM: &str = "transform.json";
 pub const SURFACE_COLUMNS: usize = 6;
 /// Columns of `free.npy`.
 pub const FREE_COLUMNS: usize = 7;
+
+/// A scan's [`ScanSummary`], written last in its directory: it marks the scan finished.
+pub const SCAN_DONE: &str = "scan.json";
+/// The run's [`RunSummary`], at the top of the output directory.
+pub const SUMMARY: &str = "summary.json";
+
+pub use crate::job::Status;
+
+/// One scan's record (`scan.json`): where it came from, how it ended, and what each stage did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScanSummary {
+    /// The scan's name, `<identity>/<expression>`.
+    pub id: String,
+    /// The person.
+    pub identity: String,
+    /// The expression.
+    pub expression: String,
+    /// The raw mesh file it was made from.
+    pub source: PathBuf,
+    /// Whether it finished or failed.
+    pub status: Status,
+    /// Why it failed, when it did.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub error: Option<String>,
+    /// True when this run found the scan finished and left it alone.
+    #[serde(default)]
+    pub skipped: bool,
+    /// Settings fingerprint; a finished scan is redone when it changes.
+    pub config_hash: String,
+    /// Mesh size after each stage.
+    pub counts: StageCounts,
+    /// Rounds of hidden-surface removal.
+    pub hidden_iterations: usize,
+    /// Rows written to `surface.npy`.
+    pub surface_samples: usize,
+    /// Rows written to `free.npy`.
+    pub free_samples: usize,
+    /// Wall time of the whole scan.
+    pub seconds: f64,
+    /// Wall time per stage.
+    pub stage_seconds: StageSeconds,
+}
+
+/// The run's record (`summary.json`): the totals, the settings and every scan.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Scans finished, by this run or an earlier one.
+    pub scans_ok: usize,
+    /// Scans that failed (each with its error in `scans`).
+    pub scans_failed: usize,
+    /// Of the finished scans, those an earlier run finished.
+    pub scans_skipped: usize,
+    /// Wall time of the run.
+    pub seconds: f64,
+    /// The settings every scan was made with.
+    pub config: PreprocessConfig,
+    /// Every scan's record, in input order.
+    pub scans: Vec<ScanSummary>,
+}
+
+impl JobRecord for ScanSummary {
+    fn status(&self) -> Status {
+        self.status
+    }
+    fn fingerprint(&self) -> &str {
+        &self.config_hash
+    }
+    fn skipped(&self) -> bool {
+        self.skipped
+    }
+    fn set_skipped(&mut self) {
+        self.skipped = true;
+    }
+}
 
 /// One preprocessed scan, as read back.
 #[derive(Debug, Clone)]

@@ -9,21 +9,15 @@ use super::layout;
 use super::scan::{StageCounts, StageSeconds, preprocess_scan};
 use crate::ScanId;
 use crate::io::{atomic, npy::write_npy, obj::write_obj};
-use crate::job::{Counts, JobRecord, finished};
+use crate::job::{Counts, finished};
 use crate::sources::ScanRecord;
 use crate::{DataError, error::Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// A scan's [`ScanSummary`], written last in its directory: it marks the scan finished.
-pub const SCAN_DONE: &str = "scan.json";
-/// The run's [`RunSummary`], at the top of the output directory.
-pub const SUMMARY: &str = "summary.json";
-
-/// How [`run`] works through the scans.
+/// How a preprocessing run goes about its scans.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
     /// Worker threads (all cores when `None`).
@@ -32,60 +26,7 @@ pub struct RunOptions {
     pub force: bool,
 }
 
-pub use crate::job::Status;
-
-/// One scan's record (`scan.json`): where it came from, how it ended, and what each stage did.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ScanSummary {
-    /// The scan's name, `<identity>/<expression>`.
-    pub id: String,
-    /// The person.
-    pub identity: String,
-    /// The expression.
-    pub expression: String,
-    /// The raw mesh file it was made from.
-    pub source: PathBuf,
-    /// Whether it finished or failed.
-    pub status: Status,
-    /// Why it failed, when it did.
-    #[serde(skip_serializing_if = "Option::is_none", default)]
-    pub error: Option<String>,
-    /// True when this run found the scan finished and left it alone.
-    #[serde(default)]
-    pub skipped: bool,
-    /// Settings fingerprint; a finished scan is redone when it changes.
-    pub config_hash: String,
-    /// Mesh size after each stage.
-    pub counts: StageCounts,
-    /// Rounds of hidden-surface removal.
-    pub hidden_iterations: usize,
-    /// Rows written to `surface.npy`.
-    pub surface_samples: usize,
-    /// Rows written to `free.npy`.
-    pub free_samples: usize,
-    /// Wall time of the whole scan.
-    pub seconds: f64,
-    /// Wall time per stage.
-    pub stage_seconds: StageSeconds,
-}
-
-/// The run's record (`summary.json`): the totals, the settings and every scan.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct RunSummary {
-    /// Scans finished, by this run or an earlier one.
-    pub scans_ok: usize,
-    /// Scans that failed (each with its error in `scans`).
-    pub scans_failed: usize,
-    /// Of the finished scans, those an earlier run finished.
-    pub scans_skipped: usize,
-    /// Wall time of the run.
-    pub seconds: f64,
-    /// The settings every scan was made with.
-    pub config: PreprocessConfig,
-    /// Every scan's record, in input order.
-    pub scans: Vec<ScanSummary>,
-}
-
+pub use super::layout::{RunSummary, SCAN_DONE, SUMMARY, ScanSummary, Status};
 pub use crate::scan_id::NEUTRAL;
 
 /// Directory of a scan's outputs.
@@ -158,21 +99,6 @@ pub fn config_hash(cfg: &PreprocessConfig) -> String {
 /// The sample seed of a scan: the configured seed mixed with its name.
 pub fn scan_seed(cfg: &PreprocessConfig, record: &ScanRecord) -> u64 {
     cfg.samples.seed ^ crate::fingerprint::fnv1a(record.id().as_bytes())
-}
-
-impl JobRecord for ScanSummary {
-    fn status(&self) -> Status {
-        self.status
-    }
-    fn fingerprint(&self) -> &str {
-        &self.config_hash
-    }
-    fn skipped(&self) -> bool {
-        self.skipped
-    }
-    fn set_skipped(&mut self) {
-        self.skipped = true;
-    }
 }
 
 fn process(

@@ -46,6 +46,57 @@ struct Normalised {
 /// The model of `records` (all of one topology).
 pub fn build_model(records: &[ScanRecord], opts: &BuildOptions) -> Result<PcaModel> {
     ensure!(!records.is_empty(), "no scans to build the model from");
+    let loaded = load_normalised(records, opts)?;
+    let (first, triangles) = &loaded[0];
+    let v = first.coords.len() / 3;
+    // The landmark vertices: nearest to the first scan's five landmarks.
+    let landmark_vertices = first.five.map(|l| {
+        (0..v)
+            .min_by(|&a, &b| {
+                let d = |i: usize| {
+                    DVec3::from_slice(&first.coords[3 * i..3 * i + 3]).distance_squared(l)
+                };
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap_or(0) as u32
+    });
+    let (neutrals, offsets) = neutrals_and_offsets(&loaded, &opts.neutral);
+    let n = neutrals.len();
+    let mean: Vec<f64> = (0..3 * v)
+        .map(|k| neutrals.iter().map(|c| c[k]).sum::<f64>() / n as f64)
+        .collect();
+    let centred: Vec<Vec<f64>> = neutrals
+        .iter()
+        .map(|c| c.iter().zip(&mean).map(|(a, m)| a - m).collect())
+        .collect();
+    let (identity, identity_sigma) =
+        principal_components(&centred, opts.identity_components, n.saturating_sub(1));
+    let (expression, expression_sigma) =
+        principal_components(&offsets, opts.expression_components, offsets.len());
+    tracing::info!(
+        "PCA model: {v} vertices, {} identity components from {n} identities, {} expression components from {} expression scans",
+        identity.len(),
+        expression.len(),
+        offsets.len()
+    );
+    Ok(PcaModel {
+        triangles: triangles.clone(),
+        mean,
+        identity,
+        identity_sigma,
+        expression,
+        expression_sigma,
+        landmark_vertices,
+        training_scans: records.len(),
+        training_identities: n,
+    })
+}
+
+/// Every scan in the normalised frame with its triangles, checked to share one topology.
+fn load_normalised(
+    records: &[ScanRecord],
+    opts: &BuildOptions,
+) -> Result<Vec<(Normalised, Vec<[u32; 3]>)>> {
     let loaded: Vec<(Normalised, Vec<[u32; 3]>)> = records
         .par_iter()
         .map(|r| -> Result<_> {
@@ -83,32 +134,28 @@ pub fn build_model(records: &[ScanRecord], opts: &BuildOptions) -> Result<PcaMod
             );
         }
     }
-    let v = first.coords.len() / 3;
-    // The landmark vertices: nearest to the first scan's five landmarks.
-    let landmark_vertices = first.five.map(|l| {
-        (0..v)
-            .min_by(|&a, &b| {
-                let d = |i: usize| {
-                    DVec3::from_slice(&first.coords[3 * i..3 * i + 3]).distance_squared(l)
-                };
-                d(a).total_cmp(&d(b))
-            })
-            .unwrap_or(0) as u32
-    });
-    // Neutral face per identity: its `neutral` scan, else its first.
+    Ok(loaded)
+}
+
+/// Each identity's neutral face (its `neutral` scan, else its first) and every other scan's
+/// offset from its identity's neutral face.
+fn neutrals_and_offsets<'a>(
+    loaded: &'a [(Normalised, Vec<[u32; 3]>)],
+    neutral_name: &str,
+) -> (Vec<&'a Vec<f64>>, Vec<Vec<f64>>) {
     let mut by_identity: BTreeMap<&str, Vec<&Normalised>> = BTreeMap::new();
-    for (s, _) in &loaded {
+    for (s, _) in loaded {
         by_identity.entry(&s.identity).or_default().push(s);
     }
     let mut neutrals: Vec<&Vec<f64>> = Vec::new();
     let mut offsets: Vec<Vec<f64>> = Vec::new();
     for (id, scans) in &by_identity {
-        let neutral: &Normalised = match scans.iter().find(|s| s.expression == opts.neutral) {
+        let neutral: &Normalised = match scans.iter().find(|s| s.expression == neutral_name) {
             Some(s) => s,
             None => {
                 tracing::warn!(
                     "identity {id} has no {:?} scan; its first scan stands in",
-                    opts.neutral
+                    neutral_name
                 );
                 scans[0]
             }
@@ -124,35 +171,7 @@ pub fn build_model(records: &[ScanRecord], opts: &BuildOptions) -> Result<PcaMod
             );
         }
     }
-    let n = neutrals.len();
-    let mean: Vec<f64> = (0..3 * v)
-        .map(|k| neutrals.iter().map(|c| c[k]).sum::<f64>() / n as f64)
-        .collect();
-    let centred: Vec<Vec<f64>> = neutrals
-        .iter()
-        .map(|c| c.iter().zip(&mean).map(|(a, m)| a - m).collect())
-        .collect();
-    let (identity, identity_sigma) =
-        principal_components(&centred, opts.identity_components, n.saturating_sub(1));
-    let (expression, expression_sigma) =
-        principal_components(&offsets, opts.expression_components, offsets.len());
-    tracing::info!(
-        "PCA model: {v} vertices, {} identity components from {n} identities, {} expression components from {} expression scans",
-        identity.len(),
-        expression.len(),
-        offsets.len()
-    );
-    Ok(PcaModel {
-        triangles: triangles.clone(),
-        mean,
-        identity,
-        identity_sigma,
-        expression,
-        expression_sigma,
-        landmark_vertices,
-        training_scans: records.len(),
-        training_identities: n,
-    })
+    (neutrals, offsets)
 }
 
 /// The top `k` unit principal directions of the rows (not re-centred) and

@@ -213,22 +213,9 @@ pub fn fit_scan(
             let half = (opts.iterations / 2).max(1) as f64;
             let shrink = ((it - 1) as f64 / half).min(1.0);
             let max_distance = opts.max_distance * 4f64.powf(1.0 - shrink);
-            let targets: Vec<Option<DVec3>> = (0..surface.vertices.len())
-                .into_par_iter()
-                .map(|i| {
-                    let x = surface.position(i, &c);
-                    let q = bvh.closest(x)?;
-                    (q.distance_squared <= max_distance * max_distance && x.length() <= 1.0)
-                        .then_some(q.point)
-                })
-                .collect();
+            let targets = closest_targets(&surface, &c, &bvh, max_distance);
             let paired = targets.iter().filter(|t| t.is_some()).count();
-            let sq: f64 = targets
-                .iter()
-                .enumerate()
-                .filter_map(|(i, t)| Some(surface.position(i, &c).distance_squared((*t)?)))
-                .sum();
-            result.surface_rms = 100.0 * (sq / paired.max(1) as f64).sqrt();
+            result.surface_rms = surface_rms(&surface, &c, &targets);
             result.paired_vertices = paired;
             if paired > 0 {
                 surface.accumulate(&targets, 1.0 / paired as f64, &mut a, &mut rhs);
@@ -247,7 +234,39 @@ pub fn fit_scan(
         .map(|i| landmarks.position(i, &c).distance_squared(five[i]))
         .sum();
     result.landmark_rms = 100.0 * (lm_sq / 5.0).sqrt();
-    let mut mesh = model.mesh(&c);
+    result.mesh = fitted_mesh(model, &c, opts)?;
+    result.coefficients = c;
+    Ok(result)
+}
+
+/// The closest target point of each surface vertex of the model at `c`, where it is within
+/// `max_distance` and the vertex inside the unit ball.
+fn closest_targets(surface: &Rows, c: &[f64], bvh: &Bvh, max_distance: f64) -> Vec<Option<DVec3>> {
+    (0..surface.vertices.len())
+        .into_par_iter()
+        .map(|i| {
+            let x = surface.position(i, c);
+            let q = bvh.closest(x)?;
+            (q.distance_squared <= max_distance * max_distance && x.length() <= 1.0)
+                .then_some(q.point)
+        })
+        .collect()
+}
+
+/// The RMS distance (mm) of the paired surface vertices to their targets.
+fn surface_rms(surface: &Rows, c: &[f64], targets: &[Option<DVec3>]) -> f64 {
+    let paired = targets.iter().filter(|t| t.is_some()).count();
+    let sq: f64 = targets
+        .iter()
+        .enumerate()
+        .filter_map(|(i, t)| Some(surface.position(i, c).distance_squared((*t)?)))
+        .sum();
+    100.0 * (sq / paired.max(1) as f64).sqrt()
+}
+
+/// The model's mesh at `c`, cropped (and made a height field) as the scans were.
+fn fitted_mesh(model: &PcaModel, c: &[f64], opts: &FitOptions) -> Result<TriMesh> {
+    let mut mesh = model.mesh(c);
     if let Some(r) = opts.crop_radius {
         mesh = crop_to_sphere(&mesh, r);
         mesh.remove_unused_vertices();
@@ -264,9 +283,7 @@ pub fn fit_scan(
             mesh = watertight;
         }
     }
-    result.mesh = mesh;
-    result.coefficients = c;
-    Ok(result)
+    Ok(mesh)
 }
 
 /// Fits every preprocessed scan under `gt` (`<id>/<expr>/mesh.obj` with its

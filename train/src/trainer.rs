@@ -134,7 +134,9 @@ pub struct Trainer {
     group: Group,
     devices: Vec<burn::tensor::Device>,
     plain: burn::tensor::Device,
-    model: Trainable,
+    /// The network and codes; `None` only inside [`Trainer::step`], while Adam owns them (it
+    /// updates the parameters in place when it holds their only reference).
+    model: Option<Trainable>,
     optim: ModuleOptimizer,
     state: TrainState,
     /// The core count that decides how batches are cut into parts: rank 0's on every node.
@@ -201,7 +203,7 @@ impl Trainer {
             group,
             devices,
             plain,
-            model,
+            model: Some(model),
             optim,
             state,
             partition_threads,
@@ -247,7 +249,7 @@ impl Trainer {
     pub fn step(&mut self, epoch: usize, index: usize, scans: &[usize]) -> Result<StepLoss> {
         let lr = self.cfg.optim.schedule().at(epoch);
         let ib = self.batcher().batch(epoch, index, scans, &self.plain);
-        let model = &self.model;
+        let model = self.model();
         let exp_rows: Vec<usize> = ib
             .scans
             .iter()
@@ -297,14 +299,14 @@ impl Trainer {
         let mut terms = term_sums.into_inner().expect("no thread panicked");
         let (grads, total) = if self.node.nodes > 1 {
             // Gradients, term sums and the total summed over the nodes.
-            let mut all = flatten(&self.model, &grads);
+            let mut all = flatten(self.model(), &grads);
             let n = all.len();
             all.extend(terms);
             all.push(total);
             self.group.all_reduce_sum(&mut all)?;
             terms.copy_from_slice(&all[n..n + TERMS.len()]);
             (
-                unflatten(&self.model, &all[..n], &self.plain),
+                unflatten(self.model(), &all[..n], &self.plain),
                 all[n + TERMS.len()],
             )
         } else {
@@ -316,8 +318,11 @@ impl Trainer {
                 epoch + 1
             );
         }
-        let model = self.model.clone();
-        self.model = self.optim.step(lr, model, grads);
+        let model = self
+            .model
+            .take()
+            .expect("the model is back after each step");
+        self.model = Some(self.optim.step(lr, model, grads));
         self.state.steps += 1;
         self.bar.inc(1);
         self.bar
@@ -375,12 +380,23 @@ impl Trainer {
         let lines: String = state.history.iter().map(|m| m.json_line() + "\n").collect();
         atomic::write_bytes(&run.join(METRICS), lines.as_bytes())?;
         if self.policy.due(state.epochs_done, epochs) {
-            let model_bytes = self.model.clone().into_record().into_bytes()?;
+            let model = self
+                .model
+                .as_ref()
+                .expect("the model is back after each step");
+            let model_bytes = model.clone().into_record().into_bytes()?;
             let optim_bytes = self.optim.into_bytes()?;
             checkpoint::save(run, &model_bytes, &optim_bytes, state, &self.policy)?;
             crate::plot::write(&run.join(PLOT), &state.history)?;
         }
         Ok(())
+    }
+
+    /// The network and codes being trained.
+    pub fn model(&self) -> &Trainable {
+        self.model
+            .as_ref()
+            .expect("the model is back after each step")
     }
 
     /// Only rank 0 reads and writes the run directory.
@@ -395,7 +411,7 @@ impl Trainer {
         let run = self.cfg.output.dir.as_path();
         let writes = self.writes();
         if writes {
-            let bytes = self.model.clone().into_record().into_bytes()?;
+            let bytes = self.model().clone().into_record().into_bytes()?;
             atomic::write_bytes(&run.join(MODEL), &bytes)?;
             crate::plot::write(&run.join(PLOT), &self.state.history)?;
         }

@@ -5,8 +5,8 @@
 //! also `<out>/<name>/mesh.obj`.
 use super::model_arg::ModelArg;
 use anyhow::Result;
+use imface_data::ScanId;
 use imface_data::config_file::Override;
-use imface_data::preprocess::run::scan_name_dir;
 use imface_geometry::MeshOptions;
 use imface_geometry::meshing::MESH_RESOLUTIONS;
 use imface_infer::codes::CODES_FILE;
@@ -95,7 +95,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             .scans
             .iter()
             .filter(|s| s.status != FitStatus::Failed)
-            .map(|s| scan_name_dir(&a.out, &s.name).join(CODES_FILE))
+            .map(|s| ScanId::dir_of_name(&a.out, &s.name).join(CODES_FILE))
             .collect();
         mesh_missing(&model, &files, &opts)?;
     }

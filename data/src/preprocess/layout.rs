@@ -106,6 +106,13 @@ impl JobRecord for ScanSummary {
     }
 }
 
+impl ScanSummary {
+    /// This scan's directory under the preprocessed-data directory `root`.
+    pub fn dir(&self, root: &Path) -> PathBuf {
+        ScanId::new(&self.identity, &self.expression).dir(root)
+    }
+}
+
 /// One preprocessed scan, as read back.
 #[derive(Debug, Clone)]
 pub struct ScanSamples {

@@ -7,7 +7,6 @@
 use super::config::PreprocessConfig;
 use super::layout;
 use super::scan::{StageCounts, StageSeconds, preprocess_scan};
-use crate::ScanId;
 use crate::io::{atomic, npy::write_npy, obj::write_obj};
 use crate::job::{Counts, finished};
 use crate::sources::ScanRecord;
@@ -34,24 +33,6 @@ pub fn scan_dir(out: &Path, record: &ScanRecord) -> PathBuf {
     record.scan_id().dir(out)
 }
 
-/// Directory of the outputs of scan `identity`/`expression` under `out` ([`ScanId::dir`]).
-pub fn scan_dir_of(out: &Path, identity: &str, expression: &str) -> PathBuf {
-    ScanId::new(identity, expression).dir(out)
-}
-
-/// Directory of scan `name` (`identity/expression`, or one name) under `out`
-/// ([`ScanId::dir_of_name`]), for outputs keyed by scan name (fits, meshes).
-pub fn scan_name_dir(out: &Path, name: &str) -> PathBuf {
-    ScanId::dir_of_name(out, name)
-}
-
-impl ScanSummary {
-    /// This scan's directory under the preprocessed-data directory `root`.
-    pub fn dir(&self, root: &Path) -> PathBuf {
-        scan_dir_of(root, &self.identity, &self.expression)
-    }
-}
-
 /// Refuses scan lists that would overwrite each other's outputs: a scan named twice, two
 /// names that become the same directory (`a b` and `a_b`), and names that cannot be a
 /// scan name (empty, or with the `/` that separates identity from expression).
@@ -66,7 +47,7 @@ pub fn check_scan_names(records: &[ScanRecord]) -> Result<()> {
                 ));
             }
         }
-        let dir = scan_dir_of(Path::new(""), &r.identity, &r.expression);
+        let dir = r.scan_id().dir(Path::new(""));
         if let Some(first) = seen.insert(dir.clone(), r) {
             let problem = if first.identity == r.identity && first.expression == r.expression {
                 format!("scan {} is listed twice", r.id())

@@ -195,11 +195,22 @@ pub type FitTerms = BTreeMap<String, f64>;
 /// One scan's terms as numbers, in the order of [`Term::ALL`] (0 where not computed).
 type TermRow = [f32; TERM_COUNT];
 
+/// The terms a fit weighs ([`FitWeights::loss_weights`] maps its weights onto them; the
+/// others concern the network, not the codes). Reported even when a weight is set to 0.
+const FIT_TERMS: [Term; 7] = [
+    Term::Sdf,
+    Term::Normal,
+    Term::Eikonal,
+    Term::EikonalCanonical,
+    Term::Embedding,
+    Term::LandmarkGeneration,
+    Term::Residual,
+];
+
 /// The named terms of `row` that fitting weighs.
-fn named_terms(row: &TermRow, w: &LossWeights) -> FitTerms {
-    Term::ALL
+fn named_terms(row: &TermRow) -> FitTerms {
+    FIT_TERMS
         .into_iter()
-        .filter(|t| t.weight(w) != 0.0)
         .map(|t| (t.name().to_string(), row[t.index()] as f64))
         .collect()
 }
@@ -660,7 +671,7 @@ fn fit_group(
             Origin::Fit,
         ),
         loss: weighted(&last_terms[i], &w),
-        terms: named_terms(&last_terms[i], &w),
+        terms: named_terms(&last_terms[i]),
         initial_loss: first_loss[i],
         seconds,
     };
@@ -821,6 +832,12 @@ mod tests {
             assert!(names.contains(&t), "{}", t.name());
         }
         assert!(!names.contains(&Term::LandmarkConsistency));
+        // The terms a fit reports are exactly those its weights reach.
+        let w = cfg.weights.clone().unwrap().loss_weights();
+        for t in Term::ALL {
+            let weighed = t.weight(&w) != 0.0;
+            assert_eq!(super::FIT_TERMS.contains(&t), weighed, "{}", t.name());
+        }
     }
 
     #[test]

@@ -11,10 +11,11 @@ use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitOutcome, FitTerms, fit, weights};
 use crate::codes::CODES_FILE;
 use crate::trained::TrainedModel;
+use imface_data::ScanId;
 use imface_data::io::atomic;
 use imface_data::job::{self, Counts, JobRecord};
 use imface_data::preprocess::PreprocessConfig;
-use imface_data::preprocess::run::{RunSummary, SUMMARY, scan_name_dir};
+use imface_data::preprocess::run::{RunSummary, SUMMARY};
 use imface_run::error::{Context, Result, bail};
 use imface_run::files::PREPROCESS;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -215,7 +216,7 @@ fn fit_into(
         .collect();
     let mut todo: Vec<FitTarget> = vec![];
     for t in targets {
-        match finished(&scan_name_dir(out, &t.name), &settings).filter(|_| !opts.force) {
+        match finished(&ScanId::dir_of_name(out, &t.name), &settings).filter(|_| !opts.force) {
             Some(done) => scans.push(done),
             None => todo.push(t),
         }
@@ -304,7 +305,7 @@ fn fit_groups(
 /// Writes a fitted scan's codes and `fit.json` into its directory under `out` (removing the
 /// mesh of its previous codes), and returns its record.
 fn write_fit(t: &FitTarget, o: FitOutcome, out: &Path, settings: &str) -> Result<FittedScan> {
-    let dir = scan_name_dir(out, &t.name);
+    let dir = ScanId::dir_of_name(out, &t.name);
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     // A mesh of the scan's previous codes no longer belongs to it.
     let stale = dir.join(crate::face_mesh::MESH_FILE);

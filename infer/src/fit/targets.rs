@@ -12,6 +12,7 @@
 //!   the cloud like a scan and adds the landmark term; without one the cloud
 //!   must already be in the model's normalised frame.
 use glam::DVec3;
+use imface_data::Landmarks;
 use imface_data::io::npy::Array2;
 use imface_data::io::read_mesh;
 use imface_data::preprocess::PreprocessConfig;
@@ -19,7 +20,6 @@ use imface_data::preprocess::layout;
 use imface_data::preprocess::run::{RunOptions, SUMMARY, Status, run as preprocess};
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::discover;
-use imface_data::{Landmarks, ScanId};
 use imface_run::error::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
@@ -202,8 +202,8 @@ fn read_preprocessed(dir: &Path) -> Result<Targets> {
             ));
             continue;
         }
-        let id = ScanId::new(&s.identity, &s.expression);
-        match read_scan_dir(&id.dir(dir), &s.id, id.is_neutral()) {
+        let neutral = s.expression == imface_data::scan_id::NEUTRAL;
+        match read_scan_dir(&s.dir(dir), &s.id, neutral) {
             Ok(t) => targets.push(t),
             Err(e) => failed.push((s.id.clone(), format!("{e:#}"))),
         }

@@ -72,6 +72,10 @@ pub fn mesh_missing(
         let codes = FaceCodes::read(f, model)?;
         let (mesh, _) =
             mesh_face(model, &codes, opts).with_context(|| format!("meshing {}", codes.name))?;
+        // A mesher killed while writing left its temporary beside the codes.
+        if let Some(dir) = f.parent() {
+            imface_data::io::atomic::remove_stale_temporaries(dir)?;
+        }
         imface_data::io::write_mesh(&f.with_file_name(MESH_FILE), &mesh)?;
         bar.inc(1);
     }

@@ -113,6 +113,31 @@ pub fn save(
     Ok(final_dir)
 }
 
+/// Removes what a run killed while writing a checkpoint leaves in `<run>/checkpoints`:
+/// half-written checkpoint directories (`.epoch-NNNNNN.partial`) and temporaries. Only
+/// the process that owns the run may call it.
+pub fn remove_interrupted(run: &Path) -> Result<()> {
+    let root = run.join(DIR);
+    atomic::remove_stale_temporaries(&root)?;
+    let entries = match std::fs::read_dir(&root) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e).with_context(|| format!("cannot list {}", root.display())),
+    };
+    for entry in entries {
+        let path = entry
+            .with_context(|| format!("cannot list {}", root.display()))?
+            .path();
+        let name = path.file_name().unwrap_or_default().to_string_lossy();
+        if name.starts_with(".epoch-") && name.ends_with(".partial") && path.is_dir() {
+            std::fs::remove_dir_all(&path)
+                .with_context(|| format!("cannot remove {}", path.display()))?;
+            tracing::info!(dir = %path.display(), "removed a checkpoint an interrupted run left half-written");
+        }
+    }
+    Ok(())
+}
+
 fn prune(root: &Path, newest: usize, keep: usize) {
     let Ok(entries) = std::fs::read_dir(root) else {
         return;

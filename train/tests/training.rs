@@ -188,6 +188,17 @@ fn resume_matches_an_uninterrupted_run() {
     let part_dir = out.path().join("part");
     let first = train(&config(&part_dir, 4), &TrainOptions::default()).unwrap();
     assert_eq!(first.epochs, 4);
+    // What a run killed while writing leaves behind: a temporary in the run and in the
+    // checkpoints, a half-written checkpoint directory.
+    let leftovers = [
+        part_dir.join(".imface-a1b2c3.tmp"),
+        part_dir.join("checkpoints/.imface-d4e5f6.tmp"),
+        part_dir.join("checkpoints/.epoch-000009.partial/.imface-g7h8i9.tmp"),
+    ];
+    for f in &leftovers {
+        std::fs::create_dir_all(f.parent().unwrap()).unwrap();
+        std::fs::write(f, b"half").unwrap();
+    }
     let rest = train(
         &config(&part_dir, 6),
         &TrainOptions {
@@ -198,6 +209,10 @@ fn resume_matches_an_uninterrupted_run() {
     )
     .unwrap();
     assert_eq!(rest.history.len(), 6);
+    for f in &leftovers {
+        assert!(!f.exists(), "{} survived the resume", f.display());
+    }
+    assert!(!part_dir.join("checkpoints/.epoch-000009.partial").exists());
     for (a, b) in whole.history.iter().zip(&rest.history) {
         let rel = (a.total - b.total).abs() / a.total.abs();
         assert!(

@@ -307,6 +307,7 @@ fn fit_groups(
 fn write_fit(t: &FitTarget, o: FitOutcome, out: &Path, settings: &str) -> Result<FittedScan> {
     let dir = ScanId::dir_of_name(out, &t.name);
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    atomic::remove_stale_temporaries(&dir)?;
     // A mesh of the scan's previous codes no longer belongs to it.
     let stale = dir.join(crate::face_mesh::MESH_FILE);
     if stale.is_file() {

@@ -8,6 +8,7 @@
 //! - [`sampling`]: area-uniform points on a surface;
 //! - [`meshing`]: marching cubes of an SDF over a sparse grid;
 //! - [`metrics`]: Chamfer distance and F-score;
+//! - [`coverage`]: which points lie over a scan's surface, not over its openings;
 //! - [`picture`]: one image type, one font, colour maps, renders, error heatmaps and plots.
 //!
 //! Meshing takes a batched SDF closure, so a network plugs in as it is:
@@ -24,6 +25,7 @@
 //! assert!(stats.sdf_evaluations < stats.corners_in_ball);
 //! ```
 #![warn(missing_docs)]
+pub mod coverage;
 pub mod error;
 pub mod meshing;
 pub mod metrics;

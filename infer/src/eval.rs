@@ -5,12 +5,20 @@
 //! [`imface_geometry::metrics`] in mm; per scan and the mean, as CSV, Markdown and
 //! JSON.
 //!
+//! Each scan is measured twice: over all the reconstruction's samples (`metrics`), and with
+//! the samples over no data left out of the reconstruction-to-scan direction
+//! (`openings_excluded`): those whose closest point on the scan lies on its boundary, over
+//! the eye and mouth openings or past the outline ([`imface_geometry::coverage`]). The paper's
+//! ground truth bridges the openings, so its figures compare with the second; the first
+//! also charges a model for closing a mouth the scan has no surface in.
+//!
 //! Both directories use the layout of the preprocessed data,
 //! `<root>/<identity>/<expression>/mesh.obj` (or `mesh.ply`). A scan whose
 //! mesh cannot be read or sampled is reported as failed, naming the file,
 //! and the others still finish.
 use imface_data::io::{atomic, read_mesh};
-use imface_geometry::metrics::{Metrics, compare_with_trees, mean_metrics};
+use imface_geometry::coverage::Coverage;
+use imface_geometry::metrics::{Metrics, from_distances, mean_metrics};
 use imface_geometry::partitioning::nearest::KdTree;
 use imface_geometry::registration::icp::{IcpOptions, icp};
 use imface_geometry::sampling::sample_with_normals;
@@ -83,6 +91,11 @@ pub struct ScanResult {
     /// Chamfer distance and F-score (after ICP, when enabled).
     #[serde(flatten)]
     pub metrics: Metrics,
+    /// The same with the reconstruction's samples over the scan's openings and past its
+    /// outline left out of rec -> gt (and precision).
+    pub openings_excluded: Metrics,
+    /// Percent of the reconstruction's samples left out of `openings_excluded`.
+    pub excluded_percent: f64,
     /// ICP iterations run (0 without ICP).
     pub icp_iterations: usize,
     /// RMS nearest distance of the ICP subsample before and after, mm.
@@ -111,6 +124,8 @@ pub struct EvalReport {
     pub icp: bool,
     /// Mean over the scans that succeeded.
     pub mean: Option<Metrics>,
+    /// Mean of the scans' `openings_excluded`.
+    pub mean_openings_excluded: Option<Metrics>,
     /// Every scan evaluated, in input order.
     pub scans: Vec<ScanResult>,
     /// The scans that failed.
@@ -258,6 +273,7 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     // score exactly 0 mm / 100 %; different meshes get unrelated samples
     // anyway. (Independent samples of one surface would score about half
     // the sample spacing, ~0.13 mm at 150k points on a face.)
+    let gt_mesh = read_mesh(&pair.gt)?;
     let gt = load(&pair.gt, opts.seed)?;
     let gt_tree = KdTree::new(&gt.points);
     let (rec_points, it, before, after) = match &opts.icp {
@@ -269,19 +285,26 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
         None => (rec.points, 0, f64::NAN, f64::NAN),
     };
     let rec_tree = KdTree::new(&rec_points);
-    let metrics = compare_with_trees(
-        &rec_points,
-        &rec_tree,
-        &gt.points,
-        &gt_tree,
-        opts.mm_per_unit,
-        opts.threshold_mm,
-    );
+    let mm = |v: Vec<f64>| -> Vec<f64> { v.into_iter().map(|d| d * opts.mm_per_unit).collect() };
+    let gt_to_rec = mm(rec_tree.distances(&gt.points));
+    let rec_to_gt = mm(gt_tree.distances(&rec_points));
+    let metrics = from_distances(&gt_to_rec, &rec_to_gt, opts.threshold_mm);
+    let coverage = Coverage::new(&gt_mesh);
+    let covered: Vec<bool> = rec_points.par_iter().map(|p| coverage.covers(*p)).collect();
+    let rec_to_covered: Vec<f64> = rec_to_gt
+        .iter()
+        .zip(&covered)
+        .filter_map(|(d, c)| c.then_some(*d))
+        .collect();
+    let excluded_percent = 100.0 * (1.0 - rec_to_covered.len() as f64 / rec_points.len() as f64);
+    let openings_excluded = from_distances(&gt_to_rec, &rec_to_covered, opts.threshold_mm);
     Ok(ScanResult {
         id: pair.id.clone(),
         pred: pair.pred.clone(),
         gt: pair.gt.clone(),
         metrics,
+        openings_excluded,
+        excluded_percent,
         icp_iterations: it,
         icp_rms_before_mm: before * opts.mm_per_unit,
         icp_rms_after_mm: after * opts.mm_per_unit,
@@ -321,10 +344,12 @@ pub fn evaluate(pairs: &[Pair], opts: &EvalOptions) -> EvalReport {
         }
     }
     let all: Vec<Metrics> = scans.iter().map(|s| s.metrics).collect();
+    let excluded: Vec<Metrics> = scans.iter().map(|s| s.openings_excluded).collect();
     EvalReport {
         options: *opts,
         icp: opts.icp.is_some(),
         mean: mean_metrics(&all),
+        mean_openings_excluded: mean_metrics(&excluded),
         scans,
         failed,
     }
@@ -333,20 +358,30 @@ pub fn evaluate(pairs: &[Pair], opts: &EvalOptions) -> EvalReport {
 /// The report as CSV: one row per scan, then `mean`.
 pub fn to_csv(r: &EvalReport) -> String {
     let mut s = String::from(
-        "id,chamfer_mm,gt_to_rec_mm,rec_to_gt_mm,precision,recall,fscore,icp_iterations\n",
+        "id,chamfer_mm,gt_to_rec_mm,rec_to_gt_mm,precision,recall,fscore,icp_iterations,\
+         chamfer_openings_excluded_mm,rec_to_gt_openings_excluded_mm,fscore_openings_excluded\n",
     );
-    let row = |s: &mut String, id: &str, m: &Metrics, it: String| {
+    let row = |s: &mut String, id: &str, m: &Metrics, x: &Metrics, it: String| {
         let _ = writeln!(
             s,
-            "{id},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{it}",
-            m.chamfer_mm, m.gt_to_rec_mm, m.rec_to_gt_mm, m.precision, m.recall, m.fscore
+            "{id},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{it},{:.6},{:.6},{:.4}",
+            m.chamfer_mm,
+            m.gt_to_rec_mm,
+            m.rec_to_gt_mm,
+            m.precision,
+            m.recall,
+            m.fscore,
+            x.chamfer_mm,
+            x.rec_to_gt_mm,
+            x.fscore
         );
     };
     for x in &r.scans {
-        row(&mut s, &x.id, &x.metrics, x.icp_iterations.to_string());
+        let it = x.icp_iterations.to_string();
+        row(&mut s, &x.id, &x.metrics, &x.openings_excluded, it);
     }
-    if let Some(m) = &r.mean {
-        row(&mut s, "mean", m, String::new());
+    if let (Some(m), Some(x)) = (&r.mean, &r.mean_openings_excluded) {
+        row(&mut s, "mean", m, x, String::new());
     }
     s
 }
@@ -363,20 +398,31 @@ pub fn to_markdown(r: &EvalReport) -> String {
             "without ICP"
         }
     );
-    s.push_str("| scan | Chamfer (mm) | gt->rec (mm) | rec->gt (mm) | precision (%) | recall (%) | F-score (%) |\n");
-    s.push_str("|---|---:|---:|---:|---:|---:|---:|\n");
-    let row = |s: &mut String, id: &str, m: &Metrics| {
+    s.push_str(
+        "The last two columns leave out the reconstruction's samples over the scan's openings \
+         and past its outline (closest point on the scan's boundary).\n\n",
+    );
+    s.push_str("| scan | Chamfer (mm) | gt->rec (mm) | rec->gt (mm) | precision (%) | recall (%) | F-score (%) | Chamfer, openings excluded (mm) | F-score, openings excluded (%) |\n");
+    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    let row = |s: &mut String, id: &str, m: &Metrics, x: &Metrics| {
         let _ = writeln!(
             s,
-            "| {id} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} |",
-            m.chamfer_mm, m.gt_to_rec_mm, m.rec_to_gt_mm, m.precision, m.recall, m.fscore
+            "| {id} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} |",
+            m.chamfer_mm,
+            m.gt_to_rec_mm,
+            m.rec_to_gt_mm,
+            m.precision,
+            m.recall,
+            m.fscore,
+            x.chamfer_mm,
+            x.fscore
         );
     };
-    if let Some(m) = &r.mean {
-        row(&mut s, &format!("**mean of {}**", r.scans.len()), m);
+    if let (Some(m), Some(x)) = (&r.mean, &r.mean_openings_excluded) {
+        row(&mut s, &format!("**mean of {}**", r.scans.len()), m, x);
     }
     for x in &r.scans {
-        row(&mut s, &x.id, &x.metrics);
+        row(&mut s, &x.id, &x.metrics, &x.openings_excluded);
     }
     if !r.failed.is_empty() {
         let _ = writeln!(s, "\n{} scans failed:\n", r.failed.len());
@@ -515,6 +561,54 @@ mod tests {
                 .unwrap()
                 .contains("| b/smile |")
         );
+    }
+
+    #[test]
+    fn a_filled_opening_is_charged_only_where_openings_count() {
+        // The scan has a 20 x 20 mm hole in the middle; the reconstruction is the same surface
+        // with the hole closed over, as an SDF model closes a mouth.
+        let full = patch(DVec3::ZERO);
+        let mut holed = full.clone();
+        holed.triangles.retain(|t| {
+            let c = t.iter().map(|&v| full.vertices[v as usize]).sum::<DVec3>() / 3.0;
+            c.x.abs() > 0.1 || c.y.abs() > 0.1
+        });
+        let dir = tempfile::tempdir().unwrap();
+        let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
+        write_mesh(&gt.join("a/open/mesh.obj"), &holed).unwrap();
+        write_mesh(&pred.join("a/open/mesh.obj"), &full).unwrap();
+        let opts = EvalOptions {
+            points: 60_000,
+            icp: None,
+            ..Default::default()
+        };
+        let r = evaluate(&pair_up(&pred, &gt, false).unwrap(), &opts);
+        let s = &r.scans[0];
+        let (all, open) = (&s.metrics, &s.openings_excluded);
+        // The hole is 4 % of the square's footprint (a little more of the bumped surface's
+        // area); a square's points lie a/6 = 3.3 mm from its rim on average, so the closed
+        // hole adds ~0.04 x 3.3 = 0.13 mm to rec -> gt, and the points more than 1 mm inside
+        // the rim (81 % of it) cost ~3.2 % of precision.
+        assert!((3.0..8.0).contains(&s.excluded_percent), "{s:?}");
+        assert!(all.rec_to_gt_mm - open.rec_to_gt_mm > 0.08, "{s:?}");
+        assert!(all.precision < 98.0 && open.precision > 99.5, "{s:?}");
+        // gt -> rec is the same in both: the scan's points are all over data.
+        assert_eq!(all.gt_to_rec_mm, open.gt_to_rec_mm);
+        // What is left is the sampling noise of two independent samplings (60k points on
+        // ~1.1 units^2: half the 0.43 mm spacing each way).
+        assert!(open.chamfer_mm < 0.3, "{open:?}");
+        // Against itself nothing is excluded: the scan's own samples are over its surface.
+        let same = evaluate_pair(
+            &Pair {
+                id: "a/open".into(),
+                pred: gt.join("a/open/mesh.obj"),
+                gt: gt.join("a/open/mesh.obj"),
+            },
+            &opts,
+        )
+        .unwrap();
+        assert!(same.excluded_percent < 0.01, "{same:?}");
+        assert_eq!(same.openings_excluded.chamfer_mm, 0.0);
     }
 
     #[test]

@@ -58,13 +58,15 @@ pub fn run(a: &EvalArgs) -> Result<ExitCode> {
     let report = evaluate(&pairs, &opts);
     let out = a.out.clone().unwrap_or_else(|| a.pred.clone());
     write_report(&out, &report)?;
-    if let Some(m) = &report.mean {
+    if let (Some(m), Some(x)) = (&report.mean, &report.mean_openings_excluded) {
         println!(
-            "{} scans: Chamfer {:.3} mm, F-score@{} mm {:.2} %",
+            "{} scans: Chamfer {:.3} mm, F-score@{} mm {:.2} % ({:.3} mm, {:.2} % with the openings excluded)",
             report.scans.len(),
             m.chamfer_mm,
             a.threshold_mm,
-            m.fscore
+            m.fscore,
+            x.chamfer_mm,
+            x.fscore
         );
     }
     println!("wrote {}, {}, {} in {}", CSV, MARKDOWN, JSON, out.display());

@@ -1,5 +1,5 @@
 //! `imface model-info`: parameter counts per part and arithmetic per point of a model config.
-use anyhow::{Context, Result};
+use anyhow::Result;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::complexity::{ParameterCounts, PointCost};
 use imface_model::{Embeddings, ImFace, ModelConfig};
@@ -48,6 +48,13 @@ pub fn run(a: &ModelInfoArgs) -> Result<ExitCode> {
         ("fixed (template landmarks)", counts.fixed),
         ("total", counts.total),
     ];
+    let report = serde_json::json!({
+        "config": config,
+        "parameters": counts,
+        "per_point": cost,
+    });
+    // The file first, then the table: a reader that stops early loses nothing.
+    imface_data::io::atomic::write_json(&a.out, &report)?;
     println!("parameters");
     for (name, n) in rows {
         println!("  {name:<28} {n:>12}");
@@ -59,13 +66,6 @@ pub fn run(a: &ModelInfoArgs) -> Result<ExitCode> {
     println!("per point of one SDF evaluation");
     println!("  {:<28} {:>12}", "FLOPs (2 x multiply-adds)", cost.flops);
     println!("  {:<28} {:>12}", "sines and cosines", cost.sines);
-    let report = serde_json::json!({
-        "config": config,
-        "parameters": counts,
-        "per_point": cost,
-    });
-    std::fs::write(&a.out, serde_json::to_string_pretty(&report)? + "\n")
-        .with_context(|| format!("cannot write {}", a.out.display()))?;
     println!("wrote {}", a.out.display());
     Ok(ExitCode::SUCCESS)
 }

@@ -87,6 +87,15 @@ pub fn markdown(methods: &[Method], ctx: &ReportContext) -> String {
         counts.join(" / "),
         means.join(" | ")
     );
+    let excluded: Vec<String> = methods
+        .iter()
+        .map(|m| cell(m.report.mean_openings_excluded.as_ref()))
+        .collect();
+    let _ = writeln!(
+        s,
+        "| mean, openings excluded | {} |\n\nThe last row leaves out the reconstructions' points over the scans' eye and mouth openings and past their outlines (where the scan has no surface: the paper's ground truth bridges the openings, so its figures compare with this row).",
+        excluded.join(" | ")
+    );
     if let (Some(first), Some(last)) = (methods.first(), methods.last())
         && let (Some(i), Some(p)) = (&first.report.mean, &last.report.mean)
     {
@@ -140,6 +149,8 @@ pub fn metrics_json(methods: &[Method], ctx: &ReportContext) -> Value {
                 "label": m.label,
                 "chamfer_mm": r.mean.map(|m| m.chamfer_mm),
                 "fscore": r.mean.map(|m| m.fscore),
+                "chamfer_openings_excluded_mm": r.mean_openings_excluded.map(|m| m.chamfer_mm),
+                "fscore_openings_excluded": r.mean_openings_excluded.map(|m| m.fscore),
                 "scans": r.scans.len(),
                 "failed": r.failed.len(),
                 "per_expression": per_expression(r),
@@ -169,18 +180,22 @@ mod tests {
     use std::path::PathBuf;
 
     fn scan(id: &str, chamfer: f64, fscore: f64) -> ScanResult {
+        let metrics = |chamfer_mm: f64, fscore: f64| Metrics {
+            chamfer_mm,
+            gt_to_rec_mm: chamfer_mm,
+            rec_to_gt_mm: chamfer_mm,
+            precision: fscore,
+            recall: fscore,
+            fscore,
+        };
         ScanResult {
             id: id.into(),
             pred: PathBuf::new(),
             gt: PathBuf::new(),
-            metrics: Metrics {
-                chamfer_mm: chamfer,
-                gt_to_rec_mm: chamfer,
-                rec_to_gt_mm: chamfer,
-                precision: fscore,
-                recall: fscore,
-                fscore,
-            },
+            metrics: metrics(chamfer, fscore),
+            // Openings excluded: half the error.
+            openings_excluded: metrics(chamfer / 2.0, (100.0 + fscore) / 2.0),
+            excluded_percent: 1.0,
             icp_iterations: 0,
             icp_rms_before_mm: 0.0,
             icp_rms_after_mm: 0.0,
@@ -190,10 +205,17 @@ mod tests {
 
     fn report(scans: Vec<ScanResult>) -> EvalReport {
         let mean = mean_metrics(&scans.iter().map(|s| s.metrics).collect::<Vec<_>>());
+        let mean_openings_excluded = mean_metrics(
+            &scans
+                .iter()
+                .map(|s| s.openings_excluded)
+                .collect::<Vec<_>>(),
+        );
         EvalReport {
             options: EvalOptions::default(),
             icp: true,
             mean,
+            mean_openings_excluded,
             scans,
             failed: vec![],
         }
@@ -249,6 +271,12 @@ mod tests {
         );
         assert!(md.contains("| **mean** (3 / 1 / 2 scans) |"), "{md}");
         assert!(
+            md.contains(
+                "| mean, openings excluded | 0.350 | 90.00 | 0.200 | 97.50 | 0.750 | 77.50 |"
+            ),
+            "{md}"
+        );
+        assert!(
             md.contains("Targets (ImFace): mean Chamfer <= 1.00 mm: **met** (0.700 mm)"),
             "{md}"
         );
@@ -259,5 +287,7 @@ mod tests {
         assert!((j["pca"]["fscore"].as_f64().unwrap() - 55.0).abs() < 1e-12);
         assert!((j["shipped"]["chamfer_mm"].as_f64().unwrap() - 0.4).abs() < 1e-12);
         assert_eq!(j["total_s"].as_f64(), Some(3.5));
+        let x = j["pca"]["chamfer_openings_excluded_mm"].as_f64().unwrap();
+        assert!((x - 0.75).abs() < 1e-12, "{x}");
     }
 }

@@ -195,6 +195,7 @@ impl Trainer {
 
         if opts.resume && writes {
             (model, optim, state) = resume(run, model, epochs_wanted)?;
+            record_resumed_config(run, &resolved)?;
         } else if writes {
             write_inputs(run, &resolved, &set)?;
         }
@@ -496,6 +497,18 @@ fn resume(
         );
     }
     Ok((model, optim, state))
+}
+
+/// A resumed run's `config.toml` becomes the config it now trains with (`--epochs`, `--set`),
+/// so that the run says how it was trained and a plain `--resume` continues with the same.
+fn record_resumed_config(run: &std::path::Path, resolved: &TrainConfig) -> Result<()> {
+    let path = run.join(CONFIG);
+    let text = resolved.to_toml();
+    if std::fs::read_to_string(&path).ok().as_deref() != Some(text.as_str()) {
+        atomic::write_bytes(&path, text.as_bytes())?;
+        tracing::info!("{} now holds this resume's settings", path.display());
+    }
+    Ok(())
 }
 
 /// A fresh run directory's inputs: the resolved config, the code names, the template

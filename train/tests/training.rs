@@ -213,6 +213,9 @@ fn resume_matches_an_uninterrupted_run() {
         assert!(!f.exists(), "{} survived the resume", f.display());
     }
     assert!(!part_dir.join("checkpoints/.epoch-000009.partial").exists());
+    // The run's config now says how far it was trained.
+    let written = std::fs::read_to_string(part_dir.join("config.toml")).unwrap();
+    assert!(written.contains("\nepochs = 6\n"), "{written}");
     for (a, b) in whole.history.iter().zip(&rest.history) {
         let rel = (a.total - b.total).abs() / a.total.abs();
         assert!(

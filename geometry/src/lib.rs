@@ -8,7 +8,7 @@
 //! - [`sampling`]: area-uniform points on a surface;
 //! - [`meshing`]: marching cubes of an SDF over a sparse grid;
 //! - [`metrics`]: Chamfer distance and F-score;
-//! - [`coverage`]: which points lie over a scan's surface, not over its openings;
+//! - [`openings`]: which points lie over a scan's eye and mouth openings;
 //! - [`picture`]: one image type, one font, colour maps, renders, error heatmaps and plots.
 //!
 //! Meshing takes a batched SDF closure, so a network plugs in as it is:
@@ -25,10 +25,10 @@
 //! assert!(stats.sdf_evaluations < stats.corners_in_ball);
 //! ```
 #![warn(missing_docs)]
-pub mod coverage;
 pub mod error;
 pub mod meshing;
 pub mod metrics;
+pub mod openings;
 pub mod partitioning;
 pub mod picture;
 pub mod registration;

@@ -6,19 +6,19 @@
 //! JSON.
 //!
 //! Each scan is measured twice: over all the reconstruction's samples (`metrics`), and with
-//! the samples over no data left out of the reconstruction-to-scan direction
-//! (`openings_excluded`): those whose closest point on the scan lies on its boundary, over
-//! the eye and mouth openings or past the outline ([`imface_geometry::coverage`]). The paper's
-//! ground truth bridges the openings, so its figures compare with the second; the first
-//! also charges a model for closing a mouth the scan has no surface in.
+//! the samples over the scan's openings left out of the reconstruction-to-scan direction
+//! (`openings_excluded`): those whose closest point on the scan lies on the rim of a hole,
+//! the eyes and the mouth ([`imface_geometry::openings`]; past the outline still counts).
+//! The paper's ground truth bridges the openings, so its figures compare with the second; the
+//! first also charges a model for closing a mouth the scan has no surface in.
 //!
 //! Both directories use the layout of the preprocessed data,
 //! `<root>/<identity>/<expression>/mesh.obj` (or `mesh.ply`). A scan whose
 //! mesh cannot be read or sampled is reported as failed, naming the file,
 //! and the others still finish.
 use imface_data::io::{atomic, read_mesh};
-use imface_geometry::coverage::Coverage;
 use imface_geometry::metrics::{Metrics, from_distances, mean_metrics};
+use imface_geometry::openings::Openings;
 use imface_geometry::partitioning::nearest::KdTree;
 use imface_geometry::registration::icp::{IcpOptions, icp};
 use imface_geometry::sampling::sample_with_normals;
@@ -91,8 +91,8 @@ pub struct ScanResult {
     /// Chamfer distance and F-score (after ICP, when enabled).
     #[serde(flatten)]
     pub metrics: Metrics,
-    /// The same with the reconstruction's samples over the scan's openings and past its
-    /// outline left out of rec -> gt (and precision).
+    /// The same with the reconstruction's samples over the scan's openings (closest point on
+    /// the rim of a hole) left out of rec -> gt and the precision.
     pub openings_excluded: Metrics,
     /// Percent of the reconstruction's samples left out of `openings_excluded`.
     pub excluded_percent: f64,
@@ -266,15 +266,16 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
                 v.z
             );
         }
-        sample_with_normals(&mesh, opts.points, seed).with_context(|| format!("{}", p.display()))
+        let samples = sample_with_normals(&mesh, opts.points, seed)
+            .with_context(|| format!("{}", p.display()))?;
+        Ok((mesh, samples))
     };
-    let rec = load(&pair.pred, opts.seed)?;
+    let (_, rec) = load(&pair.pred, opts.seed)?;
     // The same seed on both: identical meshes get identical samples and
     // score exactly 0 mm / 100 %; different meshes get unrelated samples
     // anyway. (Independent samples of one surface would score about half
     // the sample spacing, ~0.13 mm at 150k points on a face.)
-    let gt_mesh = read_mesh(&pair.gt)?;
-    let gt = load(&pair.gt, opts.seed)?;
+    let (gt_mesh, gt) = load(&pair.gt, opts.seed)?;
     let gt_tree = KdTree::new(&gt.points);
     let (rec_points, it, before, after) = match &opts.icp {
         Some(o) => {
@@ -289,15 +290,24 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     let gt_to_rec = mm(rec_tree.distances(&gt.points));
     let rec_to_gt = mm(gt_tree.distances(&rec_points));
     let metrics = from_distances(&gt_to_rec, &rec_to_gt, opts.threshold_mm);
-    let coverage = Coverage::new(&gt_mesh);
-    let covered: Vec<bool> = rec_points.par_iter().map(|p| coverage.covers(*p)).collect();
-    let rec_to_covered: Vec<f64> = rec_to_gt
-        .iter()
-        .zip(&covered)
-        .filter_map(|(d, c)| c.then_some(*d))
+    let openings = Openings::of(&gt_mesh);
+    let over: Vec<bool> = rec_points
+        .par_iter()
+        .map(|p| openings.is_over_one(*p))
         .collect();
-    let excluded_percent = 100.0 * (1.0 - rec_to_covered.len() as f64 / rec_points.len() as f64);
-    let openings_excluded = from_distances(&gt_to_rec, &rec_to_covered, opts.threshold_mm);
+    let mut rec_to_surface: Vec<f64> = rec_to_gt
+        .iter()
+        .zip(&over)
+        .filter_map(|(d, o)| (!o).then_some(*d))
+        .collect();
+    let excluded_percent = 100.0 * (1.0 - rec_to_surface.len() as f64 / rec_points.len() as f64);
+    if rec_to_surface.is_empty() {
+        // A reconstruction entirely over a hole has nothing left to measure: count it all
+        // rather than report a mean of nothing.
+        tracing::warn!(scan = %pair.id, "every sample of the reconstruction lies over an opening of the scan; counting them all");
+        rec_to_surface = rec_to_gt.clone();
+    }
+    let openings_excluded = from_distances(&gt_to_rec, &rec_to_surface, opts.threshold_mm);
     Ok(ScanResult {
         id: pair.id.clone(),
         pred: pair.pred.clone(),
@@ -400,7 +410,7 @@ pub fn to_markdown(r: &EvalReport) -> String {
     );
     s.push_str(
         "The last two columns leave out the reconstruction's samples over the scan's openings \
-         and past its outline (closest point on the scan's boundary).\n\n",
+         (closest point on the rim of a hole; past the outline still counts).\n\n",
     );
     s.push_str("| scan | Chamfer (mm) | gt->rec (mm) | rec->gt (mm) | precision (%) | recall (%) | F-score (%) | Chamfer, openings excluded (mm) | F-score, openings excluded (%) |\n");
     s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
@@ -592,8 +602,6 @@ mod tests {
         assert!((3.0..8.0).contains(&s.excluded_percent), "{s:?}");
         assert!(all.rec_to_gt_mm - open.rec_to_gt_mm > 0.08, "{s:?}");
         assert!(all.precision < 98.0 && open.precision > 99.5, "{s:?}");
-        // gt -> rec is the same in both: the scan's points are all over data.
-        assert_eq!(all.gt_to_rec_mm, open.gt_to_rec_mm);
         // What is left is the sampling noise of two independent samplings (60k points on
         // ~1.1 units^2: half the 0.43 mm spacing each way).
         assert!(open.chamfer_mm < 0.3, "{open:?}");

@@ -93,7 +93,7 @@ pub fn markdown(methods: &[Method], ctx: &ReportContext) -> String {
         .collect();
     let _ = writeln!(
         s,
-        "| mean, openings excluded | {} |\n\nThe last row leaves out the reconstructions' points over the scans' eye and mouth openings and past their outlines (where the scan has no surface: the paper's ground truth bridges the openings, so its figures compare with this row).",
+        "| mean, openings excluded | {} |\n\nThe last row leaves out the reconstructions' points over the scans' eye and mouth openings (where the scan has no surface; the paper's ground truth bridges the openings, so its figures compare with this row).",
         excluded.join(" | ")
     );
     if let (Some(first), Some(last)) = (methods.first(), methods.last())

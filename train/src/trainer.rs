@@ -142,6 +142,10 @@ pub struct Trainer {
     /// The core count that decides how batches are cut into parts: rank 0's on every node.
     partition_threads: usize,
     policy: CheckpointPolicy,
+    /// A resumed run's config as it now trains (`--epochs`, `--set`), when it differs from
+    /// `config.toml`: written there with the first checkpoint trained under it, so the run
+    /// says how it was trained and a failed resume does not rewrite it.
+    config_to_record: Option<String>,
     bar: ProgressBar,
 }
 
@@ -193,9 +197,13 @@ impl Trainer {
             history: vec![],
         };
 
+        let mut config_to_record = None;
         if opts.resume && writes {
             (model, optim, state) = resume(run, model, epochs_wanted)?;
-            record_resumed_config(run, &resolved)?;
+            let text = resolved.to_toml();
+            if std::fs::read_to_string(run.join(CONFIG)).ok().as_deref() != Some(text.as_str()) {
+                config_to_record = Some(text);
+            }
         } else if writes {
             write_inputs(run, &resolved, &set)?;
         }
@@ -216,6 +224,7 @@ impl Trainer {
             state,
             partition_threads,
             policy: CheckpointPolicy::every(cfg.optim.checkpoint_every),
+            config_to_record,
             bar: ProgressBar::hidden(),
         };
         if opts.progress {
@@ -396,6 +405,10 @@ impl Trainer {
             let optim_bytes = self.optim.into_bytes()?;
             checkpoint::save(run, &model_bytes, &optim_bytes, state, &self.policy)?;
             crate::plot::write(&run.join(PLOT), &state.history)?;
+            if let Some(text) = self.config_to_record.take() {
+                atomic::write_bytes(&run.join(CONFIG), text.as_bytes())?;
+                tracing::info!("{} now holds the settings this resume trains with", CONFIG);
+            }
         }
         Ok(())
     }
@@ -497,18 +510,6 @@ fn resume(
         );
     }
     Ok((model, optim, state))
-}
-
-/// A resumed run's `config.toml` becomes the config it now trains with (`--epochs`, `--set`),
-/// so that the run says how it was trained and a plain `--resume` continues with the same.
-fn record_resumed_config(run: &std::path::Path, resolved: &TrainConfig) -> Result<()> {
-    let path = run.join(CONFIG);
-    let text = resolved.to_toml();
-    if std::fs::read_to_string(&path).ok().as_deref() != Some(text.as_str()) {
-        atomic::write_bytes(&path, text.as_bytes())?;
-        tracing::info!("{} now holds this resume's settings", path.display());
-    }
-    Ok(())
 }
 
 /// A fresh run directory's inputs: the resolved config, the code names, the template

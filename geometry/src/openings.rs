@@ -19,15 +19,26 @@ use crate::partitioning::Bvh;
 use glam::DVec3;
 use std::collections::HashMap;
 
-/// A scan prepared for "is the closest point of `p` on the rim of an opening?" queries.
+/// A scan prepared for "where is the closest point of `p`?" queries.
 pub struct Openings {
     bvh: Bvh,
     triangles: Vec<[u32; 3]>,
     vertices: Vec<DVec3>,
-    /// Per vertex, the rim edges (of openings, not the outline) that end at it.
-    rim_edges_at: Vec<Vec<[u32; 2]>>,
+    /// Per vertex, the boundary edges that end at it, each with whether it is on the outline.
+    boundary_at: Vec<Vec<([u32; 2], bool)>>,
     /// Rims found (boundary loops other than the outline).
     rims: usize,
+}
+
+/// Where a point's closest point on a scan lies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Closest {
+    /// Inside the surface: the point is over data.
+    Surface,
+    /// On the rim of an opening: the point is over a hole.
+    Opening,
+    /// On the outline: the point is past the edge of the scan.
+    Outline,
 }
 
 /// A triangle with a repeated corner has no area and no edges of its own.
@@ -90,21 +101,25 @@ impl Openings {
                 .map(|[a, b]| mesh.vertices[*a as usize].distance(mesh.vertices[*b as usize]))
                 .sum()
         };
-        if let Some(outline) =
-            (0..loops.len()).max_by(|&i, &j| length(&loops[i]).total_cmp(&length(&loops[j])))
-        {
-            loops.swap_remove(outline);
-        }
-        let mut rim_edges_at = vec![vec![]; mesh.vertices.len()];
-        for e in loops.iter().flatten() {
-            rim_edges_at[e[0] as usize].push(*e);
-            rim_edges_at[e[1] as usize].push(*e);
+        let outline = (0..loops.len())
+            .max_by(|&i, &j| length(&loops[i]).total_cmp(&length(&loops[j])))
+            .map(|i| loops.swap_remove(i))
+            .unwrap_or_default();
+        let mut boundary_at = vec![vec![]; mesh.vertices.len()];
+        let labelled = loops
+            .iter()
+            .flatten()
+            .map(|e| (*e, false))
+            .chain(outline.iter().map(|e| (*e, true)));
+        for (e, on_outline) in labelled {
+            boundary_at[e[0] as usize].push((e, on_outline));
+            boundary_at[e[1] as usize].push((e, on_outline));
         }
         Self {
             bvh: Bvh::new(mesh),
             triangles: mesh.triangles.clone(),
             vertices: mesh.vertices.clone(),
-            rim_edges_at,
+            boundary_at,
             rims: loops.len(),
         }
     }
@@ -117,23 +132,31 @@ impl Openings {
     /// Whether `p`'s closest point on the mesh lies on the rim of an opening: `p` is over a
     /// hole, where the scan has no data. False for any point of a mesh without openings.
     pub fn is_over_one(&self, p: DVec3) -> bool {
-        if self.rims == 0 {
-            return false;
-        }
-        let Some(c) = self.bvh.closest(p) else {
-            return false;
-        };
-        // The closest point on a rim lies on a rim edge that ends at a corner of the triangle
-        // reported (on one of its edges, or at one of its corners, whichever of the triangles
-        // sharing that corner the tree reports). The projection is exact up to rounding; a
-        // relative tolerance keeps a point of the edge from being missed by an ulp.
+        self.rims > 0 && self.closest(p) == Some(Closest::Opening)
+    }
+
+    /// Where `p`'s closest point on the mesh lies; None for an empty mesh.
+    pub fn closest(&self, p: DVec3) -> Option<Closest> {
+        let c = self.bvh.closest(p)?;
+        // The closest point on a boundary lies on a boundary edge that ends at a corner of
+        // the triangle reported (on one of its edges, or at one of its corners, whichever of
+        // the triangles sharing that corner the tree reports). The projection is exact up to
+        // rounding; a relative tolerance keeps a point of the edge from being missed by an
+        // ulp. A corner shared by a rim and the outline counts as the rim's.
         let tol = 1e-9 * (1.0 + c.point.abs().max_element());
-        self.triangles[c.triangle as usize].iter().any(|&v| {
-            self.rim_edges_at[v as usize].iter().any(|&[a, b]| {
+        let mut found = Closest::Surface;
+        for &v in &self.triangles[c.triangle as usize] {
+            for &([a, b], on_outline) in &self.boundary_at[v as usize] {
                 let (a, b) = (self.vertices[a as usize], self.vertices[b as usize]);
-                distance_to_segment(c.point, a, b) <= tol
-            })
-        })
+                if distance_to_segment(c.point, a, b) <= tol {
+                    if !on_outline {
+                        return Some(Closest::Opening);
+                    }
+                    found = Closest::Outline;
+                }
+            }
+        }
+        Some(found)
     }
 }
 
@@ -181,16 +204,21 @@ mod tests {
         for q in [p(0.5, 0.5, 0.0), p(0.45, 0.55, 0.1), p(0.59, 0.41, -0.2)] {
             assert!(o.is_over_one(q), "{q}");
         }
-        // Over the surface, near and far from the rim, above and below; past the outline.
+        assert_eq!(o.closest(p(0.5, 0.5, 0.0)), Some(Closest::Opening));
+        // Over the surface, near and far from the rim, above and below.
         for q in [
             p(0.2, 0.2, 0.3),
             p(0.7, 0.3, -0.1),
             p(0.39, 0.5, 0.01),
             p(0.5, 0.35, 0.2),
-            p(1.5, 0.5, 0.0),
-            p(-1.0, -1.0, 0.0),
         ] {
             assert!(!o.is_over_one(q), "{q}");
+            assert_eq!(o.closest(q), Some(Closest::Surface), "{q}");
+        }
+        // Past the outline, beside an edge and past a corner.
+        for q in [p(1.5, 0.5, 0.0), p(-1.0, -1.0, 0.0), p(0.5, 1.01, 0.3)] {
+            assert!(!o.is_over_one(q), "{q}");
+            assert_eq!(o.closest(q), Some(Closest::Outline), "{q}");
         }
     }
 
@@ -251,6 +279,7 @@ mod tests {
             assert!(!o.is_over_one(q), "{q}");
         }
         assert!(!Openings::of(&TriMesh::default()).is_over_one(DVec3::ZERO));
+        assert_eq!(Openings::of(&TriMesh::default()).closest(DVec3::ZERO), None);
         // A repeated corner on a holed square adds no rim (its "edge" from a vertex to
         // itself would be used once, a loop of its own).
         let mut holed = grid_without(|i, j| (i, j) == (2, 2));

@@ -18,7 +18,7 @@
 //! and the others still finish.
 use imface_data::io::{atomic, read_mesh};
 use imface_geometry::metrics::{Metrics, from_distances, mean_metrics};
-use imface_geometry::openings::Openings;
+use imface_geometry::openings::{Closest, Openings};
 use imface_geometry::partitioning::nearest::KdTree;
 use imface_geometry::registration::icp::{IcpOptions, icp};
 use imface_geometry::sampling::sample_with_normals;
@@ -96,6 +96,9 @@ pub struct ScanResult {
     pub openings_excluded: Metrics,
     /// Percent of the reconstruction's samples left out of `openings_excluded`.
     pub excluded_percent: f64,
+    /// Percent of the reconstruction's samples past the scan's outline (closest point on
+    /// it; counted in both figures): a face wider or taller than the scan.
+    pub past_outline_percent: f64,
     /// ICP iterations run (0 without ICP).
     pub icp_iterations: usize,
     /// RMS nearest distance of the ICP subsample before and after, mm.
@@ -291,14 +294,18 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     let rec_to_gt = mm(gt_tree.distances(&rec_points));
     let metrics = from_distances(&gt_to_rec, &rec_to_gt, opts.threshold_mm);
     let openings = Openings::of(&gt_mesh);
-    let over: Vec<bool> = rec_points
+    let closest: Vec<Option<Closest>> = rec_points
         .par_iter()
-        .map(|p| openings.is_over_one(*p))
+        .map(|p| openings.closest(*p))
         .collect();
+    let share = |c: Closest| {
+        100.0 * closest.iter().filter(|x| **x == Some(c)).count() as f64 / rec_points.len() as f64
+    };
+    let past_outline_percent = share(Closest::Outline);
     let mut rec_to_surface: Vec<f64> = rec_to_gt
         .iter()
-        .zip(&over)
-        .filter_map(|(d, o)| (!o).then_some(*d))
+        .zip(&closest)
+        .filter_map(|(d, c)| (*c != Some(Closest::Opening)).then_some(*d))
         .collect();
     let excluded_percent = 100.0 * (1.0 - rec_to_surface.len() as f64 / rec_points.len() as f64);
     if rec_to_surface.is_empty() {
@@ -315,6 +322,7 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
         metrics,
         openings_excluded,
         excluded_percent,
+        past_outline_percent,
         icp_iterations: it,
         icp_rms_before_mm: before * opts.mm_per_unit,
         icp_rms_after_mm: after * opts.mm_per_unit,
@@ -600,6 +608,8 @@ mod tests {
         // hole adds ~0.04 x 3.3 = 0.13 mm to rec -> gt, and the points more than 1 mm inside
         // the rim (81 % of it) cost ~3.2 % of precision.
         assert!((3.0..8.0).contains(&s.excluded_percent), "{s:?}");
+        // The same outline: nothing past it but the samples on the rim's line itself.
+        assert!(s.past_outline_percent < 0.5, "{s:?}");
         assert!(all.rec_to_gt_mm - open.rec_to_gt_mm > 0.08, "{s:?}");
         assert!(all.precision < 98.0 && open.precision > 99.5, "{s:?}");
         // What is left is the sampling noise of two independent samplings (60k points on

@@ -196,6 +196,7 @@ mod tests {
             // Openings excluded: half the error.
             openings_excluded: metrics(chamfer / 2.0, (100.0 + fscore) / 2.0),
             excluded_percent: 1.0,
+            past_outline_percent: 0.0,
             icp_iterations: 0,
             icp_rms_before_mm: 0.0,
             icp_rms_after_mm: 0.0,

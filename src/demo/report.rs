@@ -251,7 +251,7 @@ mod tests {
             },
             Method {
                 key: "shipped",
-                label: "ict-v1",
+                label: "ict-v2",
                 report: &shipped,
             },
             Method {

@@ -87,10 +87,17 @@ pub fn compare_with_trees(
     mm_per_unit: f64,
     threshold_mm: f64,
 ) -> Metrics {
-    let to_mm = |v: Vec<f64>| v.into_iter().map(|d| d * mm_per_unit).collect::<Vec<_>>();
-    let g = to_mm(rec_tree.distances(gt));
-    let r = to_mm(gt_tree.distances(rec));
+    let g = distances_mm(rec_tree, gt, mm_per_unit);
+    let r = distances_mm(gt_tree, rec, mm_per_unit);
     from_distances(&g, &r, threshold_mm)
+}
+
+/// Each of `points`' distance to its nearest point in `tree`, in mm.
+pub fn distances_mm(tree: &KdTree, points: &[DVec3], mm_per_unit: f64) -> Vec<f64> {
+    tree.distances(points)
+        .into_iter()
+        .map(|d| d * mm_per_unit)
+        .collect()
 }
 
 /// Component-wise mean over scans.

@@ -46,7 +46,10 @@ fn is_degenerate(t: &[u32; 3]) -> bool {
     t[0] == t[1] || t[1] == t[2] || t[0] == t[2]
 }
 
-/// The boundary edges of `mesh` grouped into connected loops (by shared vertices).
+/// The boundary edges of `mesh` grouped into connected loops (by shared vertices). The
+/// edges are counted here rather than by [`TriMesh::boundary_edges`], which counts a
+/// degenerate triangle's edges (as a watertightness check should see them) and so would let
+/// one lying on a rim edge hide it.
 fn boundary_loops(mesh: &TriMesh) -> Vec<Vec<[u32; 2]>> {
     let key = |a: u32, b: u32| [a.min(b), a.max(b)];
     let mut uses = HashMap::<[u32; 2], u32>::new();

@@ -17,7 +17,7 @@
 //! mesh cannot be read or sampled is reported as failed, naming the file,
 //! and the others still finish.
 use imface_data::io::{atomic, read_mesh};
-use imface_geometry::metrics::{Metrics, from_distances, mean_metrics};
+use imface_geometry::metrics::{Metrics, distances_mm, from_distances, mean_metrics};
 use imface_geometry::openings::{Closest, Openings};
 use imface_geometry::partitioning::nearest::KdTree;
 use imface_geometry::registration::icp::{IcpOptions, icp};
@@ -289,9 +289,8 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
         None => (rec.points, 0, f64::NAN, f64::NAN),
     };
     let rec_tree = KdTree::new(&rec_points);
-    let mm = |v: Vec<f64>| -> Vec<f64> { v.into_iter().map(|d| d * opts.mm_per_unit).collect() };
-    let gt_to_rec = mm(rec_tree.distances(&gt.points));
-    let rec_to_gt = mm(gt_tree.distances(&rec_points));
+    let gt_to_rec = distances_mm(&rec_tree, &gt.points, opts.mm_per_unit);
+    let rec_to_gt = distances_mm(&gt_tree, &rec_points, opts.mm_per_unit);
     let metrics = from_distances(&gt_to_rec, &rec_to_gt, opts.threshold_mm);
     let openings = Openings::of(&gt_mesh);
     let closest: Vec<Option<Closest>> = rec_points
@@ -301,13 +300,13 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     let share = |c: Closest| {
         100.0 * closest.iter().filter(|x| **x == Some(c)).count() as f64 / rec_points.len() as f64
     };
-    let past_outline_percent = share(Closest::Outline);
+    let (excluded_percent, past_outline_percent) =
+        (share(Closest::Opening), share(Closest::Outline));
     let mut rec_to_surface: Vec<f64> = rec_to_gt
         .iter()
         .zip(&closest)
         .filter_map(|(d, c)| (*c != Some(Closest::Opening)).then_some(*d))
         .collect();
-    let excluded_percent = 100.0 * (1.0 - rec_to_surface.len() as f64 / rec_points.len() as f64);
     if rec_to_surface.is_empty() {
         // A reconstruction entirely over a hole has nothing left to measure: count it all
         // rather than report a mean of nothing.

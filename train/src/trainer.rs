@@ -174,9 +174,8 @@ impl Trainer {
             );
         }
         if writes {
-            // A killed run leaves temporaries; a resumed or fresh one starts without them.
-            std::fs::create_dir_all(run)
-                .with_context(|| format!("cannot create {}", run.display()))?;
+            // A killed run leaves temporaries; a resumed or fresh one starts without them
+            // (nothing to do where the directory does not exist yet).
             atomic::remove_stale_temporaries(run)?;
             checkpoint::remove_interrupted(run)?;
         }
@@ -515,6 +514,7 @@ fn resume(
 /// A fresh run directory's inputs: the resolved config, the code names, the template
 /// landmarks and the training data's preprocessing settings.
 fn write_inputs(run: &std::path::Path, resolved: &TrainConfig, set: &TrainingSet) -> Result<()> {
+    std::fs::create_dir_all(run).with_context(|| format!("cannot create {}", run.display()))?;
     atomic::write_bytes(&run.join(CONFIG), resolved.to_toml().as_bytes())?;
     atomic::write_json(&run.join(CODES), &set.names)?;
     atomic::write_json(&run.join(TEMPLATE_LANDMARKS), &set.template_landmarks())?;

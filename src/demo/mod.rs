@@ -510,20 +510,20 @@ fn evaluate_into(pred: &Path, gt: &Path, out: &Path, opts: &EvalOptions) -> Resu
 /// Builds the PCA model from the training scans and fits it to the held-out scans.
 fn pca_stage(a: &DemoOptions, pre: &PreprocessConfig, gt: &Path, fit_out: &Path) -> Result<()> {
     let dir = a.out.join("pca").join("model");
-    let model = if dir.join("pca.json").is_file() {
-        PcaModel::load(&dir)?
-    } else {
+    if !dir.join("pca.json").is_file() {
         let records = discover(&a.out.join("scans").join("train"))?;
-        let m = build_model(
+        build_model(
             &records,
             &BuildOptions {
                 preprocess: pre.clone(),
                 ..BuildOptions::default()
             },
-        )?;
-        m.save(&dir)?;
-        m
-    };
+        )?
+        .save(&dir)?;
+    }
+    // Fitted with the model as stored (its files round the components), so that a rerun,
+    // which loads it, reports the first run's figures.
+    let model = PcaModel::load(&dir)?;
     let results = fit_directory(&model, gt, fit_out, &[], &FitOptions::default())?;
     let failed: Vec<String> = results
         .iter()

@@ -10,7 +10,7 @@
 //! one face, chunks on all cores), jac (forward with input gradients), train (hypernets,
 //! forward with input gradients, the seven losses, backward, Adam), fit (one scan, network
 //! frozen, backward to the codes only, Adam). Environment: IMFACE_BENCH_REPS (timed
-//! repetitions, default 3), IMFACE_BENCH_BACKEND (flex | ndarray | wgpu | cuda).
+//! repetitions, default 3), IMFACE_BENCH_BACKEND (flex | wgpu | cuda).
 //!
 //! GFLOP/s counts the reference's work per point, so that rates compare across modes and with
 //! the reference: F = 2 x multiply-adds of the linear layers (`PointCost`) for an SDF, 6F for a
@@ -128,7 +128,7 @@ fn main() {
     let kind: BackendKind = std::env::var("IMFACE_BENCH_BACKEND")
         .unwrap_or_else(|_| "flex".into())
         .parse()
-        .expect("IMFACE_BENCH_BACKEND: flex, ndarray, wgpu or cuda");
+        .expect("IMFACE_BENCH_BACKEND: flex, wgpu or cuda");
     let plain = device(kind, Precision::F32).expect("backend");
     let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!("backend {kind}, f32, {cpus} CPUs, best of {reps} after a warm-up");

@@ -1,9 +1,11 @@
 //! Run-time choice of the Burn backend and of the float precision.
 //!
 //! Burn 0.22 tensors carry their backend in their `Device`, so the whole model runs unchanged on
-//! flex (the recommended pure-Rust CPU backend, threaded with rayon), ndarray, wgpu (cargo
-//! feature `wgpu`: Vulkan, Metal, DX12 or lavapipe) and CUDA (cargo feature `cuda`: NVIDIA
-//! GPUs through the driver, loaded at run time, so the feature builds without a GPU or toolkit).
+//! flex (the pure-Rust CPU backend, threaded with rayon), wgpu (cargo feature `wgpu`: Vulkan,
+//! Metal, DX12 or lavapipe) and CUDA (cargo feature `cuda`: NVIDIA GPUs through the driver,
+//! loaded at run time, so the feature builds without a GPU or toolkit). Burn's ndarray backend
+//! is not built: Burn 0.22 deprecates it in favour of flex, and it was the costliest crate of
+//! every build (~15 core-minutes at opt-level 3) for no user-facing gain.
 
 use burn::tensor::{Device, FloatDType};
 use std::fmt;
@@ -14,8 +16,6 @@ use std::str::FromStr;
 pub enum BackendKind {
     /// flex: the recommended pure-Rust CPU backend (rayon threads).
     Flex,
-    /// ndarray: Burn's ndarray CPU backend.
-    NdArray,
     /// wgpu: Vulkan, Metal, DX12 or lavapipe, f32 only (cargo feature `wgpu`).
     Wgpu,
     /// CUDA on NVIDIA GPUs (cargo feature `cuda`).
@@ -24,17 +24,12 @@ pub enum BackendKind {
 
 impl BackendKind {
     /// Every backend, built in or not.
-    pub const ALL: [BackendKind; 4] = [
-        BackendKind::Flex,
-        BackendKind::NdArray,
-        BackendKind::Wgpu,
-        BackendKind::Cuda,
-    ];
+    pub const ALL: [BackendKind; 3] = [BackendKind::Flex, BackendKind::Wgpu, BackendKind::Cuda];
 
     /// Whether this build contains the backend (wgpu and cuda need their cargo features).
     pub fn is_available(self) -> bool {
         match self {
-            BackendKind::Flex | BackendKind::NdArray => true,
+            BackendKind::Flex => true,
             BackendKind::Wgpu => cfg!(feature = "wgpu"),
             BackendKind::Cuda => cfg!(feature = "cuda"),
         }
@@ -48,7 +43,7 @@ impl BackendKind {
     /// The cargo feature that builds the backend in.
     fn feature(self) -> &'static str {
         match self {
-            BackendKind::Flex | BackendKind::NdArray => "default",
+            BackendKind::Flex => "default",
             BackendKind::Wgpu => "wgpu",
             BackendKind::Cuda => "cuda",
         }
@@ -59,7 +54,6 @@ impl fmt::Display for BackendKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
             BackendKind::Flex => "flex",
-            BackendKind::NdArray => "ndarray",
             BackendKind::Wgpu => "wgpu",
             BackendKind::Cuda => "cuda",
         })
@@ -86,7 +80,7 @@ impl FromStr for BackendKind {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "flex" => Ok(BackendKind::Flex),
-            "ndarray" => Ok(BackendKind::NdArray),
+            "ndarray" => Err(BackendError::Removed),
             "wgpu" => Ok(BackendKind::Wgpu),
             "cuda" => Ok(BackendKind::Cuda),
             other => Err(BackendError::Unknown(other.to_string())),
@@ -116,15 +110,18 @@ impl Precision {
 #[derive(Debug, thiserror::Error)]
 pub enum BackendError {
     /// A backend name that is none of ours.
-    #[error("unknown backend `{0}` (expected flex, ndarray, wgpu or cuda)")]
+    #[error("unknown backend `{0}` (expected flex, wgpu or cuda)")]
     Unknown(String),
+    /// Burn's ndarray backend, which this project no longer builds.
+    #[error(
+        "backend `ndarray` is not built (Burn 0.22 deprecates it in favour of `flex`): use flex"
+    )]
+    Removed,
     /// A backend whose cargo feature this build lacks.
     #[error("backend `{0}` is not in this build (rebuild with `--features {feature}`)", feature = .0.feature())]
     NotBuilt(BackendKind),
     /// A device string of no known form.
-    #[error(
-        "device `{0}`: expected flex, ndarray, wgpu, wgpu:N (the N-th discrete GPU), cuda or cuda:N"
-    )]
+    #[error("device `{0}`: expected flex, wgpu, wgpu:N (the N-th discrete GPU), cuda or cuda:N")]
     BadDevice(String),
     /// f64 asked of a backend that computes in f32 only.
     #[error("backend `{0}` does not compute in f64")]
@@ -168,8 +165,8 @@ pub fn device(kind: BackendKind, precision: Precision) -> Result<Device, Backend
     Ok(device)
 }
 
-/// A device named on a command line: `flex`, `ndarray`, `wgpu` (the default adapter),
-/// `wgpu:N` (the N-th discrete GPU), `cuda` or `cuda:N`. The CPU backends are one device each
+/// A device named on a command line: `flex`, `wgpu` (the default adapter),
+/// `wgpu:N` (the N-th discrete GPU), `cuda` or `cuda:N`. The CPU backend is one device
 /// (they thread inside).
 pub fn device_from_spec(spec: &str, precision: Precision) -> Result<Device, BackendError> {
     let (kind, index) = match spec.trim().split_once(':') {
@@ -207,11 +204,9 @@ fn indexed_device(kind: BackendKind, index: usize) -> Device {
     }
 }
 
-#[allow(deprecated)] // ndarray is deprecated in favour of flex; kept for comparison
 fn raw_device(kind: BackendKind) -> Device {
     match kind {
         BackendKind::Flex => Device::flex(),
-        BackendKind::NdArray => Device::ndarray(),
         #[cfg(feature = "wgpu")]
         BackendKind::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
         #[cfg(feature = "cuda")]

@@ -26,9 +26,6 @@
 //! backends through a host copy (correct but slow; the model composes tensor ops there
 //! instead, [`crate::reverse::fusion`], which stays the reference the tests compare with).
 
-// The extension macro names NdArray, deprecated in favour of flex and kept for comparison.
-#![allow(deprecated)]
-
 use burn::backend::autodiff::Autodiff;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
@@ -42,7 +39,7 @@ use crate::fusion::LAYER_NORM_EPS;
 
 /// The fused LayerNorm-LeakyReLU ops, per backend. Shapes: `z [B, 1, N, H]`, `bias`, `gamma`,
 /// `beta [H]`, cotangents `[B, R, N, H]`.
-#[backend_extension(Flex, NdArray, Cube: cfg(feature = "wgpu"), Autodiff)]
+#[backend_extension(Flex, Cube: cfg(feature = "wgpu"), Autodiff)]
 pub trait LayerNormBackend: Backend {
     /// x = LeakyReLU(gamma LayerNorm(z + bias) + beta).
     fn norm_act(
@@ -114,8 +111,6 @@ pub trait LayerNormBackend: Backend {
         (a, b, c, d)
     }
 }
-
-impl LayerNormBackend for burn::backend::NdArray {}
 
 #[cfg(feature = "wgpu")]
 impl LayerNormBackend for burn::backend::Cube {}
@@ -377,7 +372,10 @@ mod host {
             })
             .collect();
         let outputs: Vec<TensorData> = if dtype == DType::F64 {
-            let values: Vec<Vec<f64>> = data.iter().map(|d| d.to_vec().expect("f64")).collect();
+            let values: Vec<Vec<f64>> = data
+                .iter()
+                .map(|d| d.try_to_vec::<f64>().expect("f64"))
+                .collect();
             let slices: Vec<&[f64]> = values.iter().map(Vec::as_slice).collect();
             kernel::apply(op, &slices, &dims, slope)
                 .into_iter()
@@ -387,7 +385,7 @@ mod host {
         } else {
             let values: Vec<Vec<f32>> = data
                 .into_iter()
-                .map(|d| d.convert::<f32>().to_vec().expect("f32"))
+                .map(|d| d.convert::<f32>().try_to_vec::<f32>().expect("f32"))
                 .collect();
             let slices: Vec<&[f32]> = values.iter().map(Vec::as_slice).collect();
             kernel::apply(op, &slices, &dims, slope)

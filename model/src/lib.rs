@@ -11,7 +11,7 @@
 //! [`landmark_net`], [`embeddings`], [`imface`] (the whole model), [`forward`] (its forward
 //! pass with input gradients, by the sweep or the jets), [`losses`] (the seven terms, defined
 //! once, per scan, for training and fitting),
-//! [`backend`] (flex | ndarray | wgpu | cuda at run time), [`parallel`] (batch parts on threads),
+//! [`backend`] (flex | wgpu | cuda at run time), [`parallel`] (batch parts on threads),
 //! [`complexity`] (parameter and FLOP counts), [`grad_check`] (finite-difference checks).
 //!
 //! Training use, for B scans of N points:

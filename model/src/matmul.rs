@@ -13,9 +13,6 @@
 //!
 //! Other backends compose Burn's matmul and sums: the same products.
 
-// The extension macro names NdArray, deprecated in favour of flex and kept for comparison.
-#![allow(deprecated)]
-
 use burn::backend::autodiff::Autodiff;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
@@ -25,7 +22,7 @@ use burn::backend::{Backend, Dispatch, TensorMetadata, backend_extension, tensor
 use burn::tensor::Tensor;
 
 /// Batched products `lhs [.., M, K] rhs [.., K, N]` with broadcast batch dimensions.
-#[backend_extension(Flex, NdArray, Cube: cfg(feature = "wgpu"), Autodiff)]
+#[backend_extension(Flex, Cube: cfg(feature = "wgpu"), Autodiff)]
 pub trait MatmulBackend: Backend {
     /// The product; under autodiff a tracked op with the backward described in the module.
     fn matmul(lhs: FloatTensor<Self>, rhs: FloatTensor<Self>) -> FloatTensor<Self> {
@@ -42,8 +39,6 @@ pub trait MatmulBackend: Backend {
         crate::backend::sum_broadcast_axes::<Self>(Self::float_matmul(lhs, rhs), &out_batch)
     }
 }
-
-impl MatmulBackend for burn::backend::NdArray {}
 
 #[cfg(feature = "wgpu")]
 impl MatmulBackend for burn::backend::Cube {}

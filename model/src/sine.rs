@@ -12,15 +12,12 @@
 //!   function's value saved by the forward (d sin u = cos u du, d cos u = -sin u du) instead of
 //!   evaluating any trigonometric function again.
 //!
-//! Other backends (ndarray, wgpu) and f64 compose Burn's own `sin`/`cos`: the same values, so
+//! Other backends (wgpu, CUDA) and f64 compose Burn's own `sin`/`cos`: the same values, so
 //! f64 checks stay exact; on wgpu the composed ops are fused by Burn already.
 //!
 //! Accuracy of the f32 kernel: Cody-Waite reduction by pi/2 in three parts and Cephes'
 //! minimax polynomials on [-pi/4, pi/4]; within 2 ulp for |u| <= 4096 (tested against f64), and
 //! chunks holding a larger or non-finite |u| are computed by libm itself.
-
-// The extension macro names NdArray, deprecated in favour of flex and kept for comparison.
-#![allow(deprecated)]
 
 use burn::backend::autodiff::Autodiff;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
@@ -31,7 +28,7 @@ use burn::backend::{Backend, Dispatch, backend_extension, tensor::FloatTensor};
 use burn::tensor::Tensor;
 
 /// The fused trigonometric ops, per backend.
-#[backend_extension(Flex, NdArray, Cube: cfg(feature = "wgpu"), Autodiff)]
+#[backend_extension(Flex, Cube: cfg(feature = "wgpu"), Autodiff)]
 pub trait SineBackend: Backend {
     /// (sin u, cos u), not differentiable (backends' own use).
     fn sin_cos(u: FloatTensor<Self>) -> (FloatTensor<Self>, FloatTensor<Self>) {
@@ -80,8 +77,6 @@ fn composed_mul_cos_backward<B: Backend>(
         crate::backend::sum_broadcast_axes::<B>(u_bar, &u_shape.to_vec()),
     )
 }
-
-impl SineBackend for burn::backend::NdArray {}
 
 #[cfg(feature = "wgpu")]
 impl SineBackend for burn::backend::Cube {}

@@ -1,4 +1,4 @@
-//! flex, ndarray and (with the `wgpu` feature) wgpu agree on the same weights, in f32.
+//! flex and wgpu (the `wgpu` feature) agree on the same weights, in f32.
 
 mod common;
 
@@ -35,6 +35,7 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
 }
 
 #[test]
+#[cfg_attr(not(feature = "wgpu"), ignore = "needs the wgpu feature")]
 fn backends_agree_on_the_same_weights() {
     let reference = device(BackendKind::Flex, Precision::F32).unwrap();
     reference.seed(11);
@@ -54,10 +55,7 @@ fn backends_agree_on_the_same_weights() {
             to_vec(normal::<2>([b, d], 0.3, &reference)),
         ];
         let (want, want_sdf) = run(&model, &reference, &inputs, b, n, d);
-        for kind in [BackendKind::NdArray, BackendKind::Wgpu] {
-            if !kind.is_available() {
-                continue;
-            }
+        for kind in [BackendKind::Wgpu] {
             let other = device(kind, Precision::F32).unwrap();
             let copy = copy_to_device(model.clone(), &other);
             let (got, got_sdf) = run(&copy, &other, &inputs, b, n, d);
@@ -95,7 +93,7 @@ fn backends_agree_on_the_same_weights() {
                 let diff = max_diff(&a, &g) / scale;
                 eprintln!("{kind} vs flex, {name}: {diff:.2e}");
                 // f32 rounding; derivatives of the paper config's high-frequency fields (PE up to
-                // 2^5 pi feeding omega = 30 sines) amplify it ~100x (measured 1.7e-4 on ndarray).
+                // 2^5 pi feeding omega = 30 sines) amplify it ~100x (measured 1.7e-4 on ndarray, when this project built it).
                 let tolerance = if name.starts_with("grad") { 2e-3 } else { 1e-4 };
                 assert!(
                     diff < tolerance,
@@ -112,6 +110,9 @@ fn wgpu_rejects_f64_and_unbuilt_backends_are_errors() {
     assert!("tpu".parse::<BackendKind>().is_err());
     assert_eq!("flex".parse::<BackendKind>().unwrap(), BackendKind::Flex);
     assert_eq!("cuda".parse::<BackendKind>().unwrap(), BackendKind::Cuda);
+    // ndarray is no longer built; a config or flag that names it is told what to use.
+    let err = "ndarray".parse::<BackendKind>().unwrap_err().to_string();
+    assert!(err.contains("use flex"), "{err}");
     if !cfg!(feature = "cuda") {
         let err = device(BackendKind::Cuda, Precision::F32)
             .unwrap_err()

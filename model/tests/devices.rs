@@ -1,6 +1,6 @@
-//! Data parallelism over several devices: the parts of a batch on two devices of different
-//! backends (flex and ndarray here; GPUs in practice) give the same summed gradient as the whole
-//! batch on one device.
+//! Data parallelism over several devices: the parts of a batch on two devices (two handles of
+//! flex, the one CPU backend, here; GPUs in practice) give the same summed gradient as the
+//! whole batch on one device.
 use burn::module::Module;
 use burn::tensor::{Tensor, TensorData};
 use imface_model::backend::{Precision, device_from_spec};
@@ -11,7 +11,7 @@ use imface_model::{Embeddings, ImFace, ModelConfig};
 #[test]
 fn two_devices_sum_to_the_one_device_gradient() {
     let flex = device_from_spec("flex", Precision::F64).unwrap();
-    let ndarray = device_from_spec("ndarray", Precision::F64).unwrap();
+    let second = device_from_spec("flex", Precision::F64).unwrap();
     let cfg = ModelConfig::tiny();
     flex.seed(5);
     // Built and jittered on the plain device, then made trainable: leaves on autodiff.
@@ -57,7 +57,7 @@ fn two_devices_sum_to_the_one_device_gradient() {
     };
     let (whole, total_one) = gradients(&module, batch.split(1), |m, p| loss(m, p, &flex));
     let (split, total_two) =
-        gradients_across(&module, batch.split(4), &[flex.clone(), ndarray], loss);
+        gradients_across(&module, batch.split(4), &[flex.clone(), second], loss);
     assert!(
         (total_one - total_two).abs() <= 1e-9 * total_one.abs(),
         "{total_one} vs {total_two}"

@@ -258,20 +258,23 @@ fn neutral_scans_bypass_the_expression_net_exactly() {
     );
 }
 
-/// ndarray has no fused sine kernel (it composes Burn's sin and cos): the whole-model check
-/// holds there too, in both modes.
+/// With Burn's own sin and cos instead of the fused sine op (`fused_kernels = false`, what the
+/// GPU backends compose) the whole-model check holds too, in both modes.
 #[test]
-fn whole_model_on_ndarray_in_f64() {
-    use imface_model::backend::{BackendKind, Precision, device};
-    let device = device(BackendKind::NdArray, Precision::F64).expect("ndarray computes in f64");
+fn whole_model_with_composed_sines_in_f64() {
+    let device = f64_device();
     for (name, config) in variants().into_iter().take(3) {
         for mode in [InputGradients::Reverse, InputGradients::Forward] {
             let config = ModelConfig {
                 input_gradients: mode,
+                fused_kernels: false,
                 ..config.clone()
             };
             let report = check(&config, &device, &GradCheckOptions::default());
-            assert!(report.passed, "ndarray, {name}, {mode:?}: {report:?}");
+            assert!(
+                report.passed,
+                "composed sines, {name}, {mode:?}: {report:?}"
+            );
         }
     }
 }

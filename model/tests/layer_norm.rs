@@ -1,5 +1,6 @@
-//! The fused LayerNorm-LeakyReLU ops against composed tensor ops in f64: flex's kernel and
-//! ndarray's host path, values and gradients to rounding (the f32 kernel: `fused.rs`).
+//! The fused LayerNorm-LeakyReLU ops against composed tensor ops in f64: flex's kernel, values
+//! and gradients to rounding (the f32 kernel: `fused.rs`); with the `wgpu` feature, the host
+//! path that backends without a kernel of their own take, on wgpu in f32.
 
 mod layer_norm_reference;
 
@@ -15,11 +16,10 @@ fn fused_ops_match_composed_ops_f64_flex() {
 }
 
 #[test]
-fn fused_ops_match_composed_ops_f64_ndarray_host_path() {
-    check(
-        &device(BackendKind::NdArray, Precision::F64).unwrap(),
-        1e-12,
-    );
+#[cfg_attr(not(feature = "wgpu"), ignore = "needs the wgpu feature")]
+fn fused_ops_match_composed_ops_f32_wgpu_host_path() {
+    // The f32 tolerance of `fused.rs`.
+    check(&device(BackendKind::Wgpu, Precision::F32).unwrap(), 2e-4);
 }
 
 #[test]

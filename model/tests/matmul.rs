@@ -1,5 +1,5 @@
 //! The write-once matmul op (`imface_model::matmul`) against Burn's matmul and autodiff, in
-//! f64 on flex (its gemm kernel) and ndarray (composed): products and the gradients of both
+//! f64 on flex (its gemm kernel): products and the gradients of both
 //! operands, with broadcast batch dimensions on either side and transposed (strided) operands.
 
 mod common;
@@ -73,11 +73,6 @@ fn check(dev: &Device) {
 #[test]
 fn matmul_matches_burn_on_flex() {
     check(&device(BackendKind::Flex, Precision::F64).unwrap());
-}
-
-#[test]
-fn matmul_matches_burn_on_ndarray() {
-    check(&device(BackendKind::NdArray, Precision::F64).unwrap());
 }
 
 #[test]

@@ -3,7 +3,7 @@
 //!
 //! Burn 0.22.1's CubeCL backend (wgpu) gets `sum_dim` over an axis of size 1 wrong when that
 //! axis is not innermost in memory: `[1, 2, 2, 3].permute([1, 3, 2, 0]).sum_dim(3)` should be
-//! the permuted tensor itself, wgpu returns other elements of it. Flex and ndarray are right.
+//! the permuted tensor itself, wgpu returns other elements of it. Flex (and ndarray, when this project built it) is right.
 //! No matching upstream issue was found (tracel-ai/burn#4861 fixed a similar stride bug in
 //! flex's `sum_dim`).
 //!
@@ -33,7 +33,7 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
 }
 
 fn backends() -> Vec<BackendKind> {
-    [BackendKind::Flex, BackendKind::NdArray, BackendKind::Wgpu]
+    [BackendKind::Flex, BackendKind::Wgpu]
         .into_iter()
         .filter(|k| k.is_available())
         .collect()

@@ -101,7 +101,7 @@ pub struct OutputConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BackendConfig {
-    /// `flex`, `ndarray`, `wgpu` or `cuda`.
+    /// `flex`, `wgpu` or `cuda`.
     pub kind: imface_model::backend::BackendKind,
     /// Data parallelism over several devices (`wgpu:0`, `wgpu:1`, ...; the CPU backends are one
     /// device each and thread inside it): each batch's parts are spread over them and their

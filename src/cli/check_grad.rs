@@ -17,7 +17,7 @@ pub struct CheckGradArgs {
     /// Preset used without `--config`: `paper`, `code` or `tiny`.
     #[arg(long, default_value = "paper")]
     pub preset: String,
-    /// flex, ndarray, wgpu or cuda (f64 on the CPU backends, f32 on the GPU ones).
+    /// flex, wgpu or cuda (f64 on the CPU backend, f32 on the GPU ones).
     #[arg(long, default_value = "flex")]
     pub backend: String,
     /// Points per scan (two scans, one of them neutral).

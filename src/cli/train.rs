@@ -20,7 +20,7 @@ pub struct TrainArgs {
     /// Epochs (overrides optim.epochs; with --resume, extends the run).
     #[arg(long)]
     pub epochs: Option<usize>,
-    /// flex, ndarray, wgpu or cuda (overrides backend.kind).
+    /// flex, wgpu or cuda (overrides backend.kind).
     #[arg(long)]
     pub backend: Option<String>,
     /// Data parallelism over devices, e.g. `wgpu:0,wgpu:1` (overrides backend.devices): each

@@ -285,7 +285,7 @@ fn a_missing_data_directory_is_named() {
 
 #[test]
 fn two_devices_train_like_one() {
-    // Data parallelism over flex and ndarray (two backends standing in for two GPUs): each
+    // Data parallelism over two flex devices (standing in for two GPUs): each
     // batch's parts are spread over both and the gradients summed on the first, so the loss
     // sequence is the one-device sequence up to float rounding.
     let out = tempfile::tempdir().unwrap();
@@ -295,7 +295,7 @@ fn two_devices_train_like_one() {
     )
     .unwrap();
     let mut cfg = config(&out.path().join("two"), 3);
-    cfg.backend.devices = vec!["flex".into(), "ndarray".into()];
+    cfg.backend.devices = vec!["flex".into(), "flex".into()];
     let two = train(&cfg, &TrainOptions::default()).unwrap();
     for (a, b) in one.history.iter().zip(&two.history) {
         let rel = (a.total - b.total).abs() / a.total.abs();

@@ -111,15 +111,19 @@ fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
         assert!(c.is_finite() && c > 0.0, "{method}: Chamfer {c}");
         let f = m["fscore"].as_f64().unwrap();
         assert!((0.0..=100.0).contains(&f), "{method}: F-score {f}");
-        // The openings-excluded measure leaves samples out, it never adds any.
+        // The second measure (openings excluded) is reported for every method.
         assert!(
             m["chamfer_openings_excluded_mm"]
                 .as_f64()
                 .unwrap()
-                .is_finite()
+                .is_finite(),
+            "{method}: {m}"
         );
     }
-    assert_eq!(metrics["shipped"]["label"], "ict-v2");
+    assert_eq!(
+        metrics["shipped"]["label"],
+        imface_infer::shipped::DEFAULT_MODEL
+    );
     // Ten fitting steps with the converged shipped model land closer than a tiny network
     // trained for two epochs on two identities.
     assert!(
@@ -127,15 +131,16 @@ fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
         "{metrics}"
     );
 
+    let shipped = imface_infer::shipped::DEFAULT_MODEL;
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     for needle in [
-        "ImFace Chamfer",
-        "ict-v2 Chamfer",
-        "PCA Chamfer",
-        "| mean, openings excluded |",
+        "ImFace Chamfer".to_string(),
+        format!("{shipped} Chamfer"),
+        "PCA Chamfer".to_string(),
+        "| mean, openings excluded |".to_string(),
     ] {
         assert!(
-            report.contains(needle),
+            report.contains(&needle),
             "report.md lacks {needle:?}:\n{report}"
         );
     }
@@ -149,14 +154,14 @@ fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
         "report.md shows no render:\n{report}"
     );
     for stage in [
-        "train",
-        "fit (ImFace)",
-        "fit (ict-v2)",
-        "eval (PCA)",
-        "renders",
+        "train".to_string(),
+        "fit (ImFace)".to_string(),
+        format!("fit ({shipped})"),
+        "eval (PCA)".to_string(),
+        "renders".to_string(),
     ] {
         assert!(
-            metrics["timings_s"][stage].is_number(),
+            metrics["timings_s"][&stage].is_number(),
             "no timing for {stage}: {metrics}"
         );
     }

@@ -167,7 +167,7 @@ pub fn device(kind: BackendKind, precision: Precision) -> Result<Device, Backend
 
 /// A device named on a command line: `flex`, `wgpu` (the default adapter),
 /// `wgpu:N` (the N-th discrete GPU), `cuda` or `cuda:N`. The CPU backend is one device
-/// (they thread inside).
+/// (it threads inside).
 pub fn device_from_spec(spec: &str, precision: Precision) -> Result<Device, BackendError> {
     let (kind, index) = match spec.trim().split_once(':') {
         Some((k, i)) => (k, Some(i)),

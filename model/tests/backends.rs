@@ -55,51 +55,51 @@ fn backends_agree_on_the_same_weights() {
             to_vec(normal::<2>([b, d], 0.3, &reference)),
         ];
         let (want, want_sdf) = run(&model, &reference, &inputs, b, n, d);
-        for kind in [BackendKind::Wgpu] {
-            let other = device(kind, Precision::F32).unwrap();
-            let copy = copy_to_device(model.clone(), &other);
-            let (got, got_sdf) = run(&copy, &other, &inputs, b, n, d);
-            let pairs = [
-                ("sdf", to_vec(want.sdf.clone()), to_vec(got.sdf)),
-                (
-                    "grad_sdf",
-                    to_vec(want.grad_sdf.clone()),
-                    to_vec(got.grad_sdf),
-                ),
-                (
-                    "grad_canonical",
-                    to_vec(want.grad_canonical.clone()),
-                    to_vec(got.grad_canonical),
-                ),
-                (
-                    "canonical",
-                    to_vec(want.canonical.clone()),
-                    to_vec(got.canonical),
-                ),
-                (
-                    "template",
-                    to_vec(want.template.clone()),
-                    to_vec(got.template),
-                ),
-                (
-                    "landmarks",
-                    to_vec(want.landmarks.clone()),
-                    to_vec(got.landmarks),
-                ),
-                ("sdf()", want_sdf.clone(), got_sdf),
-            ];
-            for (name, a, g) in pairs {
-                let scale = a.iter().fold(1.0f32, |m, x| m.max(x.abs()));
-                let diff = max_diff(&a, &g) / scale;
-                eprintln!("{kind} vs flex, {name}: {diff:.2e}");
-                // f32 rounding; derivatives of the paper config's high-frequency fields (PE up to
-                // 2^5 pi feeding omega = 30 sines) amplify it ~100x (measured 1.7e-4 on ndarray, when this project built it).
-                let tolerance = if name.starts_with("grad") { 2e-3 } else { 1e-4 };
-                assert!(
-                    diff < tolerance,
-                    "{kind} vs flex, {name}: relative difference {diff:.2e}"
-                );
-            }
+        let kind = BackendKind::Wgpu;
+        let other = device(kind, Precision::F32).unwrap();
+        let copy = copy_to_device(model.clone(), &other);
+        let (got, got_sdf) = run(&copy, &other, &inputs, b, n, d);
+        let pairs = [
+            ("sdf", to_vec(want.sdf.clone()), to_vec(got.sdf)),
+            (
+                "grad_sdf",
+                to_vec(want.grad_sdf.clone()),
+                to_vec(got.grad_sdf),
+            ),
+            (
+                "grad_canonical",
+                to_vec(want.grad_canonical.clone()),
+                to_vec(got.grad_canonical),
+            ),
+            (
+                "canonical",
+                to_vec(want.canonical.clone()),
+                to_vec(got.canonical),
+            ),
+            (
+                "template",
+                to_vec(want.template.clone()),
+                to_vec(got.template),
+            ),
+            (
+                "landmarks",
+                to_vec(want.landmarks.clone()),
+                to_vec(got.landmarks),
+            ),
+            ("sdf()", want_sdf.clone(), got_sdf),
+        ];
+        for (name, a, g) in pairs {
+            let scale = a.iter().fold(1.0f32, |m, x| m.max(x.abs()));
+            let diff = max_diff(&a, &g) / scale;
+            eprintln!("{kind} vs flex, {name}: {diff:.2e}");
+            // f32 rounding; derivatives of the paper config's high-frequency fields (PE up to
+            // 2^5 pi feeding omega = 30 sines) amplify it ~100x (measured 1.7e-4 on ndarray,
+            // when this project built it).
+            let tolerance = if name.starts_with("grad") { 2e-3 } else { 1e-4 };
+            assert!(
+                diff < tolerance,
+                "{kind} vs flex, {name}: relative difference {diff:.2e}"
+            );
         }
     }
 }

@@ -510,7 +510,7 @@ fn evaluate_into(pred: &Path, gt: &Path, out: &Path, opts: &EvalOptions) -> Resu
 /// Builds the PCA model from the training scans and fits it to the held-out scans.
 fn pca_stage(a: &DemoOptions, pre: &PreprocessConfig, gt: &Path, fit_out: &Path) -> Result<()> {
     let dir = a.out.join("pca").join("model");
-    if !dir.join("pca.json").is_file() {
+    if !dir.join(imface_infer::baseline::model::HEADER).is_file() {
         let records = discover(&a.out.join("scans").join("train"))?;
         build_model(
             &records,

@@ -59,34 +59,20 @@ fn backends_agree_on_the_same_weights() {
         let other = device(kind, Precision::F32).unwrap();
         let copy = copy_to_device(model.clone(), &other);
         let (got, got_sdf) = run(&copy, &other, &inputs, b, n, d);
+        // Each output of the forward pass on both devices, by its field name.
+        macro_rules! field {
+            ($f:ident) => {
+                (stringify!($f), to_vec(want.$f), to_vec(got.$f))
+            };
+        }
         let pairs = [
-            ("sdf", to_vec(want.sdf.clone()), to_vec(got.sdf)),
-            (
-                "grad_sdf",
-                to_vec(want.grad_sdf.clone()),
-                to_vec(got.grad_sdf),
-            ),
-            (
-                "grad_canonical",
-                to_vec(want.grad_canonical.clone()),
-                to_vec(got.grad_canonical),
-            ),
-            (
-                "canonical",
-                to_vec(want.canonical.clone()),
-                to_vec(got.canonical),
-            ),
-            (
-                "template",
-                to_vec(want.template.clone()),
-                to_vec(got.template),
-            ),
-            (
-                "landmarks",
-                to_vec(want.landmarks.clone()),
-                to_vec(got.landmarks),
-            ),
-            ("sdf()", want_sdf.clone(), got_sdf),
+            field!(sdf),
+            field!(grad_sdf),
+            field!(grad_canonical),
+            field!(canonical),
+            field!(template),
+            field!(landmarks),
+            ("sdf()", want_sdf, got_sdf),
         ];
         for (name, a, g) in pairs {
             let scale = a.iter().fold(1.0f32, |m, x| m.max(x.abs()));

@@ -75,6 +75,12 @@ pub struct OptimConfig {
     pub seed: u64,
     /// Save a checkpoint every this many epochs (and at the end).
     pub checkpoint_every: usize,
+    /// Warm start: a finished run or shipped model whose network, and whose codes of the
+    /// identities and scans this run shares by name, a fresh run starts from instead of the
+    /// seed's draw (`imface train --init-from`). The network must be the same (`[model]`, the
+    /// code counts aside). Absent: a cold start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<PathBuf>,
 }
 
 impl OptimConfig {

@@ -31,6 +31,11 @@ pub struct TrainArgs {
     /// config (RUN/config.toml; change settings with --set, extend it with --epochs).
     #[arg(long, conflicts_with_all = ["config", "out"])]
     pub resume: Option<PathBuf>,
+    /// Warm start: begin with the network of this finished run or shipped model (e.g.
+    /// `ict-v2`) and its codes of the identities and scans this run shares by name, instead of
+    /// the seed's draw (overrides optim.init_from). The network must be the same.
+    #[arg(long, conflicts_with = "resume")]
+    pub init_from: Option<String>,
     /// Any key: --set section.key=value (repeatable).
     #[arg(long = "set")]
     pub set: Vec<String>,
@@ -91,6 +96,13 @@ pub fn run(a: &TrainArgs) -> Result<ExitCode> {
         overrides.push(Override::flag(
             format!("--devices {}", a.devices.join(",")),
             format!("backend.devices=[{}]", list.join(",")),
+        ));
+    }
+    if let Some(name) = &a.init_from {
+        let dir = imface_infer::shipped::resolve(Some(name))?;
+        overrides.push(Override::flag(
+            format!("--init-from {name}"),
+            format!("optim.init_from={:?}", dir.display().to_string()),
         ));
     }
     let cfg = TrainConfig::load(&path, &overrides)?;

@@ -20,6 +20,7 @@ pub mod distributed;
 pub mod metrics;
 pub mod plot;
 pub mod trainer;
+pub mod warm_start;
 
 // The run format lives in imface-run; these keep its items where training code looks.
 pub use config::TrainConfig;

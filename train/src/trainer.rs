@@ -1,4 +1,5 @@
 //! The training loop as a [`Trainer`]: [`Trainer::open`] (a fresh run, or a resumed one),
+//! optionally warm-started from another run ([`crate::warm_start`]),
 //! [`Trainer::step`] (one batch of B scans x N points: the seven losses of the paper with exact
 //! input gradients, backward, Adam), [`Trainer::end_epoch`] (metrics, plot and checkpoints by
 //! the [`CheckpointPolicy`]) and [`Trainer::finish`] (the self-contained run directory).
@@ -19,6 +20,7 @@ use crate::dataset::TrainingSet;
 use crate::distributed::{Group, NodeSpec, flatten, unflatten};
 use crate::metrics::{EpochMetrics, TERMS};
 use crate::trainable::Trainable;
+use crate::warm_start::warm_start;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::ModuleRecord;
@@ -150,8 +152,8 @@ pub struct Trainer {
 }
 
 impl Trainer {
-    /// Opens the run `cfg` describes: a fresh one (its run directory created and its inputs
-    /// written), or with `opts.resume` the newest usable checkpoint of it; on several nodes,
+    /// Opens the run `cfg` describes: a fresh one (warm-started when `optim.init_from` names a
+    /// run, its run directory created and its inputs written), or with `opts.resume` the newest usable checkpoint of it; on several nodes,
     /// rank 0's state on every node.
     pub fn open(cfg: &TrainConfig, opts: &TrainOptions) -> Result<Trainer> {
         let run = cfg.output.dir.as_path();
@@ -204,7 +206,13 @@ impl Trainer {
                 config_to_record = Some(text);
             }
         } else if writes {
-            write_inputs(run, &resolved, &set)?;
+            let mut landmarks = set.template_landmarks();
+            if let Some(from) = &cfg.optim.init_from {
+                let warm;
+                (model, warm) = warm_start(model, &model_cfg, &set.names, from, &plain)?;
+                landmarks = warm.template_landmarks;
+            }
+            write_inputs(run, &resolved, &set, landmarks)?;
         }
         let mut partition_threads = imface_model::parallel::threads();
         if node.nodes > 1 {
@@ -512,12 +520,17 @@ fn resume(
 }
 
 /// A fresh run directory's inputs: the resolved config, the code names, the template
-/// landmarks and the training data's preprocessing settings.
-fn write_inputs(run: &std::path::Path, resolved: &TrainConfig, set: &TrainingSet) -> Result<()> {
+/// landmarks the network carries and the training data's preprocessing settings.
+fn write_inputs(
+    run: &std::path::Path,
+    resolved: &TrainConfig,
+    set: &TrainingSet,
+    template_landmarks: [[f64; 3]; 5],
+) -> Result<()> {
     std::fs::create_dir_all(run).with_context(|| format!("cannot create {}", run.display()))?;
     atomic::write_bytes(&run.join(CONFIG), resolved.to_toml().as_bytes())?;
     atomic::write_json(&run.join(CODES), &set.names)?;
-    atomic::write_json(&run.join(TEMPLATE_LANDMARKS), &set.template_landmarks())?;
+    atomic::write_json(&run.join(TEMPLATE_LANDMARKS), &template_landmarks)?;
     let pre = toml::to_string(&set.preprocess).context("preprocessing settings as TOML")?;
     atomic::write_bytes(&run.join(PREPROCESS), pre.as_bytes())?;
     Ok(())

@@ -1,5 +1,6 @@
 //! Training on a few preprocessed ICT synth scans with a tiny network.
 //! The kit comes from $IMFACE_ICT or ../shared/ict-facekit.
+use burn::module::Module;
 use burn::tensor::{Tensor, TensorData};
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::IctKit;
@@ -9,9 +10,10 @@ use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::{ImFace, ModelConfig};
+use imface_run::CodeNames;
 use imface_train::metrics::TERMS;
 use imface_train::trainer::{load_trained, seeded};
-use imface_train::{TrainConfig, TrainOptions, train};
+use imface_train::{TrainConfig, TrainOptions, Trainer, train};
 use std::path::Path;
 use std::sync::OnceLock;
 
@@ -311,4 +313,126 @@ fn two_devices_train_like_one() {
     bad.backend.devices = vec!["flex:3".into()];
     let e = train(&bad, &TrainOptions::default()).unwrap_err();
     assert!(format!("{e:#}").contains("flex:3"), "{e:#}");
+}
+
+#[test]
+fn a_warm_start_takes_the_network_and_the_codes_it_shares() {
+    let out = tempfile::tempdir().unwrap();
+    // The source: identity 001 alone, trained a little.
+    let source_dir = out.path().join("source");
+    let mut source_cfg = config(&source_dir, 10);
+    source_cfg.data.identities = vec!["001".into()];
+    train(&source_cfg, &TrainOptions::default()).unwrap();
+    let dev = device(BackendKind::Flex, Precision::F32).unwrap();
+    let (_, source) = load_trained(&source_dir, &dev).unwrap();
+
+    // Both identities, warm-started from it; and the same run started cold.
+    let warm_cfg = |dir: &str, epochs| {
+        let mut c = config(&out.path().join(dir), epochs);
+        c.optim.init_from = Some(source_dir.clone());
+        c
+    };
+    let warm = Trainer::open(&warm_cfg("warm", 1), &TrainOptions::default()).unwrap();
+    let cold = Trainer::open(
+        &config(&out.path().join("cold"), 1),
+        &TrainOptions::default(),
+    )
+    .unwrap();
+    let (warm_model, cold_model) = (warm.model().valid(), cold.model().valid());
+    let names = |dir: &Path| -> CodeNames {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("codes.json")).unwrap()).unwrap()
+    };
+    let (source_names, run_names) = (names(&source_dir), names(&out.path().join("warm")));
+    assert_eq!(source_names.identities, ["001"]);
+    assert_eq!(run_names.identities, ["001", "002"]);
+    let row = |n: &CodeNames, scan: &str| n.scans.iter().position(|s| s == scan).unwrap();
+    let points = Tensor::<3>::from_data(
+        TensorData::new(
+            (0..300)
+                .map(|i| ((i * 37) % 101) as f32 / 101.0 - 0.5)
+                .collect::<Vec<_>>(),
+            [1, 100, 3],
+        ),
+        &dev,
+    );
+    let sdf = |m: &imface_train::trainable::Trainable, scan: usize, id: usize| {
+        let (z_exp, z_id) = m.codes.lookup(&[scan], &[id]);
+        to_vec(m.net.sdf(points.clone(), z_exp, z_id, &[false]))
+    };
+    // A shared scan: the warm model computes exactly what the source computes.
+    assert_eq!(
+        sdf(&warm_model, row(&run_names, "001/smile"), 0),
+        sdf(&source, row(&source_names, "001/smile"), 0),
+        "the shared scan's SDF"
+    );
+    // A new identity's codes are the cold start's draw, seen through the source's network.
+    let (new_scan, new_id) = (row(&run_names, "002/smile"), 1);
+    let (warm_codes, cold_codes) = (
+        warm_model.codes.lookup(&[new_scan], &[new_id]),
+        cold_model.codes.lookup(&[new_scan], &[new_id]),
+    );
+    assert_eq!(to_vec(warm_codes.0.clone()), to_vec(cold_codes.0));
+    assert_eq!(to_vec(warm_codes.1.clone()), to_vec(cold_codes.1));
+    let mixed = imface_train::trainable::Trainable {
+        net: source.net.clone(),
+        codes: warm_model.codes.clone(),
+    };
+    assert_eq!(
+        sdf(&warm_model, new_scan, new_id),
+        sdf(&mixed, new_scan, new_id)
+    );
+    assert_ne!(
+        sdf(&warm_model, new_scan, new_id),
+        sdf(&cold_model, new_scan, new_id),
+        "the warm network is not the cold one"
+    );
+    // The run records the template the network carries: the source's.
+    let read = |d: &Path| std::fs::read_to_string(d.join("template_landmarks.json")).unwrap();
+    let values = |t: String| -> Vec<f64> {
+        let v: Vec<[f64; 3]> = serde_json::from_str(&t).unwrap();
+        v.into_iter().flatten().collect()
+    };
+    for (a, b) in values(read(&out.path().join("warm")))
+        .iter()
+        .zip(values(read(&source_dir)))
+    {
+        assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    }
+    drop((warm, cold));
+
+    // Trained, the warm start's first epoch fits better than the cold start's.
+    let first_total =
+        |c: &TrainConfig| train(c, &TrainOptions::default()).unwrap().history[0].total;
+    let (warm_total, cold_total) = (
+        first_total(&warm_cfg("warm-trained", 1)),
+        first_total(&config(&out.path().join("cold-trained"), 1)),
+    );
+    assert!(
+        warm_total < 0.8 * cold_total,
+        "first epoch: warm {warm_total}, cold {cold_total}"
+    );
+
+    // Another network, or no run at all: refused, naming the source, nothing written.
+    let mut other = warm_cfg("other", 1);
+    other.model.siren.width += 8;
+    let err = format!("{:#}", train(&other, &TrainOptions::default()).unwrap_err());
+    assert!(
+        err.contains(&source_dir.display().to_string()) && err.contains("model.siren.width"),
+        "{err}"
+    );
+    assert!(!out.path().join("other").exists());
+    let mut missing = warm_cfg("missing", 1);
+    missing.optim.init_from = Some(out.path().join("no-such-run"));
+    let err = format!(
+        "{:#}",
+        train(&missing, &TrainOptions::default()).unwrap_err()
+    );
+    assert!(
+        err.contains("no-such-run") && err.contains("no such run directory"),
+        "{err}"
+    );
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.try_into_vec_as::<f32>().unwrap()
 }

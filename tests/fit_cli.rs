@@ -567,3 +567,37 @@ fn a_diverging_scan_fails_by_name_while_the_others_finish() {
         assert_eq!(codes.is_file(), !failed, "{}", codes.display());
     }
 }
+
+#[test]
+fn some_preprocessed_scans_copied_out_of_their_run_are_fitted() {
+    // Two scans of the fixture's preprocessed run, without its summary.json: one copied, one
+    // a symlink to its directory.
+    let dir = tempfile::tempdir().unwrap();
+    let samples = fixture().join("samples");
+    let copy = dir.path().join("some/002/smile");
+    std::fs::create_dir_all(&copy).unwrap();
+    for f in std::fs::read_dir(samples.join("002/smile")).unwrap() {
+        let f = f.unwrap().path();
+        std::fs::copy(&f, copy.join(f.file_name().unwrap())).unwrap();
+    }
+    std::fs::create_dir_all(dir.path().join("some/001")).unwrap();
+    std::os::unix::fs::symlink(
+        samples.join("001/neutral"),
+        dir.path().join("some/001/neutral"),
+    )
+    .unwrap();
+    let some = dir.path().join("some");
+    let out = dir.path().join("fit");
+    let o = fit(some.to_str().unwrap(), out.to_str().unwrap(), "2");
+    assert!(o.status.success(), "{}", text(&o));
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["scans_ok"], 2, "{s}");
+    let names: Vec<&str> = s["scans"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["001/neutral", "002/smile"]);
+    assert!(out.join("001/neutral/codes.json").is_file());
+}

@@ -1,7 +1,8 @@
 //! What `imface fit` fits: the scans of an input, read into [`FitTarget`]s.
 //!
-//! - preprocessed scans (`imface preprocess` output, or one scan directory of
-//!   it): their surface and free SDF samples and landmarks;
+//! - preprocessed scans (`imface preprocess` output, one scan directory of it, or
+//!   `<identity>/<expression>/` scan directories copied out of it without its summary):
+//!   their surface and free SDF samples and landmarks;
 //! - raw scans with landmarks (any layout `imface preprocess` reads): they go
 //!   through the same pipeline first, with the settings the model's training
 //!   data was made with;
@@ -133,7 +134,10 @@ fn detect(input: &Path) -> Result<InputKind> {
     if input.is_file() {
         return Ok(InputKind::Points);
     }
-    if input.join(SUMMARY).is_file() || layout::is_scan_dir(input) {
+    if input.join(SUMMARY).is_file()
+        || layout::is_scan_dir(input)
+        || !scan_dirs_below(input)?.is_empty()
+    {
         return Ok(InputKind::Preprocessed);
     }
     if !point_files(input)?.is_empty() {
@@ -189,6 +193,12 @@ fn read_preprocessed(dir: &Path) -> Result<Targets> {
             vec![],
         ));
     }
+    if !dir.join(SUMMARY).is_file() {
+        let below = scan_dirs_below(dir)?;
+        if !below.is_empty() {
+            return read_scan_dirs(&below);
+        }
+    }
     let summary = layout::read_summary(dir)?;
     let mut targets = vec![];
     let mut failed = vec![];
@@ -206,6 +216,46 @@ fn read_preprocessed(dir: &Path) -> Result<Targets> {
         match read_scan_dir(&s.dir(dir), &s.id, neutral) {
             Ok(t) => targets.push(t),
             Err(e) => failed.push((s.id.clone(), format!("{e:#}"))),
+        }
+    }
+    Ok((targets, failed))
+}
+
+/// The scan directories `<dir>/<identity>/<expression>/`, sorted, of a preprocessed layout
+/// without its `summary.json`: some of a run's scans copied (or symlinked) elsewhere.
+fn scan_dirs_below(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut scans = vec![];
+    for identity in subdirs(dir)? {
+        scans.extend(
+            subdirs(&identity)?
+                .into_iter()
+                .filter(|d| layout::is_scan_dir(d)),
+        );
+    }
+    Ok(scans)
+}
+
+/// The directories in `dir` (symlinks to directories included), sorted.
+fn subdirs(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot list", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+/// The targets of scan directories named by their last two components; unreadable ones
+/// reported as failed.
+fn read_scan_dirs(dirs: &[PathBuf]) -> Result<Targets> {
+    let mut targets = vec![];
+    let mut failed = vec![];
+    for d in dirs {
+        let id = layout::scan_id_of_dir(d);
+        match read_scan_dir(d, &id.to_string(), id.is_neutral()) {
+            Ok(t) => targets.push(t),
+            Err(e) => failed.push((id.to_string(), format!("{e:#}"))),
         }
     }
     Ok((targets, failed))

@@ -2,6 +2,7 @@
 mod common;
 
 use common::{imface, json, synth, text};
+use imface_infer::shipped::DEFAULT_MODEL;
 
 #[test]
 fn train_resume_and_mesh_through_the_cli() {
@@ -103,6 +104,47 @@ fn train_resume_and_mesh_through_the_cli() {
     ]);
     assert!(text(&o).contains("epoch"), "{}", text(&o));
     assert_eq!(o.status.code(), Some(1));
+
+    // A warm start from the shipped model, by name: it was trained on synth identity 001 too,
+    // so it brings its network and the codes of both of this run's scans, and the first epoch
+    // fits far better than the cold start's first epoch above.
+    let warm = |out: &str, from: &str| {
+        train(&[
+            "--config",
+            config,
+            "--data",
+            &p("samples"),
+            "--out",
+            &p(out),
+            "--epochs",
+            "1",
+            "--init-from",
+            from,
+        ])
+    };
+    let o = warm("warm", DEFAULT_MODEL);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(
+        t.contains("warm start")
+            && t.contains("identities_copied=1")
+            && t.contains("expressions_copied=2"),
+        "{t}"
+    );
+    let first = |run: &str| {
+        json(&dir.path().join(run).join("summary.json"))["history"][0]["total"]
+            .as_f64()
+            .unwrap()
+    };
+    let (warm_total, cold_total) = (first("warm"), first("run"));
+    println!("first epoch: warm {warm_total}, cold {cold_total}");
+    assert!(
+        warm_total < 0.5 * cold_total,
+        "first epoch: warm {warm_total}, cold {cold_total}"
+    );
+    let o = warm("warm-nowhere", "no-such-model");
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("no-such-model"), "{}", text(&o));
 
     let o = imface(&[
         "mesh",

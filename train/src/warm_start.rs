@@ -119,7 +119,15 @@ pub fn warm_start(
     Ok((Trainable { net, codes }, report))
 }
 
-/// The `[model]` keys (code counts aside) whose values differ, as `key: ours vs theirs`.
+/// Keys that say how the network is computed or how fresh codes are drawn, not what it is.
+const NOT_THE_NETWORK: [&str; 3] = [
+    "model.input_gradients",
+    "model.fused_kernels",
+    "model.embeddings.init_std",
+];
+
+/// The `[model]` keys whose values differ (the code counts and [`NOT_THE_NETWORK`] aside), as
+/// `key = ours here, theirs there`.
 pub fn architecture_differences(theirs: &ModelConfig, ours: &ModelConfig) -> Vec<String> {
     let flat = |c: &ModelConfig| {
         let mut c = c.clone();
@@ -129,6 +137,9 @@ pub fn architecture_differences(theirs: &ModelConfig, ours: &ModelConfig) -> Vec
         let table: toml::Table = toml::Table::try_from(&c).expect("a model config serialises");
         let mut out = HashMap::new();
         flatten("model", &toml::Value::Table(table), &mut out);
+        for key in NOT_THE_NETWORK {
+            out.remove(key);
+        }
         out
     };
     let (a, b) = (flat(ours), flat(theirs));

@@ -413,6 +413,11 @@ fn a_warm_start_takes_the_network_and_the_codes_it_shares() {
     );
 
     // Another network, or no run at all: refused, naming the source, nothing written.
+    // How the network is computed is not the network: the forward jets instead of the
+    // reverse sweep start warm too.
+    let mut jets = warm_cfg("jets", 1);
+    jets.model.input_gradients = imface_model::config::InputGradients::Forward;
+    assert!(Trainer::open(&jets, &TrainOptions::default()).is_ok());
     let mut other = warm_cfg("other", 1);
     other.model.siren.width += 8;
     let err = format!("{:#}", train(&other, &TrainOptions::default()).unwrap_err());

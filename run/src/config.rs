@@ -81,6 +81,20 @@ pub struct OptimConfig {
     /// code counts aside). Absent: a cold start.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init_from: Option<PathBuf>,
+    /// The codes' learning rate as a multiple of `lr` (the network's). The paper trains both
+    /// at 1e-4 for 1,500 epochs; an epoch updates each scan's code once, so a short run moves
+    /// the codes far less than the network, and a larger factor lets them keep up (DeepSDF
+    /// trains its codes at twice its decoder's rate). 1: one rate for all (the paper).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub code_lr_factor: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn is_one(x: &f64) -> bool {
+    *x == 1.0
 }
 
 impl OptimConfig {

@@ -346,7 +346,16 @@ impl Trainer {
             .model
             .take()
             .expect("the model is back after each step");
-        self.model = Some(self.optim.step(lr, model, grads));
+        let factor = self.cfg.optim.code_lr_factor;
+        self.model = Some(if factor == 1.0 {
+            self.optim.step(lr, model, grads)
+        } else {
+            // Two steps of the one optimiser, each over its own parameters (Adam's state is
+            // per parameter): the network at lr, the codes at lr * factor.
+            let (codes, net) = code_gradients(&model, grads);
+            let model = self.optim.step(lr, model, net);
+            self.optim.step(lr * factor, model, codes)
+        });
         self.state.steps += 1;
         self.bar.inc(1);
         self.bar
@@ -578,6 +587,20 @@ fn from_rank_zero(
         .context("the optimiser state rank 0 sent")?;
     let state = serde_json::from_slice(&state_bytes).context("the progress rank 0 sent")?;
     Ok((threads, model, optim, state))
+}
+
+/// `grads` split into the codes' gradients and the rest (the network's).
+fn code_gradients(
+    model: &Trainable,
+    mut grads: GradientsParams,
+) -> (GradientsParams, GradientsParams) {
+    let mut codes = GradientsParams::new();
+    for id in [model.codes.identity.id, model.codes.expression.id] {
+        if let Some(g) = grads.remove::<2>(id) {
+            codes.register(id, g);
+        }
+    }
+    (codes, grads)
 }
 
 /// The devices the config names (`backend.devices`), else one of `backend.kind`.

@@ -441,3 +441,67 @@ fn a_warm_start_takes_the_network_and_the_codes_it_shares() {
 fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.try_into_vec_as::<f32>().unwrap()
 }
+
+#[test]
+fn the_code_lr_factor_scales_the_codes_steps_only() {
+    let out = tempfile::tempdir().unwrap();
+    let first_step = |dir: &str, factor: f64| {
+        let mut c = config(&out.path().join(dir), 1);
+        c.optim.code_lr_factor = factor;
+        let mut t = Trainer::open(&c, &TrainOptions::default()).unwrap();
+        let before = t.model().valid();
+        let plan = t.epoch_plan(0);
+        t.step(0, 0, &plan[0]).unwrap();
+        (before, t.model().valid(), c.to_toml())
+    };
+    let (start, one, one_toml) = first_step("one", 1.0);
+    let (start_ten, ten, ten_toml) = first_step("ten", 10.0);
+    // The default leaves the recorded config as it was; another factor is recorded.
+    assert!(!one_toml.contains("code_lr_factor"), "{one_toml}");
+    assert!(ten_toml.contains("code_lr_factor = 10.0"), "{ten_toml}");
+    let table = |m: &imface_train::trainable::Trainable| {
+        [
+            to_vec(m.codes.expression.val()),
+            to_vec(m.codes.identity.val()),
+        ]
+        .concat()
+    };
+    assert_eq!(table(&start), table(&start_ten), "the same start");
+    // Adam's first step is lr * m / (sqrt(v) + eps) with the same m and v in both runs: the
+    // codes move exactly 10x as far.
+    let (s, a, b) = (table(&start), table(&one), table(&ten));
+    let mut moved = 0;
+    for ((s, a), b) in s.iter().zip(&a).zip(&b) {
+        let (d1, d10) = (a - s, b - s);
+        if d1.abs() > 1e-7 {
+            moved += 1;
+            assert!(
+                (d10 - 10.0 * d1).abs() <= 1e-3 * (10.0 * d1).abs() + 1e-7,
+                "code step {d1} at factor 1, {d10} at factor 10"
+            );
+        } else {
+            assert!(
+                d10.abs() <= 1e-6,
+                "a code the batch did not touch moved by {d10}"
+            );
+        }
+    }
+    assert!(moved > 0, "the step moved no code");
+    // The network took the same step in both.
+    let dev = device(BackendKind::Flex, Precision::F32).unwrap();
+    let points = Tensor::<3>::from_data(
+        TensorData::new(
+            (0..150)
+                .map(|i| ((i * 29) % 53) as f32 / 53.0 - 0.5)
+                .collect::<Vec<_>>(),
+            [1, 50, 3],
+        ),
+        &dev,
+    );
+    let sdf = |m: &imface_train::trainable::Trainable| {
+        let (z_exp, z_id) = start.codes.lookup(&[0], &[0]);
+        to_vec(m.net.sdf(points.clone(), z_exp, z_id, &[false]))
+    };
+    assert_eq!(sdf(&one), sdf(&ten));
+    assert_ne!(sdf(&one), sdf(&start), "the network took a step");
+}

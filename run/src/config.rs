@@ -84,7 +84,8 @@ pub struct OptimConfig {
     /// The codes' learning rate as a multiple of `lr` (the network's). The paper trains both
     /// at 1e-4 for 1,500 epochs; an epoch updates each scan's code once, so a short run moves
     /// the codes far less than the network, and a larger factor lets them keep up (DeepSDF
-    /// trains its codes at twice its decoder's rate). 1: one rate for all (the paper).
+    /// trains its codes at twice its decoder's rate). 1: one rate for all (the paper). 10 on
+    /// the demo made the codes overshoot under the 1e6 embedding prior (QUALITY.md).
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub code_lr_factor: f64,
 }

@@ -251,7 +251,7 @@ mod tests {
             },
             Method {
                 key: "shipped",
-                label: "ict-v2",
+                label: "ict-v3",
                 report: &shipped,
             },
             Method {

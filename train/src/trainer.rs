@@ -209,7 +209,8 @@ impl Trainer {
             let mut landmarks = set.template_landmarks();
             if let Some(from) = &cfg.optim.init_from {
                 let warm;
-                (model, warm) = warm_start(model, &model_cfg, &set.names, from, &plain)?;
+                (model, warm) =
+                    warm_start(model, &model_cfg, &set.names, &set.preprocess, from, &plain)?;
                 landmarks = warm.template_landmarks;
             }
             write_inputs(run, &resolved, &set, landmarks)?;

@@ -13,10 +13,11 @@ use crate::trainable::Trainable;
 use burn::module::{Module, Param};
 use burn::store::ModuleRecord;
 use burn::tensor::{Device, Tensor, TensorData};
+use imface_data::preprocess::PreprocessConfig;
 use imface_model::{Embeddings, ModelConfig};
 use imface_run::CodeNames;
 use imface_run::error::{Context, Result, bail};
-use imface_run::files::CODES;
+use imface_run::files::{CODES, PREPROCESS};
 use imface_run::load::load_trained;
 use std::collections::HashMap;
 use std::path::Path;
@@ -30,15 +31,19 @@ pub struct WarmStart {
     pub expressions: (usize, usize),
     /// The source's template landmarks, which the network now carries.
     pub template_landmarks: [[f64; 3]; 5],
+    /// The preprocessing sections (`[align]`, `[crop]`) in which the source's training data
+    /// differs from this run's: its network expects faces in its own frame (warned).
+    pub framing_differs: Vec<&'static str>,
 }
 
 /// `model` (a fresh run's, on the autodiff device of `plain`) with the network of the run
 /// `from` and the codes it shares by name; `names` are the fresh run's code names, `model_cfg`
-/// its network.
+/// its network, `data` its training data's preprocessing settings.
 pub fn warm_start(
     model: Trainable,
     model_cfg: &ModelConfig,
     names: &CodeNames,
+    data: &PreprocessConfig,
     from: &Path,
     plain: &Device,
 ) -> Result<(Trainable, WarmStart)> {
@@ -103,10 +108,21 @@ pub fn warm_start(
         .codes
         .try_load_record(codes_record)
         .context("the warm start's codes")?;
+    let framing_differs = framing_differences(from, data);
+    if !framing_differs.is_empty() {
+        tracing::warn!(
+            "init_from {}: its training scans were preprocessed with other {} settings than this \
+             run's ({}); its network expects faces aligned and cropped as its own were",
+            from.display(),
+            framing_differs.join(" and "),
+            from.join(PREPROCESS).display()
+        );
+    }
     let report = WarmStart {
         identities,
         expressions,
         template_landmarks,
+        framing_differs,
     };
     tracing::info!(
         from = %from.display(),
@@ -117,6 +133,22 @@ pub fn warm_start(
         "warm start"
     );
     Ok((Trainable { net, codes }, report))
+}
+
+/// The sections of `from`'s preprocessing settings that put faces in another frame than
+/// `data` does (none when it has no readable `preprocess.toml`).
+fn framing_differences(from: &Path, data: &PreprocessConfig) -> Vec<&'static str> {
+    let Ok(theirs) = PreprocessConfig::load(&from.join(PREPROCESS)) else {
+        return vec![];
+    };
+    let mut differs = vec![];
+    if theirs.align != data.align {
+        differs.push("[align]");
+    }
+    if theirs.crop != data.crop {
+        differs.push("[crop]");
+    }
+    differs
 }
 
 /// Keys that say how the network is computed or how fresh codes are drawn, not what it is.

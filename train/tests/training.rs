@@ -13,6 +13,7 @@ use imface_model::{ImFace, ModelConfig};
 use imface_run::CodeNames;
 use imface_train::metrics::TERMS;
 use imface_train::trainer::{load_trained, seeded};
+use imface_train::warm_start::warm_start;
 use imface_train::{TrainConfig, TrainOptions, Trainer, train};
 use std::path::Path;
 use std::sync::OnceLock;
@@ -398,6 +399,47 @@ fn a_warm_start_takes_the_network_and_the_codes_it_shares() {
     {
         assert!((a - b).abs() < 1e-6, "{a} vs {b}");
     }
+    // A source whose scans were cropped otherwise is used, but reported (and warned about).
+    let recropped = out.path().join("recropped");
+    std::fs::create_dir_all(&recropped).unwrap();
+    for f in std::fs::read_dir(&source_dir).unwrap() {
+        let f = f.unwrap().path();
+        if f.is_file() {
+            std::fs::copy(&f, recropped.join(f.file_name().unwrap())).unwrap();
+        }
+    }
+    let mut pre =
+        imface_data::preprocess::PreprocessConfig::load(&source_dir.join("preprocess.toml"))
+            .unwrap();
+    let same = warm_start(
+        cold.model().clone(),
+        &ModelConfig::tiny(),
+        &run_names,
+        &pre,
+        &recropped,
+        &dev,
+    )
+    .unwrap()
+    .1;
+    assert!(
+        same.framing_differs.is_empty(),
+        "{:?}",
+        same.framing_differs
+    );
+    assert_eq!(same.identities, (1, 1));
+    assert_eq!(same.expressions, (3, 3));
+    pre.crop.radius_mm += 10.0;
+    let other = warm_start(
+        cold.model().clone(),
+        &ModelConfig::tiny(),
+        &run_names,
+        &pre,
+        &recropped,
+        &dev,
+    )
+    .unwrap()
+    .1;
+    assert_eq!(other.framing_differs, ["[crop]"]);
     drop((warm, cold));
 
     // Trained, the warm start's first epoch fits better than the cold start's.

@@ -162,7 +162,8 @@ pub fn scan_meshes(root: &Path) -> Result<BTreeMap<String, PathBuf>> {
     Ok(out)
 }
 
-fn sorted_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
+/// The directories in `dir` (symlinks to directories included), sorted.
+pub(crate) fn sorted_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("{}: cannot list", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))

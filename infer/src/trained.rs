@@ -51,12 +51,8 @@ impl TrainedModel {
             .with_context(|| format!("cannot read {}", run.join(MODEL).display()))?;
         let fingerprint = imface_data::fingerprint::hex(&bytes);
         let (config, trained) = load_trained_from(run, bytes, device)?;
+        let names = CodeNames::read(run)?;
         let names_path = run.join(CODES);
-        let names: CodeNames = serde_json::from_str(
-            &std::fs::read_to_string(&names_path)
-                .with_context(|| format!("cannot read {}", names_path.display()))?,
-        )
-        .with_context(|| format!("{}: not a code table", names_path.display()))?;
         // The names index the embedding tables: one name per row, or lookups would run off
         // the tables.
         let e = &config.model.embeddings;

@@ -17,7 +17,7 @@ use imface_data::preprocess::PreprocessConfig;
 use imface_model::{Embeddings, ModelConfig};
 use imface_run::CodeNames;
 use imface_run::error::{Context, Result, bail};
-use imface_run::files::{CODES, PREPROCESS};
+use imface_run::files::PREPROCESS;
 use imface_run::load::load_trained;
 use std::collections::HashMap;
 use std::path::Path;
@@ -64,11 +64,7 @@ pub fn warm_start(
             differences.join("; ")
         );
     }
-    let codes_path = from.join(CODES);
-    let text = std::fs::read_to_string(&codes_path)
-        .with_context(|| format!("cannot read {}", codes_path.display()))?;
-    let source_names: CodeNames = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a code-name file", codes_path.display()))?;
+    let source_names = CodeNames::read(from)?;
 
     let template_landmarks = landmarks_of(&source);
     let net_record = ModuleRecord::from_bytes(source.net.clone().into_record().into_bytes()?)

@@ -411,16 +411,20 @@ fn a_warm_start_takes_the_network_and_the_codes_it_shares() {
     let mut pre =
         imface_data::preprocess::PreprocessConfig::load(&source_dir.join("preprocess.toml"))
             .unwrap();
-    let same = warm_start(
-        cold.model().clone(),
-        &ModelConfig::tiny(),
-        &run_names,
-        &pre,
-        &recropped,
-        &dev,
-    )
-    .unwrap()
-    .1;
+    let report = |data: &imface_data::preprocess::PreprocessConfig| {
+        let model = cold.model().clone();
+        warm_start(
+            model,
+            &ModelConfig::tiny(),
+            &run_names,
+            data,
+            &recropped,
+            &dev,
+        )
+        .unwrap()
+        .1
+    };
+    let same = report(&pre);
     assert!(
         same.framing_differs.is_empty(),
         "{:?}",
@@ -429,17 +433,7 @@ fn a_warm_start_takes_the_network_and_the_codes_it_shares() {
     assert_eq!(same.identities, (1, 1));
     assert_eq!(same.expressions, (3, 3));
     pre.crop.radius_mm += 10.0;
-    let other = warm_start(
-        cold.model().clone(),
-        &ModelConfig::tiny(),
-        &run_names,
-        &pre,
-        &recropped,
-        &dev,
-    )
-    .unwrap()
-    .1;
-    assert_eq!(other.framing_differs, ["[crop]"]);
+    assert_eq!(report(&pre).framing_differs, ["[crop]"]);
     drop((warm, cold));
 
     // Trained, the warm start's first epoch fits better than the cold start's.

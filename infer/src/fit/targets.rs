@@ -12,6 +12,7 @@
 //!   `<stem>.landmarks.txt` (5 or 68 `x y z` lines, the cloud's units) aligns
 //!   the cloud like a scan and adds the landmark term; without one the cloud
 //!   must already be in the model's normalised frame.
+use crate::eval::sorted_dirs;
 use glam::DVec3;
 use imface_data::Landmarks;
 use imface_data::io::npy::Array2;
@@ -225,25 +226,14 @@ fn read_preprocessed(dir: &Path) -> Result<Targets> {
 /// without its `summary.json`: some of a run's scans copied (or symlinked) elsewhere.
 fn scan_dirs_below(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut scans = vec![];
-    for identity in subdirs(dir)? {
+    for identity in sorted_dirs(dir)? {
         scans.extend(
-            subdirs(&identity)?
+            sorted_dirs(&identity)?
                 .into_iter()
                 .filter(|d| layout::is_scan_dir(d)),
         );
     }
     Ok(scans)
-}
-
-/// The directories in `dir` (symlinks to directories included), sorted.
-fn subdirs(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("{}: cannot list", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_dir())
-        .collect();
-    v.sort();
-    Ok(v)
 }
 
 /// The targets of scan directories named by their last two components; unreadable ones

@@ -7,8 +7,15 @@
 //!
 //! Distances are measured in the normalised frame and reported in mm
 //! (`mm_per_unit` = 100 for the preprocessed data).
+//!
+//! Beside them, the normal error: the mean angle between a sample's normal and its nearest
+//! sample's normal on the other surface, both directions averaged (the angular form of
+//! Occupancy Networks' normal consistency). A high-frequency texture over the right shape
+//! barely moves the Chamfer distance (bumps of 0.1 mm) but tilts the normals by degrees, so this
+//! is the figure that sees it.
 use crate::partitioning::nearest::KdTree;
 use glam::DVec3;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Chamfer distance (mm) and F-score (percent) of a reconstruction against its ground truth.
@@ -100,6 +107,40 @@ pub fn distances_mm(tree: &KdTree, points: &[DVec3], mm_per_unit: f64) -> Vec<f6
         .collect()
 }
 
+/// Each query's normal against the normal of its nearest point in `tree` (built over the
+/// points whose normals are `tree_normals`, in their order): the angle in degrees between the
+/// two lines, in [0, 90] (|cos|: the samples' normals are oriented n_z >= 0, not outwards, so a
+/// normal and its opposite are the same surface direction). A query with no nearest point (not
+/// finite) counts as 90.
+pub fn normal_angles_deg(
+    tree: &KdTree,
+    tree_normals: &[DVec3],
+    queries: &[DVec3],
+    query_normals: &[DVec3],
+) -> Vec<f64> {
+    assert_eq!(tree.len(), tree_normals.len(), "one normal per tree point");
+    assert_eq!(queries.len(), query_normals.len(), "one normal per query");
+    queries
+        .par_iter()
+        .zip(query_normals)
+        .map(|(q, n)| match tree.nearest(*q) {
+            Some(near) => {
+                let c = tree_normals[near.index]
+                    .normalize_or_zero()
+                    .dot(n.normalize_or_zero());
+                c.abs().min(1.0).acos().to_degrees()
+            }
+            None => 90.0,
+        })
+        .collect()
+}
+
+/// The normal error (degrees) from the two directions' angles: their means averaged, as the
+/// Chamfer distance averages its two directions.
+pub fn normal_error_deg(gt_to_rec_deg: &[f64], rec_to_gt_deg: &[f64]) -> f64 {
+    (mean(gt_to_rec_deg) + mean(rec_to_gt_deg)) / 2.0
+}
+
 /// Component-wise mean over scans.
 pub fn mean_metrics(all: &[Metrics]) -> Option<Metrics> {
     if all.is_empty() {
@@ -171,6 +212,97 @@ mod tests {
         assert_eq!(from_distances(&[5.0], &[5.0], 1.0).fscore, 0.0);
         assert_eq!(harmonic(0.0, 0.0), 0.0);
         assert_eq!(percent_within(&[], 1.0), 0.0);
+    }
+
+    /// The height field z = amp * sin(k x) over [-0.5, 0.5]^2, `cells` triangle pairs along x.
+    fn ripples(amp: f64, k: f64, cells: usize) -> TriMesh {
+        let (nx, ny) = (cells, 4);
+        let mut v = Vec::new();
+        for j in 0..=ny {
+            for i in 0..=nx {
+                let (x, y) = (i as f64 / nx as f64 - 0.5, j as f64 / ny as f64 - 0.5);
+                v.push(DVec3::new(x, y, amp * (k * x).sin()));
+            }
+        }
+        let at = |i: usize, j: usize| (i + j * (nx + 1)) as u32;
+        let mut t = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                t.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
+                t.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
+            }
+        }
+        TriMesh::new(v, t)
+    }
+
+    fn samples(mesh: &TriMesh, n: usize, seed: u64) -> (Vec<DVec3>, Vec<DVec3>, KdTree) {
+        let s = crate::sampling::sample_with_normals(mesh, n, seed).unwrap();
+        let tree = KdTree::new(&s.points);
+        (s.points, s.normals, tree)
+    }
+
+    #[test]
+    fn normal_angles_of_planes() {
+        let (p, n, tree) = samples(&square(0.0), 20_000, 1);
+        let same = normal_angles_deg(&tree, &n, &p, &n);
+        assert!(
+            same.iter().all(|a| *a < 1e-3),
+            "{:?}",
+            same.iter().fold(0.0f64, |m, a| m.max(*a))
+        );
+        // A plane tilted by 10 degrees about y: every pair of normals is 10 degrees apart,
+        // whichever points are nearest, and a normal flipped is the same line.
+        let tilt = glam::DQuat::from_rotation_y(10f64.to_radians());
+        let mut tilted = square(0.0);
+        tilted.vertices.iter_mut().for_each(|v| *v = tilt * *v);
+        let (tp, tn, ttree) = samples(&tilted, 20_000, 2);
+        let flipped: Vec<DVec3> = tn.iter().map(|x| -*x).collect();
+        for (g, r) in [
+            (
+                normal_angles_deg(&ttree, &tn, &p, &n),
+                normal_angles_deg(&tree, &n, &tp, &tn),
+            ),
+            (
+                normal_angles_deg(&ttree, &flipped, &p, &n),
+                normal_angles_deg(&tree, &n, &tp, &flipped),
+            ),
+        ] {
+            let e = normal_error_deg(&g, &r);
+            assert!((e - 10.0).abs() < 1e-6, "{e}");
+        }
+    }
+
+    #[test]
+    fn ripples_against_their_plane_match_quadrature() {
+        // z = a sin(k x) against the plane z = 0, from the ripples' side: each sample's normal
+        // is tilted by atan(a k |cos k x|) from the plane's, and area-uniform samples weight x
+        // by the arc length sqrt(1 + (a k cos k x)^2). Three wavelengths of 1 mm amplitude.
+        let (amp, k) = (0.01, 6.0 * std::f64::consts::PI);
+        let (rp, rn, _) = samples(&ripples(amp, k, 600), 60_000, 3);
+        let (_, pn, ptree) = samples(&square(0.0), 60_000, 4);
+        let got = mean(&normal_angles_deg(&ptree, &pn, &rp, &rn));
+        let (mut num, mut den) = (0.0, 0.0);
+        let steps = 100_000;
+        for i in 0..steps {
+            let x = (i as f64 + 0.5) / steps as f64 - 0.5;
+            let slope = amp * k * (k * x).cos();
+            let w = (1.0 + slope * slope).sqrt();
+            num += slope.abs().atan().to_degrees() * w;
+            den += w;
+        }
+        let want = num / den;
+        // ~6.9 degrees for these ripples; the chord facets of 600 cells move it by ~0.01.
+        assert!((got - want).abs() < 0.1, "{got} vs {want}");
+        assert!(want > 5.0, "{want}");
+        // The same ripples at a tenth the amplitude: a tenth the angle, near enough (atan is
+        // linear there), where the surface moves by at most 0.1 mm.
+        let (sp, sn, _) = samples(&ripples(amp / 10.0, k, 600), 60_000, 5);
+        let small = mean(&normal_angles_deg(&ptree, &pn, &sp, &sn));
+        assert!(
+            (small - want / 10.0).abs() < 0.1,
+            "{small} vs {}",
+            want / 10.0
+        );
     }
 
     #[test]

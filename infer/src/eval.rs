@@ -12,12 +12,17 @@
 //! The paper's ground truth bridges the openings, so its figures compare with the second; the
 //! first also charges a model for closing a mouth the scan has no surface in.
 //!
+//! Each scan also gets its normal error ([`imface_geometry::metrics::normal_error_deg`]), the
+//! openings left out the same way: the figure that sees a bumpy texture over the right shape.
+//!
 //! Both directories use the layout of the preprocessed data,
 //! `<root>/<identity>/<expression>/mesh.obj` (or `mesh.ply`). A scan whose
 //! mesh cannot be read or sampled is reported as failed, naming the file,
 //! and the others still finish.
 use imface_data::io::{atomic, read_mesh};
-use imface_geometry::metrics::{Metrics, distances_mm, from_distances, mean_metrics};
+use imface_geometry::metrics::{
+    Metrics, distances_mm, from_distances, mean_metrics, normal_angles_deg, normal_error_deg,
+};
 use imface_geometry::openings::{Closest, Openings};
 use imface_geometry::partitioning::nearest::KdTree;
 use imface_geometry::registration::icp::{IcpOptions, icp};
@@ -94,6 +99,9 @@ pub struct ScanResult {
     /// The same with the reconstruction's samples over the scan's openings (closest point on
     /// the rim of a hole) left out of rec -> gt and the precision.
     pub openings_excluded: Metrics,
+    /// Mean angle (degrees) between the normals of nearest samples, both directions averaged,
+    /// the reconstruction's samples over the openings left out as in `openings_excluded`.
+    pub normal_error_deg: f64,
     /// Percent of the reconstruction's samples left out of `openings_excluded`.
     pub excluded_percent: f64,
     /// Percent of the reconstruction's samples past the scan's outline (closest point on
@@ -129,6 +137,8 @@ pub struct EvalReport {
     pub mean: Option<Metrics>,
     /// Mean of the scans' `openings_excluded`.
     pub mean_openings_excluded: Option<Metrics>,
+    /// Mean of the scans' `normal_error_deg`.
+    pub mean_normal_error_deg: Option<f64>,
     /// Every scan evaluated, in input order.
     pub scans: Vec<ScanResult>,
     /// The scans that failed.
@@ -281,13 +291,18 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     // the sample spacing, ~0.13 mm at 150k points on a face.)
     let (gt_mesh, gt) = load(&pair.gt, opts.seed)?;
     let gt_tree = KdTree::new(&gt.points);
-    let (rec_points, it, before, after) = match &opts.icp {
+    let (rec_points, rec_normals, it, before, after) = match &opts.icp {
         Some(o) => {
             let r = icp(&rec.points, &gt_tree, Some(&gt.normals), o);
             let moved: Vec<_> = rec.points.iter().map(|p| r.transform.apply(*p)).collect();
-            (moved, r.iterations, r.rms_before, r.rms_after)
+            let turned: Vec<_> = rec
+                .normals
+                .iter()
+                .map(|n| r.transform.rotation * *n)
+                .collect();
+            (moved, turned, r.iterations, r.rms_before, r.rms_after)
         }
-        None => (rec.points, 0, f64::NAN, f64::NAN),
+        None => (rec.points, rec.normals, 0, f64::NAN, f64::NAN),
     };
     let rec_tree = KdTree::new(&rec_points);
     let gt_to_rec = distances_mm(&rec_tree, &gt.points, opts.mm_per_unit);
@@ -303,24 +318,33 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     };
     let (excluded_percent, past_outline_percent) =
         (share(Closest::Opening), share(Closest::Outline));
-    let mut rec_to_surface: Vec<f64> = rec_to_gt
-        .iter()
-        .zip(&closest)
-        .filter_map(|(d, c)| (*c != Some(Closest::Opening)).then_some(*d))
-        .collect();
+    let over_surface = |values: &[f64]| -> Vec<f64> {
+        values
+            .iter()
+            .zip(&closest)
+            .filter_map(|(d, c)| (*c != Some(Closest::Opening)).then_some(*d))
+            .collect()
+    };
+    let rec_to_gt_angles = normal_angles_deg(&gt_tree, &gt.normals, &rec_points, &rec_normals);
+    let (mut rec_to_surface, mut rec_to_surface_angles) =
+        (over_surface(&rec_to_gt), over_surface(&rec_to_gt_angles));
     if rec_to_surface.is_empty() {
         // A reconstruction entirely over a hole has nothing left to measure: count it all
         // rather than report a mean of nothing.
         tracing::warn!(scan = %pair.id, "every sample of the reconstruction lies over an opening of the scan; counting them all");
         rec_to_surface = rec_to_gt.clone();
+        rec_to_surface_angles = rec_to_gt_angles;
     }
     let openings_excluded = from_distances(&gt_to_rec, &rec_to_surface, opts.threshold_mm);
+    let gt_to_rec_angles = normal_angles_deg(&rec_tree, &rec_normals, &gt.points, &gt.normals);
+    let normal_error_deg = normal_error_deg(&gt_to_rec_angles, &rec_to_surface_angles);
     Ok(ScanResult {
         id: pair.id.clone(),
         pred: pair.pred.clone(),
         gt: pair.gt.clone(),
         metrics,
         openings_excluded,
+        normal_error_deg,
         excluded_percent,
         past_outline_percent,
         icp_iterations: it,
@@ -363,11 +387,14 @@ pub fn evaluate(pairs: &[Pair], opts: &EvalOptions) -> EvalReport {
     }
     let all: Vec<Metrics> = scans.iter().map(|s| s.metrics).collect();
     let excluded: Vec<Metrics> = scans.iter().map(|s| s.openings_excluded).collect();
+    let angles = scans.iter().map(|s| s.normal_error_deg);
     EvalReport {
         options: *opts,
         icp: opts.icp.is_some(),
         mean: mean_metrics(&all),
         mean_openings_excluded: mean_metrics(&excluded),
+        mean_normal_error_deg: (!scans.is_empty())
+            .then(|| angles.sum::<f64>() / scans.len() as f64),
         scans,
         failed,
     }
@@ -377,12 +404,13 @@ pub fn evaluate(pairs: &[Pair], opts: &EvalOptions) -> EvalReport {
 pub fn to_csv(r: &EvalReport) -> String {
     let mut s = String::from(
         "id,chamfer_mm,gt_to_rec_mm,rec_to_gt_mm,precision,recall,fscore,icp_iterations,\
-         chamfer_openings_excluded_mm,rec_to_gt_openings_excluded_mm,fscore_openings_excluded\n",
+         chamfer_openings_excluded_mm,rec_to_gt_openings_excluded_mm,fscore_openings_excluded,\
+         normal_error_deg\n",
     );
-    let row = |s: &mut String, id: &str, m: &Metrics, x: &Metrics, it: String| {
+    let row = |s: &mut String, id: &str, m: &Metrics, x: &Metrics, angle: f64, it: String| {
         let _ = writeln!(
             s,
-            "{id},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{it},{:.6},{:.6},{:.4}",
+            "{id},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{it},{:.6},{:.6},{:.4},{angle:.4}",
             m.chamfer_mm,
             m.gt_to_rec_mm,
             m.rec_to_gt_mm,
@@ -396,10 +424,13 @@ pub fn to_csv(r: &EvalReport) -> String {
     };
     for x in &r.scans {
         let it = x.icp_iterations.to_string();
-        row(&mut s, &x.id, &x.metrics, &x.openings_excluded, it);
+        let angle = x.normal_error_deg;
+        row(&mut s, &x.id, &x.metrics, &x.openings_excluded, angle, it);
     }
-    if let (Some(m), Some(x)) = (&r.mean, &r.mean_openings_excluded) {
-        row(&mut s, "mean", m, x, String::new());
+    if let (Some(m), Some(x), Some(a)) =
+        (&r.mean, &r.mean_openings_excluded, r.mean_normal_error_deg)
+    {
+        row(&mut s, "mean", m, x, a, String::new());
     }
     s
 }
@@ -418,14 +449,15 @@ pub fn to_markdown(r: &EvalReport) -> String {
     );
     s.push_str(
         "The last two columns leave out the reconstruction's samples over the scan's openings \
-         (closest point on the rim of a hole; past the outline still counts).\n\n",
+         (closest point on the rim of a hole; past the outline still counts); so does the \
+         normal error, the mean angle between the normals of nearest samples.\n\n",
     );
-    s.push_str("| scan | Chamfer (mm) | gt->rec (mm) | rec->gt (mm) | precision (%) | recall (%) | F-score (%) | Chamfer, openings excluded (mm) | F-score, openings excluded (%) |\n");
-    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
-    let row = |s: &mut String, id: &str, m: &Metrics, x: &Metrics| {
+    s.push_str("| scan | Chamfer (mm) | gt->rec (mm) | rec->gt (mm) | precision (%) | recall (%) | F-score (%) | Chamfer, openings excluded (mm) | F-score, openings excluded (%) | normal error (deg) |\n");
+    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    let row = |s: &mut String, id: &str, m: &Metrics, x: &Metrics, angle: f64| {
         let _ = writeln!(
             s,
-            "| {id} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} |",
+            "| {id} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {angle:.2} |",
             m.chamfer_mm,
             m.gt_to_rec_mm,
             m.rec_to_gt_mm,
@@ -436,11 +468,19 @@ pub fn to_markdown(r: &EvalReport) -> String {
             x.fscore
         );
     };
-    if let (Some(m), Some(x)) = (&r.mean, &r.mean_openings_excluded) {
-        row(&mut s, &format!("**mean of {}**", r.scans.len()), m, x);
+    if let (Some(m), Some(x), Some(a)) =
+        (&r.mean, &r.mean_openings_excluded, r.mean_normal_error_deg)
+    {
+        row(&mut s, &format!("**mean of {}**", r.scans.len()), m, x, a);
     }
     for x in &r.scans {
-        row(&mut s, &x.id, &x.metrics, &x.openings_excluded);
+        row(
+            &mut s,
+            &x.id,
+            &x.metrics,
+            &x.openings_excluded,
+            x.normal_error_deg,
+        );
     }
     if !r.failed.is_empty() {
         let _ = writeln!(s, "\n{} scans failed:\n", r.failed.len());
@@ -469,12 +509,16 @@ mod tests {
 
     /// A bumpy height-field patch, in normalised units.
     fn patch(offset: DVec3) -> TriMesh {
-        let n = 40;
+        height_field(40, 40, offset)
+    }
+
+    /// [`patch`] on a grid of `nx` x `ny` cells.
+    fn height_field(nx: usize, ny: usize, offset: DVec3) -> TriMesh {
         let mut v = Vec::new();
         let mut t = Vec::new();
-        for j in 0..=n {
-            for i in 0..=n {
-                let (x, y) = (i as f64 / n as f64 - 0.5, j as f64 / n as f64 - 0.5);
+        for j in 0..=ny {
+            for i in 0..=nx {
+                let (x, y) = (i as f64 / nx as f64 - 0.5, j as f64 / ny as f64 - 0.5);
                 v.push(
                     DVec3::new(
                         x,
@@ -484,9 +528,9 @@ mod tests {
                 );
             }
         }
-        let at = |i: usize, j: usize| (i + j * (n + 1)) as u32;
-        for j in 0..n {
-            for i in 0..n {
+        let at = |i: usize, j: usize| (i + j * (nx + 1)) as u32;
+        for j in 0..ny {
+            for i in 0..nx {
                 t.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
                 t.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
             }
@@ -627,6 +671,48 @@ mod tests {
         .unwrap();
         assert!(same.excluded_percent < 0.01, "{same:?}");
         assert_eq!(same.openings_excluded.chamfer_mm, 0.0);
+    }
+
+    #[test]
+    fn a_rippled_surface_has_a_normal_error_its_chamfer_distance_hides() {
+        // The patch with ripples of 0.1 mm amplitude and 10 mm wavelength along x over it, on
+        // a grid of 1 mm along x: the surface moves by their mean height, 0.06 mm, while their
+        // slope tilts its normals by atan(0.001 * 2 pi / 0.1) = 3.6 degrees at most, 2.3 on
+        // average (against the smooth patch's, whose nearest sample's normal is nearly the
+        // same anywhere within a sample spacing).
+        let fine = |ripple: f64| {
+            let mut m = height_field(1000, 40, DVec3::ZERO);
+            let k = 2.0 * std::f64::consts::PI / 0.1;
+            m.vertices
+                .iter_mut()
+                .for_each(|v| v.z += ripple * (k * v.x).sin());
+            m
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
+        write_mesh(&gt.join("a/smooth/mesh.obj"), &fine(0.0)).unwrap();
+        write_mesh(&gt.join("a/rippled/mesh.obj"), &fine(0.0)).unwrap();
+        write_mesh(&pred.join("a/smooth/mesh.obj"), &fine(0.0)).unwrap();
+        write_mesh(&pred.join("a/rippled/mesh.obj"), &fine(0.001)).unwrap();
+        let r = evaluate(&pair_up(&pred, &gt, false).unwrap(), &opts());
+        let [rippled, smooth] = [&r.scans[0], &r.scans[1]];
+        // acos near 1 in f64 leaves ~1e-7 degrees of rounding.
+        assert!(smooth.normal_error_deg < 1e-4, "{smooth:?}");
+        assert!(rippled.metrics.chamfer_mm < 0.35, "{rippled:?}");
+        assert!(
+            (1.5..3.0).contains(&rippled.normal_error_deg),
+            "{rippled:?}"
+        );
+        let mean = r.mean_normal_error_deg.unwrap();
+        let by_hand = (rippled.normal_error_deg + smooth.normal_error_deg) / 2.0;
+        assert!((mean - by_hand).abs() < 1e-12, "{mean} vs {by_hand}");
+        write_report(dir.path(), &r).unwrap();
+        let csv = std::fs::read_to_string(dir.path().join(CSV)).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+        assert_eq!(header.last(), Some(&"normal_error_deg"));
+        assert_eq!(last.len(), header.len());
+        assert!((last.last().unwrap().parse::<f64>().unwrap() - mean).abs() < 1e-4);
     }
 
     #[test]

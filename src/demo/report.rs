@@ -195,6 +195,7 @@ mod tests {
             metrics: metrics(chamfer, fscore),
             // Openings excluded: half the error.
             openings_excluded: metrics(chamfer / 2.0, (100.0 + fscore) / 2.0),
+            normal_error_deg: 1.0,
             excluded_percent: 1.0,
             past_outline_percent: 0.0,
             icp_iterations: 0,
@@ -217,6 +218,7 @@ mod tests {
             icp: true,
             mean,
             mean_openings_excluded,
+            mean_normal_error_deg: None,
             scans,
             failed: vec![],
         }

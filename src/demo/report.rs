@@ -253,7 +253,7 @@ mod tests {
             },
             Method {
                 key: "shipped",
-                label: "ict-v3",
+                label: "ict-v4",
                 report: &shipped,
             },
             Method {

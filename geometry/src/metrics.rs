@@ -13,7 +13,7 @@
 //! Occupancy Networks' normal consistency). A high-frequency texture over the right shape
 //! barely moves the Chamfer distance (bumps of 0.1 mm) but tilts the normals by degrees, so this
 //! is the figure that sees it.
-use crate::partitioning::nearest::KdTree;
+use crate::partitioning::nearest::{KdTree, Nearest, distance};
 use glam::DVec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -101,29 +101,30 @@ pub fn compare_with_trees(
 
 /// Each of `points`' distance to its nearest point in `tree`, in mm.
 pub fn distances_mm(tree: &KdTree, points: &[DVec3], mm_per_unit: f64) -> Vec<f64> {
-    tree.distances(points)
-        .into_iter()
-        .map(|d| d * mm_per_unit)
-        .collect()
+    nearest_distances_mm(&tree.nearest_each(points), mm_per_unit)
 }
 
-/// Each query's normal against the normal of its nearest point in `tree` (built over the
-/// points whose normals are `tree_normals`, in their order): the angle in degrees between the
-/// two lines, in [0, 90] (|cos|: the samples' normals are oriented n_z >= 0, not outwards, so a
-/// normal and its opposite are the same surface direction). A query with no nearest point (not
-/// finite) counts as 90.
+/// [`distances_mm`] of queries already answered ([`KdTree::nearest_each`]).
+pub fn nearest_distances_mm(nearest: &[Option<Nearest>], mm_per_unit: f64) -> Vec<f64> {
+    nearest.iter().map(|n| distance(n) * mm_per_unit).collect()
+}
+
+/// Each query's normal (`query_normals`) against the normal of its nearest point
+/// (`nearest`, from [`KdTree::nearest_each`] over the points whose normals are
+/// `tree_normals`, in their order): the angle in degrees between the two lines, in [0, 90]
+/// (|cos|: the samples' normals are oriented n_z >= 0, not outwards, so a normal and its
+/// opposite are the same surface direction). A query with no nearest point (not finite)
+/// counts as 90.
 pub fn normal_angles_deg(
-    tree: &KdTree,
+    nearest: &[Option<Nearest>],
     tree_normals: &[DVec3],
-    queries: &[DVec3],
     query_normals: &[DVec3],
 ) -> Vec<f64> {
-    assert_eq!(tree.len(), tree_normals.len(), "one normal per tree point");
-    assert_eq!(queries.len(), query_normals.len(), "one normal per query");
-    queries
+    assert_eq!(nearest.len(), query_normals.len(), "one normal per query");
+    nearest
         .par_iter()
         .zip(query_normals)
-        .map(|(q, n)| match tree.nearest(*q) {
+        .map(|(near, n)| match near {
             Some(near) => {
                 let c = tree_normals[near.index]
                     .normalize_or_zero()
@@ -216,23 +217,19 @@ mod tests {
 
     /// The height field z = amp * sin(k x) over [-0.5, 0.5]^2, `cells` triangle pairs along x.
     fn ripples(amp: f64, k: f64, cells: usize) -> TriMesh {
-        let (nx, ny) = (cells, 4);
-        let mut v = Vec::new();
-        for j in 0..=ny {
-            for i in 0..=nx {
-                let (x, y) = (i as f64 / nx as f64 - 0.5, j as f64 / ny as f64 - 0.5);
-                v.push(DVec3::new(x, y, amp * (k * x).sin()));
-            }
-        }
-        let at = |i: usize, j: usize| (i + j * (nx + 1)) as u32;
-        let mut t = Vec::new();
-        for j in 0..ny {
-            for i in 0..nx {
-                t.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
-                t.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
-            }
-        }
-        TriMesh::new(v, t)
+        TriMesh::height_field([-0.5, -0.5], [0.5, 0.5], [cells, 4], |x, _| {
+            amp * (k * x).sin()
+        })
+    }
+
+    /// [`normal_angles_deg`] of `queries` against the points of `tree`.
+    fn angles(
+        tree: &KdTree,
+        tree_normals: &[DVec3],
+        queries: &[DVec3],
+        normals: &[DVec3],
+    ) -> Vec<f64> {
+        normal_angles_deg(&tree.nearest_each(queries), tree_normals, normals)
     }
 
     fn samples(mesh: &TriMesh, n: usize, seed: u64) -> (Vec<DVec3>, Vec<DVec3>, KdTree) {
@@ -244,7 +241,7 @@ mod tests {
     #[test]
     fn normal_angles_of_planes() {
         let (p, n, tree) = samples(&square(0.0), 20_000, 1);
-        let same = normal_angles_deg(&tree, &n, &p, &n);
+        let same = angles(&tree, &n, &p, &n);
         assert!(
             same.iter().all(|a| *a < 1e-3),
             "{:?}",
@@ -254,17 +251,14 @@ mod tests {
         // whichever points are nearest, and a normal flipped is the same line.
         let tilt = glam::DQuat::from_rotation_y(10f64.to_radians());
         let mut tilted = square(0.0);
-        tilted.vertices.iter_mut().for_each(|v| *v = tilt * *v);
+        tilted.map_vertices(|v| tilt * v);
         let (tp, tn, ttree) = samples(&tilted, 20_000, 2);
         let flipped: Vec<DVec3> = tn.iter().map(|x| -*x).collect();
         for (g, r) in [
+            (angles(&ttree, &tn, &p, &n), angles(&tree, &n, &tp, &tn)),
             (
-                normal_angles_deg(&ttree, &tn, &p, &n),
-                normal_angles_deg(&tree, &n, &tp, &tn),
-            ),
-            (
-                normal_angles_deg(&ttree, &flipped, &p, &n),
-                normal_angles_deg(&tree, &n, &tp, &flipped),
+                angles(&ttree, &flipped, &p, &n),
+                angles(&tree, &n, &tp, &flipped),
             ),
         ] {
             let e = normal_error_deg(&g, &r);
@@ -280,7 +274,7 @@ mod tests {
         let (amp, k) = (0.01, 6.0 * std::f64::consts::PI);
         let (rp, rn, _) = samples(&ripples(amp, k, 600), 60_000, 3);
         let (_, pn, ptree) = samples(&square(0.0), 60_000, 4);
-        let got = mean(&normal_angles_deg(&ptree, &pn, &rp, &rn));
+        let got = mean(&angles(&ptree, &pn, &rp, &rn));
         let (mut num, mut den) = (0.0, 0.0);
         let steps = 100_000;
         for i in 0..steps {
@@ -297,7 +291,7 @@ mod tests {
         // The same ripples at a tenth the amplitude: a tenth the angle, near enough (atan is
         // linear there), where the surface moves by at most 0.1 mm.
         let (sp, sn, _) = samples(&ripples(amp / 10.0, k, 600), 60_000, 5);
-        let small = mean(&normal_angles_deg(&ptree, &pn, &sp, &sn));
+        let small = mean(&angles(&ptree, &pn, &sp, &sn));
         assert!(
             (small - want / 10.0).abs() < 0.1,
             "{small} vs {}",

@@ -21,7 +21,8 @@
 //! and the others still finish.
 use imface_data::io::{atomic, read_mesh};
 use imface_geometry::metrics::{
-    Metrics, distances_mm, from_distances, mean_metrics, normal_angles_deg, normal_error_deg,
+    Metrics, from_distances, mean_metrics, nearest_distances_mm, normal_angles_deg,
+    normal_error_deg,
 };
 use imface_geometry::openings::{Closest, Openings};
 use imface_geometry::partitioning::nearest::KdTree;
@@ -305,8 +306,13 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
         None => (rec.points, rec.normals, 0, f64::NAN, f64::NAN),
     };
     let rec_tree = KdTree::new(&rec_points);
-    let gt_to_rec = distances_mm(&rec_tree, &gt.points, opts.mm_per_unit);
-    let rec_to_gt = distances_mm(&gt_tree, &rec_points, opts.mm_per_unit);
+    // One search per point and direction: its distance and its nearest point's normal.
+    let (nearest_rec, nearest_gt) = (
+        rec_tree.nearest_each(&gt.points),
+        gt_tree.nearest_each(&rec_points),
+    );
+    let gt_to_rec = nearest_distances_mm(&nearest_rec, opts.mm_per_unit);
+    let rec_to_gt = nearest_distances_mm(&nearest_gt, opts.mm_per_unit);
     let metrics = from_distances(&gt_to_rec, &rec_to_gt, opts.threshold_mm);
     let openings = Openings::of(&gt_mesh);
     let closest: Vec<Option<Closest>> = rec_points
@@ -325,7 +331,7 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
             .filter_map(|(d, c)| (*c != Some(Closest::Opening)).then_some(*d))
             .collect()
     };
-    let rec_to_gt_angles = normal_angles_deg(&gt_tree, &gt.normals, &rec_points, &rec_normals);
+    let rec_to_gt_angles = normal_angles_deg(&nearest_gt, &gt.normals, &rec_normals);
     let (mut rec_to_surface, mut rec_to_surface_angles) =
         (over_surface(&rec_to_gt), over_surface(&rec_to_gt_angles));
     if rec_to_surface.is_empty() {
@@ -336,7 +342,7 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
         rec_to_surface_angles = rec_to_gt_angles;
     }
     let openings_excluded = from_distances(&gt_to_rec, &rec_to_surface, opts.threshold_mm);
-    let gt_to_rec_angles = normal_angles_deg(&rec_tree, &rec_normals, &gt.points, &gt.normals);
+    let gt_to_rec_angles = normal_angles_deg(&nearest_rec, &rec_normals, &gt.normals);
     let normal_error_deg = normal_error_deg(&gt_to_rec_angles, &rec_to_surface_angles);
     Ok(ScanResult {
         id: pair.id.clone(),
@@ -514,28 +520,11 @@ mod tests {
 
     /// [`patch`] on a grid of `nx` x `ny` cells.
     fn height_field(nx: usize, ny: usize, offset: DVec3) -> TriMesh {
-        let mut v = Vec::new();
-        let mut t = Vec::new();
-        for j in 0..=ny {
-            for i in 0..=nx {
-                let (x, y) = (i as f64 / nx as f64 - 0.5, j as f64 / ny as f64 - 0.5);
-                v.push(
-                    DVec3::new(
-                        x,
-                        y,
-                        0.3 * (-(x * x + 2.0 * y * y) * 6.0).exp() + 0.1 * x * y,
-                    ) + offset,
-                );
-            }
-        }
-        let at = |i: usize, j: usize| (i + j * (nx + 1)) as u32;
-        for j in 0..ny {
-            for i in 0..nx {
-                t.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
-                t.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
-            }
-        }
-        TriMesh::new(v, t)
+        let mut m = TriMesh::height_field([-0.5, -0.5], [0.5, 0.5], [nx, ny], |x, y| {
+            0.3 * (-(x * x + 2.0 * y * y) * 6.0).exp() + 0.1 * x * y
+        });
+        m.map_vertices(|v| v + offset);
+        m
     }
 
     fn opts() -> EvalOptions {
@@ -683,9 +672,7 @@ mod tests {
         let fine = |ripple: f64| {
             let mut m = height_field(1000, 40, DVec3::ZERO);
             let k = 2.0 * std::f64::consts::PI / 0.1;
-            m.vertices
-                .iter_mut()
-                .for_each(|v| v.z += ripple * (k * v.x).sin());
+            m.map_vertices(|v| v + DVec3::Z * (ripple * (k * v.x).sin()));
             m
         };
         let dir = tempfile::tempdir().unwrap();

@@ -37,32 +37,15 @@ fn landmark_vertices() -> [usize; 5] {
 }
 
 fn face(id: [f64; 3], exp: [f64; 2]) -> TriMesh {
-    let mut v = Vec::new();
-    for j in 0..=N {
-        for i in 0..=N {
-            let (x, y) = (
-                i as f64 / N as f64 * 180.0 - 90.0,
-                j as f64 / N as f64 * 180.0 - 90.0,
-            );
-            let (u, w) = (x / 90.0, y / 90.0);
-            let base = -40.0 * (u * u + w * w) + 30.0 * (-(u * u + w * w) * 20.0).exp();
-            let ident = id[0] * 6.0 * (u * 3.0).cos()
-                + id[1] * 5.0 * w * w
-                + id[2] * 4.0 * (u * w * 4.0).sin();
-            let expr = exp[0] * 5.0 * (-((w + 0.45) * (w + 0.45)) * 30.0).exp()
-                + exp[1] * 4.0 * u * (-(w * w) * 5.0).exp();
-            v.push(DVec3::new(x, y, base + ident + expr));
-        }
-    }
-    let at = |i: usize, j: usize| (i + j * (N + 1)) as u32;
-    let mut t = Vec::new();
-    for j in 0..N {
-        for i in 0..N {
-            t.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
-            t.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
-        }
-    }
-    TriMesh::new(v, t)
+    TriMesh::height_field([-90.0, -90.0], [90.0, 90.0], [N, N], |x, y| {
+        let (u, w) = (x / 90.0, y / 90.0);
+        let base = -40.0 * (u * u + w * w) + 30.0 * (-(u * u + w * w) * 20.0).exp();
+        let ident =
+            id[0] * 6.0 * (u * 3.0).cos() + id[1] * 5.0 * w * w + id[2] * 4.0 * (u * w * 4.0).sin();
+        let expr = exp[0] * 5.0 * (-((w + 0.45) * (w + 0.45)) * 30.0).exp()
+            + exp[1] * 4.0 * u * (-(w * w) * 5.0).exp();
+        base + ident + expr
+    })
 }
 
 fn coefficients(seed: usize) -> ([f64; 3], [[f64; 2]; 3]) {

@@ -85,23 +85,9 @@ mod tests {
 
     /// A wavy grid wider than the sphere.
     fn grid(n: usize, half: f64) -> TriMesh {
-        let mut m = TriMesh::default();
-        for j in 0..=n {
-            for i in 0..=n {
-                let x = -half + 2.0 * half * i as f64 / n as f64;
-                let y = -half + 2.0 * half * j as f64 / n as f64;
-                m.vertices.push(DVec3::new(x, y, 0.3 * (x * 3.0).sin() * y));
-            }
-        }
-        for j in 0..n as u32 {
-            for i in 0..n as u32 {
-                let a = j * (n as u32 + 1) + i;
-                let b = a + n as u32 + 1;
-                m.triangles.push([a, a + 1, b + 1]);
-                m.triangles.push([a, b + 1, b]);
-            }
-        }
-        m
+        TriMesh::height_field([-half, -half], [half, half], [n, n], |x, y| {
+            0.3 * (x * 3.0).sin() * y
+        })
     }
 
     #[test]

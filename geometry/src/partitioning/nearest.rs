@@ -72,15 +72,15 @@ impl KdTree {
         })
     }
 
+    /// Each query's nearest point (in parallel), `None` as for [`Self::nearest`]: one search
+    /// per query, from which distances and the nearest points' attributes are both read.
+    pub fn nearest_each(&self, queries: &[DVec3]) -> Vec<Option<Nearest>> {
+        queries.par_iter().map(|q| self.nearest(*q)).collect()
+    }
+
     /// Distances from each query to its nearest point (in parallel).
     pub fn distances(&self, queries: &[DVec3]) -> Vec<f64> {
-        queries
-            .par_iter()
-            .map(|q| {
-                self.nearest(*q)
-                    .map_or(f64::INFINITY, |n| n.distance_squared.sqrt())
-            })
-            .collect()
+        self.nearest_each(queries).iter().map(distance).collect()
     }
 
     fn search(&self, lo: usize, hi: usize, depth: usize, q: DVec3, best: &mut (usize, f64)) {
@@ -110,6 +110,11 @@ impl KdTree {
             self.search(far.0, far.1, depth + 1, q, best);
         }
     }
+}
+
+/// The distance of a query result, infinite for none (a non-finite query).
+pub fn distance(n: &Option<Nearest>) -> f64 {
+    n.map_or(f64::INFINITY, |n| n.distance_squared.sqrt())
 }
 
 fn build(items: &mut [(DVec3, u32)], depth: usize) {

@@ -27,6 +27,36 @@ impl TriMesh {
         }
     }
 
+    /// The height field z(x, y) over the rectangle `min`..`max` (x, y) on a grid of
+    /// `cells[0]` x `cells[1]` cells, each split into two triangles along its rising diagonal,
+    /// counter-clockwise seen from +z; vertices row by row (x fastest). Analytic surfaces for
+    /// tests and benchmarks: planes, ripples, face-like bumps.
+    pub fn height_field(
+        min: [f64; 2],
+        max: [f64; 2],
+        cells: [usize; 2],
+        z: impl Fn(f64, f64) -> f64,
+    ) -> Self {
+        let [nx, ny] = cells;
+        let at = |n: usize, k: usize, d: usize| min[d] + (max[d] - min[d]) * (k as f64 / n as f64);
+        let mut vertices = Vec::with_capacity((nx + 1) * (ny + 1));
+        for j in 0..=ny {
+            for i in 0..=nx {
+                let (x, y) = (at(nx, i, 0), at(ny, j, 1));
+                vertices.push(DVec3::new(x, y, z(x, y)));
+            }
+        }
+        let index = |i: usize, j: usize| (i + j * (nx + 1)) as u32;
+        let mut triangles = Vec::with_capacity(2 * nx * ny);
+        for j in 0..ny {
+            for i in 0..nx {
+                triangles.push([index(i, j), index(i + 1, j), index(i + 1, j + 1)]);
+                triangles.push([index(i, j), index(i + 1, j + 1), index(i, j + 1)]);
+            }
+        }
+        Self::new(vertices, triangles)
+    }
+
     /// The three vertex positions of triangle `t`.
     pub fn corners(&self, t: usize) -> [DVec3; 3] {
         let [a, b, c] = self.triangles[t];
@@ -175,6 +205,22 @@ mod tests {
         assert!((n[0] - DVec3::Z).length() < 1e-12);
         assert_eq!(n[4], DVec3::ZERO);
         assert_eq!(m.boundary_edges(), vec![[0, 1], [0, 3], [1, 2], [2, 3]]);
+    }
+
+    #[test]
+    fn a_height_field_covers_its_rectangle_facing_up() {
+        let m = TriMesh::height_field([-1.0, 2.0], [3.0, 5.0], [4, 3], |_, _| 0.5);
+        assert_eq!((m.vertices.len(), m.triangles.len()), (20, 24));
+        assert!((m.area() - 12.0).abs() < 1e-12);
+        assert!((0..m.triangles.len()).all(|t| m.face_normal(t).normalize() == DVec3::Z));
+        assert_eq!(m.vertices[0], DVec3::new(-1.0, 2.0, 0.5));
+        assert_eq!(m.vertices[19], DVec3::new(3.0, 5.0, 0.5));
+        assert_eq!(m.vertices[6], DVec3::new(0.0, 3.0, 0.5));
+        // Only the border is boundary: 2 * (4 + 3) edges.
+        assert_eq!(m.boundary_edges().len(), 14);
+        // z is evaluated at each vertex's own (x, y).
+        let tilted = TriMesh::height_field([0.0, 0.0], [1.0, 1.0], [2, 2], |x, y| x + 2.0 * y);
+        assert!(tilted.vertices.iter().all(|v| v.z == v.x + 2.0 * v.y));
     }
 
     #[test]

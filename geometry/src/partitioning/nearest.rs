@@ -78,11 +78,6 @@ impl KdTree {
         queries.par_iter().map(|q| self.nearest(*q)).collect()
     }
 
-    /// Distances from each query to its nearest point (in parallel).
-    pub fn distances(&self, queries: &[DVec3]) -> Vec<f64> {
-        self.nearest_each(queries).iter().map(distance).collect()
-    }
-
     fn search(&self, lo: usize, hi: usize, depth: usize, q: DVec3, best: &mut (usize, f64)) {
         if hi - lo <= LEAF {
             for i in lo..hi {
@@ -139,6 +134,11 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    /// Each query's distance through [`KdTree::nearest_each`] and [`distance`].
+    fn distances(tree: &KdTree, queries: &[DVec3]) -> Vec<f64> {
+        tree.nearest_each(queries).iter().map(distance).collect()
+    }
+
     #[test]
     fn a_query_without_a_finite_distance_has_no_nearest_point() {
         let tree = KdTree::new(&[DVec3::ZERO, DVec3::X, DVec3::Y]);
@@ -146,7 +146,7 @@ mod tests {
         assert!(tree.nearest(DVec3::splat(f64::INFINITY)).is_none());
         assert_eq!(tree.nearest(DVec3::new(0.9, 0.0, 0.0)).unwrap().index, 1);
         assert_eq!(
-            tree.distances(&[DVec3::splat(f64::NAN)]),
+            distances(&tree, &[DVec3::splat(f64::NAN)]),
             vec![f64::INFINITY]
         );
     }
@@ -176,12 +176,12 @@ mod tests {
     fn empty_and_tiny_trees() {
         assert!(KdTree::new(&[]).nearest(DVec3::ZERO).is_none());
         assert_eq!(
-            KdTree::new(&[]).distances(&[DVec3::ZERO]),
+            distances(&KdTree::new(&[]), &[DVec3::ZERO]),
             vec![f64::INFINITY]
         );
         let t = KdTree::new(&[DVec3::X]);
         assert_eq!(
-            t.distances(&[DVec3::ZERO, DVec3::new(1.0, 2.0, 0.0)]),
+            distances(&t, &[DVec3::ZERO, DVec3::new(1.0, 2.0, 0.0)]),
             vec![1.0, 2.0]
         );
     }

@@ -1,4 +1,4 @@
-//! The shipped model (`models/ict-v4`): it loads, its fingerprint is the one its model card
+//! The shipped model (`models/ict-v5`): it loads, its fingerprint is the one its model card
 //! and its example codes carry, and it fits a held-out ICT synth scan, given raw as a user
 //! would give it and without `--model`, under the bound its model card documents.
 mod common;

@@ -10,7 +10,7 @@ use imface_run::error::{Result, bail};
 use std::path::{Path, PathBuf};
 
 /// The model used where `--model` is not given.
-pub const DEFAULT_MODEL: &str = "ict-v4";
+pub const DEFAULT_MODEL: &str = "ict-v5";
 /// A directory of named models searched first.
 pub const MODELS_ENV: &str = "IMFACE_MODELS";
 /// The file whose presence makes a directory a model (`imface train`'s final weights).
@@ -112,7 +112,7 @@ mod tests {
     fn names_are_looked_up_in_order_and_paths_pass_through() {
         let tmp = tempfile::tempdir().unwrap();
         let (first, second) = (tmp.path().join("a"), tmp.path().join("b"));
-        let in_second = model_dir(&second, "ict-v4");
+        let in_second = model_dir(&second, "ict-v5");
         let other = model_dir(&second, "other");
         let in_first = model_dir(&first, "other");
         let dirs = vec![(first.clone(), "first"), (second.clone(), "second")];
@@ -129,7 +129,7 @@ mod tests {
             resolve_in(Some(&given), &dirs).unwrap(),
             PathBuf::from(&given)
         );
-        assert_eq!(available_in(&dirs), vec!["ict-v4", "other"]);
+        assert_eq!(available_in(&dirs), vec!["ict-v5", "other"]);
     }
 
     #[test]

@@ -7,7 +7,7 @@ use imface_model::backend::{BackendKind, Precision, device};
 #[derive(clap::Args)]
 pub struct ModelArg {
     /// A training run directory (`imface train --out`) or a shipped model's name
-    /// [default: ict-v4, the model in the repository's models/]
+    /// [default: ict-v5, the model in the repository's models/]
     #[arg(long)]
     pub model: Option<String>,
 }

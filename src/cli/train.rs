@@ -32,7 +32,7 @@ pub struct TrainArgs {
     #[arg(long, conflicts_with_all = ["config", "out"])]
     pub resume: Option<PathBuf>,
     /// Warm start: begin with the network of this finished run or shipped model (e.g.
-    /// `ict-v4`) and its codes of the identities and scans this run shares by name, instead of
+    /// `ict-v5`) and its codes of the identities and scans this run shares by name, instead of
     /// the seed's draw (overrides optim.init_from). The network must be the same.
     #[arg(long, conflicts_with = "resume")]
     pub init_from: Option<String>,

@@ -1,7 +1,7 @@
 //! `imface demo`: the main job on the embedded default (ICT-FaceKit synth),
 //! end to end: synthesise training and held-out identities, preprocess both,
 //! train ImFace (`configs/demo.toml`), fit the held-out scans with the
-//! network frozen (and with the shipped model, `models/ict-v4`), mesh them,
+//! network frozen (and with the shipped model, `models/ict-v5`), mesh them,
 //! evaluate against the ground truth, build and
 //! fit the PCA baseline on the same scans, render, and write `report.md` and
 //! `metrics.json`. A rerun skips finished stages and resumes an interrupted

@@ -253,7 +253,7 @@ mod tests {
             },
             Method {
                 key: "shipped",
-                label: "ict-v4",
+                label: "ict-v5",
                 report: &shipped,
             },
             Method {

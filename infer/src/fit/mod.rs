@@ -6,7 +6,8 @@
 //! Scans are fitted in groups that share each step: every scan of a group
 //! has its own codes and its own loss, and the group's objective is the sum
 //! of the scans' losses, so each scan's gradient (and Adam's per-entry step)
-//! is exactly what fitting it alone would give. The parts of a group run
+//! is what fitting it alone would give (up to f32 rounding, which differs
+//! with the split into parts). The parts of a group run
 //! forward and backward on their own threads (`imface_model::parallel`);
 //! the network's parameters require no gradient, so backward only runs
 //! through the paths that reach the codes.
@@ -76,7 +77,9 @@ pub struct FitConfig {
     /// Share of them on the surface (the rest from the free samples, or,
     /// for a point cloud, uniform in the unit ball for the eikonal term).
     pub surface_fraction: f64,
-    /// Scans optimised together (bounds memory; results do not depend on it).
+    /// Scans optimised together (bounds memory). Each scan's objective does not depend on it;
+    /// its rounding does, and Adam carries that into codes that differ in the last digits
+    /// and beyond (`configs/fit.toml`).
     pub scans_per_group: usize,
     /// Std of the fresh codes, N(0, std^2) as in training.
     pub init_std: f64,
@@ -532,8 +535,8 @@ pub fn weights(model: &TrainedModel, cfg: &FitConfig) -> FitWeights {
 /// Fits every target; `model` on a plain (non-autodiff) device. `bar`
 /// advances one tick per scan per step. Each target's result is its fit, or why it failed:
 /// a scan whose loss stops being finite is reported by name and step, and its group is
-/// fitted again without it (a scan's fit does not depend on its group), so one diverging
-/// scan costs no other.
+/// fitted again without it (a scan's objective does not depend on its group), so one
+/// diverging scan costs no other.
 pub fn fit(
     model: &TrainedModel,
     targets: &[FitTarget],

@@ -119,6 +119,38 @@ fn fit_with(input: &str, out: &str, steps: &str, extra: &[&str]) -> std::process
 /// with the same objective as training, a training scan's fit should land on its training codes.
 const TRAINING_PRIOR: [&str; 2] = ["--set", "weights.embedding=1e6"];
 
+/// `average_tail`: a fit returns the mean of its last steps' codes. With a constant lr, a fit of
+/// 8 steps runs the 7 steps of a fit of 7 first (the points of a step are seeded by its
+/// number), so the mean of its last two codes is the mean of the two fits' results.
+#[test]
+fn an_averaged_fit_returns_the_mean_of_its_last_codes() {
+    let scan = fixture().join("samples/002/smile");
+    let m = model();
+    let codes = |out: &str, steps: &str, extra: &[&str]| {
+        let mut args = vec!["--set", "final_lr_fraction=1"];
+        args.extend_from_slice(extra);
+        let o = fit_with(scan.to_str().unwrap(), &path(out), steps, &args);
+        assert!(o.status.success(), "{}", text(&o));
+        FaceCodes::read(&fixture().join(out).join("002/smile/codes.json"), &m).unwrap()
+    };
+    let (seven, eight) = (codes("avg_7", "7", &[]), codes("avg_8", "8", &[]));
+    let averaged = codes("avg_8_tail", "8", &["--set", "average_tail=0.25"]);
+    let mut moved = 0f32;
+    for (a, b, mean) in [
+        (&seven.z_exp, &eight.z_exp, &averaged.z_exp),
+        (&seven.z_id, &eight.z_id, &averaged.z_id),
+    ] {
+        for ((x, y), z) in a.iter().zip(b).zip(mean) {
+            assert!((z - (x + y) / 2.0).abs() <= 1e-6, "{z} vs ({x} + {y}) / 2");
+            moved = moved.max((x - y).abs());
+        }
+    }
+    // The last step moved the codes, so the mean is neither fit's result.
+    assert!(moved > 1e-4, "the 8th step moved no code ({moved})");
+    let s = json(&fixture().join("avg_8_tail/summary.json"));
+    assert!(s["scans"][0]["loss"].as_f64().unwrap().is_finite());
+}
+
 #[test]
 fn fitting_a_training_scan_recovers_its_reconstruction() {
     let scan = fixture().join("samples/001/smile");

@@ -72,6 +72,11 @@ pub struct FitConfig {
     pub lr: f64,
     /// The learning rate decays geometrically to `lr * final_lr_fraction` at the last step.
     pub final_lr_fraction: f64,
+    /// The share of the last steps whose codes are averaged into the result, in [0, 1): 0
+    /// returns the last step's codes. Each step draws new points, so Adam's last iterates
+    /// scatter around the codes the scan asks for; their mean lies closer (Polyak-Ruppert).
+    #[serde(default)]
+    pub average_tail: f64,
     /// Points drawn per scan per step.
     pub points_per_scan: usize,
     /// Share of them on the surface (the rest from the free samples, or,
@@ -155,6 +160,9 @@ impl FitConfig {
                 self.surface_fraction
             );
         }
+        if !(0.0..1.0).contains(&self.average_tail) {
+            bail!("average_tail must be in [0, 1), not {}", self.average_tail);
+        }
         let s = self.prior_shrinkage;
         if !(s > 0.0 && s <= 1.0) {
             bail!("prior_shrinkage must be in (0, 1], not {s}");
@@ -176,6 +184,16 @@ impl FitConfig {
             }
         }
         Ok(())
+    }
+
+    /// The first step whose codes enter the average (`average_tail`); `steps` when none do.
+    pub fn average_from(&self) -> usize {
+        let tail = (self.steps as f64 * self.average_tail).round() as usize;
+        if tail < 2 {
+            self.steps
+        } else {
+            self.steps - tail
+        }
     }
 
     /// The learning rate of step `k`.
@@ -616,10 +634,11 @@ fn fit_group(
     let mut first_loss = vec![f64::NAN; s];
     let mut last_terms: Vec<TermRow> = vec![[0.0; TERM_COUNT]; s];
     let parts = plan_parts(s, cfg.points_per_scan, threads());
-    for step in 0..cfg.steps {
-        let batch = draw(group, step, cfg, &plain);
+    // One evaluation of every scan's terms at `codes` on `batch`: the gradient of the group's
+    // objective, its value, and each scan's unweighted terms.
+    let evaluate = |codes: &FitCodes, batch: &StepBatch| {
         let rows = Mutex::new(vec![[0f32; TERM_COUNT]; s]);
-        let (grads, total) = gradients(&codes, parts.clone(), |m: &FitCodes, part: Part| {
+        let (grads, total) = gradients(codes, parts.clone(), |m: &FitCodes, part: Part| {
             let local = net.clone().train();
             let z_exp = m.z_exp.val().narrow(0, part.first, part.len);
             let z_id = m.z_id.val().narrow(0, part.first, part.len);
@@ -634,18 +653,25 @@ fn fit_group(
             }
             terms.weighted(&w).sum().mul_scalar(part.weight)
         });
-        let rows = rows.into_inner().expect("no thread panicked");
-        let diverged: Vec<(usize, f64)> = rows
-            .iter()
+        (grads, total, rows.into_inner().expect("no thread panicked"))
+    };
+    // The scans whose loss is not finite, by group index.
+    let diverged = |rows: &[TermRow]| -> Vec<(usize, f64)> {
+        rows.iter()
             .map(|r| weighted(r, &w))
             .enumerate()
             .filter(|(_, loss)| !loss.is_finite())
-            .collect();
-        if !diverged.is_empty() {
-            return Ok(GroupFit::Diverged {
-                scans: diverged,
-                step,
-            });
+            .collect()
+    };
+    let average_from = cfg.average_from();
+    let mut sum = CodeSums::new(s * d);
+    let mut batch = None;
+    for step in 0..cfg.steps {
+        let drawn = draw(group, step, cfg, &plain);
+        let (grads, total, rows) = evaluate(&codes, &drawn);
+        let scans = diverged(&rows);
+        if !scans.is_empty() {
+            return Ok(GroupFit::Diverged { scans, step });
         }
         if !total.is_finite() {
             bail!(
@@ -659,8 +685,26 @@ fn fit_group(
         }
         last_terms = rows;
         codes = optim.step(cfg.lr_at(step), codes, grads);
+        if step >= average_from {
+            sum.add(&codes);
+        }
+        batch = Some(drawn);
         bar.inc(s as u64);
         bar.set_message(format!("loss {:.4e}", total / s as f64));
+    }
+    if sum.count > 0 {
+        // The result is the average; its terms are measured on the last step's points, so the
+        // loss reported is that of the codes returned.
+        codes = sum.mean(s, d, &ad);
+        let (_, _, rows) = evaluate(&codes, batch.as_ref().expect("at least one step"));
+        let scans = diverged(&rows);
+        if !scans.is_empty() {
+            return Ok(GroupFit::Diverged {
+                scans,
+                step: cfg.steps,
+            });
+        }
+        last_terms = rows;
     }
     let seconds = start.elapsed().as_secs_f64() / s as f64;
     let (z_exp, z_id) = (to_vec(codes.z_exp.val()), to_vec(codes.z_id.val()));
@@ -681,6 +725,49 @@ fn fit_group(
     Ok(GroupFit::Done(
         group.iter().enumerate().map(outcome).collect(),
     ))
+}
+
+/// The running sums of a group's codes over the averaged steps (`FitConfig::average_tail`), in
+/// f64 so that a long tail adds no rounding of its own.
+struct CodeSums {
+    z_exp: Vec<f64>,
+    z_id: Vec<f64>,
+    count: usize,
+}
+
+impl CodeSums {
+    fn new(len: usize) -> Self {
+        Self {
+            z_exp: vec![0.0; len],
+            z_id: vec![0.0; len],
+            count: 0,
+        }
+    }
+
+    fn add(&mut self, codes: &FitCodes) {
+        for (sum, code) in [
+            (&mut self.z_exp, &codes.z_exp),
+            (&mut self.z_id, &codes.z_id),
+        ] {
+            for (a, v) in sum.iter_mut().zip(to_vec(code.val())) {
+                *a += v as f64;
+            }
+        }
+        self.count += 1;
+    }
+
+    /// The mean codes `[s, d]`, fresh parameters on the autodiff device `ad`.
+    fn mean(&self, s: usize, d: usize, ad: &Device) -> FitCodes {
+        let param = |sum: &[f64]| {
+            let data: Vec<f32> = sum.iter().map(|a| (a / self.count as f64) as f32).collect();
+            Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), ad))
+        };
+        FitCodes {
+            z_exp: param(&self.z_exp),
+            z_id: param(&self.z_id),
+        }
+        .train()
+    }
 }
 
 /// The starting codes of a group on the autodiff device `ad`: each scan's seeded noise
@@ -859,6 +946,8 @@ mod tests {
             ("weights.embedding=nan", "weights.embedding"),
             ("prior_shrinkage=0", "prior_shrinkage"),
             ("prior_shrinkage=1.5", "prior_shrinkage"),
+            ("average_tail=1", "average_tail"),
+            ("average_tail=-0.1", "average_tail"),
         ] {
             let err = parse(o).expect_err(o);
             assert!(err.starts_with(&format!("--set {o}: {key} ")), "{o}: {err}");
@@ -871,9 +960,26 @@ mod tests {
             "weights.normal=0",
             "prior=codes",
             "prior_shrinkage=1",
+            "average_tail=0",
+            "average_tail=0.5",
         ] {
             parse(o).unwrap_or_else(|e| panic!("{o}: {e}"));
         }
+    }
+
+    #[test]
+    fn the_averaged_tail_is_the_last_share_of_the_steps() {
+        let cfg = |steps: usize, tail: f64| {
+            let mut c = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
+            (c.steps, c.average_tail) = (steps, tail);
+            c.average_from()
+        };
+        assert_eq!(cfg(150, 0.5), 75);
+        assert_eq!(cfg(150, 0.2), 120);
+        assert_eq!(cfg(8, 0.25), 6);
+        // No tail, or one too short to average (a single step is the last iterate).
+        assert_eq!(cfg(150, 0.0), 150);
+        assert_eq!(cfg(150, 0.003), 150);
     }
 
     #[test]

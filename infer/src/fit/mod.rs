@@ -72,6 +72,11 @@ pub struct FitConfig {
     pub lr: f64,
     /// The learning rate decays geometrically to `lr * final_lr_fraction` at the last step.
     pub final_lr_fraction: f64,
+    /// Over the first `warmup_steps` steps the learning rate rises linearly to its schedule's:
+    /// Adam's first steps move every entry of a code by ~lr whatever its gradient, a large
+    /// step next to codes whose entries are a few hundredths.
+    #[serde(default)]
+    pub warmup_steps: usize,
     /// The share of the last steps whose codes are averaged into the result, in [0, 1): 0
     /// returns the last step's codes. Each step draws new points, so Adam's last iterates
     /// scatter around the codes the scan asks for; their mean lies closer (Polyak-Ruppert).
@@ -199,7 +204,8 @@ impl FitConfig {
     /// The learning rate of step `k`.
     pub fn lr_at(&self, k: usize) -> f64 {
         let t = k as f64 / (self.steps.max(2) - 1) as f64;
-        self.lr * self.final_lr_fraction.powf(t)
+        let warmup = ((k + 1) as f64 / self.warmup_steps.max(1) as f64).min(1.0);
+        self.lr * self.final_lr_fraction.powf(t) * warmup
     }
 }
 
@@ -965,6 +971,20 @@ mod tests {
         ] {
             parse(o).unwrap_or_else(|e| panic!("{o}: {e}"));
         }
+    }
+
+    #[test]
+    fn the_learning_rate_warms_up_then_decays() {
+        let mut c = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
+        (c.steps, c.lr, c.final_lr_fraction, c.warmup_steps) = (11, 0.01, 0.25, 4);
+        // 0.25^(k / 10): the decay alone, then the warm-up's k+1 of 4 on the first steps.
+        let expect = [0.0025, 0.0043528, 0.0056839, 0.0065975, 0.0057435];
+        for (k, e) in expect.iter().enumerate() {
+            assert!((c.lr_at(k) - e).abs() < 1e-6, "step {k}: {} vs {e}", c.lr_at(k));
+        }
+        assert!((c.lr_at(10) - 0.0025).abs() < 1e-12);
+        c.warmup_steps = 0;
+        assert!((c.lr_at(0) - 0.01).abs() < 1e-12);
     }
 
     #[test]

@@ -5,6 +5,7 @@ mod common;
 use common::{imface, json, synth, text};
 use imface_data::io::npy::read_npy;
 use imface_infer::codes::FaceCodes;
+use imface_infer::fit::nearest::Candidates;
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::parallel::sdf_many;
@@ -149,6 +150,90 @@ fn an_averaged_fit_returns_the_mean_of_its_last_codes() {
     assert!(moved > 1e-4, "the 8th step moved no code ({moved})");
     let s = json(&fixture().join("avg_8_tail/summary.json"));
     assert!(s["scans"][0]["loss"].as_f64().unwrap().is_finite());
+}
+
+/// `init = "nearest"`: the start is the training face with the least mean |f| over the scan's
+/// surface points, first among the identities at rest, then among the winner's scans; checked
+/// against `sdf_many`, the meshing path, one face at a time.
+#[test]
+fn the_nearest_start_is_the_training_face_closest_to_the_surface() {
+    let m = model();
+    let surface = read_npy(&fixture().join("samples/002/mouth_stretch/surface.npy")).unwrap();
+    let points: Vec<[f32; 3]> = (0..surface.rows)
+        .step_by(surface.rows / 300)
+        .map(|r| {
+            let row = surface.row(r);
+            [row[0], row[1], row[2]]
+        })
+        .collect();
+    let got = Candidates::of(&m)
+        .unwrap()
+        .nearest_to(&m, &points, false)
+        .unwrap();
+    let score = |c: &FaceCodes| {
+        let c = FaceCodes {
+            neutral: false,
+            ..c.clone()
+        };
+        let f = sdf_many(&m.net, &m.condition(&[&c]), &points, 8192, &m.device);
+        f.iter().map(|v| v.abs() as f64).sum::<f64>() / f.len() as f64
+    };
+    let all = m.all_training_codes().unwrap();
+    let of = |id: &str| -> Vec<&FaceCodes> {
+        all.iter()
+            .filter(|c| c.name.starts_with(&format!("{id}/")))
+            .collect()
+    };
+    let rest = |id: &str| *of(id).iter().find(|c| c.neutral).unwrap_or(&of(id)[0]);
+    let identity = got.name.split('/').next().unwrap();
+    let best_rest = ["001", "002"]
+        .map(|id| score(rest(id)))
+        .into_iter()
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        score(rest(identity)) <= best_rest * (1.0 + 1e-5),
+        "{identity} at rest scores {} against the best {best_rest}",
+        score(rest(identity))
+    );
+    let best_scan = of(identity)
+        .into_iter()
+        .map(&score)
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        score(&got) <= best_scan * (1.0 + 1e-5),
+        "{} scores {} against {identity}'s best {best_scan}",
+        got.name,
+        score(&got)
+    );
+    let training = m.training_codes(&got.name).unwrap();
+    assert_eq!((&got.z_exp, &got.z_id), (&training.z_exp, &training.z_id));
+
+    // Through `imface fit`: one Adam step at lr 1e-3 moves no entry further than ~1e-3 from
+    // where the fit started, so the result lies that close to a training face's codes (a
+    // start drawn around zero would not: the codes' noise alone is 1e-2).
+    let scan = fixture().join("samples/002/mouth_stretch");
+    let o = fit_with(
+        scan.to_str().unwrap(),
+        &path("fit_nearest"),
+        "1",
+        &["--lr", "0.001", "--set", "init=nearest"],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let fitted = FaceCodes::read(
+        &fixture().join("fit_nearest/002/mouth_stretch/codes.json"),
+        &m,
+    )
+    .unwrap();
+    let gap = |c: &FaceCodes| {
+        c.z_exp
+            .iter()
+            .zip(&fitted.z_exp)
+            .chain(c.z_id.iter().zip(&fitted.z_id))
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max)
+    };
+    let nearest = all.iter().map(gap).fold(f32::INFINITY, f32::min);
+    assert!(nearest <= 1.01e-3, "{nearest}");
 }
 
 #[test]

@@ -11,6 +11,7 @@
 //! forward and backward on their own threads (`imface_model::parallel`);
 //! the network's parameters require no gradient, so backward only runs
 //! through the paths that reach the codes.
+pub mod nearest;
 pub mod run;
 pub mod targets;
 
@@ -91,6 +92,9 @@ pub struct FitConfig {
     /// its rounding does, and Adam carries that into codes that differ in the last digits
     /// and beyond (`configs/fit.toml`).
     pub scans_per_group: usize,
+    /// Where the codes start.
+    #[serde(default)]
+    pub init: FitStart,
     /// Std of the fresh codes, N(0, std^2) as in training.
     pub init_std: f64,
     /// Base seed of the fresh codes and the drawn points (mixed with each scan's name).
@@ -104,6 +108,19 @@ pub struct FitConfig {
     /// covariance, in (0, 1] (1: isotropic around the codes' mean).
     #[serde(default = "default_prior_shrinkage")]
     pub prior_shrinkage: f64,
+}
+
+/// Where a fit's codes start.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FitStart {
+    /// N(0, init_std^2), as training's codes start (around the codes' mean under
+    /// `prior = "codes"`).
+    #[default]
+    Noise,
+    /// The training face nearest the scan's surface (`nearest.rs`): its identity at rest
+    /// first, then its scans' expressions.
+    Nearest,
 }
 
 /// The embedding term of fitting.
@@ -569,6 +586,10 @@ pub fn fit(
 ) -> Result<Vec<std::result::Result<FitOutcome, String>>> {
     let mut out = Vec::with_capacity(targets.len());
     let prior = PriorTensors::of(model, cfg, &model.device.clone().autodiff())?;
+    let candidates = match cfg.init {
+        FitStart::Noise => None,
+        FitStart::Nearest => Some(nearest::Candidates::of(model)?),
+    };
     for group in targets.chunks(cfg.scans_per_group) {
         let mut results: Vec<Option<std::result::Result<FitOutcome, String>>> =
             vec![None; group.len()];
@@ -578,7 +599,14 @@ pub fn fit(
                 break;
             }
             let members: Vec<&FitTarget> = left.iter().map(|&i| &group[i]).collect();
-            match fit_group(model, &members, cfg, prior.as_ref(), bar)? {
+            match fit_group(
+                model,
+                &members,
+                cfg,
+                prior.as_ref(),
+                candidates.as_ref(),
+                bar,
+            )? {
                 GroupFit::Done(outcomes) => {
                     for (i, o) in left.into_iter().zip(outcomes) {
                         results[i] = Some(Ok(o));
@@ -625,6 +653,7 @@ fn fit_group(
     group: &[&FitTarget],
     cfg: &FitConfig,
     prior: Option<&PriorTensors>,
+    candidates: Option<&nearest::Candidates>,
     bar: &ProgressBar,
 ) -> Result<GroupFit> {
     let w = weights(model, cfg).loss_weights();
@@ -635,7 +664,11 @@ fn fit_group(
     let d = model.code_dim();
     let start = Instant::now();
     let s = group.len();
-    let mut codes = initial_codes(group, cfg, d, prior, &ad);
+    let starts: Vec<Option<(Vec<f32>, Vec<f32>)>> = group
+        .iter()
+        .map(|t| candidates.and_then(|c| c.nearest(model, t, cfg.seed)))
+        .collect();
+    let mut codes = initial_codes(group, &starts, cfg, d, prior, &ad);
     let mut optim = AdamConfig::new().init();
     let mut first_loss = vec![f64::NAN; s];
     let mut last_terms: Vec<TermRow> = vec![[0.0; TERM_COUNT]; s];
@@ -776,10 +809,12 @@ impl CodeSums {
     }
 }
 
-/// The starting codes of a group on the autodiff device `ad`: each scan's seeded noise
-/// ([`initial_code`]), around the training codes' mean face under the codes prior.
+/// The starting codes of a group on the autodiff device `ad`: each scan's `start` where it has
+/// one (`init = "nearest"`), else its seeded noise ([`initial_code`]), around the training
+/// codes' mean face under the codes prior.
 fn initial_codes(
     group: &[&FitTarget],
+    starts: &[Option<(Vec<f32>, Vec<f32>)>],
     cfg: &FitConfig,
     d: usize,
     prior: Option<&PriorTensors>,
@@ -789,7 +824,15 @@ fn initial_codes(
     let init = |which: u64, mean: Option<&GaussianTensors>| {
         let data: Vec<f32> = group
             .iter()
-            .flat_map(|t| {
+            .zip(starts)
+            .flat_map(|(t, start)| {
+                if let Some((z_exp, z_id)) = start {
+                    return if which == 0 {
+                        z_exp.clone()
+                    } else {
+                        z_id.clone()
+                    };
+                }
                 let noise = initial_code(&t.name, which, d, cfg);
                 match mean {
                     Some(g) => noise.iter().zip(&g.mean_row).map(|(n, m)| n + m).collect(),
@@ -980,7 +1023,11 @@ mod tests {
         // 0.25^(k / 10): the decay alone, then the warm-up's k+1 of 4 on the first steps.
         let expect = [0.0025, 0.0043528, 0.0056839, 0.0065975, 0.0057435];
         for (k, e) in expect.iter().enumerate() {
-            assert!((c.lr_at(k) - e).abs() < 1e-6, "step {k}: {} vs {e}", c.lr_at(k));
+            assert!(
+                (c.lr_at(k) - e).abs() < 1e-6,
+                "step {k}: {} vs {e}",
+                c.lr_at(k)
+            );
         }
         assert!((c.lr_at(10) - 0.0025).abs() < 1e-12);
         c.warmup_steps = 0;

@@ -11,7 +11,6 @@
 //! forward and backward on their own threads (`imface_model::parallel`);
 //! the network's parameters require no gradient, so backward only runs
 //! through the paths that reach the codes.
-pub mod lbfgs;
 pub mod nearest;
 pub mod run;
 pub mod targets;
@@ -33,7 +32,6 @@ use imface_model::losses::{
 use imface_model::parallel::{gradients, threads};
 use imface_run::error::{Context, Result, bail};
 use indicatif::ProgressBar;
-use lbfgs::Lbfgs;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -97,9 +95,6 @@ pub struct FitConfig {
     /// Where the codes start.
     #[serde(default)]
     pub init: FitStart,
-    /// How the codes move.
-    #[serde(default)]
-    pub optimizer: FitOptimizer,
     /// Std of the fresh codes, N(0, std^2) as in training.
     pub init_std: f64,
     /// Base seed of the fresh codes and the drawn points (mixed with each scan's name).
@@ -114,22 +109,6 @@ pub struct FitConfig {
     #[serde(default = "default_prior_shrinkage")]
     pub prior_shrinkage: f64,
 }
-
-/// How a fit moves the codes.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum FitOptimizer {
-    /// Adam on fresh points every step, at `lr_at(step)` (paper Sec. 3.4).
-    #[default]
-    Adam,
-    /// L-BFGS (`lbfgs.rs`) on one draw of `points_per_scan` points for the whole fit, each of
-    /// `steps` one evaluation (line-search trials count); its first step is lr x sqrt(2d) long.
-    Lbfgs,
-}
-
-/// Curvature pairs L-BFGS keeps: the codes have no structure a longer memory would find
-/// faster than the fit's 100-odd evaluations.
-const LBFGS_MEMORY: usize = 10;
 
 /// Where a fit's codes start.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -723,99 +702,48 @@ fn fit_group(
             .filter(|(_, loss)| !loss.is_finite())
             .collect()
     };
-    if cfg.optimizer == FitOptimizer::Lbfgs {
-        // One draw of points for the whole fit: L-BFGS needs the same objective at every point
-        // it compares.
-        let drawn = draw(group, 0, cfg, &plain);
-        let z = (to_vec(codes.z_exp.val()), to_vec(codes.z_id.val()));
-        let mut scans: Vec<Lbfgs> = (0..s)
-            .map(|i| {
-                let x0 = z.0[i * d..(i + 1) * d]
-                    .iter()
-                    .chain(&z.1[i * d..(i + 1) * d])
-                    .map(|&v| v as f64)
-                    .collect();
-                Lbfgs::new(x0, cfg.lr * ((2 * d) as f64).sqrt(), LBFGS_MEMORY)
-            })
-            .collect();
-        for step in 0..cfg.steps {
-            let at = codes_from(scans.iter().map(Lbfgs::point), s, d, &ad);
-            let (grads, total, rows) = evaluate(&at, &drawn);
-            if step == 0 {
-                let bad = diverged(&rows);
-                if !bad.is_empty() {
-                    return Ok(GroupFit::Diverged { scans: bad, step });
-                }
-                for (f, r) in first_loss.iter_mut().zip(&rows) {
-                    *f = weighted(r, &w);
-                }
-            }
-            let gradient = |id| {
-                grads
-                    .get::<2>(id)
-                    .map(to_vec)
-                    .unwrap_or_else(|| vec![0.0; s * d])
-            };
-            let (g_exp, g_id) = (gradient(at.z_exp.id), gradient(at.z_id.id));
-            for (i, scan) in scans.iter_mut().enumerate() {
-                let g: Vec<f64> = g_exp[i * d..(i + 1) * d]
-                    .iter()
-                    .chain(&g_id[i * d..(i + 1) * d])
-                    .map(|&v| v as f64)
-                    .collect();
-                // A trial whose loss is not finite is a rejected step, not a divergence.
-                if scan.tell(weighted(&rows[i], &w), &g) {
-                    last_terms[i] = rows[i];
-                }
-            }
-            bar.inc(s as u64);
-            bar.set_message(format!("loss {:.4e}", total / s as f64));
+    let average_from = cfg.average_from();
+    let mut sum = CodeSums::new(s * d);
+    let mut batch = None;
+    for step in 0..cfg.steps {
+        let drawn = draw(group, step, cfg, &plain);
+        let (grads, total, rows) = evaluate(&codes, &drawn);
+        let scans = diverged(&rows);
+        if !scans.is_empty() {
+            return Ok(GroupFit::Diverged { scans, step });
         }
-        codes = codes_from(scans.iter().map(|o| o.best().0), s, d, &ad);
-    } else {
-        let average_from = cfg.average_from();
-        let mut sum = CodeSums::new(s * d);
-        let mut batch = None;
-        for step in 0..cfg.steps {
-            let drawn = draw(group, step, cfg, &plain);
-            let (grads, total, rows) = evaluate(&codes, &drawn);
-            let scans = diverged(&rows);
-            if !scans.is_empty() {
-                return Ok(GroupFit::Diverged { scans, step });
-            }
-            if !total.is_finite() {
-                bail!(
-                    "the fitting loss became {total} at step {step}; lower the fitting lr (--set lr=...)"
-                );
-            }
-            if step == 0 {
-                for (f, r) in first_loss.iter_mut().zip(&rows) {
-                    *f = weighted(r, &w);
-                }
-            }
-            last_terms = rows;
-            codes = optim.step(cfg.lr_at(step), codes, grads);
-            if step >= average_from {
-                sum.add(&codes);
-            }
-            batch = Some(drawn);
-            bar.inc(s as u64);
-            bar.set_message(format!("loss {:.4e}", total / s as f64));
+        if !total.is_finite() {
+            bail!(
+                "the fitting loss became {total} at step {step}; lower the fitting lr (--set lr=...)"
+            );
         }
-        if sum.count > 0 {
-            // The result is the average; its terms are measured on the last step's points, so the
-            // loss reported is that of the codes returned.
-            codes = sum.mean(s, d, &ad);
-            let (_, _, rows) = evaluate(&codes, batch.as_ref().expect("at least one step"));
-            let scans = diverged(&rows);
-            if !scans.is_empty() {
-                return Ok(GroupFit::Diverged {
-                    scans,
-                    step: cfg.steps,
-                });
+        if step == 0 {
+            for (f, r) in first_loss.iter_mut().zip(&rows) {
+                *f = weighted(r, &w);
             }
-            last_terms = rows;
         }
+        last_terms = rows;
+        codes = optim.step(cfg.lr_at(step), codes, grads);
+        if step >= average_from {
+            sum.add(&codes);
+        }
+        batch = Some(drawn);
+        bar.inc(s as u64);
+        bar.set_message(format!("loss {:.4e}", total / s as f64));
+    }
+    if sum.count > 0 {
+        // The result is the average; its terms are measured on the last step's points, so the
+        // loss reported is that of the codes returned.
+        codes = sum.mean(s, d, &ad);
+        let (_, _, rows) = evaluate(&codes, batch.as_ref().expect("at least one step"));
+        let scans = diverged(&rows);
+        if !scans.is_empty() {
+            return Ok(GroupFit::Diverged {
+                scans,
+                step: cfg.steps,
+            });
+        }
+        last_terms = rows;
     }
     let seconds = start.elapsed().as_secs_f64() / s as f64;
     let (z_exp, z_id) = (to_vec(codes.z_exp.val()), to_vec(codes.z_id.val()));
@@ -836,28 +764,6 @@ fn fit_group(
     Ok(GroupFit::Done(
         group.iter().enumerate().map(outcome).collect(),
     ))
-}
-
-/// Fresh codes `[s, d]` on the autodiff device `ad` from each scan's (z_exp, z_id), concatenated.
-fn codes_from<'a>(
-    scans: impl Iterator<Item = &'a [f64]>,
-    s: usize,
-    d: usize,
-    ad: &Device,
-) -> FitCodes {
-    let (mut z_exp, mut z_id) = (Vec::with_capacity(s * d), Vec::with_capacity(s * d));
-    for x in scans {
-        z_exp.extend(x[..d].iter().map(|&v| v as f32));
-        z_id.extend(x[d..].iter().map(|&v| v as f32));
-    }
-    let param = |data: Vec<f32>| {
-        Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), ad))
-    };
-    FitCodes {
-        z_exp: param(z_exp),
-        z_id: param(z_id),
-    }
-    .train()
 }
 
 /// The running sums of a group's codes over the averaged steps (`FitConfig::average_tail`), in

@@ -110,15 +110,17 @@ fn scores(
 ) -> Vec<f64> {
     let (c, d, n) = (candidates.len(), model.code_dim(), points.len());
     let dev = &model.device;
-    let rows = |pick: fn(&(&[f32], &[f32])) -> Vec<f32>| {
-        let data: Vec<f32> = candidates.iter().flat_map(pick).collect();
+    let rows = |identity: bool| {
+        let data: Vec<f32> = candidates
+            .iter()
+            .flat_map(|&(z_exp, z_id)| if identity { z_id } else { z_exp })
+            .copied()
+            .collect();
         Tensor::<2>::from_data(TensorData::new(data, [c, d]), dev)
     };
-    let cond = model.net.condition(
-        rows(|(e, _)| e.to_vec()),
-        rows(|(_, i)| i.to_vec()),
-        &vec![neutral; c],
-    );
+    let cond = model
+        .net
+        .condition(rows(false), rows(true), &vec![neutral; c]);
     let repeated: Vec<f32> = (0..c)
         .flat_map(|_| points.iter().flatten().copied())
         .collect();

@@ -101,8 +101,25 @@ fn score_points(target: &FitTarget, seed: u64) -> Vec<[f32; 3]> {
         .collect()
 }
 
-/// Mean |f(p)| of each candidate (z_exp, z_id) over `points`, in one batch.
+/// Candidates scored in one batch: a FaceScape-sized model (847 identities) is scored in a
+/// few batches whose activations stay in the tens of megabytes.
+const BATCH: usize = 128;
+
+/// Mean |f(p)| of each candidate (z_exp, z_id) over `points`, [`BATCH`] candidates a pass.
 fn scores(
+    model: &TrainedModel,
+    candidates: &[(&[f32], &[f32])],
+    points: &[[f32; 3]],
+    neutral: bool,
+) -> Vec<f64> {
+    candidates
+        .chunks(BATCH)
+        .flat_map(|batch| batch_scores(model, batch, points, neutral))
+        .collect()
+}
+
+/// [`scores`] of one batch.
+fn batch_scores(
     model: &TrainedModel,
     candidates: &[(&[f32], &[f32])],
     points: &[[f32; 3]],

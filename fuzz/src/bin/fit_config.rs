@@ -13,6 +13,7 @@ fn main() {
             for k in [0, 1, c.steps.saturating_sub(1), c.steps] {
                 let _ = c.lr_at(k);
             }
+            let _ = c.average_from();
         }
     });
 }

@@ -289,6 +289,20 @@ struct FitCodes {
     z_id: Param<Tensor<2>>,
 }
 
+impl FitCodes {
+    /// Fresh trainable codes on the autodiff device `ad` from rows `[s, d]` of each code.
+    fn new(z_exp: Vec<f32>, z_id: Vec<f32>, s: usize, d: usize, ad: &Device) -> Self {
+        let param = |data: Vec<f32>| {
+            Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), ad))
+        };
+        Self {
+            z_exp: param(z_exp),
+            z_id: param(z_id),
+        }
+        .train()
+    }
+}
+
 /// One step's data for a group, on the plain device: the points and targets in the training
 /// losses' layout (no neutral landmarks: a new scan's person has no known neutral scan), with
 /// the weights of the targets a scan lacks.
@@ -797,15 +811,8 @@ impl CodeSums {
 
     /// The mean codes `[s, d]`, fresh parameters on the autodiff device `ad`.
     fn mean(&self, s: usize, d: usize, ad: &Device) -> FitCodes {
-        let param = |sum: &[f64]| {
-            let data: Vec<f32> = sum.iter().map(|a| (a / self.count as f64) as f32).collect();
-            Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), ad))
-        };
-        FitCodes {
-            z_exp: param(&self.z_exp),
-            z_id: param(&self.z_id),
-        }
-        .train()
+        let mean = |sum: &[f64]| sum.iter().map(|a| (a / self.count as f64) as f32).collect();
+        FitCodes::new(mean(&self.z_exp), mean(&self.z_id), s, d, ad)
     }
 }
 
@@ -821,8 +828,8 @@ fn initial_codes(
     ad: &Device,
 ) -> FitCodes {
     let s = group.len();
-    let init = |which: u64, mean: Option<&GaussianTensors>| {
-        let data: Vec<f32> = group
+    let init = |which: u64, mean: Option<&GaussianTensors>| -> Vec<f32> {
+        group
             .iter()
             .zip(starts)
             .flat_map(|(t, start)| {
@@ -839,14 +846,15 @@ fn initial_codes(
                     None => noise,
                 }
             })
-            .collect();
-        Param::from_tensor(Tensor::<2>::from_data(TensorData::new(data, [s, d]), ad))
+            .collect()
     };
-    FitCodes {
-        z_exp: init(0, prior.map(|p| &p.expression)),
-        z_id: init(1, prior.map(|p| &p.identity)),
-    }
-    .train()
+    FitCodes::new(
+        init(0, prior.map(|p| &p.expression)),
+        init(1, prior.map(|p| &p.identity)),
+        s,
+        d,
+        ad,
+    )
 }
 
 #[cfg(test)]

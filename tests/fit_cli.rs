@@ -207,6 +207,16 @@ fn the_nearest_start_is_the_training_face_closest_to_the_surface() {
     );
     let training = m.training_codes(&got.name).unwrap();
     assert_eq!((&got.z_exp, &got.z_id), (&training.z_exp, &training.z_id));
+    // Scored one and two candidates a pass (each round split into several batches, as a
+    // FaceScape-sized model's 847 identities are), the choice is the same face.
+    for batch in [1, 2] {
+        let split = Candidates::of(&m)
+            .unwrap()
+            .in_batches_of(batch)
+            .nearest_to(&m, &points, false)
+            .unwrap();
+        assert_eq!(split.name, got.name, "scored {batch} a pass");
+    }
 
     // Through `imface fit`: one Adam step at lr 1e-3 moves no entry further than ~1e-3 from
     // where the fit started, so the result lies that close to a training face's codes (a

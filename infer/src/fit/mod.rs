@@ -605,6 +605,15 @@ pub fn fit(
         FitStart::Nearest => Some(nearest::Candidates::of(model)?),
     };
     for group in targets.chunks(cfg.scans_per_group) {
+        // Scored once per group: a group fitted again without a diverged scan keeps them.
+        let starts: Vec<Start> = group
+            .iter()
+            .map(|t| {
+                candidates
+                    .as_ref()
+                    .and_then(|c| c.nearest(model, t, cfg.seed))
+            })
+            .collect();
         let mut results: Vec<Option<std::result::Result<FitOutcome, String>>> =
             vec![None; group.len()];
         loop {
@@ -613,14 +622,8 @@ pub fn fit(
                 break;
             }
             let members: Vec<&FitTarget> = left.iter().map(|&i| &group[i]).collect();
-            match fit_group(
-                model,
-                &members,
-                cfg,
-                prior.as_ref(),
-                candidates.as_ref(),
-                bar,
-            )? {
+            let member_starts: Vec<Start> = left.iter().map(|&i| starts[i].clone()).collect();
+            match fit_group(model, &members, &member_starts, cfg, prior.as_ref(), bar)? {
                 GroupFit::Done(outcomes) => {
                     for (i, o) in left.into_iter().zip(outcomes) {
                         results[i] = Some(Ok(o));
@@ -661,13 +664,17 @@ enum GroupFit {
     },
 }
 
-/// Fits one group of scans that share each step.
+/// A scan's codes (z_exp, z_id) to start from (`init = "nearest"`), or `None` for the
+/// configured start.
+type Start = Option<(Vec<f32>, Vec<f32>)>;
+
+/// Fits one group of scans that share each step, each from its `starts` entry.
 fn fit_group(
     model: &TrainedModel,
     group: &[&FitTarget],
+    starts: &[Start],
     cfg: &FitConfig,
     prior: Option<&PriorTensors>,
-    candidates: Option<&nearest::Candidates>,
     bar: &ProgressBar,
 ) -> Result<GroupFit> {
     let w = weights(model, cfg).loss_weights();
@@ -678,11 +685,7 @@ fn fit_group(
     let d = model.code_dim();
     let start = Instant::now();
     let s = group.len();
-    let starts: Vec<Option<(Vec<f32>, Vec<f32>)>> = group
-        .iter()
-        .map(|t| candidates.and_then(|c| c.nearest(model, t, cfg.seed)))
-        .collect();
-    let mut codes = initial_codes(group, &starts, cfg, d, prior, &ad);
+    let mut codes = initial_codes(group, starts, cfg, d, prior, &ad);
     let mut optim = AdamConfig::new().init();
     let mut first_loss = vec![f64::NAN; s];
     let mut last_terms: Vec<TermRow> = vec![[0.0; TERM_COUNT]; s];
@@ -821,7 +824,7 @@ impl CodeSums {
 /// codes' mean face under the codes prior.
 fn initial_codes(
     group: &[&FitTarget],
-    starts: &[Option<(Vec<f32>, Vec<f32>)>],
+    starts: &[Start],
     cfg: &FitConfig,
     d: usize,
     prior: Option<&PriorTensors>,

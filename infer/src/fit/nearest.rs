@@ -23,6 +23,8 @@ pub const SCORE_POINTS: usize = 256;
 /// A model's training codes, grouped by identity in `codes.json` order.
 pub struct Candidates {
     by_identity: Vec<Vec<FaceCodes>>,
+    /// Candidates scored in one forward pass.
+    batch: usize,
 }
 
 impl Candidates {
@@ -38,7 +40,17 @@ impl Candidates {
         }
         Ok(Self {
             by_identity: by_identity.into_iter().map(|(_, v)| v).collect(),
+            batch: BATCH,
         })
+    }
+
+    /// The same candidates, scored `batch` to a forward pass instead of [`BATCH`]: the choice
+    /// does not depend on it (up to f32 rounding between batch shapes), only the memory does.
+    pub fn in_batches_of(self, batch: usize) -> Self {
+        Self {
+            batch: batch.max(1),
+            ..self
+        }
     }
 
     /// The codes (z_exp, z_id) of the training face nearest `target`'s surface; `None` when
@@ -77,13 +89,13 @@ impl Candidates {
                 (&rest.z_exp[..], &rest.z_id[..])
             })
             .collect();
-        let identity = argmin(&scores(model, &at_rest, points, neutral));
+        let identity = argmin(&scores(model, &at_rest, points, neutral, self.batch));
         let z_id = at_rest[identity].1;
         let expressions: Vec<(&[f32], &[f32])> = self.by_identity[identity]
             .iter()
             .map(|c| (&c.z_exp[..], z_id))
             .collect();
-        let expression = argmin(&scores(model, &expressions, points, neutral));
+        let expression = argmin(&scores(model, &expressions, points, neutral, self.batch));
         // An identity's scans share its z_id: the pair is this training scan's codes.
         Some(self.by_identity[identity][expression].clone())
     }
@@ -101,19 +113,20 @@ fn score_points(target: &FitTarget, seed: u64) -> Vec<[f32; 3]> {
         .collect()
 }
 
-/// Candidates scored in one batch: a FaceScape-sized model (847 identities) is scored in a
+/// Candidates scored in one batch by default: a FaceScape-sized model (847 identities) is scored in a
 /// few batches whose activations stay in the tens of megabytes.
 const BATCH: usize = 128;
 
-/// Mean |f(p)| of each candidate (z_exp, z_id) over `points`, [`BATCH`] candidates a pass.
+/// Mean |f(p)| of each candidate (z_exp, z_id) over `points`, `batch` candidates a pass.
 fn scores(
     model: &TrainedModel,
     candidates: &[(&[f32], &[f32])],
     points: &[[f32; 3]],
     neutral: bool,
+    batch: usize,
 ) -> Vec<f64> {
     candidates
-        .chunks(BATCH)
+        .chunks(batch)
         .flat_map(|batch| batch_scores(model, batch, points, neutral))
         .collect()
 }

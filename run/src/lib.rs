@@ -8,6 +8,7 @@
 pub mod code_names;
 pub mod config;
 pub mod error;
+pub mod export;
 pub mod files;
 pub mod load;
 pub mod schedule;
@@ -16,5 +17,6 @@ pub mod trainable;
 pub use code_names::CodeNames;
 pub use config::TrainConfig;
 pub use error::{Error, Result};
+pub use export::{WeightPrecision, export};
 pub use load::{load_trained, load_trained_from};
 pub use trainable::Trainable;

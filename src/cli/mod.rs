@@ -8,6 +8,7 @@ mod correspond;
 mod demo;
 mod edit;
 mod eval;
+mod export;
 mod fit;
 mod mesh;
 mod model_arg;
@@ -55,6 +56,8 @@ enum Command {
     Baseline(baseline::BaselineArgs),
     /// Train an ImFace model on preprocessed scans (configs/*.toml).
     Train(train::TrainArgs),
+    /// A finished run as a model directory without its checkpoints, weights at f32 or f16.
+    Export(export::ExportArgs),
     /// Marching cubes of a trained model's SDF for given codes (or a training scan).
     Mesh(mesh::MeshArgs),
     /// Fit new scans (raw, preprocessed or point clouds): fresh codes, the network frozen.
@@ -92,6 +95,7 @@ pub fn run() -> ExitCode {
         Command::Render(a) => render::run(a),
         Command::Baseline(a) => baseline::run(a),
         Command::Train(a) => train::run(a),
+        Command::Export(a) => export::run(a),
         Command::Mesh(a) => mesh::run(a),
         Command::Fit(a) => fit::run(a),
         Command::Correspond(a) => correspond::run(a),

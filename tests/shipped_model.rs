@@ -39,6 +39,10 @@ fn loads_and_its_fingerprint_matches_its_card_and_codes() {
         card["training"]["scans"].as_u64(),
         Some(model.names.scans.len() as u64)
     );
+    // Small enough to keep in the repository (issue 13: under ~25 MB; `imface export
+    // --precision f16` halves a model that is not).
+    let bytes = std::fs::metadata(dir.join("model.bpk")).unwrap().len();
+    assert!(bytes < 25_000_000, "model.bpk is {bytes} bytes");
     // Every example codes file is read against the weights: one of another model is refused.
     let files = codes_files(&dir.join("examples")).unwrap();
     assert!(!files.is_empty(), "no example codes in {}", dir.display());

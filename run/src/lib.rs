@@ -1,4 +1,5 @@
-//! The run directory: what `imface train` writes and everything after it reads. The training
+//! The run directory: what `imface train` writes and everything after it reads (and
+//! `imface export` writes again, without checkpoints, for sharing). The training
 //! config (`config.toml`, with its learning-rate schedule), the names of the code tables'
 //! rows (`codes.json`), the file names, the trained module (network and codes) and loading
 //! it, and the error type of the crates above the model ([`error`]). Training

@@ -7,7 +7,7 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{DType, Tensor};
 use common::{TINY_MODEL, imface, small_config, synth, text};
 use imface_model::backend::{BackendKind, Precision, device};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::OnceLock;
 
 /// A tiny run trained for a few epochs on two identities.
@@ -164,6 +164,33 @@ fn an_f16_export_rounds_each_weight_to_half_and_reads_it_back_as_f32() {
     );
 }
 
+/// A model card describes the weights it was measured with: it goes along with them unchanged
+/// (f32), not with weights rounded to f16, whose fingerprint and figures are others.
+#[test]
+fn the_model_card_goes_only_with_unchanged_weights() {
+    let tmp = tempfile::tempdir().unwrap();
+    let carded = tmp.path().join("carded");
+    std::fs::create_dir(&carded).unwrap();
+    for f in files(run()).iter().filter(|f| f.contains('.')) {
+        std::fs::copy(run().join(f), carded.join(f)).unwrap();
+    }
+    std::fs::write(carded.join("model.json"), r#"{"name": "card"}"#).unwrap();
+    for (precision, kept) in [("f32", true), ("f16", false)] {
+        let out = tmp.path().join(precision);
+        let o = imface(&[
+            "export",
+            "--model",
+            carded.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--precision",
+            precision,
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        assert_eq!(out.join("model.json").is_file(), kept, "{precision}");
+    }
+}
+
 #[test]
 fn an_export_never_overwrites_and_names_what_is_missing() {
     let tmp = tempfile::tempdir().unwrap();
@@ -193,7 +220,11 @@ fn an_export_never_overwrites_and_names_what_is_missing() {
     assert!(!o.status.success());
     assert!(text(&o).contains("model.bpk"), "{}", text(&o));
     assert!(!tmp.path().join("x").exists());
-    assert!(!PathBuf::from(format!("{}.partial", tmp.path().join("x").display())).exists());
+    let leftovers: Vec<String> = files(tmp.path())
+        .into_iter()
+        .filter(|n| n.starts_with(".imface-export-"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporaries left: {leftovers:?}");
 
     let o = export(&tmp.path().join("y"), "f8");
     assert!(!o.status.success());

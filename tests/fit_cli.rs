@@ -207,8 +207,9 @@ fn the_nearest_start_is_the_training_face_closest_to_the_surface() {
     );
     let training = m.training_codes(&got.name).unwrap();
     assert_eq!((&got.z_exp, &got.z_id), (&training.z_exp, &training.z_id));
-    // Scored one and two candidates a pass (each round split into several batches, as a
-    // FaceScape-sized model's 847 identities are), the choice is the same face.
+    // Scored one candidate a pass (both rounds split into batches, as a FaceScape-sized
+    // model's 847 identities are) and two (the winner's three scans split), the choice is the
+    // same face.
     for batch in [1, 2] {
         let split = Candidates::of(&m)
             .unwrap()

@@ -1,7 +1,8 @@
 //! A finished run as a self-contained model directory (`imface export`): the files inference
-//! reads (weights, config, code names, template landmarks, preprocessing settings, and the
-//! model card and loss curves where the run has them), without the checkpoints, metrics or
-//! summary, with the network's weights stored at a chosen precision.
+//! reads (weights, config, code names, template landmarks, preprocessing settings and loss
+//! curves; the model card too where the weights stay as they were, since its fingerprint and
+//! figures are theirs), without the checkpoints, metrics or summary, with the network's
+//! weights stored at a chosen precision.
 //!
 //! Half precision halves the file (the paper network's 4.6M weights: 18.6 -> 9.3 MB), which is
 //! what a model kept in a repository pays on every clone. The training codes stay f32: they are
@@ -18,14 +19,17 @@ use std::path::Path;
 
 /// The files copied as they are: those a model directory needs, then those it may have.
 const REQUIRED: [&str; 3] = [CONFIG, CODES, TEMPLATE_LANDMARKS];
-const OPTIONAL: [&str; 3] = [PREPROCESS, PLOT, "model.json"];
+const OPTIONAL: [&str; 2] = [PREPROCESS, PLOT];
+/// A shipped model's card (`scripts/quality-study ship`): its fingerprint and figures are those
+/// of the weights it was measured with, so it goes along only with those weights unchanged.
+const CARD: &str = "model.json";
 
 /// How the network's weights are stored.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum WeightPrecision {
-    /// As trained.
+    /// As trained: `model.bpk` copied byte for byte.
     F32,
-    /// IEEE half precision (11 significant bits; SIREN weights are within its range).
+    /// IEEE half precision (11 significant bits; the trained weights are far inside its range).
     F16,
 }
 
@@ -40,7 +44,9 @@ impl std::str::FromStr for WeightPrecision {
     }
 }
 
-/// Casts every float parameter of a module to one dtype.
+/// Casts every float parameter of a module to one dtype: for the network, its weights and
+/// biases, LayerNorm gains and the template landmarks alike (`template_landmarks.json` keeps
+/// the f32 values the template was initialised from; the network reads its own).
 struct CastTo(DType);
 
 impl ModuleMapper for CastTo {
@@ -51,8 +57,9 @@ impl ModuleMapper for CastTo {
 }
 
 /// Writes the finished run `run` into `out` as a model directory with its network's weights
-/// at `precision`. `out` must not exist (nothing finished is overwritten); it is assembled
-/// beside itself and renamed into place, so a failure leaves no half-written model.
+/// at `precision`. `out` must not exist (nothing finished is overwritten); the directory is
+/// assembled under a temporary name beside it, every file synced, and renamed into place, so
+/// a failure or a crash leaves no half-written model (and a failure no temporary either).
 pub fn export(run: &Path, out: &Path, precision: WeightPrecision, dev: &Device) -> Result<()> {
     if out.exists() {
         bail!(
@@ -65,37 +72,53 @@ pub fn export(run: &Path, out: &Path, precision: WeightPrecision, dev: &Device) 
             bail!("{}: no {file}; not a finished training run", run.display());
         }
     }
+    // Loaded either way: a run whose weights do not load is refused, not passed on.
     let (_, mut trained) = load_trained(run, dev)?;
-    if precision == WeightPrecision::F16 {
-        trained.net = trained.net.map(&mut CastTo(DType::F16));
-    }
-    let bytes = trained
-        .into_record()
-        .into_bytes()
-        .with_context(|| format!("cannot encode the weights of {}", run.display()))?;
-    let name = out
-        .file_name()
-        .with_context(|| format!("{}: not a directory name", out.display()))?;
-    let partial = out.with_file_name(format!("{}.partial", name.to_string_lossy()));
-    if partial.exists() {
-        std::fs::remove_dir_all(&partial)
-            .with_context(|| format!("cannot remove {}", partial.display()))?;
-    }
-    std::fs::create_dir_all(&partial)
-        .with_context(|| format!("cannot create {}", partial.display()))?;
-    std::fs::write(partial.join(MODEL), &bytes[..])
-        .with_context(|| format!("cannot write {}", partial.join(MODEL).display()))?;
-    let present = OPTIONAL.iter().filter(|f| run.join(f).is_file());
-    for file in REQUIRED.iter().chain(present) {
-        std::fs::copy(run.join(file), partial.join(file)).with_context(|| {
+    let weights = match precision {
+        WeightPrecision::F32 => read(&run.join(MODEL))?,
+        WeightPrecision::F16 => {
+            trained.net = trained.net.map(&mut CastTo(DType::F16));
+            trained
+                .into_record()
+                .into_bytes()
+                .with_context(|| format!("cannot encode the weights of {}", run.display()))?
+                .to_vec()
+        }
+    };
+    let parent = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    std::fs::create_dir_all(parent)
+        .with_context(|| format!("cannot create {}", parent.display()))?;
+    // Removed on any failure below; kept (and renamed) only once every file is in it.
+    let tmp = tempfile::Builder::new()
+        .prefix(".imface-export-")
+        .tempdir_in(parent)
+        .with_context(|| {
             format!(
-                "cannot copy {} to {}",
-                run.join(file).display(),
-                partial.display()
+                "cannot create a temporary directory in {}",
+                parent.display()
             )
         })?;
+    imface_data::io::atomic::write_bytes(&tmp.path().join(MODEL), &weights)?;
+    let present = OPTIONAL.iter().filter(|f| run.join(f).is_file());
+    let card = (precision == WeightPrecision::F32 && run.join(CARD).is_file()).then_some(&CARD);
+    for file in REQUIRED.iter().chain(present).chain(card) {
+        imface_data::io::atomic::write_bytes(&tmp.path().join(file), &read(&run.join(file))?)?;
     }
-    std::fs::rename(&partial, out)
-        .with_context(|| format!("cannot move {} to {}", partial.display(), out.display()))?;
+    let done = tmp.keep();
+    if let Err(e) = std::fs::rename(&done, out) {
+        let _ = std::fs::remove_dir_all(&done);
+        return Err(e).with_context(|| format!("cannot move the export into {}", out.display()));
+    }
+    // The rename itself made durable (the files were synced as they were written).
+    if let Ok(dir) = std::fs::File::open(parent) {
+        let _ = dir.sync_all();
+    }
     Ok(())
+}
+
+fn read(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))
 }

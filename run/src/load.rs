@@ -47,8 +47,8 @@ pub fn load_trained_from(
         )
     });
     let path = run.join(MODEL);
-    // A model exported at half precision (`crate::export`) is cast back to the module's f32,
-    // so that every model computes alike whatever it was stored at.
+    // A model exported at half precision (`crate::export`) is cast to the module's own dtype
+    // (f32 on the usual devices), so that a model computes alike whatever it was stored at.
     let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
         .with_context(|| format!("{}: not a model record (truncated?)", path.display()))?
         .cast_to_module_dtype();

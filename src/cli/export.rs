@@ -1,6 +1,6 @@
 //! `imface export`: a finished run (or shipped model) as a self-contained model directory,
 //! its network's weights at f32 or f16 (`imface_run::export`).
-use anyhow::Result;
+use anyhow::{Context, Result};
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_run::WeightPrecision;
 use std::path::PathBuf;
@@ -24,7 +24,10 @@ pub fn run(a: &ExportArgs) -> Result<ExitCode> {
     let run = imface_infer::shipped::resolve(Some(&a.model))?;
     let dev = device(BackendKind::Flex, Precision::F32)?;
     imface_run::export(&run, &a.out, a.precision, &dev)?;
-    let size = std::fs::metadata(a.out.join(imface_run::files::MODEL))?.len();
+    let weights = a.out.join(imface_run::files::MODEL);
+    let size = std::fs::metadata(&weights)
+        .with_context(|| format!("cannot read {}", weights.display()))?
+        .len();
     println!(
         "export: {} -> {} (weights {:?}, model.bpk {:.1} MB)",
         run.display(),

@@ -606,6 +606,7 @@ pub fn fit(
     };
     for group in targets.chunks(cfg.scans_per_group) {
         // Scored once per group: a group fitted again without a diverged scan keeps them.
+        let scoring = Instant::now();
         let starts: Vec<Start> = group
             .iter()
             .map(|t| {
@@ -614,6 +615,7 @@ pub fn fit(
                     .and_then(|c| c.nearest(model, t, cfg.seed))
             })
             .collect();
+        let scoring = scoring.elapsed().as_secs_f64() / group.len() as f64;
         let mut results: Vec<Option<std::result::Result<FitOutcome, String>>> =
             vec![None; group.len()];
         loop {
@@ -626,7 +628,9 @@ pub fn fit(
             match fit_group(model, &members, &member_starts, cfg, prior.as_ref(), bar)? {
                 GroupFit::Done(outcomes) => {
                     for (i, o) in left.into_iter().zip(outcomes) {
-                        results[i] = Some(Ok(o));
+                        // A scan's time includes the scoring of its start.
+                        let seconds = o.seconds + scoring;
+                        results[i] = Some(Ok(FitOutcome { seconds, ..o }));
                     }
                 }
                 GroupFit::Diverged { scans, step } => {

@@ -46,10 +46,14 @@ fn run() -> &'static Path {
 }
 
 fn export(out: &Path, precision: &str) -> std::process::Output {
+    export_from(run(), out, precision)
+}
+
+fn export_from(model: &Path, out: &Path, precision: &str) -> std::process::Output {
     imface(&[
         "export",
         "--model",
-        run().to_str().unwrap(),
+        model.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
         "--precision",
@@ -177,15 +181,7 @@ fn the_model_card_goes_only_with_unchanged_weights() {
     std::fs::write(carded.join("model.json"), r#"{"name": "card"}"#).unwrap();
     for (precision, kept) in [("f32", true), ("f16", false)] {
         let out = tmp.path().join(precision);
-        let o = imface(&[
-            "export",
-            "--model",
-            carded.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--precision",
-            precision,
-        ]);
+        let o = export_from(&carded, &out, precision);
         assert!(o.status.success(), "{}", text(&o));
         assert_eq!(out.join("model.json").is_file(), kept, "{precision}");
     }
@@ -220,6 +216,23 @@ fn an_export_never_overwrites_and_names_what_is_missing() {
     assert!(!o.status.success());
     assert!(text(&o).contains("model.bpk"), "{}", text(&o));
     assert!(!tmp.path().join("x").exists());
+    let leftovers: Vec<String> = files(tmp.path())
+        .into_iter()
+        .filter(|n| n.starts_with(".imface-export-"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporaries left: {leftovers:?}");
+
+    // Weights but no template landmarks: refused once the export's directory exists, which
+    // goes with the failure.
+    let no_template = tmp.path().join("no_template");
+    std::fs::create_dir(&no_template).unwrap();
+    for f in ["config.toml", "codes.json", "model.bpk"] {
+        std::fs::copy(run().join(f), no_template.join(f)).unwrap();
+    }
+    let o = export_from(&no_template, &tmp.path().join("z"), "f16");
+    assert!(!o.status.success());
+    assert!(text(&o).contains("template_landmarks.json"), "{}", text(&o));
+    assert!(!tmp.path().join("z").exists());
     let leftovers: Vec<String> = files(tmp.path())
         .into_iter()
         .filter(|n| n.starts_with(".imface-export-"))

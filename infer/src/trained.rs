@@ -8,7 +8,7 @@ use imface_model::{Embeddings, ImFace};
 use imface_run::CodeNames;
 use imface_run::TrainConfig;
 use imface_run::error::{Context, Result, bail};
-use imface_run::files::{CODES, CONFIG, MODEL};
+use imface_run::files::{CODES, MODEL};
 use imface_run::load_trained_from;
 use std::path::{Path, PathBuf};
 
@@ -33,20 +33,7 @@ pub struct TrainedModel {
 impl TrainedModel {
     /// Loads the run directory `run` (`imface train --out`) onto `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
-        if !run.is_dir() {
-            bail!(
-                "model {}: no such directory (a run of `imface train`)",
-                run.display()
-            );
-        }
-        for file in [CONFIG, CODES, MODEL] {
-            if !run.join(file).is_file() {
-                bail!(
-                    "model {}: no {file}; not a finished training run (train it, or --resume it to the end)",
-                    run.display()
-                );
-            }
-        }
+        imface_run::load::require_finished(run)?;
         let bytes = std::fs::read(run.join(MODEL))
             .with_context(|| format!("cannot read {}", run.join(MODEL).display()))?;
         let fingerprint = imface_data::fingerprint::hex(&bytes);

@@ -12,7 +12,7 @@
 //! held-out fits to say (QUALITY.md measured it for the shipped model).
 use crate::error::{Context, Result, bail};
 use crate::files::{CODES, CONFIG, MODEL, PLOT, PREPROCESS, TEMPLATE_LANDMARKS};
-use crate::load::load_trained;
+use crate::load::{load_trained_from, require_finished};
 use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{DType, Device, Tensor};
 use std::path::Path;
@@ -67,15 +67,12 @@ pub fn export(run: &Path, out: &Path, precision: WeightPrecision, dev: &Device) 
             out.display()
         );
     }
-    for file in REQUIRED.iter().chain([&MODEL]) {
-        if !run.join(file).is_file() {
-            bail!("{}: no {file}; not a finished training run", run.display());
-        }
-    }
+    require_finished(run)?;
+    let bytes = read(&run.join(MODEL))?;
     // Loaded either way: a run whose weights do not load is refused, not passed on.
-    let (_, mut trained) = load_trained(run, dev)?;
+    let (_, mut trained) = load_trained_from(run, bytes.clone(), dev)?;
     let weights = match precision {
-        WeightPrecision::F32 => read(&run.join(MODEL))?,
+        WeightPrecision::F32 => bytes,
         WeightPrecision::F16 => {
             trained.net = trained.net.map(&mut CastTo(DType::F16));
             trained

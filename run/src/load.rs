@@ -1,8 +1,8 @@
 //! Loading a finished run's trained module, and the seeded initialisation that loading and
 //! training share.
 use crate::config::TrainConfig;
-use crate::error::{Context, Result};
-use crate::files::{CONFIG, MODEL};
+use crate::error::{Context, Result, bail};
+use crate::files::{CODES, CONFIG, MODEL};
 use crate::trainable::Trainable;
 use burn::module::Module;
 use burn::store::ModuleRecord;
@@ -21,6 +21,26 @@ pub fn seeded<T>(device: &burn::tensor::Device, seed: u64, init: impl FnOnce() -
     let _guard = INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     device.seed(seed);
     init()
+}
+
+/// Refuses `run` unless it is a finished run's directory: its config, code names and final
+/// weights present.
+pub fn require_finished(run: &Path) -> Result<()> {
+    if !run.is_dir() {
+        bail!(
+            "model {}: no such directory (a run of `imface train`)",
+            run.display()
+        );
+    }
+    for file in [CONFIG, CODES, MODEL] {
+        if !run.join(file).is_file() {
+            bail!(
+                "model {}: no {file}; not a finished training run (train it, or --resume it to the end)",
+                run.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The trained module of a finished run, on `dev`.

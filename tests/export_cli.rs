@@ -83,6 +83,15 @@ fn weights(run: &Path) -> (Weights, Weights) {
     (net, codes)
 }
 
+/// A failed export leaves no temporary directory of its own in `dir`.
+fn assert_no_temporaries(dir: &Path) {
+    let leftovers: Vec<String> = files(dir)
+        .into_iter()
+        .filter(|n| n.starts_with(".imface-export-"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporaries left: {leftovers:?}");
+}
+
 fn files(dir: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(dir)
         .unwrap()
@@ -216,11 +225,7 @@ fn an_export_never_overwrites_and_names_what_is_missing() {
     assert!(!o.status.success());
     assert!(text(&o).contains("model.bpk"), "{}", text(&o));
     assert!(!tmp.path().join("x").exists());
-    let leftovers: Vec<String> = files(tmp.path())
-        .into_iter()
-        .filter(|n| n.starts_with(".imface-export-"))
-        .collect();
-    assert!(leftovers.is_empty(), "temporaries left: {leftovers:?}");
+    assert_no_temporaries(tmp.path());
 
     // Weights but no template landmarks: refused once the export's directory exists, which
     // goes with the failure.
@@ -233,11 +238,7 @@ fn an_export_never_overwrites_and_names_what_is_missing() {
     assert!(!o.status.success());
     assert!(text(&o).contains("template_landmarks.json"), "{}", text(&o));
     assert!(!tmp.path().join("z").exists());
-    let leftovers: Vec<String> = files(tmp.path())
-        .into_iter()
-        .filter(|n| n.starts_with(".imface-export-"))
-        .collect();
-    assert!(leftovers.is_empty(), "temporaries left: {leftovers:?}");
+    assert_no_temporaries(tmp.path());
 
     let o = export(&tmp.path().join("y"), "f8");
     assert!(!o.status.success());

@@ -1,19 +1,21 @@
 //! Timing of the network-side inference (`cargo bench -p imface-infer --bench
 //! network`): meshing a face at 256^3 and 128^3 through the network (sparse
 //! grid, analytic normals), and fitting one scan and a batch of eight with the
-//! default fitting config (configs/fit.toml). Arguments after `--` pick rows
-//! (`mesh`, `fit`); none: all.
+//! default fitting config (configs/fit.toml; $IMFACE_BENCH_FIT_SET, space-separated
+//! `key=value` overrides such as `init=noise lr=0.01`, changes it). Arguments after
+//! `--` pick rows (`mesh`, `fit`); none: all.
 //!
 //! The model is a finished run when $IMFACE_BENCH_MODEL names one (e.g. the
 //! demo's `out/demo/run`); else a freshly initialised network of the demo's
 //! shape (configs/demo.toml), whose zero set is its template sphere plus the
 //! initial fields: the cost per point is the same, the surface area similar.
 use glam::DVec3;
+use imface_data::config_file::Override;
 use imface_data::io::npy::Array2;
 use imface_geometry::meshing::MeshOptions;
 use imface_infer::codes::{FaceCodes, Origin};
 use imface_infer::face_mesh::mesh_face;
-use imface_infer::fit::{FitConfig, FitTarget, fit};
+use imface_infer::fit::{DEFAULT_CONFIG, FitConfig, FitTarget, fit};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::{Embeddings, ImFace};
@@ -113,7 +115,13 @@ fn main() {
             mesh.vertices.len()
         );
     }
-    let cfg = FitConfig::default();
+    let sets: Vec<Override> = std::env::var("IMFACE_BENCH_FIT_SET")
+        .unwrap_or_default()
+        .split_whitespace()
+        .map(Override::from)
+        .collect();
+    let cfg = FitConfig::parse(DEFAULT_CONFIG, "configs/fit.toml", &sets)
+        .expect("valid $IMFACE_BENCH_FIT_SET overrides");
     let bar = indicatif::ProgressBar::hidden();
     for scans in [1usize, 8].into_iter().filter(|_| wanted("fit")) {
         let targets: Vec<FitTarget> = (0..scans).map(|i| target(&format!("bench/{i}"))).collect();
@@ -122,9 +130,10 @@ fn main() {
         let first = out[0].as_ref().expect("the bench scan fits");
         let secs = t.elapsed().as_secs_f64();
         println!(
-            "fit {scans} scan(s), {} steps x {} points: {secs:.1} s ({:.1} s per scan); loss {:.1} -> {:.1}",
+            "fit {scans} scan(s), {} steps x {} points from {:?}: {secs:.1} s ({:.1} s per scan); loss {:.1} -> {:.1}",
             cfg.steps,
             cfg.points_per_scan,
+            cfg.init,
             secs / scans as f64,
             first.initial_loss,
             first.loss

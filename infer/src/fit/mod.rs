@@ -110,7 +110,8 @@ pub struct FitConfig {
     pub prior_shrinkage: f64,
 }
 
-/// Where a fit's codes start.
+/// Where a fit's codes start. The embedded `configs/fit.toml` says `nearest`; a file without
+/// the key starts from noise, as every fit did before that default (with its own lr, 1e-2 then).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum FitStart {

@@ -1,6 +1,7 @@
 //! The shipped model (`models/ict-v5`): it loads, its fingerprint is the one its model card
 //! and its example codes carry, and it fits a held-out ICT synth scan, given raw as a user
-//! would give it and without `--model`, under the bound its model card documents.
+//! would give it and without `--model`, under the bound its model card documents; and it fits
+//! one of its own training scans anew about as closely as that scan's training codes mesh.
 mod common;
 
 use common::{imface, json, text};
@@ -61,16 +62,11 @@ fn loads_and_its_fingerprint_matches_its_card_and_codes() {
     imface_data::preprocess::PreprocessConfig::load(&pre).unwrap_or_else(|e| panic!("{e}"));
 }
 
-#[test]
-fn fits_a_held_out_raw_scan_without_being_told_the_model() {
-    let card = card();
-    let bound = card["test"]["chamfer_bound_mm"].as_f64().expect("a bound");
-    let identity = card["test"]["identity"]
-        .as_u64()
-        .expect("an identity number");
-    let expression = card["test"]["expression"].as_str().expect("an expression");
-    let tmp = tempfile::tempdir().unwrap();
-    let p = |s: &str| tmp.path().join(s).to_string_lossy().into_owned();
+/// ICT synth scan `identity`/`expression`, given raw to `imface fit` without `--model` (the
+/// default fit, meshed at 128^3) in `tmp`; returns the fit's mean Chamfer distance against its
+/// own preprocessed ground truth (`fit/preprocessed`).
+fn fit_raw_scan(tmp: &Path, identity: u64, expression: &str) -> f64 {
+    let p = |s: &str| tmp.join(s).to_string_lossy().into_owned();
     let kit = common::kit();
     let o = imface(&[
         "synth",
@@ -97,22 +93,70 @@ fn fits_a_held_out_raw_scan_without_being_told_the_model() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     // A raw scan's fit leaves its preprocessed ground truth under fit/preprocessed.
+    mean_chamfer(tmp, "fit", "eval")
+}
+
+/// `imface eval` of the meshes under `tmp/pred` against `tmp/fit/preprocessed`, into
+/// `tmp/out`: the mean Chamfer distance.
+fn mean_chamfer(tmp: &Path, pred: &str, out: &str) -> f64 {
+    let p = |s: &str| tmp.join(s).to_string_lossy().into_owned();
     let o = imface(&[
         "eval",
         "--pred",
-        &p("fit"),
+        &p(pred),
         "--gt",
         &p("fit/preprocessed"),
         "--out",
-        &p("eval"),
+        &p(out),
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    let metrics = json(&tmp.path().join("eval/metrics.json"));
-    let chamfer = metrics["mean"]["chamfer_mm"]
+    json(&tmp.join(out).join("metrics.json"))["mean"]["chamfer_mm"]
         .as_f64()
-        .expect("a mean Chamfer");
+        .expect("a mean Chamfer")
+}
+
+#[test]
+fn fits_a_held_out_raw_scan_without_being_told_the_model() {
+    let card = card();
+    let bound = card["test"]["chamfer_bound_mm"].as_f64().expect("a bound");
+    let identity = card["test"]["identity"]
+        .as_u64()
+        .expect("an identity number");
+    let expression = card["test"]["expression"].as_str().expect("an expression");
+    let tmp = tempfile::tempdir().unwrap();
+    let chamfer = fit_raw_scan(tmp.path(), identity, expression);
     assert!(
         chamfer <= bound,
         "held-out {identity:03}/{expression}: Chamfer {chamfer:.3} mm, the model card's bound is {bound} mm"
+    );
+}
+
+/// A scan the model was trained on, fitted anew with the default fit, comes back about as close
+/// as its own training codes do. The fit of before 2026-12-20 (noise around zero, lr 1e-2)
+/// carried the codes ten times further out than any training code and fitted this scan
+/// (001/jaw_left) 24 % worse than its training codes (0.452 against 0.366 mm); today's (the
+/// nearest training face, lr 3e-3) 1 % better (0.362). QUALITY.md, "The codes' scale".
+#[test]
+fn fits_its_own_training_scan_as_well_as_its_training_codes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (identity, expression) = (1, "jaw_left");
+    let fitted = fit_raw_scan(tmp.path(), identity, expression);
+    let name = format!("{identity:03}/{expression}");
+    let mesh = tmp.path().join("codes_mesh").join(&name).join("mesh.obj");
+    std::fs::create_dir_all(mesh.parent().unwrap()).unwrap();
+    let o = imface(&[
+        "mesh",
+        "--codes",
+        &name,
+        "--out",
+        mesh.to_str().unwrap(),
+        "--resolution",
+        "128",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let trained = mean_chamfer(tmp.path(), "codes_mesh", "codes_eval");
+    assert!(
+        fitted <= 1.1 * trained,
+        "{name} fitted anew: Chamfer {fitted:.3} mm, its training codes {trained:.3} mm"
     );
 }

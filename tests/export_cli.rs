@@ -215,6 +215,7 @@ fn an_export_never_overwrites_and_names_what_is_missing() {
     for f in ["config.toml", "codes.json", "template_landmarks.json"] {
         std::fs::copy(run().join(f), half_done.join(f)).unwrap();
     }
+    // Without --precision (not through export_from): the default parses too.
     let o = imface(&[
         "export",
         "--model",

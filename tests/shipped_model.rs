@@ -125,6 +125,7 @@ fn fits_a_held_out_raw_scan_without_being_told_the_model() {
     let expression = card["test"]["expression"].as_str().expect("an expression");
     let tmp = tempfile::tempdir().unwrap();
     let chamfer = fit_raw_scan(tmp.path(), identity, expression);
+    eprintln!("held-out {identity:03}/{expression}: Chamfer {chamfer:.3} mm (bound {bound})");
     assert!(
         chamfer <= bound,
         "held-out {identity:03}/{expression}: Chamfer {chamfer:.3} mm, the model card's bound is {bound} mm"
@@ -135,7 +136,8 @@ fn fits_a_held_out_raw_scan_without_being_told_the_model() {
 /// as its own training codes do. The fit of before 2026-12-20 (noise around zero, lr 1e-2)
 /// carried the codes ten times further out than any training code and fitted this scan
 /// (001/jaw_left) 24 % worse than its training codes (0.452 against 0.366 mm); today's (the
-/// nearest training face, lr 3e-3) 1 % better (0.362). QUALITY.md, "The codes' scale".
+/// nearest training face, lr 3e-3) 1 % better (0.362; 0.356 with 225 steps of 512 points since
+/// 2026-12-21). QUALITY.md, "The codes' scale".
 #[test]
 fn fits_its_own_training_scan_as_well_as_its_training_codes() {
     let tmp = tempfile::tempdir().unwrap();
@@ -155,6 +157,7 @@ fn fits_its_own_training_scan_as_well_as_its_training_codes() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let trained = mean_chamfer(tmp.path(), "codes_mesh", "codes_eval");
+    eprintln!("{name}: fitted anew {fitted:.3} mm, from its training codes {trained:.3} mm");
     assert!(
         fitted <= 1.1 * trained,
         "{name} fitted anew: Chamfer {fitted:.3} mm, its training codes {trained:.3} mm"

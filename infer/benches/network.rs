@@ -15,7 +15,7 @@ use imface_data::io::npy::Array2;
 use imface_geometry::meshing::MeshOptions;
 use imface_infer::codes::{FaceCodes, Origin};
 use imface_infer::face_mesh::mesh_face;
-use imface_infer::fit::{DEFAULT_CONFIG, FitConfig, FitTarget, fit};
+use imface_infer::fit::{FitConfig, FitTarget, fit};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::{Embeddings, ImFace};
@@ -120,8 +120,7 @@ fn main() {
         .split_whitespace()
         .map(Override::from)
         .collect();
-    let cfg = FitConfig::parse(DEFAULT_CONFIG, "configs/fit.toml", &sets)
-        .expect("valid $IMFACE_BENCH_FIT_SET overrides");
+    let cfg = FitConfig::embedded(&sets).expect("valid $IMFACE_BENCH_FIT_SET overrides");
     let bar = indicatif::ProgressBar::hidden();
     for scans in [1usize, 8].into_iter().filter(|_| wanted("fit")) {
         let targets: Vec<FitTarget> = (0..scans).map(|i| target(&format!("bench/{i}"))).collect();

@@ -12,7 +12,7 @@ use imface_geometry::meshing::MESH_RESOLUTIONS;
 use imface_infer::codes::CODES_FILE;
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::run::{FitRunOptions, FitStatus, fit_run};
-use imface_infer::fit::{DEFAULT_CONFIG, FitConfig, InputKind};
+use imface_infer::fit::{FitConfig, InputKind};
 use imface_model::backend::BackendKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -61,7 +61,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
     }
     let cfg = match &a.config {
         Some(p) => FitConfig::load(p, &overrides)?,
-        None => FitConfig::parse(DEFAULT_CONFIG, "configs/fit.toml", &overrides)?,
+        None => FitConfig::embedded(&overrides)?,
     };
     let kind: InputKind = a.kind.parse()?;
     imface_model::backend::tune_allocator();

@@ -30,8 +30,8 @@ use imface_infer::baseline::fit::fit_directory;
 use imface_infer::baseline::{BuildOptions, FitOptions, PcaModel, build_model};
 use imface_infer::eval::{EvalOptions, EvalReport, evaluate, pair_up, write_report};
 use imface_infer::face_mesh::{MESH_FILE, mesh_missing};
+use imface_infer::fit::FitConfig;
 use imface_infer::fit::run::{FitRunOptions, fit_run};
-use imface_infer::fit::{DEFAULT_CONFIG as FIT_CONFIG, FitConfig};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_train::config::DEMO_CONFIG;
@@ -202,7 +202,7 @@ fn held_out(a: &DemoOptions) -> Result<HeldOut> {
         .collect();
     Ok(HeldOut {
         gt: a.out.join("samples").join("test"),
-        fit: FitConfig::parse(FIT_CONFIG, "configs/fit.toml", &fit_set)?,
+        fit: FitConfig::embedded(&fit_set)?,
         eval: EvalOptions {
             points: a.eval_points,
             icp: Some(IcpOptions::default()),

@@ -152,6 +152,12 @@ impl FitConfig {
         Ok(cfg)
     }
 
+    /// The embedded `configs/fit.toml` ([`DEFAULT_CONFIG`]) with `key=value` overrides: what
+    /// `imface fit` runs without `--config`.
+    pub fn embedded(overrides: &[Override]) -> Result<Self> {
+        Self::parse(DEFAULT_CONFIG, "configs/fit.toml", overrides)
+    }
+
     /// [`FitConfig::parse`] of the file at `path`.
     pub fn load(path: &Path, overrides: &[Override]) -> Result<Self> {
         let text = std::fs::read_to_string(path)
@@ -229,7 +235,7 @@ impl FitConfig {
 
 impl Default for FitConfig {
     fn default() -> Self {
-        Self::parse(DEFAULT_CONFIG, "configs/fit.toml", &[]).expect("the embedded config is valid")
+        Self::embedded(&[]).expect("the embedded config is valid")
     }
 }
 

@@ -5,12 +5,19 @@
 //! [`imface_geometry::metrics`] in mm; per scan and the mean, as CSV, Markdown and
 //! JSON.
 //!
-//! Each scan is measured twice: over all the reconstruction's samples (`metrics`), and with
+//! Each scan is measured three times: over all the reconstruction's samples (`metrics`); with
 //! the samples over the scan's openings left out of the reconstruction-to-scan direction
 //! (`openings_excluded`): those whose closest point on the scan lies on the rim of a hole,
-//! the eyes and the mouth ([`imface_geometry::openings`]; past the outline still counts).
+//! the eyes and the mouth ([`imface_geometry::openings`]; past the outline still counts); and
+//! with the samples past the scan's outline left out as well (`within_scan`: Turk and Levoy's
+//! rule on every boundary, the comparison over the area the scan covers).
 //! The paper's ground truth bridges the openings, so its figures compare with the second; the
-//! first also charges a model for closing a mouth the scan has no surface in.
+//! first also charges a model for closing a mouth the scan has no surface in. The third is for
+//! scans that end inside the crop sphere: an SDF signed front and back (the samples' sign
+//! rule) has a zero set that must cross the whole ball, so its surface goes on from the scan's
+//! outline to the sphere whatever the model, and the second charges that strip's distance to
+//! the outline (on FaceScape's heads the scans fill the sphere nearly to its rim; the ICT
+//! kit's face area ends inside it on many faces, QUALITY.md "The floor and the outline").
 //!
 //! Each scan also gets its normal error ([`imface_geometry::metrics::normal_error_deg`]), the
 //! openings left out the same way: the figure that sees a bumpy texture over the right shape.
@@ -100,13 +107,17 @@ pub struct ScanResult {
     /// The same with the reconstruction's samples over the scan's openings (closest point on
     /// the rim of a hole) left out of rec -> gt and the precision.
     pub openings_excluded: Metrics,
+    /// The same with the samples past the scan's outline (closest point on the outline) left
+    /// out too: the reconstruction measured over the area the scan covers.
+    pub within_scan: Metrics,
     /// Mean angle (degrees) between the normals of nearest samples, both directions averaged,
     /// the reconstruction's samples over the openings left out as in `openings_excluded`.
     pub normal_error_deg: f64,
     /// Percent of the reconstruction's samples left out of `openings_excluded`.
     pub excluded_percent: f64,
     /// Percent of the reconstruction's samples past the scan's outline (closest point on
-    /// it; counted in both figures): a face wider or taller than the scan.
+    /// it; counted in `metrics` and `openings_excluded`, left out of `within_scan`): a face
+    /// wider or taller than the scan.
     pub past_outline_percent: f64,
     /// ICP iterations run (0 without ICP).
     pub icp_iterations: usize,
@@ -138,6 +149,8 @@ pub struct EvalReport {
     pub mean: Option<Metrics>,
     /// Mean of the scans' `openings_excluded`.
     pub mean_openings_excluded: Option<Metrics>,
+    /// Mean of the scans' `within_scan`.
+    pub mean_within_scan: Option<Metrics>,
     /// Mean of the scans' `normal_error_deg`.
     pub mean_normal_error_deg: Option<f64>,
     /// Every scan evaluated, in input order.
@@ -288,8 +301,9 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     let (_, rec) = load(&pair.pred, opts.seed)?;
     // The same seed on both: identical meshes get identical samples and
     // score exactly 0 mm / 100 %; different meshes get unrelated samples
-    // anyway. (Independent samples of one surface would score about half
-    // the sample spacing, ~0.13 mm at 150k points on a face.)
+    // anyway. (Independent samples of one surface score about half the
+    // sample spacing: a face's exact SDF meshed at 256^3 measures 0.28 mm
+    // at 150k points and 0.145 at 600k, the protocol's floor; QUALITY.md.)
     let (gt_mesh, gt) = load(&pair.gt, opts.seed)?;
     let gt_tree = KdTree::new(&gt.points);
     let (rec_points, rec_normals, it, before, after) = match &opts.icp {
@@ -324,16 +338,18 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     };
     let (excluded_percent, past_outline_percent) =
         (share(Closest::Opening), share(Closest::Outline));
-    let over_surface = |values: &[f64]| -> Vec<f64> {
+    let kept = |values: &[f64], leave_out: &[Closest]| -> Vec<f64> {
         values
             .iter()
             .zip(&closest)
-            .filter_map(|(d, c)| (*c != Some(Closest::Opening)).then_some(*d))
+            .filter_map(|(d, c)| (!c.is_some_and(|c| leave_out.contains(&c))).then_some(*d))
             .collect()
     };
     let rec_to_gt_angles = normal_angles_deg(&nearest_gt, &gt.normals, &rec_normals);
-    let (mut rec_to_surface, mut rec_to_surface_angles) =
-        (over_surface(&rec_to_gt), over_surface(&rec_to_gt_angles));
+    let (mut rec_to_surface, mut rec_to_surface_angles) = (
+        kept(&rec_to_gt, &[Closest::Opening]),
+        kept(&rec_to_gt_angles, &[Closest::Opening]),
+    );
     if rec_to_surface.is_empty() {
         // A reconstruction entirely over a hole has nothing left to measure: count it all
         // rather than report a mean of nothing.
@@ -342,6 +358,12 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
         rec_to_surface_angles = rec_to_gt_angles;
     }
     let openings_excluded = from_distances(&gt_to_rec, &rec_to_surface, opts.threshold_mm);
+    let mut rec_within = kept(&rec_to_gt, &[Closest::Opening, Closest::Outline]);
+    if rec_within.is_empty() {
+        tracing::warn!(scan = %pair.id, "every sample of the reconstruction lies past the scan's boundaries; counting them all");
+        rec_within = rec_to_gt.clone();
+    }
+    let within_scan = from_distances(&gt_to_rec, &rec_within, opts.threshold_mm);
     let gt_to_rec_angles = normal_angles_deg(&nearest_rec, &rec_normals, &gt.normals);
     let normal_error_deg = normal_error_deg(&gt_to_rec_angles, &rec_to_surface_angles);
     Ok(ScanResult {
@@ -350,6 +372,7 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
         gt: pair.gt.clone(),
         metrics,
         openings_excluded,
+        within_scan,
         normal_error_deg,
         excluded_percent,
         past_outline_percent,
@@ -393,12 +416,14 @@ pub fn evaluate(pairs: &[Pair], opts: &EvalOptions) -> EvalReport {
     }
     let all: Vec<Metrics> = scans.iter().map(|s| s.metrics).collect();
     let excluded: Vec<Metrics> = scans.iter().map(|s| s.openings_excluded).collect();
+    let within: Vec<Metrics> = scans.iter().map(|s| s.within_scan).collect();
     let angles = scans.iter().map(|s| s.normal_error_deg);
     EvalReport {
         options: *opts,
         icp: opts.icp.is_some(),
         mean: mean_metrics(&all),
         mean_openings_excluded: mean_metrics(&excluded),
+        mean_within_scan: mean_metrics(&within),
         mean_normal_error_deg: (!scans.is_empty())
             .then(|| angles.sum::<f64>() / scans.len() as f64),
         scans,
@@ -406,37 +431,84 @@ pub fn evaluate(pairs: &[Pair], opts: &EvalOptions) -> EvalReport {
     }
 }
 
+/// One row of the report: a scan's or the mean's three measures and normal error.
+struct Row<'a> {
+    id: String,
+    all: &'a Metrics,
+    openings_excluded: &'a Metrics,
+    within_scan: &'a Metrics,
+    normal_error_deg: f64,
+    icp_iterations: String,
+}
+
+/// The mean's row (when any scan succeeded), then one row per scan.
+fn rows(r: &EvalReport) -> (Option<Row<'_>>, Vec<Row<'_>>) {
+    let mean = match (
+        &r.mean,
+        &r.mean_openings_excluded,
+        &r.mean_within_scan,
+        r.mean_normal_error_deg,
+    ) {
+        (Some(m), Some(x), Some(w), Some(a)) => Some(Row {
+            id: "mean".into(),
+            all: m,
+            openings_excluded: x,
+            within_scan: w,
+            normal_error_deg: a,
+            icp_iterations: String::new(),
+        }),
+        _ => None,
+    };
+    let scans = r
+        .scans
+        .iter()
+        .map(|x| Row {
+            id: x.id.clone(),
+            all: &x.metrics,
+            openings_excluded: &x.openings_excluded,
+            within_scan: &x.within_scan,
+            normal_error_deg: x.normal_error_deg,
+            icp_iterations: x.icp_iterations.to_string(),
+        })
+        .collect();
+    (mean, scans)
+}
+
 /// The report as CSV: one row per scan, then `mean`.
 pub fn to_csv(r: &EvalReport) -> String {
     let mut s = String::from(
         "id,chamfer_mm,gt_to_rec_mm,rec_to_gt_mm,precision,recall,fscore,icp_iterations,\
          chamfer_openings_excluded_mm,rec_to_gt_openings_excluded_mm,fscore_openings_excluded,\
-         normal_error_deg\n",
+         chamfer_within_scan_mm,rec_to_gt_within_scan_mm,fscore_within_scan,normal_error_deg\n",
     );
-    let row = |s: &mut String, id: &str, m: &Metrics, x: &Metrics, angle: f64, it: String| {
+    let row = |s: &mut String, r: &Row| {
+        let (m, x, w) = (r.all, r.openings_excluded, r.within_scan);
         let _ = writeln!(
             s,
-            "{id},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{it},{:.6},{:.6},{:.4},{angle:.4}",
+            "{},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{},{:.6},{:.6},{:.4},{:.6},{:.6},{:.4},{:.4}",
+            r.id,
             m.chamfer_mm,
             m.gt_to_rec_mm,
             m.rec_to_gt_mm,
             m.precision,
             m.recall,
             m.fscore,
+            r.icp_iterations,
             x.chamfer_mm,
             x.rec_to_gt_mm,
-            x.fscore
+            x.fscore,
+            w.chamfer_mm,
+            w.rec_to_gt_mm,
+            w.fscore,
+            r.normal_error_deg
         );
     };
-    for x in &r.scans {
-        let it = x.icp_iterations.to_string();
-        let angle = x.normal_error_deg;
-        row(&mut s, &x.id, &x.metrics, &x.openings_excluded, angle, it);
+    let (mean, scans) = rows(r);
+    for x in &scans {
+        row(&mut s, x);
     }
-    if let (Some(m), Some(x), Some(a)) =
-        (&r.mean, &r.mean_openings_excluded, r.mean_normal_error_deg)
-    {
-        row(&mut s, "mean", m, x, a, String::new());
+    if let Some(m) = &mean {
+        row(&mut s, m);
     }
     s
 }
@@ -454,16 +526,18 @@ pub fn to_markdown(r: &EvalReport) -> String {
         }
     );
     s.push_str(
-        "The last two columns leave out the reconstruction's samples over the scan's openings \
-         (closest point on the rim of a hole; past the outline still counts); so does the \
-         normal error, the mean angle between the normals of nearest samples.\n\n",
+        "\"Openings excluded\" leaves out the reconstruction's samples over the scan's openings \
+         (closest point on the rim of a hole; past the outline still counts), and so does the \
+         normal error, the mean angle between the normals of nearest samples; \"within the \
+         scan\" leaves out those past the scan's outline too.\n\n",
     );
-    s.push_str("| scan | Chamfer (mm) | gt->rec (mm) | rec->gt (mm) | precision (%) | recall (%) | F-score (%) | Chamfer, openings excluded (mm) | F-score, openings excluded (%) | normal error (deg) |\n");
-    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
-    let row = |s: &mut String, id: &str, m: &Metrics, x: &Metrics, angle: f64| {
+    s.push_str("| scan | Chamfer (mm) | gt->rec (mm) | rec->gt (mm) | precision (%) | recall (%) | F-score (%) | Chamfer, openings excluded (mm) | F-score, openings excluded (%) | Chamfer, within the scan (mm) | F-score, within the scan (%) | normal error (deg) |\n");
+    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    let row = |s: &mut String, id: &str, r: &Row| {
+        let (m, x, w) = (r.all, r.openings_excluded, r.within_scan);
         let _ = writeln!(
             s,
-            "| {id} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {angle:.2} |",
+            "| {id} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {:.3} | {:.2} | {:.2} |",
             m.chamfer_mm,
             m.gt_to_rec_mm,
             m.rec_to_gt_mm,
@@ -471,22 +545,18 @@ pub fn to_markdown(r: &EvalReport) -> String {
             m.recall,
             m.fscore,
             x.chamfer_mm,
-            x.fscore
+            x.fscore,
+            w.chamfer_mm,
+            w.fscore,
+            r.normal_error_deg
         );
     };
-    if let (Some(m), Some(x), Some(a)) =
-        (&r.mean, &r.mean_openings_excluded, r.mean_normal_error_deg)
-    {
-        row(&mut s, &format!("**mean of {}**", r.scans.len()), m, x, a);
+    let (mean, scans) = rows(r);
+    if let Some(m) = &mean {
+        row(&mut s, &format!("**mean of {}**", r.scans.len()), m);
     }
-    for x in &r.scans {
-        row(
-            &mut s,
-            &x.id,
-            &x.metrics,
-            &x.openings_excluded,
-            x.normal_error_deg,
-        );
+    for x in &scans {
+        row(&mut s, &x.id, x);
     }
     if !r.failed.is_empty() {
         let _ = writeln!(s, "\n{} scans failed:\n", r.failed.len());
@@ -660,6 +730,66 @@ mod tests {
         .unwrap();
         assert!(same.excluded_percent < 0.01, "{same:?}");
         assert_eq!(same.openings_excluded.chamfer_mm, 0.0);
+    }
+
+    #[test]
+    fn a_face_wider_than_its_scan_is_charged_except_within_the_scan() {
+        // The scan is the flat square of half-width a = 0.3 in the middle of the
+        // reconstruction's, of half-width b = 0.5, as a fitted face goes on where a scan ends
+        // inside the crop sphere. A point (x, y) of the reconstruction lies
+        // sqrt(max(|x| - a, 0)^2 + max(|y| - a, 0)^2) from the scan; its mean over the big
+        // square, with c = b - a: (2 a c^2 / 2 + c^3 K) / b^2, K = (sqrt 2 + ln(1 + sqrt 2)) / 3
+        // the mean distance to a corner of the unit square, = 0.0725 units.
+        let (a, b) = (0.3, 0.5);
+        let flat = |half: f64| {
+            let mut m = TriMesh::height_field([-b, -b], [b, b], [40, 40], |_, _| 0.0);
+            let full = m.clone();
+            m.triangles.retain(|t| {
+                let c = t.iter().map(|&v| full.vertices[v as usize]).sum::<DVec3>() / 3.0;
+                c.x.abs() < half && c.y.abs() < half
+            });
+            m
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
+        write_mesh(&gt.join("a/narrow/mesh.obj"), &flat(a)).unwrap();
+        write_mesh(&pred.join("a/narrow/mesh.obj"), &flat(b)).unwrap();
+        let opts = EvalOptions {
+            points: 60_000,
+            icp: None,
+            ..Default::default()
+        };
+        let r = evaluate(&pair_up(&pred, &gt, false).unwrap(), &opts);
+        let s = &r.scans[0];
+        let c = b - a;
+        let k = (2f64.sqrt() + (1.0 + 2f64.sqrt()).ln()) / 3.0;
+        let by_hand_mm = 100.0 * (a * c * c + c.powi(3) * k) / (b * b);
+        assert!((by_hand_mm - 7.25).abs() < 0.01, "{by_hand_mm}");
+        // The square past the outline is 1 - (a / b)^2 = 64 % of the reconstruction.
+        assert!((62.0..66.0).contains(&s.past_outline_percent), "{s:?}");
+        assert!(s.excluded_percent < 0.5, "no openings: {s:?}");
+        // Past the outline counts in the paper's figure and with the openings excluded...
+        for m in [&s.metrics, &s.openings_excluded] {
+            assert!((m.rec_to_gt_mm - by_hand_mm).abs() < 0.3, "{m:?}");
+            // ...and 36 % + the 1 mm band around the rim (2.4 % of the square) is precise.
+            assert!((36.0..41.0).contains(&m.precision), "{m:?}");
+        }
+        // Within the scan only the sampling noise is left; the scan's side is the same.
+        let w = &s.within_scan;
+        assert!(w.rec_to_gt_mm < 0.3 && w.precision > 99.0, "{w:?}");
+        assert_eq!(w.gt_to_rec_mm, s.metrics.gt_to_rec_mm);
+        assert!(s.metrics.gt_to_rec_mm < 0.3, "{s:?}");
+        let mean = r.mean_within_scan.unwrap();
+        assert_eq!(mean.chamfer_mm, w.chamfer_mm);
+        write_report(dir.path(), &r).unwrap();
+        let csv = std::fs::read_to_string(dir.path().join(CSV)).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+        let col = header
+            .iter()
+            .position(|h| *h == "chamfer_within_scan_mm")
+            .unwrap();
+        assert!((last[col].parse::<f64>().unwrap() - w.chamfer_mm).abs() < 1e-5);
     }
 
     #[test]

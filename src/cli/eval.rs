@@ -58,19 +58,22 @@ pub fn run(a: &EvalArgs) -> Result<ExitCode> {
     let report = evaluate(&pairs, &opts);
     let out = a.out.clone().unwrap_or_else(|| a.pred.clone());
     write_report(&out, &report)?;
-    if let (Some(m), Some(x), Some(angle)) = (
+    if let (Some(m), Some(x), Some(w), Some(angle)) = (
         &report.mean,
         &report.mean_openings_excluded,
+        &report.mean_within_scan,
         report.mean_normal_error_deg,
     ) {
         println!(
-            "{} scans: Chamfer {:.3} mm, F-score@{} mm {:.2} % ({:.3} mm, {:.2} % with the openings excluded), normal error {angle:.2} deg",
+            "{} scans: Chamfer {:.3} mm, F-score@{} mm {:.2} % ({:.3} mm, {:.2} % with the openings excluded; {:.3} mm, {:.2} % within the scan), normal error {angle:.2} deg",
             report.scans.len(),
             m.chamfer_mm,
             a.threshold_mm,
             m.fscore,
             x.chamfer_mm,
-            x.fscore
+            x.fscore,
+            w.chamfer_mm,
+            w.fscore
         );
     }
     println!("wrote {}, {}, {} in {}", CSV, MARKDOWN, JSON, out.display());

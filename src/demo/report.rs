@@ -91,10 +91,15 @@ pub fn markdown(methods: &[Method], ctx: &ReportContext) -> String {
         .iter()
         .map(|m| cell(m.report.mean_openings_excluded.as_ref()))
         .collect();
+    let within: Vec<String> = methods
+        .iter()
+        .map(|m| cell(m.report.mean_within_scan.as_ref()))
+        .collect();
     let _ = writeln!(
         s,
-        "| mean, openings excluded | {} |\n\nThe last row leaves out the reconstructions' points over the scans' eye and mouth openings (where the scan has no surface; the paper's ground truth bridges the openings, so its figures compare with this row).",
-        excluded.join(" | ")
+        "| mean, openings excluded | {} |\n| mean, within the scan | {} |\n\nThe second-last row leaves out the reconstructions' points over the scans' eye and mouth openings (where the scan has no surface; the paper's ground truth bridges the openings, so its figures compare with this row); the last also those past the scan's outline (a face that goes on where the scan ends inside the crop sphere; QUALITY.md, \"The floor and the outline\").",
+        excluded.join(" | "),
+        within.join(" | ")
     );
     if let (Some(first), Some(last)) = (methods.first(), methods.last())
         && let (Some(i), Some(p)) = (&first.report.mean, &last.report.mean)
@@ -151,6 +156,8 @@ pub fn metrics_json(methods: &[Method], ctx: &ReportContext) -> Value {
                 "fscore": r.mean.map(|m| m.fscore),
                 "chamfer_openings_excluded_mm": r.mean_openings_excluded.map(|m| m.chamfer_mm),
                 "fscore_openings_excluded": r.mean_openings_excluded.map(|m| m.fscore),
+                "chamfer_within_scan_mm": r.mean_within_scan.map(|m| m.chamfer_mm),
+                "fscore_within_scan": r.mean_within_scan.map(|m| m.fscore),
                 "scans": r.scans.len(),
                 "failed": r.failed.len(),
                 "per_expression": per_expression(r),
@@ -195,6 +202,7 @@ mod tests {
             metrics: metrics(chamfer, fscore),
             // Openings excluded: half the error.
             openings_excluded: metrics(chamfer / 2.0, (100.0 + fscore) / 2.0),
+            within_scan: metrics(chamfer / 3.0, (200.0 + fscore) / 3.0),
             normal_error_deg: 1.0,
             excluded_percent: 1.0,
             past_outline_percent: 0.0,
@@ -218,6 +226,9 @@ mod tests {
             icp: true,
             mean,
             mean_openings_excluded,
+            mean_within_scan: mean_metrics(
+                &scans.iter().map(|s| s.within_scan).collect::<Vec<_>>(),
+            ),
             mean_normal_error_deg: None,
             scans,
             failed: vec![],
@@ -279,6 +290,13 @@ mod tests {
             ),
             "{md}"
         );
+        // A third of the error within the scan: (0.5 + 0.7 + 0.9) / 9, (290 + 280 + 270) / 9.
+        assert!(
+            md.contains(
+                "| mean, within the scan | 0.233 | 93.33 | 0.133 | 98.33 | 0.500 | 85.00 |"
+            ),
+            "{md}"
+        );
         assert!(
             md.contains("Targets (ImFace): mean Chamfer <= 1.00 mm: **met** (0.700 mm)"),
             "{md}"
@@ -292,5 +310,7 @@ mod tests {
         assert_eq!(j["total_s"].as_f64(), Some(3.5));
         let x = j["pca"]["chamfer_openings_excluded_mm"].as_f64().unwrap();
         assert!((x - 0.75).abs() < 1e-12, "{x}");
+        let w = j["pca"]["chamfer_within_scan_mm"].as_f64().unwrap();
+        assert!((w - 0.5).abs() < 1e-12, "{w}");
     }
 }

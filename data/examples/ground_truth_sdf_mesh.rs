@@ -1,0 +1,68 @@
+//! The protocol's floor: the preprocessed scans' own SDF, meshed as a network's would be.
+//!
+//! `cargo run --profile dev -p imface-data --example ground_truth_sdf_mesh -- GT OUT RES`
+//! reads every `GT/<identity>/<expression>/mesh.obj` (the output of `imface preprocess`),
+//! evaluates the exact signed distance the training samples are drawn from
+//! ([`signed_distance`]: the distance to the mesh, signed by the offset's z) on marching
+//! cubes' grid of `RES` cells per axis, and writes the zero set to
+//! `OUT/<identity>/<expression>/mesh.obj`, the layout `imface eval --pred` reads. What that
+//! measures against the scans is what a network that had learnt its samples perfectly would
+//! measure: the point-sampling floor of the Chamfer distance, and, on scans that end inside
+//! the crop sphere, the surface the samples' sign rule puts past the outline
+//! (QUALITY.md, "The floor and the outline").
+use glam::DVec3;
+use imface_data::preprocess::sampling::signed_distance;
+use imface_geometry::partitioning::bvh::Bvh;
+use imface_geometry::{MeshOptions, mesh_sdf};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let [gt, out, resolution] = args.as_slice() else {
+        return Err("usage: ground_truth_sdf_mesh GT OUT RESOLUTION".into());
+    };
+    let (gt, out) = (Path::new(gt), Path::new(out));
+    let opts = MeshOptions {
+        resolution: resolution.parse()?,
+        ..Default::default()
+    };
+    for mesh_file in scan_meshes(gt)? {
+        let scan = imface_data::io::read_mesh(&mesh_file)?;
+        let bvh = Bvh::new(&scan);
+        let mut sdf = |points: &[[f32; 3]]| -> Vec<f32> {
+            points
+                .par_iter()
+                .map(|p| {
+                    let p = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                    signed_distance(&bvh, &scan, p).0 as f32
+                })
+                .collect()
+        };
+        let (mesh, _) = mesh_sdf(&opts, &mut sdf, None)?;
+        let scan_dir = mesh_file.parent().and_then(|d| d.strip_prefix(gt).ok());
+        let dest = out.join(scan_dir.ok_or("a mesh outside GT")?);
+        imface_data::io::write_mesh(&dest.join("mesh.obj"), &mesh)?;
+        println!("{}: {} vertices", dest.display(), mesh.vertices.len());
+    }
+    Ok(())
+}
+
+/// `<gt>/<identity>/<expression>/mesh.obj`, sorted.
+fn scan_meshes(gt: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut found = Vec::new();
+    for identity in std::fs::read_dir(gt)? {
+        let identity = identity?.path();
+        if !identity.is_dir() {
+            continue;
+        }
+        for expression in std::fs::read_dir(&identity)? {
+            let mesh = expression?.path().join("mesh.obj");
+            if mesh.is_file() {
+                found.push(mesh);
+            }
+        }
+    }
+    found.sort();
+    Ok(found)
+}

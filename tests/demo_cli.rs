@@ -111,14 +111,12 @@ fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
         assert!(c.is_finite() && c > 0.0, "{method}: Chamfer {c}");
         let f = m["fscore"].as_f64().unwrap();
         assert!((0.0..=100.0).contains(&f), "{method}: F-score {f}");
-        // The second measure (openings excluded) is reported for every method.
-        assert!(
-            m["chamfer_openings_excluded_mm"]
-                .as_f64()
-                .unwrap()
-                .is_finite(),
-            "{method}: {m}"
-        );
+        // The second and third measures (openings excluded, within the scan) are reported
+        // for every method.
+        for key in ["chamfer_openings_excluded_mm", "chamfer_within_scan_mm"] {
+            let x = m[key].as_f64().unwrap();
+            assert!(x.is_finite() && x > 0.0, "{method} {key}: {m}");
+        }
     }
     assert_eq!(
         metrics["shipped"]["label"],
@@ -138,6 +136,7 @@ fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
         format!("{shipped} Chamfer"),
         "PCA Chamfer".to_string(),
         "| mean, openings excluded |".to_string(),
+        "| mean, within the scan |".to_string(),
     ] {
         assert!(
             report.contains(&needle),

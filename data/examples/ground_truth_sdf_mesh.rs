@@ -10,6 +10,7 @@
 //! measure: the point-sampling floor of the Chamfer distance, and, on scans that end inside
 //! the crop sphere, the surface the samples' sign rule puts past the outline
 //! (QUALITY.md, "The floor and the outline").
+use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use imface_data::preprocess::sampling::signed_distance;
 use imface_geometry::partitioning::bvh::Bvh;
@@ -17,18 +18,23 @@ use imface_geometry::{MeshOptions, mesh_sdf};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [gt, out, resolution] = args.as_slice() else {
-        return Err("usage: ground_truth_sdf_mesh GT OUT RESOLUTION".into());
+        bail!("usage: ground_truth_sdf_mesh GT OUT RESOLUTION");
     };
     let (gt, out) = (Path::new(gt), Path::new(out));
     let opts = MeshOptions {
-        resolution: resolution.parse()?,
+        resolution: resolution
+            .parse()
+            .with_context(|| format!("RESOLUTION '{resolution}' is not a whole number"))?,
         ..Default::default()
     };
     for mesh_file in scan_meshes(gt)? {
         let scan = imface_data::io::read_mesh(&mesh_file)?;
+        if scan.triangles.is_empty() {
+            bail!("{}: the scan has no triangles", mesh_file.display());
+        }
         let bvh = Bvh::new(&scan);
         let mut sdf = |points: &[[f32; 3]]| -> Vec<f32> {
             points
@@ -39,9 +45,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 })
                 .collect()
         };
-        let (mesh, _) = mesh_sdf(&opts, &mut sdf, None)?;
+        let (mesh, _) =
+            mesh_sdf(&opts, &mut sdf, None).with_context(|| format!("{}", mesh_file.display()))?;
         let scan_dir = mesh_file.parent().and_then(|d| d.strip_prefix(gt).ok());
-        let dest = out.join(scan_dir.ok_or("a mesh outside GT")?);
+        let dest = out.join(scan_dir.context("a mesh outside GT")?);
         imface_data::io::write_mesh(&dest.join("mesh.obj"), &mesh)?;
         println!("{}: {} vertices", dest.display(), mesh.vertices.len());
     }
@@ -49,19 +56,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 }
 
 /// `<gt>/<identity>/<expression>/mesh.obj`, sorted.
-fn scan_meshes(gt: &Path) -> std::io::Result<Vec<PathBuf>> {
-    let mut found = Vec::new();
-    for identity in std::fs::read_dir(gt)? {
-        let identity = identity?.path();
-        if !identity.is_dir() {
-            continue;
+fn scan_meshes(gt: &Path) -> Result<Vec<PathBuf>> {
+    let list = |dir: &Path| -> Result<Vec<PathBuf>> {
+        let entries = std::fs::read_dir(dir).with_context(|| format!("{}", dir.display()))?;
+        let mut paths = vec![];
+        for e in entries {
+            paths.push(e.with_context(|| format!("{}", dir.display()))?.path());
         }
-        for expression in std::fs::read_dir(&identity)? {
-            let mesh = expression?.path().join("mesh.obj");
+        Ok(paths)
+    };
+    let mut found = Vec::new();
+    for identity in list(gt)?.into_iter().filter(|p| p.is_dir()) {
+        for expression in list(&identity)? {
+            let mesh = expression.join("mesh.obj");
             if mesh.is_file() {
                 found.push(mesh);
             }
         }
+    }
+    if found.is_empty() {
+        bail!(
+            "{}: no <identity>/<expression>/mesh.obj below",
+            gt.display()
+        );
     }
     found.sort();
     Ok(found)

@@ -12,9 +12,9 @@
 //! longest total length) is not an opening: a reconstruction reaching past it is a face wider
 //! or taller than the scan's, and the paper's ground truth ends at its outline too, so the
 //! paper's figure and the one with the openings excluded count points there; the evaluation's
-//! third figure, within the scan, leaves them out as well ([`Closest::Outline`]). Loops are found by vertex index: a mesh whose seams duplicate
-//! vertices (an OBJ split by texture coordinates) would show its seams as rims, which the
-//! preprocessed meshes never have.
+//! third figure, within the scan, leaves them out as well ([`Closest::Outline`]). Loops are
+//! found by vertex index: a mesh whose seams duplicate vertices (an OBJ split by texture
+//! coordinates) would show its seams as rims, which the preprocessed meshes never have.
 use crate::TriMesh;
 use crate::partitioning::Bvh;
 use glam::DVec3;

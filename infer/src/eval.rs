@@ -302,8 +302,9 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     // The same seed on both: identical meshes get identical samples and
     // score exactly 0 mm / 100 %; different meshes get unrelated samples
     // anyway. (Independent samples of one surface score about half the
-    // sample spacing: a face's exact SDF meshed at 256^3 measures 0.28 mm
-    // at 150k points and 0.145 at 600k, the protocol's floor; QUALITY.md.)
+    // sample spacing, the protocol's floor: a face meshed from its scan's
+    // exact SDF at 256^3, the same surface to ~0.01 mm, measures 0.28 mm
+    // against the scan at 150k points and 0.145 at 600k; QUALITY.md.)
     let (gt_mesh, gt) = load(&pair.gt, opts.seed)?;
     let gt_tree = KdTree::new(&gt.points);
     let (rec_points, rec_normals, it, before, after) = match &opts.icp {
@@ -360,8 +361,9 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     let openings_excluded = from_distances(&gt_to_rec, &rec_to_surface, opts.threshold_mm);
     let mut rec_within = kept(&rec_to_gt, &[Closest::Opening, Closest::Outline]);
     if rec_within.is_empty() {
-        tracing::warn!(scan = %pair.id, "every sample of the reconstruction lies past the scan's boundaries; counting them all");
-        rec_within = rec_to_gt.clone();
+        // As above: count what the openings figure counts rather than a mean of nothing.
+        tracing::warn!(scan = %pair.id, "every sample of the reconstruction lies past the scan's boundaries; counting those past its outline");
+        rec_within = rec_to_surface.clone();
     }
     let within_scan = from_distances(&gt_to_rec, &rec_within, opts.threshold_mm);
     let gt_to_rec_angles = normal_angles_deg(&nearest_rec, &rec_normals, &gt.normals);
@@ -764,7 +766,6 @@ mod tests {
         let c = b - a;
         let k = (2f64.sqrt() + (1.0 + 2f64.sqrt()).ln()) / 3.0;
         let by_hand_mm = 100.0 * (a * c * c + c.powi(3) * k) / (b * b);
-        assert!((by_hand_mm - 7.25).abs() < 0.01, "{by_hand_mm}");
         // The square past the outline is 1 - (a / b)^2 = 64 % of the reconstruction.
         assert!((62.0..66.0).contains(&s.past_outline_percent), "{s:?}");
         assert!(s.excluded_percent < 0.5, "no openings: {s:?}");

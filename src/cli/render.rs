@@ -1,5 +1,6 @@
 //! `imface render`: shaded pictures of meshes side by side, or with
-//! `--error-to GT` their per-vertex error heatmaps with a colour bar in mm.
+//! `--error-to GT` their per-vertex error heatmaps with a colour bar in mm
+//! (`--within-scan`: grey where the ground truth has no data).
 use anyhow::{Context, Result};
 use imface_data::io::read_mesh;
 use imface_geometry::picture::heatmap::{HeatmapOptions, error_heatmap};
@@ -30,6 +31,12 @@ pub struct RenderArgs {
     /// Heatmaps without aligning the meshes first.
     #[arg(long)]
     pub no_icp: bool,
+    /// With --error-to: paint grey where the ground truth has no data (a vertex whose closest
+    /// point on it lies on its outline or on the rim of an opening: past the scan's edge or
+    /// over its eyes and mouth, what `imface eval`'s within-the-scan figure leaves out), the
+    /// colour scale and the mean from the rest.
+    #[arg(long, requires = "error_to")]
+    pub within_scan: bool,
     /// Pixels per panel (16 to 8192).
     #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(16..=8192))]
     pub size: u32,
@@ -71,6 +78,7 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
                 mm_per_unit: a.mm_per_unit,
                 max_mm: a.max_mm,
                 icp: (!a.no_icp).then(IcpOptions::default),
+                grey_where_no_data: a.within_scan,
                 ..Default::default()
             };
             // One scale for all panels: the largest of their own tops.
@@ -86,8 +94,13 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
             for (m, p) in meshes.iter_mut().zip(&a.meshes) {
                 let (coloured, errors, _) =
                     error_heatmap(m, &gt, &h).with_context(|| p.display().to_string())?;
-                let mean = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
-                tracing::info!("{}: mean vertex error {mean:.3} mm", p.display());
+                let measured: Vec<f64> = errors.into_iter().filter(|e| e.is_finite()).collect();
+                let mean = measured.iter().sum::<f64>() / measured.len().max(1) as f64;
+                tracing::info!(
+                    "{}: mean vertex error {mean:.3} mm over {} vertices",
+                    p.display(),
+                    measured.len()
+                );
                 *m = coloured;
             }
             h.max_mm

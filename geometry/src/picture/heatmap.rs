@@ -2,9 +2,12 @@
 //! colours: the distance from each vertex to the closest point of the
 //! ground-truth mesh (point to surface, the preprocessing crate's BVH), in
 //! mm, after the same rigid ICP as the evaluation so that the picture shows
-//! what the numbers measure.
+//! what the numbers measure. Optionally the vertices where the scan has no data (closest point
+//! on its outline or on the rim of an opening, [`crate::openings`]) are painted grey and left
+//! out of the scale, as `imface eval`'s within-the-scan figure leaves them out.
 use crate::TriMesh;
 use crate::error::{Result, ensure};
+use crate::openings::{Closest, Openings};
 use crate::partitioning::bvh::Bvh;
 use crate::partitioning::nearest::KdTree;
 use crate::picture::colormap::colorize;
@@ -23,7 +26,13 @@ pub struct HeatmapOptions {
     pub icp: Option<IcpOptions>,
     /// Points sampled on each mesh for ICP.
     pub icp_points: usize,
+    /// Paint [`NO_DATA`] the vertices whose closest point on the ground truth lies on one of
+    /// its boundaries (past the outline, over an opening), their errors NaN.
+    pub grey_where_no_data: bool,
 }
+
+/// The colour of a vertex where the ground truth has no data (no viridis colour is grey).
+pub const NO_DATA: [u8; 3] = [150, 150, 150];
 
 impl Default for HeatmapOptions {
     fn default() -> Self {
@@ -32,12 +41,13 @@ impl Default for HeatmapOptions {
             max_mm: None,
             icp: Some(IcpOptions::default()),
             icp_points: 50_000,
+            grey_where_no_data: false,
         }
     }
 }
 
-/// The (aligned) mesh coloured by its error, the per-vertex errors in mm,
-/// and the top of the colour scale.
+/// The (aligned) mesh coloured by its error, the per-vertex errors in mm (NaN where the ground
+/// truth has no data, with `grey_where_no_data`), and the top of the colour scale.
 pub fn error_heatmap(
     mesh: &TriMesh,
     gt: &TriMesh,
@@ -62,10 +72,17 @@ pub fn error_heatmap(
     }
     let bvh = Bvh::new(gt);
     ensure!(!bvh.is_empty(), "the ground truth has no triangles");
+    let openings = opts.grey_where_no_data.then(|| Openings::of(gt));
     let errors: Vec<f64> = out
         .vertices
         .par_iter()
         .map(|v| {
+            let no_data = openings
+                .as_ref()
+                .is_some_and(|o| o.closest(*v).is_some_and(|c| c != Closest::Surface));
+            if no_data {
+                return f64::NAN;
+            }
             bvh.closest(*v)
                 .map_or(f64::NAN, |c| c.distance_squared.sqrt() * opts.mm_per_unit)
         })
@@ -74,7 +91,12 @@ pub fn error_heatmap(
         .max_mm
         .unwrap_or_else(|| percentile(&errors, 0.99))
         .max(1e-6);
-    out.colors = Some(colorize(&errors, 0.0, max));
+    let colors = colorize(&errors, 0.0, max).into_iter().zip(&errors);
+    out.colors = Some(
+        colors
+            .map(|(c, e)| if e.is_nan() { NO_DATA } else { c })
+            .collect(),
+    );
     Ok((out, errors, max))
 }
 
@@ -114,6 +136,46 @@ mod tests {
         assert_eq!(max, 3.0);
         assert!(e.iter().all(|e| (e - 1.5).abs() < 1e-9), "{e:?}");
         assert!(m.colors.unwrap().iter().all(|c| *c == viridis(0.5)));
+    }
+
+    #[test]
+    fn where_the_scan_has_no_data_is_grey_and_off_the_scale() {
+        // The scan is the left half of the mesh, 1 mm below it: past its outline (x > 0) the
+        // vertices are sqrt(1 + (distance from x = 0)^2) mm away, grey with the option, as
+        // are those right over the scan's edges.
+        let n = 20;
+        let grid = |x_max: f64, z: f64| {
+            TriMesh::height_field([-0.5, -0.5], [x_max, 0.5], [n, n], |_, _| z)
+        };
+        let (mesh, scan) = (grid(0.5, 0.01), grid(0.0, 0.0));
+        let plain = HeatmapOptions {
+            icp: None,
+            ..Default::default()
+        };
+        let grey = HeatmapOptions {
+            grey_where_no_data: true,
+            ..plain
+        };
+        let (_, all, top_all) = error_heatmap(&mesh, &scan, &plain).unwrap();
+        let (m, e, top) = error_heatmap(&mesh, &scan, &grey).unwrap();
+        let colors = m.colors.unwrap();
+        for ((v, e), (c, a)) in mesh.vertices.iter().zip(&e).zip(colors.iter().zip(&all)) {
+            // sqrt(1 mm^2 + (100 x mm)^2) past the outline, 1 mm over the scan.
+            let by_hand = (1.0 + (100.0 * v.x.max(0.0)).powi(2)).sqrt();
+            assert!((a - by_hand).abs() < 1e-9, "{v} {a}");
+            // On or past the scan's boundary (its closest point on the outline): no data.
+            let on_or_past = v.x > -1e-9 || v.x < -0.5 + 1e-9 || v.y.abs() > 0.5 - 1e-9;
+            if on_or_past {
+                assert!(e.is_nan() && *c == NO_DATA, "{v} {e} {c:?}");
+            } else {
+                assert!((e - 1.0).abs() < 1e-9 && *c != NO_DATA, "{v} {e}");
+            }
+        }
+        // The scale comes from the scan's side alone: 1 mm, against ~49 mm with every vertex.
+        assert!(
+            (top - 1.0).abs() < 1e-9 && top_all > 40.0,
+            "{top} {top_all}"
+        );
     }
 
     #[test]

@@ -141,7 +141,13 @@ impl Openings {
 
     /// Where `p`'s closest point on the mesh lies; None for an empty mesh.
     pub fn closest(&self, p: DVec3) -> Option<Closest> {
+        self.locate(p).map(|(where_, _)| where_)
+    }
+
+    /// [`Openings::closest`] and the distance from `p` to the mesh, from one query.
+    pub fn locate(&self, p: DVec3) -> Option<(Closest, f64)> {
         let c = self.bvh.closest(p)?;
+        let distance = c.distance_squared.sqrt();
         // The closest point on a boundary lies on a boundary edge that ends at a corner of
         // the triangle reported (on one of its edges, or at one of its corners, whichever of
         // the triangles sharing that corner the tree reports). The projection is exact up to
@@ -154,13 +160,13 @@ impl Openings {
                 let (a, b) = (self.vertices[a as usize], self.vertices[b as usize]);
                 if distance_to_segment(c.point, a, b) <= tol {
                     if !on_outline {
-                        return Some(Closest::Opening);
+                        return Some((Closest::Opening, distance));
                     }
                     found = Closest::Outline;
                 }
             }
         }
-        Some(found)
+        Some((found, distance))
     }
 }
 

@@ -13,6 +13,7 @@ use crate::partitioning::nearest::KdTree;
 use crate::picture::colormap::colorize;
 use crate::registration::icp::{IcpOptions, icp};
 use crate::sampling::sample_with_normals;
+use glam::DVec3;
 use rayon::prelude::*;
 
 /// Scale, colour range and alignment of [`error_heatmap`].
@@ -70,21 +71,22 @@ pub fn error_heatmap(
             }
         }
     }
-    let bvh = Bvh::new(gt);
-    ensure!(!bvh.is_empty(), "the ground truth has no triangles");
-    let openings = opts.grey_where_no_data.then(|| Openings::of(gt));
+    ensure!(
+        !gt.triangles.is_empty(),
+        "the ground truth has no triangles"
+    );
+    let to_gt = if opts.grey_where_no_data {
+        ToGroundTruth::WhereItHasData(Openings::of(gt))
+    } else {
+        ToGroundTruth::Everywhere(Bvh::new(gt))
+    };
     let errors: Vec<f64> = out
         .vertices
         .par_iter()
         .map(|v| {
-            let no_data = openings
-                .as_ref()
-                .is_some_and(|o| o.closest(*v).is_some_and(|c| c != Closest::Surface));
-            if no_data {
-                return f64::NAN;
-            }
-            bvh.closest(*v)
-                .map_or(f64::NAN, |c| c.distance_squared.sqrt() * opts.mm_per_unit)
+            to_gt
+                .distance(*v)
+                .map_or(f64::NAN, |d| d * opts.mm_per_unit)
         })
         .collect();
     let max = opts
@@ -98,6 +100,24 @@ pub fn error_heatmap(
             .collect(),
     );
     Ok((out, errors, max))
+}
+
+/// Distances to the ground truth: everywhere, or only where its closest point is inside its
+/// surface (the openings' tree answers where and how far in one query).
+enum ToGroundTruth {
+    Everywhere(Bvh),
+    WhereItHasData(Openings),
+}
+
+impl ToGroundTruth {
+    fn distance(&self, p: DVec3) -> Option<f64> {
+        match self {
+            Self::Everywhere(bvh) => bvh.closest(p).map(|c| c.distance_squared.sqrt()),
+            Self::WhereItHasData(o) => o
+                .locate(p)
+                .and_then(|(c, d)| (c == Closest::Surface).then_some(d)),
+        }
+    }
 }
 
 /// The `q`-quantile (nearest rank) of the finite values; 0 when none.

@@ -606,6 +606,34 @@ mod tests {
         }
     }
 
+    /// 60k points a mesh and no ICP: a reconstruction measured where it stands.
+    fn unaligned() -> EvalOptions {
+        EvalOptions {
+            points: 60_000,
+            icp: None,
+            ..Default::default()
+        }
+    }
+
+    /// `mesh` with only the triangles whose centroid `keep` accepts (its vertices all kept).
+    fn cut(mesh: &TriMesh, keep: impl Fn(DVec3) -> bool) -> TriMesh {
+        let mut out = mesh.clone();
+        out.triangles
+            .retain(|t| keep(t.iter().map(|&v| mesh.vertices[v as usize]).sum::<DVec3>() / 3.0));
+        out
+    }
+
+    /// One scan `id` evaluated [`unaligned`]: `pred` against `gt`, written under a fresh
+    /// directory (returned with the report, so that it lives as long as the caller needs).
+    fn evaluate_one(id: &str, gt: &TriMesh, pred: &TriMesh) -> (tempfile::TempDir, EvalReport) {
+        let dir = tempfile::tempdir().unwrap();
+        let (gt_root, pred_root) = (dir.path().join("gt"), dir.path().join("pred"));
+        write_mesh(&gt_root.join(id).join("mesh.obj"), gt).unwrap();
+        write_mesh(&pred_root.join(id).join("mesh.obj"), pred).unwrap();
+        let r = evaluate(&pair_up(&pred_root, &gt_root, false).unwrap(), &unaligned());
+        (dir, r)
+    }
+
     #[test]
     fn a_mesh_with_a_far_vertex_fails_alone() {
         let dir = tempfile::tempdir().unwrap();
@@ -691,21 +719,8 @@ mod tests {
         // The scan has a 20 x 20 mm hole in the middle; the reconstruction is the same surface
         // with the hole closed over, as an SDF model closes a mouth.
         let full = patch(DVec3::ZERO);
-        let mut holed = full.clone();
-        holed.triangles.retain(|t| {
-            let c = t.iter().map(|&v| full.vertices[v as usize]).sum::<DVec3>() / 3.0;
-            c.x.abs() > 0.1 || c.y.abs() > 0.1
-        });
-        let dir = tempfile::tempdir().unwrap();
-        let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
-        write_mesh(&gt.join("a/open/mesh.obj"), &holed).unwrap();
-        write_mesh(&pred.join("a/open/mesh.obj"), &full).unwrap();
-        let opts = EvalOptions {
-            points: 60_000,
-            icp: None,
-            ..Default::default()
-        };
-        let r = evaluate(&pair_up(&pred, &gt, false).unwrap(), &opts);
+        let holed = cut(&full, |c| c.x.abs() > 0.1 || c.y.abs() > 0.1);
+        let (dir, r) = evaluate_one("a/open", &holed, &full);
         let s = &r.scans[0];
         let (all, open) = (&s.metrics, &s.openings_excluded);
         // The hole is 4 % of the square's footprint (a little more of the bumped surface's
@@ -721,13 +736,14 @@ mod tests {
         // ~1.1 units^2: half the 0.43 mm spacing each way).
         assert!(open.chamfer_mm < 0.3, "{open:?}");
         // Against itself nothing is excluded: the scan's own samples are over its surface.
+        let scan = dir.path().join("gt/a/open/mesh.obj");
         let same = evaluate_pair(
             &Pair {
                 id: "a/open".into(),
-                pred: gt.join("a/open/mesh.obj"),
-                gt: gt.join("a/open/mesh.obj"),
+                pred: scan.clone(),
+                gt: scan,
             },
-            &opts,
+            &unaligned(),
         )
         .unwrap();
         assert!(same.excluded_percent < 0.01, "{same:?}");
@@ -743,25 +759,9 @@ mod tests {
         // square, with c = b - a: (2 a c^2 / 2 + c^3 K) / b^2, K = (sqrt 2 + ln(1 + sqrt 2)) / 3
         // the mean distance to a corner of the unit square, = 0.0725 units.
         let (a, b) = (0.3, 0.5);
-        let flat = |half: f64| {
-            let mut m = TriMesh::height_field([-b, -b], [b, b], [40, 40], |_, _| 0.0);
-            let full = m.clone();
-            m.triangles.retain(|t| {
-                let c = t.iter().map(|&v| full.vertices[v as usize]).sum::<DVec3>() / 3.0;
-                c.x.abs() < half && c.y.abs() < half
-            });
-            m
-        };
-        let dir = tempfile::tempdir().unwrap();
-        let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
-        write_mesh(&gt.join("a/narrow/mesh.obj"), &flat(a)).unwrap();
-        write_mesh(&pred.join("a/narrow/mesh.obj"), &flat(b)).unwrap();
-        let opts = EvalOptions {
-            points: 60_000,
-            icp: None,
-            ..Default::default()
-        };
-        let r = evaluate(&pair_up(&pred, &gt, false).unwrap(), &opts);
+        let plane = TriMesh::height_field([-b, -b], [b, b], [40, 40], |_, _| 0.0);
+        let flat = |half: f64| cut(&plane, |c| c.x.abs() < half && c.y.abs() < half);
+        let (dir, r) = evaluate_one("a/narrow", &flat(a), &flat(b));
         let s = &r.scans[0];
         let c = b - a;
         let k = (2f64.sqrt() + (1.0 + 2f64.sqrt()).ln()) / 3.0;

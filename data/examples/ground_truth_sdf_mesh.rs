@@ -1,9 +1,9 @@
 //! The protocol's floor: the preprocessed scans' own SDF, meshed as a network's would be.
 //!
 //! `cargo run --profile dev -p imface-data --example ground_truth_sdf_mesh -- GT OUT RES`
-//! reads every `GT/<identity>/<expression>/mesh.obj` (the output of `imface preprocess`),
-//! evaluates the exact signed distance the training samples are drawn from
-//! ([`signed_distance`]: the distance to the mesh, signed by the offset's z) on marching
+//! reads the `mesh.obj` of every scan `GT/summary.json` lists as done (the output of
+//! `imface preprocess`), evaluates the exact signed distance the training samples are drawn
+//! from ([`signed_distance`]: the distance to the mesh, signed by the offset's z) on marching
 //! cubes' grid of `RES` cells per axis, and writes the zero set to
 //! `OUT/<identity>/<expression>/mesh.obj`, the layout `imface eval --pred` reads. What that
 //! measures against the scans is what a network that had learnt its samples perfectly would
@@ -12,11 +12,13 @@
 //! (QUALITY.md, "The floor and the outline").
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
+use imface_data::preprocess::layout::{MESH, read_summary};
+use imface_data::preprocess::run::Status;
 use imface_data::preprocess::sampling::signed_distance;
 use imface_geometry::partitioning::bvh::Bvh;
 use imface_geometry::{MeshOptions, mesh_sdf};
 use rayon::prelude::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -30,7 +32,9 @@ fn main() -> Result<()> {
             .with_context(|| format!("RESOLUTION '{resolution}' is not a whole number"))?,
         ..Default::default()
     };
-    for mesh_file in scan_meshes(gt)? {
+    let summary = read_summary(gt)?;
+    for done in summary.scans.iter().filter(|s| s.status == Status::Ok) {
+        let mesh_file = done.dir(gt).join(MESH);
         let scan = imface_data::io::read_mesh(&mesh_file)?;
         if scan.triangles.is_empty() {
             bail!("{}: the scan has no triangles", mesh_file.display());
@@ -47,39 +51,9 @@ fn main() -> Result<()> {
         };
         let (mesh, _) =
             mesh_sdf(&opts, &mut sdf, None).with_context(|| format!("{}", mesh_file.display()))?;
-        let scan_dir = mesh_file.parent().and_then(|d| d.strip_prefix(gt).ok());
-        let dest = out.join(scan_dir.context("a mesh outside GT")?);
-        imface_data::io::write_mesh(&dest.join("mesh.obj"), &mesh)?;
+        let dest = done.dir(out);
+        imface_data::io::write_mesh(&dest.join(MESH), &mesh)?;
         println!("{}: {} vertices", dest.display(), mesh.vertices.len());
     }
     Ok(())
-}
-
-/// `<gt>/<identity>/<expression>/mesh.obj`, sorted.
-fn scan_meshes(gt: &Path) -> Result<Vec<PathBuf>> {
-    let list = |dir: &Path| -> Result<Vec<PathBuf>> {
-        let entries = std::fs::read_dir(dir).with_context(|| format!("{}", dir.display()))?;
-        let mut paths = vec![];
-        for e in entries {
-            paths.push(e.with_context(|| format!("{}", dir.display()))?.path());
-        }
-        Ok(paths)
-    };
-    let mut found = Vec::new();
-    for identity in list(gt)?.into_iter().filter(|p| p.is_dir()) {
-        for expression in list(&identity)? {
-            let mesh = expression.join("mesh.obj");
-            if mesh.is_file() {
-                found.push(mesh);
-            }
-        }
-    }
-    if found.is_empty() {
-        bail!(
-            "{}: no <identity>/<expression>/mesh.obj below",
-            gt.display()
-        );
-    }
-    found.sort();
-    Ok(found)
 }

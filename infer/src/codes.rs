@@ -87,6 +87,18 @@ impl FaceCodes {
             );
         }
         if codes.model != model.fingerprint {
+            // A refined fit's codes belong to the network refined beside them.
+            let refined = path
+                .parent()
+                .map(|d| d.join(crate::fit::refine::REFINED_MODEL))
+                .filter(|m| m.join(imface_run::files::MODEL).is_file());
+            if let Some(m) = refined.filter(|m| m.as_path() != model.run.as_path()) {
+                bail!(
+                    "{}: codes of the network refined for this scan; read them with --model {}",
+                    path.display(),
+                    m.display()
+                );
+            }
             bail!(
                 "{}: codes of another model (weights {}); {} has weights {}. Fit the scan with this model first",
                 path.display(),

@@ -13,6 +13,7 @@
 use crate::error::{Context, Result, bail};
 use crate::files::{CODES, CONFIG, MODEL, PLOT, PREPROCESS, TEMPLATE_LANDMARKS};
 use crate::load::{load_trained_from, require_finished};
+use crate::trainable::Trainable;
 use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{DType, Device, Tensor};
 use std::path::Path;
@@ -70,22 +71,69 @@ pub fn export(run: &Path, out: &Path, precision: WeightPrecision, dev: &Device) 
     require_finished(run)?;
     let bytes = read(&run.join(MODEL))?;
     // Loaded either way: a run whose weights do not load is refused, not passed on.
-    let (_, mut trained) = load_trained_from(run, bytes.clone(), dev)?;
+    let (_, trained) = load_trained_from(run, bytes.clone(), dev)?;
     let weights = match precision {
         WeightPrecision::F32 => bytes,
-        WeightPrecision::F16 => {
-            trained.net = trained.net.map(&mut CastTo(DType::F16));
-            trained
-                .into_record()
-                .into_bytes()
-                .with_context(|| format!("cannot encode the weights of {}", run.display()))?
-                .to_vec()
-        }
+        WeightPrecision::F16 => encode(trained, precision, run)?,
     };
-    let parent = match out.parent() {
+    let card = (precision == WeightPrecision::F32 && run.join(CARD).is_file()).then_some(CARD);
+    assemble(run, &weights, card, out)
+}
+
+/// Writes `trained` (a network and codes of the shape of the model directory `like`'s) into
+/// `out` as a model directory of its own, with `like`'s config, code names, template
+/// landmarks and preprocessing settings, its weights at `precision`; the model card stays
+/// behind (its figures are `like`'s weights'). An existing `out` is replaced only once the
+/// new directory is complete, so a failure leaves the old one as it was.
+pub fn write_model_like(
+    like: &Path,
+    trained: Trainable,
+    precision: WeightPrecision,
+    out: &Path,
+) -> Result<()> {
+    let weights = encode(trained, precision, like)?;
+    if !out.exists() {
+        return assemble(like, &weights, None, out);
+    }
+    let parent = parent_of(out);
+    let old = tempfile::Builder::new()
+        .prefix(".imface-replaced-")
+        .tempdir_in(parent)
+        .with_context(|| format!("cannot create a temporary directory in {}", parent.display()))?;
+    let aside = old.path().join("model");
+    std::fs::rename(out, &aside)
+        .with_context(|| format!("cannot move the old {} aside", out.display()))?;
+    if let Err(e) = assemble(like, &weights, None, out) {
+        // The old model back in its place: the failure loses nothing.
+        let _ = std::fs::rename(&aside, out);
+        return Err(e);
+    }
+    Ok(())
+}
+
+/// `trained`'s record as burnpack bytes, the network cast to `precision`.
+fn encode(mut trained: Trainable, precision: WeightPrecision, source: &Path) -> Result<Vec<u8>> {
+    if precision == WeightPrecision::F16 {
+        trained.net = trained.net.map(&mut CastTo(DType::F16));
+    }
+    Ok(trained
+        .into_record()
+        .into_bytes()
+        .with_context(|| format!("cannot encode the weights of {}", source.display()))?
+        .to_vec())
+}
+
+fn parent_of(out: &Path) -> &Path {
+    match out.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
-    };
+    }
+}
+
+/// Assembles the model directory `out` (which must not exist) from `weights` and `source`'s
+/// other files under a temporary name beside it, and renames it into place.
+fn assemble(source: &Path, weights: &[u8], card: Option<&str>, out: &Path) -> Result<()> {
+    let parent = parent_of(out);
     std::fs::create_dir_all(parent)
         .with_context(|| format!("cannot create {}", parent.display()))?;
     // Removed on any failure below; kept (and renamed) only once every file is in it.
@@ -98,11 +146,10 @@ pub fn export(run: &Path, out: &Path, precision: WeightPrecision, dev: &Device) 
                 parent.display()
             )
         })?;
-    imface_data::io::atomic::write_bytes(&tmp.path().join(MODEL), &weights)?;
-    let present = OPTIONAL.iter().filter(|f| run.join(f).is_file());
-    let card = (precision == WeightPrecision::F32 && run.join(CARD).is_file()).then_some(&CARD);
-    for file in REQUIRED.iter().chain(present).chain(card) {
-        imface_data::io::atomic::write_bytes(&tmp.path().join(file), &read(&run.join(file))?)?;
+    imface_data::io::atomic::write_bytes(&tmp.path().join(MODEL), weights)?;
+    let present = OPTIONAL.iter().copied().filter(|f| source.join(f).is_file());
+    for file in REQUIRED.iter().copied().chain(present).chain(card) {
+        imface_data::io::atomic::write_bytes(&tmp.path().join(file), &read(&source.join(file))?)?;
     }
     let done = tmp.keep();
     if let Err(e) = std::fs::rename(&done, out) {

@@ -18,6 +18,6 @@ pub mod trainable;
 pub use code_names::CodeNames;
 pub use config::TrainConfig;
 pub use error::{Error, Result};
-pub use export::{WeightPrecision, export};
+pub use export::{WeightPrecision, export, write_model_like};
 pub use load::{load_trained, load_trained_from};
 pub use trainable::Trainable;

@@ -2,7 +2,8 @@
 //! Sec. 3.4). Raw scans with landmarks, preprocessed scans or point clouds;
 //! a whole directory at once. Writes `<out>/<name>/codes.json` (what
 //! `imface mesh --codes` reads) and `<out>/summary.json`; with `--mesh`
-//! also `<out>/<name>/mesh.obj`.
+//! also `<out>/<name>/mesh.obj`; with `--refine` the network fine-tuned on
+//! each scan, `<out>/<name>/model/`, which its codes and mesh belong to.
 use super::model_arg::ModelArg;
 use anyhow::Result;
 use imface_data::ScanId;
@@ -13,6 +14,7 @@ use imface_infer::codes::CODES_FILE;
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::run::{FitRunOptions, FitStatus, fit_run};
 use imface_infer::fit::{FitConfig, InputKind};
+use imface_infer::trained::TrainedModel;
 use imface_model::backend::BackendKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -41,6 +43,10 @@ pub struct FitArgs {
     pub steps: Option<usize>,
     #[arg(long)]
     pub lr: Option<f64>,
+    /// After the codes, fine-tune the network on each scan for this many steps (its own
+    /// model, `<out>/<name>/model/`): closer surfaces for a network per scan; 0: off.
+    #[arg(long)]
+    pub refine: Option<usize>,
     /// Refit scans that a previous run finished.
     #[arg(long)]
     pub force: bool,
@@ -58,6 +64,12 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
     }
     if let Some(lr) = a.lr {
         overrides.push(Override::flag(format!("--lr {lr}"), format!("lr={lr}")));
+    }
+    if let Some(n) = a.refine {
+        overrides.push(Override::flag(
+            format!("--refine {n}"),
+            format!("refine.steps={n}"),
+        ));
     }
     let cfg = match &a.config {
         Some(p) => FitConfig::load(p, &overrides)?,
@@ -91,13 +103,23 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             resolution,
             ..MeshOptions::default()
         };
-        let files: Vec<PathBuf> = summary
+        let mut shared = vec![];
+        for s in summary
             .scans
             .iter()
             .filter(|s| s.status != FitStatus::Failed)
-            .map(|s| ScanId::dir_of_name(&a.out, &s.name).join(CODES_FILE))
-            .collect();
-        mesh_missing(&model, &files, &opts)?;
+        {
+            let codes = ScanId::dir_of_name(&a.out, &s.name).join(CODES_FILE);
+            match &s.refined {
+                // Each refined scan is meshed with its own network.
+                Some(r) => {
+                    let refined = TrainedModel::load(&r.model, &model.device)?;
+                    mesh_missing(&refined, &[codes], &opts)?;
+                }
+                None => shared.push(codes),
+            }
+        }
+        mesh_missing(&model, &shared, &opts)?;
     }
     println!(
         "fit: {} scans fitted, {} already done, {} failed in {:.1} s -> {}",

@@ -12,6 +12,7 @@
 //! the network's parameters require no gradient, so backward only runs
 //! through the paths that reach the codes.
 pub mod nearest;
+pub mod refine;
 pub mod run;
 pub mod targets;
 
@@ -22,7 +23,7 @@ use crate::codes::{FaceCodes, Origin};
 use crate::sample::{CodeGaussian, CodeSpace};
 use crate::trained::{TrainedModel, to_vec};
 use burn::module::{Module, Param};
-use burn::optim::AdamConfig;
+use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use imface_data::config_file::{self, Override};
 use imface_data::seed::mix;
@@ -108,6 +109,9 @@ pub struct FitConfig {
     /// covariance, in (0, 1] (1: isotropic around the codes' mean).
     #[serde(default = "default_prior_shrinkage")]
     pub prior_shrinkage: f64,
+    /// After the codes, the network fine-tuned on each scan (`refine.rs`); off by default.
+    #[serde(default)]
+    pub refine: refine::RefineConfig,
 }
 
 /// Where a fit's codes start. The embedded `configs/fit.toml` says `nearest`; a file without
@@ -199,6 +203,7 @@ impl FitConfig {
         if !(self.init_std.is_finite() && self.init_std >= 0.0) {
             bail!("init_std must be a finite std >= 0, not {}", self.init_std);
         }
+        self.refine.validate()?;
         if let Some(w) = &self.weights {
             let named = [
                 ("sdf", w.sdf),
@@ -665,6 +670,37 @@ pub fn fit(
     Ok(out)
 }
 
+/// The gradient of `sum_i lambda_i L_i` over the `scans` scans of `batch` at `module`, its
+/// value, and each scan's unweighted terms: each part's `terms` (given its slice of the batch)
+/// forward and backward on its own thread, weighted by its share of the points.
+fn objective<M, F>(
+    module: &M,
+    parts: &[Part],
+    batch: &StepBatch,
+    scans: usize,
+    w: &LossWeights,
+    terms: F,
+) -> (GradientsParams, f64, Vec<TermRow>)
+where
+    M: Module + Send + Sync + Clone,
+    F: Fn(&M, &StepBatch, Part) -> ScanTerms + Sync,
+{
+    let rows = Mutex::new(vec![[0f32; TERM_COUNT]; scans]);
+    let (grads, total) = gradients(module, parts.to_vec(), |m: &M, part: Part| {
+        let t = terms(m, &batch.part(&part), part);
+        let (names, stacked) = t.stacked();
+        let values = stacked.try_into_vec_as::<f32>().expect("float data");
+        let mut rows = rows.lock().expect("no thread panicked");
+        for (i, r) in values.chunks(names.len()).enumerate() {
+            for (term, v) in names.iter().zip(r) {
+                rows[part.first + i][term.index()] += part.weight as f32 * v;
+            }
+        }
+        t.weighted(w).sum().mul_scalar(part.weight)
+    });
+    (grads, total, rows.into_inner().expect("no thread panicked"))
+}
+
 /// A group's fit: every scan fitted, or the scans (group index, loss) whose loss stopped
 /// being finite at `step`.
 enum GroupFit {
@@ -704,23 +740,11 @@ fn fit_group(
     // One evaluation of every scan's terms at `codes` on `batch`: the gradient of the group's
     // objective, its value, and each scan's unweighted terms.
     let evaluate = |codes: &FitCodes, batch: &StepBatch| {
-        let rows = Mutex::new(vec![[0f32; TERM_COUNT]; s]);
-        let (grads, total) = gradients(codes, parts.clone(), |m: &FitCodes, part: Part| {
-            let local = net.clone().train();
+        objective(codes, &parts, batch, s, &w, |m: &FitCodes, b, part| {
             let z_exp = m.z_exp.val().narrow(0, part.first, part.len);
             let z_id = m.z_id.val().narrow(0, part.first, part.len);
-            let terms = fit_terms(&local, z_exp, z_id, &batch.part(&part), prior);
-            let (names, stacked) = terms.stacked();
-            let values = stacked.try_into_vec_as::<f32>().expect("float data");
-            let mut rows = rows.lock().expect("no thread panicked");
-            for (i, r) in values.chunks(names.len()).enumerate() {
-                for (t, v) in names.iter().zip(r) {
-                    rows[part.first + i][t.index()] += part.weight as f32 * v;
-                }
-            }
-            terms.weighted(&w).sum().mul_scalar(part.weight)
-        });
-        (grads, total, rows.into_inner().expect("no thread panicked"))
+            fit_terms(&net.clone().train(), z_exp, z_id, b, prior)
+        })
     };
     // The scans whose loss is not finite, by group index.
     let diverged = |rows: &[TermRow]| -> Vec<(usize, f64)> {

@@ -5,11 +5,14 @@
 //!
 //! Output: `<out>/<name>/codes.json` (the codes), `<out>/<name>/fit.json`
 //! (losses, settings fingerprint) and `<out>/summary.json` (a refit removes
-//! the scan's `mesh.obj`, made from its old codes); raw input scans
-//! are preprocessed into `<out>/preprocessed/` (their ground-truth meshes).
+//! the scan's `mesh.obj`, made from its old codes); with refinement
+//! (`refine.rs`) also `<out>/<name>/model/`, the network the codes belong to;
+//! raw input scans are preprocessed into `<out>/preprocessed/` (their
+//! ground-truth meshes).
+use super::refine::{REFINED_MODEL, refine};
 use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitOutcome, FitTerms, fit, weights};
-use crate::codes::CODES_FILE;
+use crate::codes::{CODES_FILE, FaceCodes, Origin};
 use crate::trained::TrainedModel;
 use imface_data::ScanId;
 use imface_data::io::atomic;
@@ -70,6 +73,24 @@ pub struct FittedScan {
     pub terms: FitTerms,
     /// The scan's share of its group's fitting time.
     pub seconds: f64,
+    /// The network's refinement on this scan, when the settings asked for one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refined: Option<RefinedRecord>,
+}
+
+/// How a scan's refinement went (`FittedScan::refined`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RefinedRecord {
+    /// The refined network's directory (`<out>/<name>/model`).
+    pub model: PathBuf,
+    /// The weighted loss at its first step (the fitted codes on the shared network).
+    pub initial_loss: f64,
+    /// The weighted loss at its last step.
+    pub loss: f64,
+    /// The unweighted terms at its last step, by name.
+    pub terms: FitTerms,
+    /// Its wall time.
+    pub seconds: f64,
 }
 
 impl FittedScan {
@@ -86,6 +107,7 @@ impl FittedScan {
             loss: f64::NAN,
             terms: FitTerms::default(),
             seconds: 0.0,
+            refined: None,
         }
     }
 }
@@ -153,9 +175,13 @@ impl JobRecord for FittedScan {
     }
 }
 
-/// The scan's record in `dir` when it was fitted with `settings` and its codes are there.
-fn finished(dir: &Path, settings: &str) -> Option<FittedScan> {
+/// The scan's record in `dir` when it was fitted with `settings` and its codes are there (and
+/// its refined network, when `refined`).
+fn finished(dir: &Path, settings: &str, refined: bool) -> Option<FittedScan> {
     if !dir.join(CODES_FILE).is_file() {
+        return None;
+    }
+    if refined && !dir.join(REFINED_MODEL).join(imface_run::files::MODEL).is_file() {
         return None;
     }
     job::finished(&dir.join(FIT_FILE), settings)
@@ -216,13 +242,14 @@ fn fit_into(
         .collect();
     let mut todo: Vec<FitTarget> = vec![];
     for t in targets {
-        match finished(&ScanId::dir_of_name(out, &t.name), &settings).filter(|_| !opts.force) {
+        let dir = ScanId::dir_of_name(out, &t.name);
+        match finished(&dir, &settings, cfg.refine.enabled()).filter(|_| !opts.force) {
             Some(done) => scans.push(done),
             None => todo.push(t),
         }
     }
     let bar = if opts.progress {
-        ProgressBar::new((todo.len() * cfg.steps) as u64)
+        ProgressBar::new((todo.len() * (cfg.steps + cfg.refine.steps)) as u64)
     } else {
         ProgressBar::hidden()
     };
@@ -296,15 +323,24 @@ fn fit_groups(
                     continue;
                 }
             };
-            scans.push(write_fit(t, o, out, settings)?);
+            scans.push(write_fit(model, t, o, out, cfg, settings, bar)?);
         }
     }
     Ok(scans)
 }
 
 /// Writes a fitted scan's codes and `fit.json` into its directory under `out` (removing the
-/// mesh of its previous codes), and returns its record.
-fn write_fit(t: &FitTarget, o: FitOutcome, out: &Path, settings: &str) -> Result<FittedScan> {
+/// mesh of its previous codes), refining its network first where `cfg` asks (a refinement
+/// that fails fails the scan, not the run), and returns its record.
+fn write_fit(
+    model: &TrainedModel,
+    t: &FitTarget,
+    o: FitOutcome,
+    out: &Path,
+    cfg: &FitConfig,
+    settings: &str,
+    bar: &ProgressBar,
+) -> Result<FittedScan> {
     let dir = ScanId::dir_of_name(out, &t.name);
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     atomic::remove_stale_temporaries(&dir)?;
@@ -314,7 +350,30 @@ fn write_fit(t: &FitTarget, o: FitOutcome, out: &Path, settings: &str) -> Result
         std::fs::remove_file(&stale)
             .with_context(|| format!("cannot remove the stale {}", stale.display()))?;
     }
-    o.codes.write(&dir.join(CODES_FILE))?;
+    let (codes, refined) = if cfg.refine.enabled() {
+        match refine_scan(model, t, &o, &dir, cfg, bar)? {
+            Ok(r) => (r.0, Some(r.1)),
+            Err(error) => {
+                tracing::warn!(scan = %t.name, "refinement failed: {error}");
+                bar.println(format!("failed {}: {error}", t.name));
+                return Ok(FittedScan::failed(
+                    t.name.clone(),
+                    t.source.clone(),
+                    settings,
+                    error,
+                ));
+            }
+        }
+    } else {
+        // The network of an earlier refined fit belongs to its codes, not to these.
+        let old = dir.join(REFINED_MODEL);
+        if old.is_dir() {
+            std::fs::remove_dir_all(&old)
+                .with_context(|| format!("cannot remove the stale {}", old.display()))?;
+        }
+        (o.codes, None)
+    };
+    codes.write(&dir.join(CODES_FILE))?;
     let scan = FittedScan {
         name: t.name.clone(),
         status: FitStatus::Ok,
@@ -326,8 +385,53 @@ fn write_fit(t: &FitTarget, o: FitOutcome, out: &Path, settings: &str) -> Result
         loss: o.loss,
         terms: o.terms,
         seconds: o.seconds,
+        refined,
     };
     atomic::write_json(&dir.join(FIT_FILE), &scan)?;
     tracing::debug!(scan = %t.name, loss = o.loss, "fitted");
     Ok(scan)
+}
+
+/// Refines the network on a fitted scan and writes it to `<dir>/model`: the codes for it (the
+/// fitted ones, under the refined weights' fingerprint) and the refinement's record, or the
+/// reason it failed (its loss diverged). Errors writing the model fail the run.
+fn refine_scan(
+    model: &TrainedModel,
+    t: &FitTarget,
+    o: &FitOutcome,
+    dir: &Path,
+    cfg: &FitConfig,
+    bar: &ProgressBar,
+) -> Result<std::result::Result<(FaceCodes, RefinedRecord), String>> {
+    let start = Instant::now();
+    let (z_exp, z_id) = (&o.codes.z_exp, &o.codes.z_id);
+    let r = match refine(model, t, z_exp, z_id, cfg, bar) {
+        Ok(r) => r,
+        Err(e) => return Ok(Err(e.to_string())),
+    };
+    let path = dir.join(REFINED_MODEL);
+    let trained = imface_run::Trainable {
+        net: r.net,
+        codes: model.codes.clone(),
+    };
+    imface_run::write_model_like(&model.run, trained, cfg.refine.precision.into(), &path)?;
+    // Read back: the codes carry the fingerprint of the bytes on disk, and a model that does
+    // not load is caught here, not by the next reader.
+    let refined = TrainedModel::load(&path, &model.device)?;
+    let codes = FaceCodes::new(
+        &refined,
+        &t.name,
+        t.neutral,
+        z_exp.clone(),
+        z_id.clone(),
+        Origin::Fit,
+    );
+    let record = RefinedRecord {
+        model: path,
+        initial_loss: r.initial_loss,
+        loss: r.loss,
+        terms: r.terms,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok(Ok((codes, record)))
 }

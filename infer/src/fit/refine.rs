@@ -1,0 +1,177 @@
+//! Refinement (`[refine]` of the fit config, `imface fit --refine STEPS`): after a scan's
+//! codes are fitted, the network itself is fine-tuned on that one scan, its codes held where
+//! the fit left them, on the fit's terms and weights.
+//!
+//! Why: a codes-only fit reaches what the shared network spans. The shipped model's held-out
+//! fits keep a faint texture on cheeks and forehead and lose the finest detail, and both are
+//! where its training stopped, not the architecture's limit: trained 3,000 more steps on one
+//! identity alone, its scans came down from 0.398 to 0.334 mm and the texture faded
+//! (QUALITY.md, "One face trained far enough"). A few hundred steps on one scan buy that for a
+//! new face, at the price of a network of its own: the result is a model directory per scan
+//! (`<out>/<name>/model/`, loadable wherever a model is), and its codes mean that face only
+//! with that network. The codes stay fixed so that the face keeps its place in the model's
+//! code space (the nearest training faces, the expression and identity axes); only the
+//! weights move, by a small lr over few steps, so the refined network stays close to the one
+//! every other face is read with.
+use super::{
+    FitConfig, FitTerms, Part, StepBatch, TermRow, draw, fit_terms, named_terms,
+    objective, plan_parts, weighted, weights,
+};
+use crate::fit::targets::FitTarget;
+use crate::trained::TrainedModel;
+use burn::module::Module;
+use burn::optim::AdamConfig;
+use burn::tensor::{Tensor, TensorData};
+use imface_model::ImFace;
+use imface_model::parallel::threads;
+use imface_run::WeightPrecision;
+use imface_run::error::{Result, bail};
+use indicatif::ProgressBar;
+use serde::{Deserialize, Serialize};
+
+/// Where a refined scan's network goes, under its output directory.
+pub const REFINED_MODEL: &str = "model";
+
+/// Refinement settings (`[refine]` in `configs/fit.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefineConfig {
+    /// Adam steps on the network's weights after the codes are fitted; 0: no refinement (the
+    /// paper's fit, the codes alone).
+    pub steps: usize,
+    /// Adam's learning rate for the weights.
+    pub lr: f64,
+    /// The learning rate decays geometrically to `lr * final_lr_fraction` at the last step.
+    pub final_lr_fraction: f64,
+    /// Points drawn per step.
+    pub points_per_scan: usize,
+    /// How the refined network's weights are stored: "f16" (half the file, as the shipped
+    /// model) or "f32".
+    pub precision: Precision,
+}
+
+/// [`WeightPrecision`] as the config file spells it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// IEEE half precision.
+    F16,
+    /// As trained.
+    F32,
+}
+
+impl From<Precision> for WeightPrecision {
+    fn from(p: Precision) -> Self {
+        match p {
+            Precision::F16 => WeightPrecision::F16,
+            Precision::F32 => WeightPrecision::F32,
+        }
+    }
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self {
+            steps: 0,
+            lr: 1e-4,
+            final_lr_fraction: 0.2,
+            points_per_scan: 1024,
+            precision: Precision::F16,
+        }
+    }
+}
+
+impl RefineConfig {
+    /// Whether refinement runs at all.
+    pub fn enabled(&self) -> bool {
+        self.steps > 0
+    }
+
+    /// Every setting against its range; each message starts with its key (for blame).
+    pub(super) fn validate(&self) -> Result<()> {
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            bail!("refine.lr must be positive and finite, not {}", self.lr);
+        }
+        let f = self.final_lr_fraction;
+        if !(f > 0.0 && f <= 1.0) {
+            bail!("refine.final_lr_fraction must be in (0, 1], not {f}");
+        }
+        if self.points_per_scan == 0 {
+            bail!("refine.points_per_scan must be at least 1");
+        }
+        Ok(())
+    }
+
+    /// The learning rate of step `k`.
+    pub fn lr_at(&self, k: usize) -> f64 {
+        let t = k as f64 / (self.steps.max(2) - 1) as f64;
+        self.lr * self.final_lr_fraction.powf(t)
+    }
+}
+
+/// A scan's refined network and its loss before and after.
+pub struct Refined {
+    /// The network, on the model's plain device.
+    pub net: ImFace,
+    /// The weighted loss at the first step (the fitted codes on the shared network).
+    pub initial_loss: f64,
+    /// The weighted loss at the last step.
+    pub loss: f64,
+    /// The unweighted terms at the last step.
+    pub terms: FitTerms,
+}
+
+/// Fine-tunes `model`'s network on `target` with its fitted codes `z_exp, z_id` held fixed
+/// (`cfg.refine`); `bar` advances a step at a time.
+pub fn refine(
+    model: &TrainedModel,
+    target: &FitTarget,
+    z_exp: &[f32],
+    z_id: &[f32],
+    cfg: &FitConfig,
+    bar: &ProgressBar,
+) -> Result<Refined> {
+    let r = &cfg.refine;
+    let w = weights(model, cfg).loss_weights();
+    let plain = model.device.clone();
+    let d = model.code_dim();
+    // The codes as constants on the plain device, as the points are: no gradient reaches them.
+    let code = |z: &[f32]| Tensor::<2>::from_data(TensorData::new(z.to_vec(), [1, d]), &plain);
+    let (z_exp, z_id) = (code(z_exp), code(z_id));
+    let mut net = model.net.clone().train();
+    let mut optim = AdamConfig::new().init();
+    let parts = plan_parts(1, r.points_per_scan, threads());
+    let mut draw_cfg = cfg.clone();
+    draw_cfg.points_per_scan = r.points_per_scan;
+    let group = [target];
+    let evaluate = |net: &ImFace, batch: &StepBatch| {
+        objective(net, &parts, batch, 1, &w, |m: &ImFace, b, _: Part| {
+            fit_terms(m, z_exp.clone(), z_id.clone(), b, None)
+        })
+    };
+    let mut initial_loss = f64::NAN;
+    let mut last: TermRow = [0.0; super::TERM_COUNT];
+    for k in 0..r.steps {
+        // Points the codes' fit did not draw (its steps are 0..cfg.steps).
+        let batch = draw(&group, cfg.steps + k, &draw_cfg, &plain);
+        let (grads, total, rows) = evaluate(&net, &batch);
+        if !total.is_finite() {
+            bail!(
+                "the refinement's loss became {total} at step {k}; lower refine.lr (--set refine.lr=...)"
+            );
+        }
+        if k == 0 {
+            initial_loss = weighted(&rows[0], &w);
+        }
+        last = rows[0];
+        net = optim.step(r.lr_at(k), net, grads);
+        bar.inc(1);
+        bar.set_message(format!("refining, loss {total:.4e}"));
+    }
+    Ok(Refined {
+        net: net.valid(),
+        initial_loss,
+        loss: weighted(&last, &w),
+        terms: named_terms(&last),
+    })
+}

@@ -729,3 +729,84 @@ fn some_preprocessed_scans_copied_out_of_their_run_are_fitted() {
     assert_eq!(names, ["001/neutral", "002/smile"]);
     assert!(out.join("001/neutral/codes.json").is_file());
 }
+
+/// Mean |f| of `model` with `codes` over every 13th surface sample of `scan`.
+fn surface_gap(model: &TrainedModel, codes: &FaceCodes, scan: &Path) -> f64 {
+    let arr = read_npy(&scan.join("surface.npy")).unwrap();
+    let points: Vec<[f32; 3]> = (0..arr.rows)
+        .step_by(13)
+        .map(|r| {
+            let row = arr.row(r);
+            [row[0], row[1], row[2]]
+        })
+        .collect();
+    let cond = model.condition(&[codes]);
+    let f = sdf_many(&model.net, &cond, &points, 8192, &model.device);
+    f.iter().map(|x| x.abs() as f64).sum::<f64>() / f.len() as f64
+}
+
+/// `--refine`: the network fine-tuned on the fitted scan passes closer to its surface than the
+/// shared one with the same codes; the refined network is a model directory of its own that
+/// its codes (and mesh) belong to, and the shared model refuses those codes by naming it. A
+/// refit without refinement takes the refined network away with the codes it belonged to.
+#[test]
+fn a_refined_fit_is_closer_and_its_codes_belong_to_its_own_network() {
+    let scan = fixture().join("samples/002/smile");
+    let plain_out = path("refine_off");
+    let o = fit(scan.to_str().unwrap(), &plain_out, "20");
+    assert!(o.status.success(), "{}", text(&o));
+    let refined_out = path("refine_on");
+    let extra = ["--refine", "40", "--set", "refine.lr=3e-4", "--mesh", "16"];
+    let o = fit_with(scan.to_str().unwrap(), &refined_out, "20", &extra);
+    assert!(o.status.success(), "{}", text(&o));
+    let dir = fixture().join("refine_on/002/smile");
+    let shared = model();
+    let plain = FaceCodes::read(&fixture().join("refine_off/002/smile/codes.json"), &shared);
+    let plain = plain.unwrap();
+    let refined = TrainedModel::load(&dir.join("model"), &shared.device).unwrap();
+    let codes = FaceCodes::read(&dir.join("codes.json"), &refined).unwrap();
+    // The codes are the fit's, unchanged; only the network moved.
+    assert_eq!(codes.z_exp, plain.z_exp);
+    assert_eq!(codes.z_id, plain.z_id);
+    assert_ne!(refined.fingerprint, shared.fingerprint);
+    let (before, after) = (
+        surface_gap(&shared, &plain, &scan),
+        surface_gap(&refined, &codes, &scan),
+    );
+    eprintln!("mean |f| on the surface: {before:.5} shared, {after:.5} refined");
+    assert!(
+        after < 0.8 * before,
+        "mean |f| on the surface: {before:.5} shared, {after:.5} refined"
+    );
+    let record = &json(&dir.join("fit.json"))["refined"];
+    let (first, last) = (
+        record["initial_loss"].as_f64().unwrap(),
+        record["loss"].as_f64().unwrap(),
+    );
+    assert!(last < first, "refinement loss {first} -> {last}");
+    assert!(dir.join("mesh.obj").is_file(), "no mesh of the refined fit");
+    // The shared model refuses the refined codes and says where their network is.
+    let o = imface(&[
+        "mesh",
+        "--model",
+        &path("run"),
+        "--codes",
+        dir.join("codes.json").to_str().unwrap(),
+        "--out",
+        &path("refine_wrong.ply"),
+        "--resolution",
+        "16",
+    ]);
+    assert!(!o.status.success(), "{}", text(&o));
+    let model_dir = dir.join("model");
+    assert!(
+        text(&o).contains(model_dir.to_str().unwrap()) && !text(&o).contains("panicked"),
+        "{}",
+        text(&o)
+    );
+    // Refitted without refinement: the network of the old codes goes with them.
+    let o = fit_with(scan.to_str().unwrap(), &refined_out, "20", &["--force"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(!model_dir.exists(), "a stale refined network was left");
+    FaceCodes::read(&dir.join("codes.json"), &shared).unwrap();
+}

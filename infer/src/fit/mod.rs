@@ -110,7 +110,9 @@ pub struct FitConfig {
     #[serde(default = "default_prior_shrinkage")]
     pub prior_shrinkage: f64,
     /// After the codes, the network fine-tuned on each scan (`refine.rs`); off by default.
-    #[serde(default)]
+    /// Left out of the settings' record while off, so that fits made before it existed keep
+    /// their fingerprints and are not refitted.
+    #[serde(default, skip_serializing_if = "refine::RefineConfig::is_off")]
     pub refine: refine::RefineConfig,
 }
 

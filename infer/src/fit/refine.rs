@@ -87,6 +87,11 @@ impl RefineConfig {
         self.steps > 0
     }
 
+    /// Whether it does not (for serde's `skip_serializing_if`).
+    pub fn is_off(&self) -> bool {
+        !self.enabled()
+    }
+
     /// Every setting against its range; each message starts with its key (for blame).
     pub(super) fn validate(&self) -> Result<()> {
         if !(self.lr.is_finite() && self.lr > 0.0) {
@@ -174,4 +179,55 @@ pub fn refine(
         loss: weighted(&last, &w),
         terms: named_terms(&last),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use imface_data::config_file::Override;
+
+    fn parsed(sets: &[&str]) -> std::result::Result<FitConfig, String> {
+        let overrides: Vec<Override> = sets.iter().map(|s| (*s).into()).collect();
+        FitConfig::embedded(&overrides).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn refinement_is_off_unless_asked_for_and_its_settings_are_checked() {
+        let cfg = parsed(&[]).unwrap();
+        assert!(!cfg.refine.enabled());
+        let on = parsed(&["refine.steps=300", "refine.precision=f32"]).unwrap();
+        assert_eq!((on.refine.steps, on.refine.precision), (300, Precision::F32));
+        for (set, key) in [
+            ("refine.lr=-1", "refine.lr"),
+            ("refine.final_lr_fraction=0", "refine.final_lr_fraction"),
+            ("refine.points_per_scan=0", "refine.points_per_scan"),
+            ("refine.stepz=3", "stepz"),
+            ("refine.precision=f8", "f8"),
+        ] {
+            let e = parsed(&[set]).unwrap_err();
+            assert!(e.contains(key), "{set}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_refinement_lr_decays_from_lr_to_its_final_fraction() {
+        let r = RefineConfig {
+            steps: 5,
+            lr: 1e-4,
+            final_lr_fraction: 0.25,
+            ..RefineConfig::default()
+        };
+        assert!((r.lr_at(0) - 1e-4).abs() < 1e-15);
+        assert!((r.lr_at(2) - 0.5e-4).abs() < 1e-15);
+        assert!((r.lr_at(4) - 0.25e-4).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_fit_without_refinement_records_the_settings_it_recorded_before() {
+        // Fits made before refinement existed keep their fingerprints (no `refine` key).
+        let off = serde_json::to_string(&parsed(&[]).unwrap()).unwrap();
+        assert!(!off.contains("refine"), "{off}");
+        let on = serde_json::to_string(&parsed(&["refine.steps=3"]).unwrap()).unwrap();
+        assert!(on.contains("\"refine\""), "{on}");
+    }
 }

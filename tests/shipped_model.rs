@@ -1,7 +1,8 @@
 //! The shipped model (`models/ict-v5`): it loads, its fingerprint is the one its model card
 //! and its example codes carry, and it fits a held-out ICT synth scan, given raw as a user
-//! would give it and without `--model`, under the bound its model card documents; and it fits
-//! one of its own training scans anew about as closely as that scan's training codes mesh.
+//! would give it and without `--model`, under the bound its model card documents (and, with
+//! the network refined on the scan, under the card's refined bound); and it fits one of its
+//! own training scans anew about as closely as that scan's training codes mesh.
 mod common;
 
 use common::{imface, json, text};
@@ -65,7 +66,7 @@ fn loads_and_its_fingerprint_matches_its_card_and_codes() {
 /// ICT synth scan `identity`/`expression`, given raw to `imface fit` without `--model` (the
 /// default fit, meshed at 128^3) in `tmp`; returns the fit's mean Chamfer distance against its
 /// own preprocessed ground truth (`fit/preprocessed`).
-fn fit_raw_scan(tmp: &Path, identity: u64, expression: &str) -> f64 {
+fn fit_raw_scan(tmp: &Path, identity: u64, expression: &str, extra: &[&str]) -> f64 {
     let p = |s: &str| tmp.join(s).to_string_lossy().into_owned();
     let kit = common::kit();
     let o = imface(&[
@@ -82,15 +83,10 @@ fn fit_raw_scan(tmp: &Path, identity: u64, expression: &str) -> f64 {
         &p("scans"),
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    let o = imface(&[
-        "fit",
-        "--input",
-        &p("scans"),
-        "--out",
-        &p("fit"),
-        "--mesh",
-        "128",
-    ]);
+    let (scans, fit) = (p("scans"), p("fit"));
+    let mut args = vec!["fit", "--input", &scans, "--out", &fit, "--mesh", "128"];
+    args.extend_from_slice(extra);
+    let o = imface(&args);
     assert!(o.status.success(), "{}", text(&o));
     // A raw scan's fit leaves its preprocessed ground truth under fit/preprocessed.
     mean_chamfer(tmp, "fit", "eval")
@@ -124,11 +120,31 @@ fn fits_a_held_out_raw_scan_without_being_told_the_model() {
         .expect("an identity number");
     let expression = card["test"]["expression"].as_str().expect("an expression");
     let tmp = tempfile::tempdir().unwrap();
-    let chamfer = fit_raw_scan(tmp.path(), identity, expression);
+    let chamfer = fit_raw_scan(tmp.path(), identity, expression, &[]);
     eprintln!("held-out {identity:03}/{expression}: Chamfer {chamfer:.3} mm (bound {bound})");
     assert!(
         chamfer <= bound,
         "held-out {identity:03}/{expression}: Chamfer {chamfer:.3} mm, the model card's bound is {bound} mm"
+    );
+}
+
+/// The same held-out scan with the network refined on it after its codes (`--refine`, the
+/// card's steps) lands under the card's refined bound, well under the codes-only one.
+#[test]
+fn a_refined_fit_of_the_held_out_scan_lands_under_its_own_bound() {
+    let card = card();
+    let test = &card["test"];
+    let bound = test["refined_chamfer_bound_mm"].as_f64().expect("a bound");
+    let steps = test["refine_steps"].as_u64().expect("refinement steps");
+    let identity = test["identity"].as_u64().expect("an identity number");
+    let expression = test["expression"].as_str().expect("an expression");
+    let tmp = tempfile::tempdir().unwrap();
+    let steps = steps.to_string();
+    let chamfer = fit_raw_scan(tmp.path(), identity, expression, &["--refine", &steps]);
+    eprintln!("held-out {identity:03}/{expression} refined: Chamfer {chamfer:.3} mm (bound {bound})");
+    assert!(
+        chamfer <= bound,
+        "held-out {identity:03}/{expression} refined {steps} steps: Chamfer {chamfer:.3} mm, the model card's bound is {bound} mm"
     );
 }
 
@@ -142,7 +158,7 @@ fn fits_a_held_out_raw_scan_without_being_told_the_model() {
 fn fits_its_own_training_scan_as_well_as_its_training_codes() {
     let tmp = tempfile::tempdir().unwrap();
     let (identity, expression) = (1, "jaw_left");
-    let fitted = fit_raw_scan(tmp.path(), identity, expression);
+    let fitted = fit_raw_scan(tmp.path(), identity, expression, &[]);
     let name = format!("{identity:03}/{expression}");
     let mesh = tmp.path().join("codes_mesh").join(&name).join("mesh.obj");
     std::fs::create_dir_all(mesh.parent().unwrap()).unwrap();

@@ -810,3 +810,32 @@ fn a_refined_fit_is_closer_and_its_codes_belong_to_its_own_network() {
     assert!(!model_dir.exists(), "a stale refined network was left");
     FaceCodes::read(&dir.join("codes.json"), &shared).unwrap();
 }
+
+/// A refinement whose loss overflows fails its scan by name (exit status 3) and leaves the
+/// scan's earlier refined fit (codes, network, mesh) as it was.
+#[test]
+fn a_diverging_refinement_fails_by_name_and_keeps_the_earlier_fit() {
+    let scan = fixture().join("samples/001/smile");
+    let out = path("refine_diverging");
+    let ok = ["--refine", "3", "--mesh", "16"];
+    let o = fit_with(scan.to_str().unwrap(), &out, "5", &ok);
+    assert!(o.status.success(), "{}", text(&o));
+    let dir = fixture().join("refine_diverging/001/smile");
+    let files = ["codes.json", "mesh.obj", "model/model.bpk", "fit.json"];
+    let read = || files.map(|f| std::fs::read(dir.join(f)).unwrap());
+    let before = read();
+    // Adam moves every weight by ~lr in its first step: 1e30 overflows the SDF's gradient.
+    let bad = ["--refine", "3", "--set", "refine.lr=1e30", "--force"];
+    let o = fit_with(scan.to_str().unwrap(), &out, "5", &bad);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(
+        text(&o).contains("001/smile")
+            && text(&o).contains("refinement's loss became")
+            && !text(&o).contains("panicked"),
+        "{}",
+        text(&o)
+    );
+    assert!(before == read(), "the earlier refined fit was changed");
+    let summary = json(&fixture().join("refine_diverging/summary.json"));
+    assert_eq!(summary["scans"][0]["status"], "failed", "{summary}");
+}

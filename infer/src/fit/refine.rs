@@ -151,6 +151,8 @@ pub fn refine(
     let group = [target];
     let evaluate = |net: &ImFace, batch: &StepBatch| {
         objective(net, &parts, batch, 1, &w, |m: &ImFace, b, _: Part| {
+            // The embedding term is a constant here (the codes do not move), so the isotropic
+            // one stands in for a `codes` prior: only the reported loss differs by it.
             fit_terms(m, z_exp.clone(), z_id.clone(), b, None)
         })
     };

@@ -331,7 +331,8 @@ fn fit_groups(
 
 /// Writes a fitted scan's codes and `fit.json` into its directory under `out` (removing the
 /// mesh of its previous codes), refining its network first where `cfg` asks (a refinement
-/// that fails fails the scan, not the run), and returns its record.
+/// that diverges fails the scan, not the run, and leaves an earlier fit's files as they were),
+/// and returns its record.
 fn write_fit(
     model: &TrainedModel,
     t: &FitTarget,
@@ -344,12 +345,7 @@ fn write_fit(
     let dir = ScanId::dir_of_name(out, &t.name);
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     atomic::remove_stale_temporaries(&dir)?;
-    // A mesh of the scan's previous codes no longer belongs to it.
-    let stale = dir.join(crate::face_mesh::MESH_FILE);
-    if stale.is_file() {
-        std::fs::remove_file(&stale)
-            .with_context(|| format!("cannot remove the stale {}", stale.display()))?;
-    }
+    // A refinement that fails returns before anything of an earlier fit is touched.
     let (codes, refined) = if cfg.refine.enabled() {
         match refine_scan(model, t, &o, &dir, cfg, bar)? {
             Ok(r) => (r.0, Some(r.1)),
@@ -373,6 +369,12 @@ fn write_fit(
         }
         (o.codes, None)
     };
+    // A mesh of the scan's previous codes no longer belongs to it.
+    let stale = dir.join(crate::face_mesh::MESH_FILE);
+    if stale.is_file() {
+        std::fs::remove_file(&stale)
+            .with_context(|| format!("cannot remove the stale {}", stale.display()))?;
+    }
     codes.write(&dir.join(CODES_FILE))?;
     let scan = FittedScan {
         name: t.name.clone(),
@@ -426,6 +428,14 @@ fn refine_scan(
         z_id.clone(),
         Origin::Fit,
     );
+    bar.suspend(|| {
+        tracing::info!(
+            scan = %t.name,
+            loss = %format!("{:.3e} -> {:.3e}", r.initial_loss, r.loss),
+            seconds = %format!("{:.1}", start.elapsed().as_secs_f64()),
+            "network refined"
+        )
+    });
     let record = RefinedRecord {
         model: path,
         initial_loss: r.initial_loss,

@@ -141,7 +141,9 @@ fn a_refined_fit_of_the_held_out_scan_lands_under_its_own_bound() {
     let tmp = tempfile::tempdir().unwrap();
     let steps = steps.to_string();
     let chamfer = fit_raw_scan(tmp.path(), identity, expression, &["--refine", &steps]);
-    eprintln!("held-out {identity:03}/{expression} refined: Chamfer {chamfer:.3} mm (bound {bound})");
+    eprintln!(
+        "held-out {identity:03}/{expression} refined: Chamfer {chamfer:.3} mm (bound {bound})"
+    );
     assert!(
         chamfer <= bound,
         "held-out {identity:03}/{expression} refined {steps} steps: Chamfer {chamfer:.3} mm, the model card's bound is {bound} mm"

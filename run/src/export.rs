@@ -99,7 +99,12 @@ pub fn write_model_like(
     let old = tempfile::Builder::new()
         .prefix(".imface-replaced-")
         .tempdir_in(parent)
-        .with_context(|| format!("cannot create a temporary directory in {}", parent.display()))?;
+        .with_context(|| {
+            format!(
+                "cannot create a temporary directory in {}",
+                parent.display()
+            )
+        })?;
     let aside = old.path().join("model");
     std::fs::rename(out, &aside)
         .with_context(|| format!("cannot move the old {} aside", out.display()))?;
@@ -147,7 +152,10 @@ fn assemble(source: &Path, weights: &[u8], card: Option<&str>, out: &Path) -> Re
             )
         })?;
     imface_data::io::atomic::write_bytes(&tmp.path().join(MODEL), weights)?;
-    let present = OPTIONAL.iter().copied().filter(|f| source.join(f).is_file());
+    let present = OPTIONAL
+        .iter()
+        .copied()
+        .filter(|f| source.join(f).is_file());
     for file in REQUIRED.iter().copied().chain(present).chain(card) {
         imface_data::io::atomic::write_bytes(&tmp.path().join(file), &read(&source.join(file))?)?;
     }

@@ -14,8 +14,8 @@
 //! weights move, by a small lr over few steps, so the refined network stays close to the one
 //! every other face is read with.
 use super::{
-    FitConfig, FitTerms, Part, StepBatch, TermRow, draw, fit_terms, named_terms,
-    objective, plan_parts, weighted, weights,
+    FitConfig, FitTerms, Part, StepBatch, TermRow, draw, fit_terms, named_terms, objective,
+    plan_parts, weighted, weights,
 };
 use crate::fit::targets::FitTarget;
 use crate::trained::TrainedModel;
@@ -198,7 +198,10 @@ mod tests {
         let cfg = parsed(&[]).unwrap();
         assert!(!cfg.refine.enabled());
         let on = parsed(&["refine.steps=300", "refine.precision=f32"]).unwrap();
-        assert_eq!((on.refine.steps, on.refine.precision), (300, Precision::F32));
+        assert_eq!(
+            (on.refine.steps, on.refine.precision),
+            (300, Precision::F32)
+        );
         for (set, key) in [
             ("refine.lr=-1", "refine.lr"),
             ("refine.final_lr_fraction=0", "refine.final_lr_fraction"),

@@ -181,7 +181,12 @@ fn finished(dir: &Path, settings: &str, refined: bool) -> Option<FittedScan> {
     if !dir.join(CODES_FILE).is_file() {
         return None;
     }
-    if refined && !dir.join(REFINED_MODEL).join(imface_run::files::MODEL).is_file() {
+    if refined
+        && !dir
+            .join(REFINED_MODEL)
+            .join(imface_run::files::MODEL)
+            .is_file()
+    {
         return None;
     }
     job::finished(&dir.join(FIT_FILE), settings)

@@ -785,6 +785,20 @@ fn a_refined_fit_is_closer_and_its_codes_belong_to_its_own_network() {
     );
     assert!(last < first, "refinement loss {first} -> {last}");
     assert!(dir.join("mesh.obj").is_file(), "no mesh of the refined fit");
+    // Moved elsewhere, a rerun finds the scan done and meshes it with the network beside its
+    // codes (not the path recorded when it was written).
+    let moved = path("refine_moved");
+    std::fs::rename(&refined_out, &moved).unwrap();
+    let moved_mesh = fixture().join("refine_moved/002/smile/mesh.obj");
+    std::fs::remove_file(&moved_mesh).unwrap();
+    let o = fit_with(scan.to_str().unwrap(), &moved, "20", &extra);
+    assert!(
+        o.status.success() && text(&o).contains("1 already done"),
+        "{}",
+        text(&o)
+    );
+    assert!(moved_mesh.is_file(), "the moved refined fit was not meshed");
+    std::fs::rename(&moved, &refined_out).unwrap();
     // The shared model refuses the refined codes and says where their network is.
     let o = imface(&[
         "mesh",

@@ -12,6 +12,7 @@ use imface_geometry::MeshOptions;
 use imface_geometry::meshing::MESH_RESOLUTIONS;
 use imface_infer::codes::CODES_FILE;
 use imface_infer::face_mesh::mesh_missing;
+use imface_infer::fit::refine::REFINED_MODEL;
 use imface_infer::fit::run::{FitRunOptions, FitStatus, fit_run};
 use imface_infer::fit::{FitConfig, InputKind};
 use imface_infer::trained::TrainedModel;
@@ -109,14 +110,16 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             .iter()
             .filter(|s| s.status != FitStatus::Failed)
         {
-            let codes = ScanId::dir_of_name(&a.out, &s.name).join(CODES_FILE);
-            match &s.refined {
-                // Each refined scan is meshed with its own network.
-                Some(r) => {
-                    let refined = TrainedModel::load(&r.model, &model.device)?;
-                    mesh_missing(&refined, &[codes], &opts)?;
-                }
-                None => shared.push(codes),
+            let dir = ScanId::dir_of_name(&a.out, &s.name);
+            let codes = dir.join(CODES_FILE);
+            if s.refined.is_some() {
+                // Each refined scan is meshed with its own network (read from the scan's
+                // directory, not the path recorded when it was written: the output may have
+                // moved since).
+                let refined = TrainedModel::load(&dir.join(REFINED_MODEL), &model.device)?;
+                mesh_missing(&refined, &[codes], &opts)?;
+            } else {
+                shared.push(codes);
             }
         }
         mesh_missing(&model, &shared, &opts)?;

@@ -818,6 +818,17 @@ fn a_refined_fit_is_closer_and_its_codes_belong_to_its_own_network() {
         "{}",
         text(&o)
     );
+    // Without --model, the codes are read with the network beside them.
+    let o = imface(&[
+        "mesh",
+        "--codes",
+        dir.join("codes.json").to_str().unwrap(),
+        "--out",
+        &path("refine_implicit.ply"),
+        "--resolution",
+        "16",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
     // Refitted without refinement: the network of the old codes goes with them.
     let o = fit_with(scan.to_str().unwrap(), &refined_out, "20", &["--force"]);
     assert!(o.status.success(), "{}", text(&o));

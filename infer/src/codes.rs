@@ -94,7 +94,8 @@ impl FaceCodes {
                 .filter(|m| m.join(imface_run::files::MODEL).is_file());
             if let Some(m) = refined.filter(|m| m.as_path() != model.run.as_path()) {
                 bail!(
-                    "{}: codes of the network refined for this scan; read them with --model {}",
+                    "{}: codes of the network refined for this scan; read them with --model {} \
+                     (`imface mesh` and `correspond` do without --model)",
                     path.display(),
                     m.display()
                 );

@@ -32,7 +32,8 @@ pub struct CorrespondArgs {
 }
 
 pub fn run(a: &CorrespondArgs) -> Result<ExitCode> {
-    let model = a.model.load(BackendKind::Flex)?;
+    let specs: Vec<&std::path::Path> = a.codes.iter().map(|c| c.as_path()).collect();
+    let model = a.model.load_for(BackendKind::Flex, &specs)?;
     let mut faces = vec![];
     for spec in &a.codes {
         let mut v = resolve(spec, &model)?;

@@ -34,7 +34,7 @@ pub struct MeshArgs {
 
 pub fn run(a: &MeshArgs) -> Result<ExitCode> {
     let kind: BackendKind = a.backend.parse()?;
-    let model = a.model.load(kind)?;
+    let model = a.model.load_for(kind, &[a.codes.as_path()])?;
     let faces = resolve(&a.codes, &model)?;
     let opts = MeshOptions {
         resolution: a.resolution,

@@ -1,7 +1,23 @@
-//! Parameter initialisers and a perturbation helper shared by the blocks.
+//! Parameter initialisers, a perturbation helper shared by the blocks, and the lock that makes
+//! seeded draws reproducible in a process with several threads.
 
 use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{Device, Distribution, Shape, Tensor};
+use std::sync::{Mutex, MutexGuard};
+
+/// Burn's random generator belongs to the device and is shared by every thread of the process:
+/// whoever seeds it and draws from it holds this lock meanwhile, so that work started
+/// concurrently in one process (the tests of one binary, runs started by a test) each gets
+/// exactly the draws its seed gives, not draws interleaved with another thread's.
+static SEED_LOCK: Mutex<()> = Mutex::new(());
+
+/// Seeds `device`'s generator and returns the guard of [`SEED_LOCK`]: the draws made while it
+/// is held are the seed's. Not reentrant: a holder must not call it (or `seeded`) again.
+pub fn seed_exclusively(device: &Device, seed: u64) -> MutexGuard<'static, ()> {
+    let guard = SEED_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    device.seed(seed);
+    guard
+}
 
 /// U(-bound, bound).
 pub fn uniform<const D: usize>(shape: impl Into<Shape>, bound: f64, device: &Device) -> Tensor<D> {

@@ -38,7 +38,7 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
 #[cfg_attr(not(feature = "wgpu"), ignore = "needs the wgpu feature")]
 fn backends_agree_on_the_same_weights() {
     let reference = device(BackendKind::Flex, Precision::F32).unwrap();
-    reference.seed(11);
+    let _rng = imface_model::init::seed_exclusively(&reference, 11);
     for config in [
         ModelConfig::tiny(),
         ModelConfig::paper(),
@@ -148,7 +148,7 @@ fn wgpu_parameter_gradients_match_flex() {
     let flex = device(BackendKind::Flex, Precision::F32).unwrap();
     let wgpu = device(BackendKind::Wgpu, Precision::F32).unwrap();
     let cfg = ModelConfig::tiny();
-    flex.seed(11);
+    let _rng = imface_model::init::seed_exclusively(&flex, 11);
     let net = jitter(ImFace::new(&cfg, &flex), 0.3, 0.05).train();
     let wgpu_plain = wgpu.clone();
     let on_wgpu = imface_model::init::replicate(net.clone(), &wgpu.autodiff());

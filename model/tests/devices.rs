@@ -13,7 +13,7 @@ fn two_devices_sum_to_the_one_device_gradient() {
     let flex = device_from_spec("flex", Precision::F64).unwrap();
     let second = device_from_spec("flex", Precision::F64).unwrap();
     let cfg = ModelConfig::tiny();
-    flex.seed(5);
+    let _rng = imface_model::init::seed_exclusively(&flex, 5);
     // Built and jittered on the plain device, then made trainable: leaves on autodiff.
     let net = imface_model::init::jitter(ImFace::new(&cfg, &flex), 0.3, 0.05);
     let codes = Embeddings::with_counts(&cfg, 4, 4, &flex);

@@ -35,7 +35,7 @@ struct Trainable {
 #[test]
 fn fused_op_values_and_derivatives() {
     let dev = device(BackendKind::Flex, Precision::F32).unwrap();
-    dev.seed(3);
+    let _rng = imface_model::init::seed_exclusively(&dev, 3);
     let ad = dev.clone().autodiff();
     // Larger than one kernel chunk, and a strided (transposed) input.
     let u = uniform::<2>([300, 130], 60.0, &ad).require_grad();
@@ -62,7 +62,7 @@ fn fused_op_values_and_derivatives() {
 #[test]
 fn fused_and_plain_kernels_agree_on_the_whole_model() {
     let dev = device(BackendKind::Flex, Precision::F32).unwrap();
-    dev.seed(4);
+    let _rng = imface_model::init::seed_exclusively(&dev, 4);
     for mininet in [MiniNetKind::PerLandmark, MiniNetKind::Shared] {
         let mut config = ModelConfig {
             mininet,
@@ -133,7 +133,8 @@ fn fused_mul_cos_matches_composed_ops_f32() {
     // u broadcast over two cotangent rows; more elements per row than one kernel chunk
     // (16,384), and a row with |u| beyond the fast reduction's range (libm there).
     let draw = |shape: [usize; 4], scale: f64| {
-        dev.seed(shape.iter().product::<usize>() as u64);
+        let _rng =
+            imface_model::init::seed_exclusively(&dev, shape.iter().product::<usize>() as u64);
         uniform::<4>(shape, scale, &dev).to_data()
     };
     for scale in [40.0, 1e5] {

@@ -28,7 +28,7 @@ fn assert_small(name: &str, err: f64) {
 #[test]
 fn elementwise_jet_ops() {
     let device = f64_device();
-    device.seed(1);
+    let _rng = imface_model::init::seed_exclusively(&device, 1);
     let lin = Linear::new(3, 6, &device);
     let gamma = uniform([6], 1.0, &device);
     let beta = uniform([6], 1.0, &device);
@@ -75,7 +75,7 @@ fn elementwise_jet_ops() {
 #[test]
 fn fusion_network() {
     let device = f64_device();
-    device.seed(2);
+    let _rng = imface_model::init::seed_exclusively(&device, 2);
     let fusion = jitter(
         Fusion::new(&ModelConfig::paper().fusion, &device),
         0.2,
@@ -93,7 +93,7 @@ fn twist_field(scale: f64) -> impl Fn(Jet<4>, &Linear) -> Jet<4> {
 #[test]
 fn se3_warp_and_translation() {
     let device = f64_device();
-    device.seed(3);
+    let _rng = imface_model::init::seed_exclusively(&device, 3);
     let lin = Linear::new(3, 6, &device);
     for scale in [0.1, 1.0, 4.0] {
         // theta from ~0.05 (series branch) to several radians (closed form).
@@ -129,7 +129,7 @@ fn se3_jacobian_through_theta_zero() {
 #[test]
 fn blend_field_every_layout() {
     let device = f64_device();
-    device.seed(4);
+    let _rng = imface_model::init::seed_exclusively(&device, 4);
     for (name, config) in variants() {
         let field = jitter(BlendField::new(&config, 3, &device), 0.2, 0.02);
         let params = hyper_block_params(&config, &field, &device);
@@ -145,7 +145,7 @@ fn blend_field_every_layout() {
 #[test]
 fn exp_id_and_temp_nets() {
     let device = f64_device();
-    device.seed(5);
+    let _rng = imface_model::init::seed_exclusively(&device, 5);
     for (name, config) in variants() {
         let d = config.embeddings.dim;
         let landmarks = uniform([2, LANDMARKS, 3], 0.5, &device);
@@ -214,7 +214,7 @@ fn paper_and_code_sizes() {
 #[test]
 fn neutral_scans_bypass_the_expression_net_exactly() {
     let device = f64_device();
-    device.seed(6);
+    let _rng = imface_model::init::seed_exclusively(&device, 6);
     let config = ModelConfig::tiny();
     let model = jitter(ImFace::new(&config, &device), 0.2, 0.02);
     let d = config.embeddings.dim;

@@ -25,7 +25,7 @@ fn fused_ops_match_composed_ops_f32_wgpu_host_path() {
 #[test]
 fn strided_inputs_give_the_contiguous_result() {
     let dev = device(BackendKind::Flex, Precision::F64).unwrap();
-    dev.seed(5);
+    let _rng = imface_model::init::seed_exclusively(&dev, 5);
     // A transposed view (strided in memory) and the same values laid out densely.
     let strided = normal::<4>([2, 1, 9, 12], 1.0, &dev).swap_dims(2, 3);
     let z = Tensor::<4>::from_data(strided.to_data(), &dev);

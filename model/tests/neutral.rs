@@ -18,7 +18,7 @@ fn setup(
     let dev = device(BackendKind::Flex, Precision::F64).unwrap();
     let mut cfg = ModelConfig::tiny();
     cfg.neutral = mode;
-    dev.seed(3);
+    let _rng = imface_model::init::seed_exclusively(&dev, 3);
     let net = ImFace::new(&cfg, &dev);
     let net = imface_model::init::jitter(net, 0.5, 0.05);
     let d = cfg.embeddings.dim;

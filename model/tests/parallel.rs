@@ -44,7 +44,7 @@ fn flat(grads: &GradientsParams, ids: &[(ParamId, usize)]) -> Vec<f64> {
 #[test]
 fn parts_on_threads_sum_to_the_whole_batch_gradient() {
     let device = f64_device();
-    device.seed(31);
+    let _rng = imface_model::init::seed_exclusively(&device, 31);
     let config = ModelConfig::tiny();
     let net = jitter(ImFace::new(&config, &device), 0.2, 0.02);
     let codes = jitter(Embeddings::with_counts(&config, 4, 4, &device), 10.0, 0.1);

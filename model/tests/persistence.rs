@@ -12,7 +12,7 @@ use imface_model::{ImFace, ModelConfig};
 #[test]
 fn weights_round_trip_through_a_file() {
     let device = f64_device();
-    device.seed(21);
+    let _rng = imface_model::init::seed_exclusively(&device, 21);
     let config = ModelConfig::tiny();
     let model = jitter(ImFace::new(&config, &device), 0.2, 0.02);
     let path = std::env::temp_dir().join(format!("imface-model-{}.bpk", std::process::id()));
@@ -34,7 +34,7 @@ fn weights_round_trip_through_a_file() {
 #[test]
 fn chunked_parallel_sdf_matches_one_evaluation() {
     let device = f64_device();
-    device.seed(22);
+    let _rng = imface_model::init::seed_exclusively(&device, 22);
     let config = ModelConfig::tiny();
     let model = jitter(ImFace::new(&config, &device), 0.2, 0.02);
     let d = config.embeddings.dim;

@@ -59,7 +59,7 @@ fn assert_small(name: &str, err: f64) {
 #[test]
 fn fusion_adjoint_is_the_transposed_jacobian() {
     let device = f64_device();
-    device.seed(11);
+    let _rng = imface_model::init::seed_exclusively(&device, 11);
     let fusion = jitter(
         Fusion::new(&ModelConfig::paper().fusion, &device),
         0.2,
@@ -82,7 +82,7 @@ fn fusion_adjoint_is_the_transposed_jacobian() {
 #[test]
 fn encoding_adjoint_is_the_transposed_jacobian() {
     let device = f64_device();
-    device.seed(12);
+    let _rng = imface_model::init::seed_exclusively(&device, 12);
     let lin = Linear::new(3, 4, &device);
     for frequencies in [0, 1, 3] {
         // gamma(x W): the linear layer's adjoint is c W^T.
@@ -107,7 +107,7 @@ fn encoding_adjoint_is_the_transposed_jacobian() {
 #[test]
 fn warp_adjoint_is_the_transposed_jacobian() {
     let device = f64_device();
-    device.seed(13);
+    let _rng = imface_model::init::seed_exclusively(&device, 13);
     let lin = Linear::new(3, 6, &device);
     // theta from ~0.05 (series branch) to several radians (closed form), and the translation.
     for (scale, kind) in [
@@ -154,7 +154,7 @@ fn warp_adjoint_is_the_transposed_jacobian() {
 #[test]
 fn blend_field_adjoint_every_layout() {
     let device = f64_device();
-    device.seed(14);
+    let _rng = imface_model::init::seed_exclusively(&device, 14);
     for (name, config) in variants().into_iter().take(4) {
         let field = jitter(BlendField::new(&config, 3, &device), 0.2, 0.02);
         let params = hyper_block_params(&config, &field, &device);
@@ -180,7 +180,7 @@ fn with_mode(model: &ImFace, mode: InputGradients) -> ImFace {
 #[test]
 fn whole_model_outputs_agree_in_both_modes() {
     let device = f64_device();
-    device.seed(15);
+    let _rng = imface_model::init::seed_exclusively(&device, 15);
     for (name, config) in variants() {
         let model = jitter(ImFace::new(&config, &device), 0.2, 0.02);
         let d = config.embeddings.dim;
@@ -220,7 +220,7 @@ struct Trainable {
 #[test]
 fn parameter_gradients_agree_in_both_modes() {
     let device = f64_device();
-    device.seed(16);
+    let _rng = imface_model::init::seed_exclusively(&device, 16);
     for (name, config) in variants() {
         let net = jitter(ImFace::new(&config, &device), 0.2, 0.02);
         let codes = jitter(Embeddings::with_counts(&config, 3, 3, &device), 30.0, 0.3);

@@ -8,18 +8,12 @@ use burn::module::Module;
 use burn::store::ModuleRecord;
 use imface_model::{Embeddings, ImFace};
 use std::path::Path;
-use std::sync::Mutex;
 
-/// Burn's random generator belongs to the device and is shared by every
-/// thread of the process: seeding it and drawing initial weights happen under
-/// this lock, so that runs started concurrently in one process (the tests)
-/// each get exactly the weights their seed gives.
-static INIT_LOCK: Mutex<()> = Mutex::new(());
-
-/// Runs `init` right after seeding `device`'s generator, holding [`INIT_LOCK`].
+/// Runs `init` right after seeding `device`'s generator, holding the generator's lock
+/// (`imface_model::init::seed_exclusively`), so that runs started concurrently in one process
+/// (the tests) each get exactly the weights their seed gives.
 pub fn seeded<T>(device: &burn::tensor::Device, seed: u64, init: impl FnOnce() -> T) -> T {
-    let _guard = INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
-    device.seed(seed);
+    let _guard = imface_model::init::seed_exclusively(device, seed);
     init()
 }
 

@@ -177,7 +177,7 @@ pub fn check(dev: &Device, tol: f64) {
         ([3, 1, 20, 128], 0.2),
     ];
     for (i, (shape, slope)) in cases.into_iter().enumerate() {
-        let _rng = imface_model::init::seed_exclusively(&dev, 40 + i as u64);
+        let _rng = imface_model::init::seed_exclusively(dev, 40 + i as u64);
         let inputs = Inputs::draw(dev, shape);
         let fused = values_and_gradients(fused_ops, dev, &inputs, slope);
         let reference = values_and_gradients(composed_ops, dev, &inputs, slope);

@@ -49,7 +49,7 @@ fn compare(dev: &Device, lhs: [usize; 4], rhs: [usize; 4], transposed: bool) -> 
 }
 
 fn check(dev: &Device) {
-    let _rng = imface_model::init::seed_exclusively(&dev, 21);
+    let _rng = imface_model::init::seed_exclusively(dev, 21);
     let cases = [
         // Plain batches; a shared right operand (TempNet's weights); a shared left one;
         // sizes that make gemm split the work (>= 192^3) and ones that split the batch.

@@ -44,9 +44,10 @@ pub struct FitArgs {
     pub steps: Option<usize>,
     #[arg(long)]
     pub lr: Option<f64>,
-    /// After the codes, fine-tune the network on each scan for this many steps (its own
-    /// model, `<out>/<name>/model/`): closer surfaces for a network per scan; 0: off.
-    #[arg(long)]
+    /// After the codes, fine-tune the network on each scan for this many steps (300 when no
+    /// number is given; its own model, `<out>/<name>/model/`): closer surfaces, ~30 s more a
+    /// scan, a network per scan; 0: off.
+    #[arg(long, num_args = 0..=1, default_missing_value = "300", value_name = "STEPS")]
     pub refine: Option<usize>,
     /// Refit scans that a previous run finished.
     #[arg(long)]

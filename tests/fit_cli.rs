@@ -864,3 +864,16 @@ fn a_diverging_refinement_fails_by_name_and_keeps_the_earlier_fit() {
     let summary = json(&fixture().join("refine_diverging/summary.json"));
     assert_eq!(summary["scans"][0]["status"], "failed", "{summary}");
 }
+
+/// `--refine` without a number refines the measured 300 steps.
+#[test]
+fn a_bare_refine_flag_refines_the_measured_steps() {
+    let scan = fixture().join("samples/001/neutral");
+    let out = path("refine_bare");
+    let extra = ["--refine", "--set", "refine.points_per_scan=16"];
+    let o = fit_with(scan.to_str().unwrap(), &out, "1", &extra);
+    assert!(o.status.success(), "{}", text(&o));
+    let summary = json(&fixture().join("refine_bare/summary.json"));
+    assert_eq!(summary["config"]["refine"]["steps"], 300, "{summary}");
+    assert!(summary["scans"][0]["refined"]["loss"].is_number(), "{summary}");
+}

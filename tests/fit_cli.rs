@@ -875,5 +875,8 @@ fn a_bare_refine_flag_refines_the_measured_steps() {
     assert!(o.status.success(), "{}", text(&o));
     let summary = json(&fixture().join("refine_bare/summary.json"));
     assert_eq!(summary["config"]["refine"]["steps"], 300, "{summary}");
-    assert!(summary["scans"][0]["refined"]["loss"].is_number(), "{summary}");
+    assert!(
+        summary["scans"][0]["refined"]["loss"].is_number(),
+        "{summary}"
+    );
 }

@@ -880,3 +880,50 @@ fn a_bare_refine_flag_refines_the_measured_steps() {
         "{summary}"
     );
 }
+
+/// Every float parameter of `net` as numbers, in the module's visiting order.
+fn parameters(net: &imface_model::ImFace) -> Vec<Vec<f32>> {
+    use burn::module::{Module, ModuleVisitor, Param};
+    struct Collect(Vec<Vec<f32>>);
+    impl ModuleVisitor for Collect {
+        fn visit_float<const D: usize>(&mut self, p: &Param<burn::tensor::Tensor<D>>) {
+            self.0.push(p.val().try_into_vec_as::<f32>().unwrap());
+        }
+    }
+    let mut c = Collect(vec![]);
+    net.visit(&mut c);
+    c.0
+}
+
+/// The default refinement moves the hypernetworks' output biases (the scan's generated
+/// mini-net weights) and nothing else; `refine.weights = "network"` moves the rest too.
+#[test]
+fn the_default_refinement_moves_only_the_generated_weights() {
+    let scan = fixture().join("samples/001/mouth_stretch");
+    let shared = model();
+    // Two hypernets (weight and bias) per generated layer, of IDNet and of ExpNet.
+    let exp_layers = shared.net.exp_net.as_ref().map_or(0, |e| e.hypernet.layers.len());
+    let last_biases = 2 * (shared.net.id_net.hypernet.layers.len() + exp_layers);
+    let changed = |out: &str, extra: &[&str]| {
+        let o = fit_with(scan.to_str().unwrap(), &path(out), "5", extra);
+        assert!(o.status.success(), "{}", text(&o));
+        let dir = fixture().join(out).join("001/mouth_stretch/model");
+        let refined = TrainedModel::load(&dir, &shared.device).unwrap();
+        let (a, b) = (parameters(&shared.net), parameters(&refined.net));
+        assert_eq!(a.len(), b.len());
+        a.iter().zip(&b).filter(|(x, y)| x != y).count()
+    };
+    let f32s = ["--set", "refine.precision=f32"];
+    let generated = changed("refine_generated", &["--refine", "10", f32s[0], f32s[1]]);
+    assert_eq!(generated, last_biases, "tensors changed by the default refinement");
+    let all = [
+        "--refine",
+        "10",
+        f32s[0],
+        f32s[1],
+        "--set",
+        "refine.weights=network",
+    ];
+    let network = changed("refine_network", &all);
+    assert!(network > 3 * last_biases, "{network} tensors changed");
+}

@@ -1,6 +1,8 @@
 //! Refinement (`[refine]` of the fit config, `imface fit --refine STEPS`): after a scan's
-//! codes are fitted, the network itself is fine-tuned on that one scan, its codes held where
-//! the fit left them, on the fit's terms and weights.
+//! codes are fitted, the network is fine-tuned on that one scan, its codes held where the fit
+//! left them, on the fit's terms and weights. By default only the hypernetworks' output
+//! biases move: the mini-net weights generated for this scan's codes (~45k numbers), shifted
+//! as the scan asks; the template, the fusion and landmark nets stay the shared model's.
 //!
 //! Why: a codes-only fit reaches what the shared network spans. The shipped model's held-out
 //! fits keep a faint texture on cheeks and forehead and lose the finest detail, and both are
@@ -12,7 +14,9 @@
 //! with that network. The codes stay fixed so that the face keeps its place in the model's
 //! code space (the nearest training faces, the expression and identity axes); only the
 //! weights move, by a small lr over few steps, so the refined network stays close to the one
-//! every other face is read with.
+//! every other face is read with. Refining the generated weights alone measured as close as
+//! refining every weight (QUALITY.md), for a third less time, and leaves the template space
+//! the shared model's.
 use super::{
     FitConfig, FitTerms, Part, StepBatch, TermRow, draw, fit_terms, named_terms, objective,
     plan_parts, weighted, weights,
@@ -48,6 +52,20 @@ pub struct RefineConfig {
     /// How the refined network's weights are stored: "f16" (half the file, as the shipped
     /// model) or "f32".
     pub precision: Precision,
+    /// Which weights move: "generated" (the hypernetworks' output biases: the scan's mini-net
+    /// weights) or "network" (every weight).
+    pub weights: RefinedWeights,
+}
+
+/// The weights a refinement moves ([`RefineConfig::weights`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RefinedWeights {
+    /// The last-layer biases of ExpNet's and IDNet's hypernetworks: a shift of the mini-net
+    /// weights generated from the codes.
+    Generated,
+    /// Every weight of the network.
+    Network,
 }
 
 /// [`WeightPrecision`] as the config file spells it.
@@ -77,6 +95,7 @@ impl Default for RefineConfig {
             final_lr_fraction: 0.2,
             points_per_scan: 1024,
             precision: Precision::F16,
+            weights: RefinedWeights::Generated,
         }
     }
 }
@@ -143,7 +162,7 @@ pub fn refine(
     // The codes as constants on the plain device, as the points are: no gradient reaches them.
     let code = |z: &[f32]| Tensor::<2>::from_data(TensorData::new(z.to_vec(), [1, d]), &plain);
     let (z_exp, z_id) = (code(z_exp), code(z_id));
-    let mut net = model.net.clone().train();
+    let mut net = trainable(model.net.clone(), r.weights).train();
     let mut optim = AdamConfig::new().init();
     let parts = plan_parts(1, r.points_per_scan, threads());
     let mut draw_cfg = cfg.clone();
@@ -235,4 +254,27 @@ mod tests {
         let on = serde_json::to_string(&parsed(&["refine.steps=3"]).unwrap()).unwrap();
         assert!(on.contains("\"refine\""), "{on}");
     }
+}
+
+/// `net` with only the weights `which` names requiring a gradient: backward then computes no
+/// other weight's, and Adam steps only those.
+fn trainable(net: ImFace, which: RefinedWeights) -> ImFace {
+    if which == RefinedWeights::Network {
+        return net;
+    }
+    let mut net = net.no_grad();
+    let mut hypernets = vec![&mut net.id_net.hypernet];
+    if let Some(e) = net.exp_net.as_mut() {
+        hypernets.push(&mut e.hypernet);
+    }
+    for h in hypernets {
+        for layer in &mut h.layers {
+            for mlp in [&mut layer.weight, &mut layer.bias] {
+                if let Some(last) = mlp.layers.last_mut() {
+                    last.bias = last.bias.clone().set_require_grad(true);
+                }
+            }
+        }
+    }
+    net
 }

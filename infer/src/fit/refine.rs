@@ -216,6 +216,7 @@ mod tests {
     fn refinement_is_off_unless_asked_for_and_its_settings_are_checked() {
         let cfg = parsed(&[]).unwrap();
         assert!(!cfg.refine.enabled());
+        assert_eq!(cfg.refine.weights, RefinedWeights::Generated);
         let on = parsed(&["refine.steps=300", "refine.precision=f32"]).unwrap();
         assert_eq!(
             (on.refine.steps, on.refine.precision),
@@ -227,6 +228,7 @@ mod tests {
             ("refine.points_per_scan=0", "refine.points_per_scan"),
             ("refine.stepz=3", "stepz"),
             ("refine.precision=f8", "f8"),
+            ("refine.weights=all", "all"),
         ] {
             let e = parsed(&[set]).unwrap_err();
             assert!(e.contains(key), "{set}: {e}");

@@ -45,7 +45,7 @@ pub struct FitArgs {
     #[arg(long)]
     pub lr: Option<f64>,
     /// After the codes, fine-tune the network on each scan for this many steps (300 when no
-    /// number is given; its own model, `<out>/<name>/model/`): closer surfaces, ~30 s more a
+    /// number is given; its own model, `<out>/<name>/model/`): closer surfaces, ~20 s more a
     /// scan, a network per scan; 0: off.
     #[arg(long, num_args = 0..=1, default_missing_value = "300", value_name = "STEPS")]
     pub refine: Option<usize>,

@@ -902,7 +902,11 @@ fn the_default_refinement_moves_only_the_generated_weights() {
     let scan = fixture().join("samples/001/mouth_stretch");
     let shared = model();
     // Two hypernets (weight and bias) per generated layer, of IDNet and of ExpNet.
-    let exp_layers = shared.net.exp_net.as_ref().map_or(0, |e| e.hypernet.layers.len());
+    let exp_layers = shared
+        .net
+        .exp_net
+        .as_ref()
+        .map_or(0, |e| e.hypernet.layers.len());
     let last_biases = 2 * (shared.net.id_net.hypernet.layers.len() + exp_layers);
     let changed = |out: &str, extra: &[&str]| {
         let o = fit_with(scan.to_str().unwrap(), &path(out), "5", extra);
@@ -915,7 +919,10 @@ fn the_default_refinement_moves_only_the_generated_weights() {
     };
     let f32s = ["--set", "refine.precision=f32"];
     let generated = changed("refine_generated", &["--refine", "10", f32s[0], f32s[1]]);
-    assert_eq!(generated, last_biases, "tensors changed by the default refinement");
+    assert_eq!(
+        generated, last_biases,
+        "tensors changed by the default refinement"
+    );
     let all = [
         "--refine",
         "10",

@@ -202,6 +202,29 @@ pub fn refine(
     })
 }
 
+/// `net` with only the weights `which` names requiring a gradient: backward then computes no
+/// other weight's, and Adam steps only those.
+fn trainable(net: ImFace, which: RefinedWeights) -> ImFace {
+    if which == RefinedWeights::Network {
+        return net;
+    }
+    let mut net = net.no_grad();
+    let mut hypernets = vec![&mut net.id_net.hypernet];
+    if let Some(e) = net.exp_net.as_mut() {
+        hypernets.push(&mut e.hypernet);
+    }
+    for h in hypernets {
+        for layer in &mut h.layers {
+            for mlp in [&mut layer.weight, &mut layer.bias] {
+                if let Some(last) = mlp.layers.last_mut() {
+                    last.bias = last.bias.clone().set_require_grad(true);
+                }
+            }
+        }
+    }
+    net
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -256,27 +279,4 @@ mod tests {
         let on = serde_json::to_string(&parsed(&["refine.steps=3"]).unwrap()).unwrap();
         assert!(on.contains("\"refine\""), "{on}");
     }
-}
-
-/// `net` with only the weights `which` names requiring a gradient: backward then computes no
-/// other weight's, and Adam steps only those.
-fn trainable(net: ImFace, which: RefinedWeights) -> ImFace {
-    if which == RefinedWeights::Network {
-        return net;
-    }
-    let mut net = net.no_grad();
-    let mut hypernets = vec![&mut net.id_net.hypernet];
-    if let Some(e) = net.exp_net.as_mut() {
-        hypernets.push(&mut e.hypernet);
-    }
-    for h in hypernets {
-        for layer in &mut h.layers {
-            for mlp in [&mut layer.weight, &mut layer.bias] {
-                if let Some(last) = mlp.layers.last_mut() {
-                    last.bias = last.bias.clone().set_require_grad(true);
-                }
-            }
-        }
-    }
-    net
 }

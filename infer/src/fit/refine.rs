@@ -14,9 +14,9 @@
 //! with that network. The codes stay fixed so that the face keeps its place in the model's
 //! code space (the nearest training faces, the expression and identity axes); only the
 //! weights move, by a small lr over few steps, so the refined network stays close to the one
-//! every other face is read with. Refining the generated weights alone measured as close as
-//! refining every weight (QUALITY.md), for a third less time, and leaves the template space
-//! the shared model's.
+//! every other face is read with. Refining the generated weights alone came within 0.005 mm
+//! of refining every weight on 24 held-out scans (QUALITY.md), in 60 % of the time, and
+//! leaves the template net (and the fusion and landmark nets) the shared model's.
 use super::{
     FitConfig, FitTerms, Part, StepBatch, TermRow, draw, fit_terms, named_terms, objective,
     plan_parts, weighted, weights,

@@ -848,7 +848,29 @@ fn a_diverging_refinement_fails_by_name_and_keeps_the_earlier_fit() {
     let dir = fixture().join("refine_diverging/001/smile");
     let files = ["codes.json", "mesh.obj", "model/model.bpk", "fit.json"];
     let read = || files.map(|f| std::fs::read(dir.join(f)).unwrap());
+    // Refined again with another lr: the new network replaces the old, its codes follow it,
+    // and no temporary directory is left beside them.
+    let first = read();
+    let again = [
+        "--refine",
+        "3",
+        "--set",
+        "refine.lr=3e-4",
+        "--mesh",
+        "16",
+        "--force",
+    ];
+    let o = fit_with(scan.to_str().unwrap(), &out, "5", &again);
+    assert!(o.status.success(), "{}", text(&o));
     let before = read();
+    assert_ne!(first[2], before[2], "the refined network was not replaced");
+    let refined = TrainedModel::load(&dir.join("model"), &model().device).unwrap();
+    FaceCodes::read(&dir.join("codes.json"), &refined).unwrap();
+    let names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.starts_with(".imface")), "{names:?}");
     // Adam moves every weight by ~lr in its first step: 1e30 overflows the SDF's gradient.
     let bad = ["--refine", "3", "--set", "refine.lr=1e30", "--force"];
     let o = fit_with(scan.to_str().unwrap(), &out, "5", &bad);

@@ -88,10 +88,7 @@ impl FaceCodes {
         }
         if codes.model != model.fingerprint {
             // A refined fit's codes belong to the network refined beside them.
-            let refined = path
-                .parent()
-                .map(|d| d.join(crate::fit::refine::REFINED_MODEL))
-                .filter(|m| m.join(imface_run::files::MODEL).is_file());
+            let refined = crate::fit::refine::refined_model_beside(path);
             if let Some(m) = refined.filter(|m| m.as_path() != model.run.as_path()) {
                 bail!(
                     "{}: codes of the network refined for this scan; read them with --model {} \

@@ -25,8 +25,10 @@ const OPTIONAL: [&str; 2] = [PREPROCESS, PLOT];
 /// of the weights it was measured with, so it goes along only with those weights unchanged.
 const CARD: &str = "model.json";
 
-/// How the network's weights are stored.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How the network's weights are stored (spelt "f32" or "f16", on the command line and in
+/// config files alike).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum WeightPrecision {
     /// As trained: `model.bpk` copied byte for byte.
     F32,
@@ -77,14 +79,16 @@ pub fn export(run: &Path, out: &Path, precision: WeightPrecision, dev: &Device) 
         WeightPrecision::F16 => encode(trained, precision, run)?,
     };
     let card = (precision == WeightPrecision::F32 && run.join(CARD).is_file()).then_some(CARD);
-    assemble(run, &weights, card, out)
+    let staged = stage(run, &weights, card, out)?;
+    place(staged, out)
 }
 
 /// Writes `trained` (a network and codes of the shape of the model directory `like`'s) into
 /// `out` as a model directory of its own, with `like`'s config, code names, template
 /// landmarks and preprocessing settings, its weights at `precision`; the model card stays
 /// behind (its figures are `like`'s weights'). An existing `out` is replaced only once the
-/// new directory is complete, so a failure leaves the old one as it was.
+/// new directory is complete beside it, by two renames, so a failure leaves the old one as it
+/// was.
 pub fn write_model_like(
     like: &Path,
     trained: Trainable,
@@ -92,23 +96,16 @@ pub fn write_model_like(
     out: &Path,
 ) -> Result<()> {
     let weights = encode(trained, precision, like)?;
+    let staged = stage(like, &weights, None, out)?;
     if !out.exists() {
-        return assemble(like, &weights, None, out);
+        return place(staged, out);
     }
-    let parent = parent_of(out);
-    let old = tempfile::Builder::new()
-        .prefix(".imface-replaced-")
-        .tempdir_in(parent)
-        .with_context(|| {
-            format!(
-                "cannot create a temporary directory in {}",
-                parent.display()
-            )
-        })?;
+    // Removed with the old model once the new one is in place.
+    let old = temp_dir_beside(out, ".imface-replaced-")?;
     let aside = old.path().join("model");
     std::fs::rename(out, &aside)
         .with_context(|| format!("cannot move the old {} aside", out.display()))?;
-    if let Err(e) = assemble(like, &weights, None, out) {
+    if let Err(e) = place(staged, out) {
         // The old model back in its place: the failure loses nothing.
         let _ = std::fs::rename(&aside, out);
         return Err(e);
@@ -128,6 +125,7 @@ fn encode(mut trained: Trainable, precision: WeightPrecision, source: &Path) -> 
         .to_vec())
 }
 
+/// The directory `out` goes in ("." for a bare name).
 fn parent_of(out: &Path) -> &Path {
     match out.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
@@ -135,22 +133,32 @@ fn parent_of(out: &Path) -> &Path {
     }
 }
 
-/// Assembles the model directory `out` (which must not exist) from `weights` and `source`'s
-/// other files under a temporary name beside it, and renames it into place.
-fn assemble(source: &Path, weights: &[u8], card: Option<&str>, out: &Path) -> Result<()> {
+/// A temporary directory named `prefix...` beside `out` (its parent created if need be),
+/// removed when dropped.
+fn temp_dir_beside(out: &Path, prefix: &str) -> Result<tempfile::TempDir> {
     let parent = parent_of(out);
     std::fs::create_dir_all(parent)
         .with_context(|| format!("cannot create {}", parent.display()))?;
-    // Removed on any failure below; kept (and renamed) only once every file is in it.
-    let tmp = tempfile::Builder::new()
-        .prefix(".imface-export-")
+    tempfile::Builder::new()
+        .prefix(prefix)
         .tempdir_in(parent)
         .with_context(|| {
             format!(
                 "cannot create a temporary directory in {}",
                 parent.display()
             )
-        })?;
+        })
+}
+
+/// A complete model directory from `weights` and `source`'s other files, under a temporary
+/// name beside `out` (removed if dropped before [`place`]).
+fn stage(
+    source: &Path,
+    weights: &[u8],
+    card: Option<&str>,
+    out: &Path,
+) -> Result<tempfile::TempDir> {
+    let tmp = temp_dir_beside(out, ".imface-export-")?;
     imface_data::io::atomic::write_bytes(&tmp.path().join(MODEL), weights)?;
     let present = OPTIONAL
         .iter()
@@ -159,13 +167,18 @@ fn assemble(source: &Path, weights: &[u8], card: Option<&str>, out: &Path) -> Re
     for file in REQUIRED.iter().copied().chain(present).chain(card) {
         imface_data::io::atomic::write_bytes(&tmp.path().join(file), &read(&source.join(file))?)?;
     }
-    let done = tmp.keep();
+    Ok(tmp)
+}
+
+/// Renames a [`stage`]d directory to `out` (which must not exist) and makes the rename
+/// durable (the files were synced as they were written).
+fn place(staged: tempfile::TempDir, out: &Path) -> Result<()> {
+    let done = staged.keep();
     if let Err(e) = std::fs::rename(&done, out) {
         let _ = std::fs::remove_dir_all(&done);
         return Err(e).with_context(|| format!("cannot move the export into {}", out.display()));
     }
-    // The rename itself made durable (the files were synced as they were written).
-    if let Ok(dir) = std::fs::File::open(parent) {
+    if let Ok(dir) = std::fs::File::open(parent_of(out)) {
         let _ = dir.sync_all();
     }
     Ok(())

@@ -2,7 +2,7 @@
 //! a shipped model's name (`imface_infer::shipped`), the default model when left out (or, for
 //! codes written by `imface fit --refine`, the network refined beside them).
 use anyhow::{Result, bail};
-use imface_infer::fit::refine::REFINED_MODEL;
+use imface_infer::fit::refine::refined_model_beside;
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use std::path::{Path, PathBuf};
@@ -32,8 +32,7 @@ impl ModelArg {
         let refined: Vec<PathBuf> = specs
             .iter()
             .filter(|s| s.is_file())
-            .filter_map(|s| s.parent().map(|d| d.join(REFINED_MODEL)))
-            .filter(|m| m.join(imface_run::files::MODEL).is_file())
+            .filter_map(|s| refined_model_beside(s))
             .collect();
         match refined.as_slice() {
             [] => self.load(kind),

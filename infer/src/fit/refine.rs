@@ -36,6 +36,21 @@ use serde::{Deserialize, Serialize};
 /// Where a refined scan's network goes, under its output directory.
 pub const REFINED_MODEL: &str = "model";
 
+/// The refined network in the scan directory `dir` (`<out>/<name>`), if one is there.
+pub fn refined_model_in(dir: &std::path::Path) -> Option<std::path::PathBuf> {
+    let model = dir.join(REFINED_MODEL);
+    model
+        .join(imface_run::files::MODEL)
+        .is_file()
+        .then_some(model)
+}
+
+/// The refined network beside the codes file `codes` (written by `imface fit --refine`), if
+/// one is there.
+pub fn refined_model_beside(codes: &std::path::Path) -> Option<std::path::PathBuf> {
+    codes.parent().and_then(refined_model_in)
+}
+
 /// Refinement settings (`[refine]` in `configs/fit.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -51,7 +66,7 @@ pub struct RefineConfig {
     pub points_per_scan: usize,
     /// How the refined network's weights are stored: "f16" (half the file, as the shipped
     /// model) or "f32".
-    pub precision: Precision,
+    pub precision: WeightPrecision,
     /// Which weights move: "generated" (the hypernetworks' output biases: the scan's mini-net
     /// weights) or "network" (every weight).
     pub weights: RefinedWeights,
@@ -68,25 +83,6 @@ pub enum RefinedWeights {
     Network,
 }
 
-/// [`WeightPrecision`] as the config file spells it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Precision {
-    /// IEEE half precision.
-    F16,
-    /// As trained.
-    F32,
-}
-
-impl From<Precision> for WeightPrecision {
-    fn from(p: Precision) -> Self {
-        match p {
-            Precision::F16 => WeightPrecision::F16,
-            Precision::F32 => WeightPrecision::F32,
-        }
-    }
-}
-
 impl Default for RefineConfig {
     fn default() -> Self {
         Self {
@@ -94,7 +90,7 @@ impl Default for RefineConfig {
             lr: 1e-4,
             final_lr_fraction: 0.2,
             points_per_scan: 1024,
-            precision: Precision::F16,
+            precision: WeightPrecision::F16,
             weights: RefinedWeights::Generated,
         }
     }
@@ -243,7 +239,7 @@ mod tests {
         let on = parsed(&["refine.steps=300", "refine.precision=f32"]).unwrap();
         assert_eq!(
             (on.refine.steps, on.refine.precision),
-            (300, Precision::F32)
+            (300, WeightPrecision::F32)
         );
         for (set, key) in [
             ("refine.lr=-1", "refine.lr"),

@@ -9,7 +9,7 @@
 //! (`refine.rs`) also `<out>/<name>/model/`, the network the codes belong to;
 //! raw input scans are preprocessed into `<out>/preprocessed/` (their
 //! ground-truth meshes).
-use super::refine::{REFINED_MODEL, refine};
+use super::refine::{REFINED_MODEL, refine, refined_model_in};
 use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitOutcome, FitTerms, fit, weights};
 use crate::codes::{CODES_FILE, FaceCodes, Origin};
@@ -181,12 +181,7 @@ fn finished(dir: &Path, settings: &str, refined: bool) -> Option<FittedScan> {
     if !dir.join(CODES_FILE).is_file() {
         return None;
     }
-    if refined
-        && !dir
-            .join(REFINED_MODEL)
-            .join(imface_run::files::MODEL)
-            .is_file()
-    {
+    if refined && refined_model_in(dir).is_none() {
         return None;
     }
     job::finished(&dir.join(FIT_FILE), settings)
@@ -421,7 +416,7 @@ fn refine_scan(
         net: r.net,
         codes: model.codes.clone(),
     };
-    imface_run::write_model_like(&model.run, trained, cfg.refine.precision.into(), &path)?;
+    imface_run::write_model_like(&model.run, trained, cfg.refine.precision, &path)?;
     // Read back: the codes carry the fingerprint of the bytes on disk, and a model that does
     // not load is caught here, not by the next reader.
     let refined = TrainedModel::load(&path, &model.device)?;

@@ -956,3 +956,76 @@ fn the_default_refinement_moves_only_the_generated_weights() {
     let network = changed("refine_network", &all);
     assert!(network > 3 * last_biases, "{network} tensors changed");
 }
+
+/// A joint fit (`refine.joint_steps`) moves the generated weights with the codes within the
+/// fit's own steps, a shift per scan of the group: every scan gets a network of its own,
+/// differing from the shared one in the hypernetworks' output biases alone and from its
+/// groupmates', that passes closer to its scan than the codes alone do after as many steps.
+#[test]
+fn a_joint_fit_gives_each_scan_of_a_group_its_own_generated_weights() {
+    // The three scans of identity 002, one group.
+    let root = fixture().join("joint_in");
+    std::fs::create_dir_all(&root).unwrap();
+    let input = root.join("002");
+    if !input.exists() {
+        std::os::unix::fs::symlink(fixture().join("samples/002"), &input).unwrap();
+    }
+    let shared = model();
+    let o = fit(root.to_str().unwrap(), &path("joint_off"), "20");
+    assert!(o.status.success(), "{}", text(&o));
+    let extra = [
+        "--set",
+        "refine.joint_steps=20",
+        "--set",
+        "refine.lr=3e-4",
+        "--set",
+        "refine.precision=f32",
+    ];
+    let o = fit_with(root.to_str().unwrap(), &path("joint_on"), "20", &extra);
+    assert!(o.status.success(), "{}", text(&o));
+    let summary = json(&fixture().join("joint_on/summary.json"));
+    assert_eq!(summary["config"]["refine"]["joint_steps"], 20, "{summary}");
+    let exp_layers = shared
+        .net
+        .exp_net
+        .as_ref()
+        .map_or(0, |e| e.hypernet.layers.len());
+    let last_biases = 2 * (shared.net.id_net.hypernet.layers.len() + exp_layers);
+    let mut networks = vec![];
+    for expression in ["mouth_stretch", "neutral", "smile"] {
+        let scan = input.join(expression);
+        let dir = fixture().join("joint_on/002").join(expression);
+        let refined = TrainedModel::load(&dir.join("model"), &shared.device).unwrap();
+        let codes = FaceCodes::read(&dir.join("codes.json"), &refined).unwrap();
+        let plain_codes = fixture()
+            .join("joint_off/002")
+            .join(expression)
+            .join("codes.json");
+        let plain = FaceCodes::read(&plain_codes, &shared).unwrap();
+        let (a, b) = (parameters(&shared.net), parameters(&refined.net));
+        let changed = a.iter().zip(&b).filter(|(x, y)| x != y).count();
+        // A neutral scan skips ExpNet, so only IDNet's biases move for it.
+        let expected = if expression == "neutral" {
+            2 * shared.net.id_net.hypernet.layers.len()
+        } else {
+            last_biases
+        };
+        assert_eq!(changed, expected, "{expression}: tensors changed");
+        let (before, after) = (
+            surface_gap(&shared, &plain, &scan),
+            surface_gap(&refined, &codes, &scan),
+        );
+        eprintln!(
+            "{expression}: mean |f| on the surface {before:.5} codes alone, {after:.5} joint"
+        );
+        assert!(
+            after < 0.8 * before,
+            "{expression}: {before:.5} -> {after:.5}"
+        );
+        networks.push(b);
+    }
+    assert!(
+        networks[0] != networks[2],
+        "two scans of a group got the same network"
+    );
+}

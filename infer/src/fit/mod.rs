@@ -11,6 +11,7 @@
 //! forward and backward on their own threads (`imface_model::parallel`);
 //! the network's parameters require no gradient, so backward only runs
 //! through the paths that reach the codes.
+pub(crate) mod generated;
 pub mod nearest;
 pub mod refine;
 pub mod run;
@@ -25,6 +26,7 @@ use crate::trained::{TrainedModel, to_vec};
 use burn::module::{Module, Param};
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
+use generated::GeneratedShift;
 use imface_data::config_file::{self, Override};
 use imface_data::seed::mix;
 use imface_model::losses::{
@@ -206,6 +208,13 @@ impl FitConfig {
             bail!("init_std must be a finite std >= 0, not {}", self.init_std);
         }
         self.refine.validate()?;
+        if self.refine.joint_steps > self.steps {
+            bail!(
+                "refine.joint_steps ({}) must be at most steps ({}): they are the codes' last steps",
+                self.refine.joint_steps,
+                self.steps
+            );
+        }
         if let Some(w) = &self.weights {
             let named = [
                 ("sdf", w.sdf),
@@ -294,13 +303,18 @@ pub struct FitOutcome {
     pub initial_loss: f64,
     /// This scan's share of its group's time.
     pub seconds: f64,
+    /// After a joint fit (`refine.joint_steps`), the shift of the network's generated-weight
+    /// biases fitted with the codes (`generated.rs`), on the model's plain device.
+    pub generated: Option<Vec<Tensor<3>>>,
 }
 
-/// The codes being fitted, one row per scan of a group.
+/// The codes being fitted, one row per scan of a group, and in a joint fit the shifts of the
+/// generated weights, one per scan.
 #[derive(Module, Debug)]
 struct FitCodes {
     z_exp: Param<Tensor<2>>,
     z_id: Param<Tensor<2>>,
+    shift: Option<GeneratedShift>,
 }
 
 impl FitCodes {
@@ -312,6 +326,7 @@ impl FitCodes {
         Self {
             z_exp: param(z_exp),
             z_id: param(z_id),
+            shift: None,
         }
         .train()
     }
@@ -735,6 +750,11 @@ fn fit_group(
     let start = Instant::now();
     let s = group.len();
     let mut codes = initial_codes(group, starts, cfg, d, prior, &ad);
+    let joint_from = cfg.steps - cfg.refine.joint_steps;
+    if cfg.refine.joint_steps > 0 {
+        codes.shift = Some(GeneratedShift::zeros(&model.net, s, &ad));
+    }
+    // One optimiser for both: its state is kept per parameter, and each is stepped at its lr.
     let mut optim = AdamConfig::new().init();
     let mut first_loss = vec![f64::NAN; s];
     let mut last_terms: Vec<TermRow> = vec![[0.0; TERM_COUNT]; s];
@@ -745,7 +765,11 @@ fn fit_group(
         objective(codes, &parts, batch, s, &w, |m: &FitCodes, b, part| {
             let z_exp = m.z_exp.val().narrow(0, part.first, part.len);
             let z_id = m.z_id.val().narrow(0, part.first, part.len);
-            fit_terms(&net.clone().train(), z_exp, z_id, b, prior)
+            let net = match &m.shift {
+                Some(shift) => shift.apply(net.clone().train(), part.first, part.len),
+                None => net.clone().train(),
+            };
+            fit_terms(&net, z_exp, z_id, b, prior)
         })
     };
     // The scans whose loss is not finite, by group index.
@@ -761,7 +785,7 @@ fn fit_group(
     let mut batch = None;
     for step in 0..cfg.steps {
         let drawn = draw(group, step, cfg, &plain);
-        let (grads, total, rows) = evaluate(&codes, &drawn);
+        let (mut grads, total, rows) = evaluate(&codes, &drawn);
         let scans = diverged(&rows);
         if !scans.is_empty() {
             return Ok(GroupFit::Diverged { scans, step });
@@ -777,7 +801,14 @@ fn fit_group(
             }
         }
         last_terms = rows;
+        let shift_grads = codes.shift.as_ref().map(|sh| sh.take_grads(&mut grads));
         codes = optim.step(cfg.lr_at(step), codes, grads);
+        if let (Some(g), true) = (shift_grads, step >= joint_from) {
+            // The generated weights follow the codes' schedule, scaled to their own lr.
+            let lr = cfg.lr_at(step) * cfg.refine.lr / cfg.lr;
+            let shift = codes.shift.take().expect("a joint fit");
+            codes.shift = Some(optim.step(lr, shift, g));
+        }
         if step >= average_from {
             sum.add(&codes);
         }
@@ -788,7 +819,9 @@ fn fit_group(
     if sum.count > 0 {
         // The result is the average; its terms are measured on the last step's points, so the
         // loss reported is that of the codes returned.
+        let shift = codes.shift.take();
         codes = sum.mean(s, d, &ad);
+        codes.shift = shift;
         let (_, _, rows) = evaluate(&codes, batch.as_ref().expect("at least one step"));
         let scans = diverged(&rows);
         if !scans.is_empty() {
@@ -814,6 +847,7 @@ fn fit_group(
         terms: named_terms(&last_terms[i]),
         initial_loss: first_loss[i],
         seconds,
+        generated: codes.shift.as_ref().map(|sh| sh.scan(i, &plain)),
     };
     Ok(GroupFit::Done(
         group.iter().enumerate().map(outcome).collect(),

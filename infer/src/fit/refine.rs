@@ -70,6 +70,16 @@ pub struct RefineConfig {
     /// Which weights move: "generated" (the hypernetworks' output biases: the scan's mini-net
     /// weights) or "network" (every weight).
     pub weights: RefinedWeights,
+    /// The last `joint_steps` steps of the codes' fit also move the generated weights, a shift
+    /// per scan (`generated.rs`), at `lr` times the codes' schedule over their lr; 0: the codes
+    /// move alone. Only with `weights = "generated"`; `steps` refinement steps follow. Left out
+    /// of the settings' record while 0, so refined fits made before it keep their fingerprints.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub joint_steps: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// The weights a refinement moves ([`RefineConfig::weights`]).
@@ -92,14 +102,15 @@ impl Default for RefineConfig {
             points_per_scan: 1024,
             precision: WeightPrecision::F16,
             weights: RefinedWeights::Generated,
+            joint_steps: 0,
         }
     }
 }
 
 impl RefineConfig {
-    /// Whether refinement runs at all.
+    /// Whether refinement runs at all (after the codes, or with them).
     pub fn enabled(&self) -> bool {
-        self.steps > 0
+        self.steps > 0 || self.joint_steps > 0
     }
 
     /// Whether it does not (for serde's `skip_serializing_if`).
@@ -118,6 +129,12 @@ impl RefineConfig {
         }
         if self.points_per_scan == 0 {
             bail!("refine.points_per_scan must be at least 1");
+        }
+        if self.joint_steps > 0 && self.weights != RefinedWeights::Generated {
+            bail!(
+                "refine.joint_steps moves the generated weights with the codes, a shift per scan; \
+                 with refine.weights = \"network\" set refine.joint_steps=0 and use refine.steps"
+            );
         }
         Ok(())
     }
@@ -141,10 +158,11 @@ pub struct Refined {
     pub terms: FitTerms,
 }
 
-/// Fine-tunes `model`'s network on `target` with its fitted codes `z_exp, z_id` held fixed
-/// (`cfg.refine`); `bar` advances a step at a time.
+/// Fine-tunes `start` (`model`'s network, or its scan's after a joint fit) on `target` with its
+/// fitted codes `z_exp, z_id` held fixed (`cfg.refine`); `bar` advances a step at a time.
 pub fn refine(
     model: &TrainedModel,
+    start: ImFace,
     target: &FitTarget,
     z_exp: &[f32],
     z_id: &[f32],
@@ -158,7 +176,7 @@ pub fn refine(
     // The codes as constants on the plain device, as the points are: no gradient reaches them.
     let code = |z: &[f32]| Tensor::<2>::from_data(TensorData::new(z.to_vec(), [1, d]), &plain);
     let (z_exp, z_id) = (code(z_exp), code(z_id));
-    let mut net = trainable(model.net.clone(), r.weights).train();
+    let mut net = trainable(start, r.weights).train();
     let mut optim = AdamConfig::new().init();
     let parts = plan_parts(1, r.points_per_scan, threads());
     let mut draw_cfg = cfg.clone();
@@ -205,18 +223,8 @@ fn trainable(net: ImFace, which: RefinedWeights) -> ImFace {
         return net;
     }
     let mut net = net.no_grad();
-    let mut hypernets = vec![&mut net.id_net.hypernet];
-    if let Some(e) = net.exp_net.as_mut() {
-        hypernets.push(&mut e.hypernet);
-    }
-    for h in hypernets {
-        for layer in &mut h.layers {
-            for mlp in [&mut layer.weight, &mut layer.bias] {
-                if let Some(last) = mlp.layers.last_mut() {
-                    last.bias = last.bias.clone().set_require_grad(true);
-                }
-            }
-        }
+    for bias in super::generated::biases_mut(&mut net) {
+        *bias = bias.clone().set_require_grad(true);
     }
     net
 }

@@ -9,7 +9,8 @@
 //! (`refine.rs`) also `<out>/<name>/model/`, the network the codes belong to;
 //! raw input scans are preprocessed into `<out>/preprocessed/` (their
 //! ground-truth meshes).
-use super::refine::{REFINED_MODEL, refine, refined_model_in};
+use super::generated::shifted;
+use super::refine::{REFINED_MODEL, Refined, refine, refined_model_in};
 use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitOutcome, FitTerms, fit, weights};
 use crate::codes::{CODES_FILE, FaceCodes, Origin};
@@ -407,9 +408,23 @@ fn refine_scan(
 ) -> Result<std::result::Result<(FaceCodes, RefinedRecord), String>> {
     let start = Instant::now();
     let (z_exp, z_id) = (&o.codes.z_exp, &o.codes.z_id);
-    let r = match refine(model, t, z_exp, z_id, cfg, bar) {
-        Ok(r) => r,
-        Err(e) => return Ok(Err(e.to_string())),
+    let start_net = match &o.generated {
+        Some(shifts) => shifted(model.net.clone(), shifts),
+        None => model.net.clone(),
+    };
+    let r = if cfg.refine.steps > 0 {
+        match refine(model, start_net, t, z_exp, z_id, cfg, bar) {
+            Ok(r) => r,
+            Err(e) => return Ok(Err(e.to_string())),
+        }
+    } else {
+        // A joint fit alone: the network is the one the codes were fitted with.
+        Refined {
+            net: start_net,
+            initial_loss: o.loss,
+            loss: o.loss,
+            terms: o.terms.clone(),
+        }
     };
     let path = dir.join(REFINED_MODEL);
     let trained = imface_run::Trainable {

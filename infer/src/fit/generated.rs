@@ -1,0 +1,179 @@
+//! The generated weights of a scan: the last-layer biases of ExpNet's and IDNet's
+//! hypernetworks, whose output is the mini-net weights generated from the codes. Shifting those
+//! biases shifts the weights every code generates, so a per-scan shift is a per-scan change of
+//! the mini-nets that leaves the template, fusion and landmark nets the shared model's.
+//!
+//! A refinement (`refine.rs`) moves them on one scan after its codes are fitted. A joint fit
+//! (`refine.joint_steps`) moves them together with the codes, a shift per scan of the group,
+//! [`GeneratedShift`]: a bank bias is `[G, 1, out]` and its hypernet's output `[G, B, out]`
+//! for B scans, so a bias of `[G, B, out]` broadcasts the same way and gives each scan its own,
+//! with no change to the network's forward.
+use burn::module::{Module, Param, ParamId};
+use burn::optim::GradientsParams;
+use burn::tensor::{Device, Tensor};
+use imface_model::ImFace;
+
+/// `net`'s generated-weight biases, IDNet's hypernetwork first then ExpNet's (where it has
+/// one), layer by layer, weight before bias: one fixed order for every use.
+pub(crate) fn biases_mut(net: &mut ImFace) -> Vec<&mut Param<Tensor<3>>> {
+    let mut hypernets = vec![&mut net.id_net.hypernet];
+    if let Some(e) = net.exp_net.as_mut() {
+        hypernets.push(&mut e.hypernet);
+    }
+    let mut out = vec![];
+    for h in hypernets {
+        for layer in &mut h.layers {
+            for mlp in [&mut layer.weight, &mut layer.bias] {
+                if let Some(last) = mlp.layers.last_mut() {
+                    out.push(&mut last.bias);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// `net` with `shifts` (one `[G, 1, out]` per bias of [`biases_mut`]) added to its
+/// generated-weight biases: a scan's network after a joint fit.
+pub(crate) fn shifted(mut net: ImFace, shifts: &[Tensor<3>]) -> ImFace {
+    for (bias, shift) in biases_mut(&mut net).into_iter().zip(shifts) {
+        let value = bias.val() + shift.clone();
+        *bias = Param::initialized(bias.id, value);
+    }
+    net
+}
+
+/// One shift of the generated-weight biases per scan of a group, trained with its codes:
+/// `[G, S, out]` per bias of [`biases_mut`], zero at first (the shared network).
+#[derive(Module, Debug)]
+pub(crate) struct GeneratedShift {
+    shifts: Vec<Param<Tensor<3>>>,
+}
+
+impl GeneratedShift {
+    /// Zero shifts for `scans` scans of `net`'s biases, trainable on the autodiff device `ad`.
+    pub(crate) fn zeros(net: &ImFace, scans: usize, ad: &Device) -> Self {
+        let mut net = net.clone();
+        let shifts = biases_mut(&mut net)
+            .into_iter()
+            .map(|b| {
+                let [g, _, out] = b.val().dims();
+                Param::from_tensor(Tensor::<3>::zeros([g, scans, out], ad))
+            })
+            .collect();
+        Self { shifts }.train()
+    }
+
+    /// `net` (on the autodiff device) with scans `first..first + len` of the shifts added to
+    /// its biases: the network a part of the group's step runs, its biases `[G, len, out]`.
+    pub(crate) fn apply(&self, mut net: ImFace, first: usize, len: usize) -> ImFace {
+        for (bias, shift) in biases_mut(&mut net).into_iter().zip(&self.shifts) {
+            let value = bias.val() + shift.val().narrow(1, first, len);
+            // A fresh id: the sum is not a parameter of the network, only what it reads.
+            *bias = Param::initialized(ParamId::new(), value);
+        }
+        net
+    }
+
+    /// Scan `i`'s shifts, `[G, 1, out]` each, on the plain device `plain`.
+    pub(crate) fn scan(&self, i: usize, plain: &Device) -> Vec<Tensor<3>> {
+        self.shifts
+            .iter()
+            .map(|s| Tensor::from_data(s.val().narrow(1, i, 1).into_data(), plain))
+            .collect()
+    }
+
+    /// The shifts' gradients, taken out of `grads` (which then holds the codes' alone).
+    pub(crate) fn take_grads(&self, grads: &mut GradientsParams) -> GradientsParams {
+        let mut own = GradientsParams::new();
+        for s in &self.shifts {
+            if let Some(g) = grads.remove::<3>(s.id) {
+                own.register::<3>(s.id, g);
+            }
+        }
+        own
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::TensorData;
+    use imface_model::ModelConfig;
+    use imface_model::backend::{BackendKind, Precision, device};
+
+    /// Deterministic values in (-a, a) of `shape`.
+    fn wave<const D: usize>(shape: [usize; D], f: f64, a: f64, dev: &Device) -> Tensor<D> {
+        let n: usize = shape.iter().product();
+        let v: Vec<f64> = (0..n).map(|k| a * ((k as f64 + 1.0) * f).sin()).collect();
+        Tensor::from_data(TensorData::new(v, shape), dev)
+    }
+
+    /// The point of a per-scan shift: a group whose biases carry one shift per scan reads
+    /// every scan as that scan's own shifted network does alone, and a part of the group
+    /// (`apply`'s `first, len`) reads its scans the same way.
+    #[test]
+    fn a_group_with_a_shift_per_scan_reads_each_scan_with_its_own_shifted_network() {
+        let dev = device(BackendKind::Flex, Precision::F64).unwrap();
+        let net = ImFace::new(&ModelConfig::tiny(), &dev);
+        let (s, n, d) = (3, 7, 4);
+        let mut plain = net.clone();
+        let shifts = biases_mut(&mut plain)
+            .into_iter()
+            .enumerate()
+            .map(|(k, b)| {
+                let [g, _, out] = b.val().dims();
+                Param::from_tensor(wave([g, s, out], 0.37 + 0.11 * k as f64, 0.3, &dev))
+            })
+            .collect::<Vec<_>>();
+        assert!(
+            shifts.len() >= 4,
+            "IDNet and ExpNet each generate weights and biases"
+        );
+        let shift = GeneratedShift { shifts };
+        let points = wave([s, n, 3], 0.71, 0.6, &dev);
+        let z_exp = wave([s, d], 1.3, 0.05, &dev);
+        let z_id = wave([s, d], 0.9, 0.05, &dev);
+        let neutral = [false, true, false];
+        let values = |t: Tensor<2>| t.try_into_vec_as::<f64>().unwrap();
+        let group = values(shift.apply(net.clone(), 0, s).sdf(
+            points.clone(),
+            z_exp.clone(),
+            z_id.clone(),
+            &neutral,
+        ));
+        let unshifted = values(net.sdf(points.clone(), z_exp.clone(), z_id.clone(), &neutral));
+        let moved = group
+            .iter()
+            .zip(&unshifted)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(moved > 1e-3, "the shifts should change the field ({moved})");
+        let part = values(shift.apply(net.clone(), 1, 2).sdf(
+            points.clone().narrow(0, 1, 2),
+            z_exp.clone().narrow(0, 1, 2),
+            z_id.clone().narrow(0, 1, 2),
+            &neutral[1..],
+        ));
+        for i in 0..s {
+            let alone = values(shifted(net.clone(), &shift.scan(i, &dev)).sdf(
+                points.clone().narrow(0, i, 1),
+                z_exp.clone().narrow(0, i, 1),
+                z_id.clone().narrow(0, i, 1),
+                &neutral[i..=i],
+            ));
+            for k in 0..n {
+                let g = group[i * n + k];
+                assert!(
+                    (g - alone[k]).abs() < 1e-12,
+                    "scan {i}: {g} in the group, {} alone",
+                    alone[k]
+                );
+                if i > 0 {
+                    let p = part[(i - 1) * n + k];
+                    assert!((p - alone[k]).abs() < 1e-12, "scan {i}: {p} in a part");
+                }
+            }
+        }
+    }
+}

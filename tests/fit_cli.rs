@@ -887,20 +887,30 @@ fn a_diverging_refinement_fails_by_name_and_keeps_the_earlier_fit() {
     assert_eq!(summary["scans"][0]["status"], "failed", "{summary}");
 }
 
-/// `--refine` without a number refines the measured 300 steps.
+/// `--refine` without a number fits the generated weights with the codes (`refine.joint`), no
+/// steps after them; with a number, that many steps after the codes and no joint fit.
 #[test]
-fn a_bare_refine_flag_refines_the_measured_steps() {
+fn a_bare_refine_flag_fits_the_generated_weights_with_the_codes() {
     let scan = fixture().join("samples/001/neutral");
-    let out = path("refine_bare");
-    let extra = ["--refine", "--set", "refine.points_per_scan=16"];
-    let o = fit_with(scan.to_str().unwrap(), &out, "1", &extra);
-    assert!(o.status.success(), "{}", text(&o));
-    let summary = json(&fixture().join("refine_bare/summary.json"));
-    assert_eq!(summary["config"]["refine"]["steps"], 300, "{summary}");
-    assert!(
-        summary["scans"][0]["refined"]["loss"].is_number(),
-        "{summary}"
-    );
+    for (out, extra, joint, steps) in [
+        ("refine_bare", vec!["--refine"], true, 0),
+        ("refine_after", vec!["--refine", "2"], false, 2),
+    ] {
+        let o = fit_with(scan.to_str().unwrap(), &path(out), "2", &extra);
+        assert!(o.status.success(), "{}", text(&o));
+        let summary = json(&fixture().join(out).join("summary.json"));
+        let refine = &summary["config"]["refine"];
+        assert_eq!(refine["steps"], steps, "{out}: {summary}");
+        assert_eq!(
+            refine["joint"].as_bool().unwrap_or(false),
+            joint,
+            "{out}: {summary}"
+        );
+        assert!(
+            summary["scans"][0]["refined"]["loss"].is_number(),
+            "{out}: {summary}"
+        );
+    }
 }
 
 /// Every float parameter of `net` as numbers, in the module's visiting order.
@@ -957,7 +967,7 @@ fn the_default_refinement_moves_only_the_generated_weights() {
     assert!(network > 3 * last_biases, "{network} tensors changed");
 }
 
-/// A joint fit (`refine.joint_steps`) moves the generated weights with the codes within the
+/// A joint fit (`refine.joint`) moves the generated weights with the codes within the
 /// fit's own steps, a shift per scan of the group: every scan gets a network of its own,
 /// differing from the shared one in the hypernetworks' output biases alone and from its
 /// groupmates', that passes closer to its scan than the codes alone do after as many steps.
@@ -975,7 +985,7 @@ fn a_joint_fit_gives_each_scan_of_a_group_its_own_generated_weights() {
     assert!(o.status.success(), "{}", text(&o));
     let extra = [
         "--set",
-        "refine.joint_steps=20",
+        "refine.joint=true",
         "--set",
         "refine.lr=3e-4",
         "--set",
@@ -984,7 +994,7 @@ fn a_joint_fit_gives_each_scan_of_a_group_its_own_generated_weights() {
     let o = fit_with(root.to_str().unwrap(), &path("joint_on"), "20", &extra);
     assert!(o.status.success(), "{}", text(&o));
     let summary = json(&fixture().join("joint_on/summary.json"));
-    assert_eq!(summary["config"]["refine"]["joint_steps"], 20, "{summary}");
+    assert_eq!(summary["config"]["refine"]["joint"], true, "{summary}");
     let exp_layers = shared
         .net
         .exp_net

@@ -44,11 +44,12 @@ pub struct FitArgs {
     pub steps: Option<usize>,
     #[arg(long)]
     pub lr: Option<f64>,
-    /// After the codes, fine-tune the network on each scan for this many steps (300 when no
-    /// number is given; its own model, `<out>/<name>/model/`): closer surfaces, ~20 s more a
-    /// scan, a network per scan; 0: off.
-    #[arg(long, num_args = 0..=1, default_missing_value = "300", value_name = "STEPS")]
-    pub refine: Option<usize>,
+    /// Refine the network on each scan (its own model, `<out>/<name>/model/`): without a
+    /// number, the generated weights are fitted with the codes at every step (`refine.joint`:
+    /// closer surfaces in the codes' time); with one, that many steps more after the codes,
+    /// the codes held (`refine.steps`); 0: off.
+    #[arg(long, num_args = 0..=1, value_name = "STEPS")]
+    pub refine: Option<Option<usize>>,
     /// Refit scans that a previous run finished.
     #[arg(long)]
     pub force: bool,
@@ -67,11 +68,13 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
     if let Some(lr) = a.lr {
         overrides.push(Override::flag(format!("--lr {lr}"), format!("lr={lr}")));
     }
-    if let Some(n) = a.refine {
-        overrides.push(Override::flag(
+    match a.refine {
+        Some(Some(n)) => overrides.push(Override::flag(
             format!("--refine {n}"),
             format!("refine.steps={n}"),
-        ));
+        )),
+        Some(None) => overrides.push(Override::flag("--refine", "refine.joint=true")),
+        None => {}
     }
     let cfg = match &a.config {
         Some(p) => FitConfig::load(p, &overrides)?,

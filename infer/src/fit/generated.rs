@@ -4,7 +4,7 @@
 //! the mini-nets that leaves the template, fusion and landmark nets the shared model's.
 //!
 //! A refinement (`refine.rs`) moves them on one scan after its codes are fitted. A joint fit
-//! (`refine.joint_steps`) moves them together with the codes, a shift per scan of the group,
+//! (`refine.joint`) moves them together with the codes at every step of the fit, a shift per scan of the group,
 //! [`GeneratedShift`]: a bank bias is `[G, 1, out]` and its hypernet's output `[G, B, out]`
 //! for B scans, so a bias of `[G, B, out]` broadcasts the same way and gives each scan its own,
 //! with no change to the network's forward.

@@ -208,13 +208,6 @@ impl FitConfig {
             bail!("init_std must be a finite std >= 0, not {}", self.init_std);
         }
         self.refine.validate()?;
-        if self.refine.joint_steps > self.steps {
-            bail!(
-                "refine.joint_steps ({}) must be at most steps ({}): they are the codes' last steps",
-                self.refine.joint_steps,
-                self.steps
-            );
-        }
         if let Some(w) = &self.weights {
             let named = [
                 ("sdf", w.sdf),
@@ -303,7 +296,7 @@ pub struct FitOutcome {
     pub initial_loss: f64,
     /// This scan's share of its group's time.
     pub seconds: f64,
-    /// After a joint fit (`refine.joint_steps`), the shift of the network's generated-weight
+    /// After a joint fit (`refine.joint`), the shift of the network's generated-weight
     /// biases fitted with the codes (`generated.rs`), on the model's plain device.
     pub generated: Option<Vec<Tensor<3>>>,
 }
@@ -750,8 +743,7 @@ fn fit_group(
     let start = Instant::now();
     let s = group.len();
     let mut codes = initial_codes(group, starts, cfg, d, prior, &ad);
-    let joint_from = cfg.steps - cfg.refine.joint_steps;
-    if cfg.refine.joint_steps > 0 {
+    if cfg.refine.joint {
         codes.shift = Some(GeneratedShift::zeros(&model.net, s, &ad));
     }
     // One optimiser for both: its state is kept per parameter, and each is stepped at its lr.
@@ -803,7 +795,7 @@ fn fit_group(
         last_terms = rows;
         let shift_grads = codes.shift.as_ref().map(|sh| sh.take_grads(&mut grads));
         codes = optim.step(cfg.lr_at(step), codes, grads);
-        if let (Some(g), true) = (shift_grads, step >= joint_from) {
+        if let Some(g) = shift_grads {
             // The generated weights follow the codes' schedule, scaled to their own lr.
             let lr = cfg.lr_at(step) * cfg.refine.lr / cfg.lr;
             let shift = codes.shift.take().expect("a joint fit");

@@ -70,16 +70,13 @@ pub struct RefineConfig {
     /// Which weights move: "generated" (the hypernetworks' output biases: the scan's mini-net
     /// weights) or "network" (every weight).
     pub weights: RefinedWeights,
-    /// The last `joint_steps` steps of the codes' fit also move the generated weights, a shift
-    /// per scan (`generated.rs`), at `lr` times the codes' schedule over their lr; 0: the codes
-    /// move alone. Only with `weights = "generated"`; `steps` refinement steps follow. Left out
-    /// of the settings' record while 0, so refined fits made before it keep their fingerprints.
-    #[serde(skip_serializing_if = "is_zero")]
-    pub joint_steps: usize,
-}
-
-fn is_zero(n: &usize) -> bool {
-    *n == 0
+    /// Every step of the codes' fit also moves the generated weights, a shift per scan
+    /// (`generated.rs`), at `lr` times the codes' schedule over their lr (so from `lr` down to
+    /// `lr * final_lr_fraction` of the fit's); `steps` refinement steps may follow. Only with
+    /// `weights = "generated"`. Left out of the settings' record while off, so refined fits
+    /// made before it keep their fingerprints.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub joint: bool,
 }
 
 /// The weights a refinement moves ([`RefineConfig::weights`]).
@@ -102,7 +99,7 @@ impl Default for RefineConfig {
             points_per_scan: 1024,
             precision: WeightPrecision::F16,
             weights: RefinedWeights::Generated,
-            joint_steps: 0,
+            joint: false,
         }
     }
 }
@@ -110,7 +107,7 @@ impl Default for RefineConfig {
 impl RefineConfig {
     /// Whether refinement runs at all (after the codes, or with them).
     pub fn enabled(&self) -> bool {
-        self.steps > 0 || self.joint_steps > 0
+        self.steps > 0 || self.joint
     }
 
     /// Whether it does not (for serde's `skip_serializing_if`).
@@ -130,10 +127,10 @@ impl RefineConfig {
         if self.points_per_scan == 0 {
             bail!("refine.points_per_scan must be at least 1");
         }
-        if self.joint_steps > 0 && self.weights != RefinedWeights::Generated {
+        if self.joint && self.weights != RefinedWeights::Generated {
             bail!(
-                "refine.joint_steps moves the generated weights with the codes, a shift per scan; \
-                 with refine.weights = \"network\" set refine.joint_steps=0 and use refine.steps"
+                "refine.joint moves the generated weights with the codes, a shift per scan; \
+                 with refine.weights = \"network\" set refine.joint=false and use refine.steps"
             );
         }
         Ok(())
@@ -260,6 +257,10 @@ mod tests {
             let e = parsed(&[set]).unwrap_err();
             assert!(e.contains(key), "{set}: {e}");
         }
+        // A joint fit shifts the generated weights per scan; every weight cannot be.
+        assert!(parsed(&["refine.joint=true"]).unwrap().refine.enabled());
+        let e = parsed(&["refine.joint=true", "refine.weights=network"]).unwrap_err();
+        assert!(e.contains("refine.joint"), "{e}");
     }
 
     #[test]

@@ -128,25 +128,30 @@ fn fits_a_held_out_raw_scan_without_being_told_the_model() {
     );
 }
 
-/// The same held-out scan with the network refined on it after its codes (`--refine`, the
-/// card's steps) lands under the card's refined bound, well under the codes-only one.
+/// The same held-out scan with the network refined on it (the card's `refine` arguments of
+/// `imface fit`: `--refine`, the generated weights fitted with its codes) lands under the card's
+/// refined bound, well under the codes-only one.
 #[test]
 fn a_refined_fit_of_the_held_out_scan_lands_under_its_own_bound() {
     let card = card();
     let test = &card["test"];
     let bound = test["refined_chamfer_bound_mm"].as_f64().expect("a bound");
-    let steps = test["refine_steps"].as_u64().expect("refinement steps");
+    let refine: Vec<&str> = test["refine"]
+        .as_str()
+        .expect("the refinement's arguments")
+        .split_whitespace()
+        .collect();
     let identity = test["identity"].as_u64().expect("an identity number");
     let expression = test["expression"].as_str().expect("an expression");
     let tmp = tempfile::tempdir().unwrap();
-    let steps = steps.to_string();
-    let chamfer = fit_raw_scan(tmp.path(), identity, expression, &["--refine", &steps]);
+    let chamfer = fit_raw_scan(tmp.path(), identity, expression, &refine);
     eprintln!(
         "held-out {identity:03}/{expression} refined: Chamfer {chamfer:.3} mm (bound {bound})"
     );
     assert!(
         chamfer <= bound,
-        "held-out {identity:03}/{expression} refined {steps} steps: Chamfer {chamfer:.3} mm, the model card's bound is {bound} mm"
+        "held-out {identity:03}/{expression} refined ({}): Chamfer {chamfer:.3} mm, the model card's bound is {bound} mm",
+        refine.join(" ")
     );
 }
 

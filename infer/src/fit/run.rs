@@ -84,7 +84,9 @@ pub struct FittedScan {
 pub struct RefinedRecord {
     /// The refined network's directory (`<out>/<name>/model`).
     pub model: PathBuf,
-    /// The weighted loss at its first step (the fitted codes on the shared network).
+    /// The weighted loss where it started: at its first step after the codes (the fitted codes
+    /// on the shared network, or on the jointly fitted one), or, fitted with the codes alone
+    /// (`refine.joint`, no steps after), at the fit's first step.
     pub initial_loss: f64,
     /// The weighted loss at its last step.
     pub loss: f64,
@@ -421,7 +423,7 @@ fn refine_scan(
         // A joint fit alone: the network is the one the codes were fitted with.
         Refined {
             net: start_net,
-            initial_loss: o.loss,
+            initial_loss: o.initial_loss,
             loss: o.loss,
             terms: o.terms.clone(),
         }

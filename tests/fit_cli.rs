@@ -846,7 +846,7 @@ fn a_diverging_refinement_fails_by_name_and_keeps_the_earlier_fit() {
     let o = fit_with(scan.to_str().unwrap(), &out, "5", &ok);
     assert!(o.status.success(), "{}", text(&o));
     let dir = fixture().join("refine_diverging/001/smile");
-    let files = ["codes.json", "mesh.obj", "model/model.bpk", "fit.json"];
+    let files = ["codes.json", "mesh.obj", "model/generated.bpk", "fit.json"];
     let read = || files.map(|f| std::fs::read(dir.join(f)).unwrap());
     // Refined again with another lr: the new network replaces the old, its codes follow it,
     // and no temporary directory is left beside them.
@@ -1037,5 +1037,119 @@ fn a_joint_fit_gives_each_scan_of_a_group_its_own_generated_weights() {
     assert!(
         networks[0] != networks[2],
         "two scans of a group got the same network"
+    );
+}
+
+/// Total size of the files directly in `dir`.
+fn dir_bytes(dir: &Path) -> u64 {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().metadata().unwrap().len())
+        .sum()
+}
+
+/// A refinement of the generated weights stores only them, beside its base model's path and
+/// fingerprint: a refined directory of a fraction of a full model's size that loads as the
+/// network it was written from, exports as a model that stands alone, and names its base when
+/// the base is gone or has changed, instead of reading other weights.
+#[test]
+fn a_refined_network_stores_only_its_generated_weights_and_names_its_base() {
+    let scan = fixture().join("samples/002/neutral");
+    // A copy of the shared model to take away afterwards.
+    let base = fixture().join("refine_base");
+    std::fs::create_dir_all(&base).unwrap();
+    for e in std::fs::read_dir(fixture().join("run")).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_file() {
+            std::fs::copy(e.path(), base.join(e.file_name())).unwrap();
+        }
+    }
+    let base_str = base.to_string_lossy().into_owned();
+    let out = path("refine_small");
+    let args = [
+        "fit",
+        "--model",
+        &base_str,
+        "--input",
+        scan.to_str().unwrap(),
+        "--out",
+        &out,
+        "--steps",
+        "5",
+        "--refine",
+        "--set",
+        "refine.precision=f32",
+    ];
+    let o = imface(&args);
+    assert!(o.status.success(), "{}", text(&o));
+    let dir = fixture().join("refine_small/002/neutral/model");
+    assert!(
+        !dir.join("model.bpk").exists(),
+        "a full copy of the weights"
+    );
+    assert!(dir.join("generated.bpk").is_file() && dir.join("refined.json").is_file());
+    let (small, full) = (dir_bytes(&dir), dir_bytes(&base));
+    assert!(
+        small * 5 < full,
+        "refined {small} bytes against the model's {full}"
+    );
+    let shared = model();
+    let refined = TrainedModel::load(&dir, &shared.device).unwrap();
+    assert_ne!(refined.fingerprint, shared.fingerprint);
+    FaceCodes::read(&dir.parent().unwrap().join("codes.json"), &refined).unwrap();
+    // Exported, it stands alone with the same weights (and so the same fingerprint's network).
+    let exported = path("refine_small_export");
+    let dir_str = dir.to_string_lossy().into_owned();
+    let o = imface(&["export", "--model", &dir_str, "--out", &exported]);
+    assert!(o.status.success(), "{}", text(&o));
+    let standalone = TrainedModel::load(Path::new(&exported), &shared.device).unwrap();
+    assert!(
+        parameters(&standalone.net) == parameters(&refined.net),
+        "the export's weights differ"
+    );
+    assert!(Path::new(&exported).join("model.bpk").is_file());
+    let mesh = |to: &str| {
+        let codes = dir.parent().unwrap().join("codes.json");
+        imface(&[
+            "mesh",
+            "--codes",
+            codes.to_str().unwrap(),
+            "--resolution",
+            "16",
+            "--out",
+            &path(to),
+        ])
+    };
+    assert!(mesh("refine_small.ply").status.success());
+    // Its own weights truncated: named.
+    let generated = dir.join("generated.bpk");
+    let bytes = std::fs::read(&generated).unwrap();
+    std::fs::write(&generated, &bytes[..bytes.len() / 2]).unwrap();
+    let o = mesh("refine_small_truncated.ply");
+    assert!(!o.status.success());
+    assert!(text(&o).contains("generated.bpk"), "{}", text(&o));
+    std::fs::write(&generated, &bytes).unwrap();
+    // The base changed: named, with both fingerprints.
+    let weights = base.join("model.bpk");
+    let original = std::fs::read(&weights).unwrap();
+    let mut changed = original.clone();
+    let k = changed.len() - 1;
+    changed[k] ^= 1;
+    std::fs::write(&weights, &changed).unwrap();
+    let o = mesh("refine_small_changed.ply");
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains(&base_str) && text(&o).contains("changed since"),
+        "{}",
+        text(&o)
+    );
+    // The base gone: named.
+    std::fs::remove_file(&weights).unwrap();
+    let o = mesh("refine_small_gone.ply");
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains(&base_str) && text(&o).contains("not there"),
+        "{}",
+        text(&o)
     );
 }

@@ -7,9 +7,8 @@ use burn::tensor::{Device, Tensor};
 use imface_model::{Embeddings, ImFace};
 use imface_run::CodeNames;
 use imface_run::TrainConfig;
-use imface_run::error::{Context, Result, bail};
-use imface_run::files::{CODES, MODEL};
-use imface_run::load_trained_from;
+use imface_run::error::{Result, bail};
+use imface_run::files::CODES;
 use std::path::{Path, PathBuf};
 
 /// A finished run loaded onto a device, ready for inference.
@@ -34,10 +33,11 @@ impl TrainedModel {
     /// Loads the run directory `run` (`imface train --out`) onto `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
         imface_run::load::require_finished(run)?;
-        let bytes = std::fs::read(run.join(MODEL))
-            .with_context(|| format!("cannot read {}", run.join(MODEL).display()))?;
-        let fingerprint = imface_data::fingerprint::hex(&bytes);
-        let (config, trained) = load_trained_from(run, bytes, device)?;
+        let imface_run::LoadedModel {
+            config,
+            trained,
+            fingerprint,
+        } = imface_run::load_model(run, device)?;
         let names = CodeNames::read(run)?;
         let names_path = run.join(CODES);
         // The names index the embedding tables: one name per row, or lookups would run off

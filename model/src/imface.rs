@@ -84,6 +84,29 @@ pub struct ImFace {
 }
 
 impl ImFace {
+    /// The generated-weight biases: the last-layer biases of IDNet's hypernetwork, then
+    /// ExpNet's (where it has one), layer by layer, weight before bias, `[G, 1, out]` each.
+    /// The hypernetworks' output is the mini-net weights generated from the codes, so these
+    /// shift every code's weights alike: what a per-scan refinement moves, and what a model
+    /// refined that way stores (`imface_run::refined`). One fixed order for every use.
+    pub fn generated_biases_mut(&mut self) -> Vec<&mut Param<Tensor<3>>> {
+        let mut hypernets = vec![&mut self.id_net.hypernet];
+        if let Some(e) = self.exp_net.as_mut() {
+            hypernets.push(&mut e.hypernet);
+        }
+        let mut out = vec![];
+        for h in hypernets {
+            for layer in &mut h.layers {
+                for mlp in [&mut layer.weight, &mut layer.bias] {
+                    if let Some(last) = mlp.layers.last_mut() {
+                        out.push(&mut last.bias);
+                    }
+                }
+            }
+        }
+        out
+    }
+
     /// A freshly initialised network for `config` on `device`.
     pub fn new(config: &ModelConfig, device: &Device) -> Self {
         let d = config.embeddings.dim;

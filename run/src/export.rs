@@ -50,7 +50,7 @@ impl std::str::FromStr for WeightPrecision {
 /// Casts every float parameter of a module to one dtype: for the network, its weights and
 /// biases, LayerNorm gains and the template landmarks alike (`template_landmarks.json` keeps
 /// the f32 values the template was initialised from; the network reads its own).
-struct CastTo(DType);
+pub(crate) struct CastTo(pub(crate) DType);
 
 impl ModuleMapper for CastTo {
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
@@ -71,6 +71,12 @@ pub fn export(run: &Path, out: &Path, precision: WeightPrecision, dev: &Device) 
         );
     }
     require_finished(run)?;
+    if crate::refined::is_refined(run) {
+        // A refined model exported stands alone: its base's weights with its own biases.
+        let model = crate::load::load_model(run, dev)?;
+        let weights = encode(model.trained, precision, run)?;
+        return place(stage_with(run, &[(MODEL, &weights)], out)?, out);
+    }
     let bytes = read(&run.join(MODEL))?;
     // Loaded either way: a run whose weights do not load is refused, not passed on.
     let (_, trained) = load_trained_from(run, bytes.clone(), dev)?;
@@ -78,9 +84,13 @@ pub fn export(run: &Path, out: &Path, precision: WeightPrecision, dev: &Device) 
         WeightPrecision::F32 => bytes,
         WeightPrecision::F16 => encode(trained, precision, run)?,
     };
-    let card = (precision == WeightPrecision::F32 && run.join(CARD).is_file()).then_some(CARD);
-    let staged = stage(run, &weights, card, out)?;
-    place(staged, out)
+    let mut files: Vec<(&str, &[u8])> = vec![(MODEL, &weights)];
+    let card_bytes;
+    if precision == WeightPrecision::F32 && run.join(CARD).is_file() {
+        card_bytes = read(&run.join(CARD))?;
+        files.push((CARD, &card_bytes));
+    }
+    place(stage_with(run, &files, out)?, out)
 }
 
 /// Writes `trained` (a network and codes of the shape of the model directory `like`'s) into
@@ -96,7 +106,12 @@ pub fn write_model_like(
     out: &Path,
 ) -> Result<()> {
     let weights = encode(trained, precision, like)?;
-    let staged = stage(like, &weights, None, out)?;
+    replace_with(stage_with(like, &[(MODEL, &weights)], out)?, out)
+}
+
+/// Puts the [`stage_with`]d directory `staged` at `out`, replacing an existing `out` only once
+/// the new one is complete beside it, by two renames, so a failure leaves the old one as it was.
+pub(crate) fn replace_with(staged: tempfile::TempDir, out: &Path) -> Result<()> {
     if !out.exists() {
         return place(staged, out);
     }
@@ -150,21 +165,22 @@ fn temp_dir_beside(out: &Path, prefix: &str) -> Result<tempfile::TempDir> {
         })
 }
 
-/// A complete model directory from `weights` and `source`'s other files, under a temporary
-/// name beside `out` (removed if dropped before [`place`]).
-fn stage(
+/// A complete model directory from `files` (the weights: name and bytes) and `source`'s
+/// other files, under a temporary name beside `out` (removed if dropped before [`place`]).
+pub(crate) fn stage_with(
     source: &Path,
-    weights: &[u8],
-    card: Option<&str>,
+    files: &[(&str, &[u8])],
     out: &Path,
 ) -> Result<tempfile::TempDir> {
     let tmp = temp_dir_beside(out, ".imface-export-")?;
-    imface_data::io::atomic::write_bytes(&tmp.path().join(MODEL), weights)?;
+    for (name, bytes) in files {
+        imface_data::io::atomic::write_bytes(&tmp.path().join(name), bytes)?;
+    }
     let present = OPTIONAL
         .iter()
         .copied()
         .filter(|f| source.join(f).is_file());
-    for file in REQUIRED.iter().copied().chain(present).chain(card) {
+    for file in REQUIRED.iter().copied().chain(present) {
         imface_data::io::atomic::write_bytes(&tmp.path().join(file), &read(&source.join(file))?)?;
     }
     Ok(tmp)

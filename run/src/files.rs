@@ -8,6 +8,11 @@ pub const CODES: &str = "codes.json";
 pub const TEMPLATE_LANDMARKS: &str = "template_landmarks.json";
 /// The final weights and codes (burnpack), written at the end of training.
 pub const MODEL: &str = "model.bpk";
+/// In a model refined from another (`crate::refined`), in place of `model.bpk`: the base model
+/// it was refined from.
+pub const REFINED: &str = "refined.json";
+/// Beside `refined.json`: the refined generated-weight biases (burnpack).
+pub const GENERATED: &str = "generated.bpk";
 /// One JSON line of loss terms per epoch.
 pub const METRICS: &str = "metrics.jsonl";
 /// The loss curves.

@@ -2,7 +2,7 @@
 //! training share.
 use crate::config::TrainConfig;
 use crate::error::{Context, Result, bail};
-use crate::files::{CODES, CONFIG, MODEL};
+use crate::files::{CODES, CONFIG, MODEL, REFINED};
 use crate::trainable::Trainable;
 use burn::module::Module;
 use burn::store::ModuleRecord;
@@ -26,7 +26,13 @@ pub fn require_finished(run: &Path) -> Result<()> {
             run.display()
         );
     }
-    for file in [CONFIG, CODES, MODEL] {
+    // A refined model's weights are its base's and its own `generated.bpk` (`crate::refined`).
+    let weights = if run.join(REFINED).is_file() {
+        REFINED
+    } else {
+        MODEL
+    };
+    for file in [CONFIG, CODES, weights] {
         if !run.join(file).is_file() {
             bail!(
                 "model {}: no {file}; not a finished training run (train it, or --resume it to the end)",
@@ -37,11 +43,39 @@ pub fn require_finished(run: &Path) -> Result<()> {
     Ok(())
 }
 
+/// A model directory's config, module and fingerprint.
+pub struct LoadedModel {
+    /// The training config.
+    pub config: TrainConfig,
+    /// The network and the training codes.
+    pub trained: Trainable,
+    /// FNV-1a of the weights' bytes (`model.bpk`; for a refined model, the base's fingerprint
+    /// followed by its `generated.bpk`): what codes files are tied to.
+    pub fingerprint: String,
+}
+
+/// The finished run or model directory `run` on `dev` (a refined one too, `crate::refined`).
+pub fn load_model(run: &Path, dev: &burn::tensor::Device) -> Result<LoadedModel> {
+    let (config, trained, material) = if crate::refined::is_refined(run) {
+        crate::refined::load_refined(run, dev)?
+    } else {
+        let path = run.join(MODEL);
+        let bytes =
+            std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let (config, trained) = load_trained_from(run, bytes.clone(), dev)?;
+        (config, trained, bytes)
+    };
+    Ok(LoadedModel {
+        config,
+        trained,
+        fingerprint: imface_data::fingerprint::hex(&material),
+    })
+}
+
 /// The trained module of a finished run, on `dev`.
 pub fn load_trained(run: &Path, dev: &burn::tensor::Device) -> Result<(TrainConfig, Trainable)> {
-    let path = run.join(MODEL);
-    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    load_trained_from(run, bytes, dev)
+    let m = load_model(run, dev)?;
+    Ok((m.config, m.trained))
 }
 
 /// [`load_trained`] with the bytes of the run's `model.bpk` already read (by a caller that also

@@ -13,24 +13,9 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor};
 use imface_model::ImFace;
 
-/// `net`'s generated-weight biases, IDNet's hypernetwork first then ExpNet's (where it has
-/// one), layer by layer, weight before bias: one fixed order for every use.
+/// `net`'s generated-weight biases ([`ImFace::generated_biases_mut`]).
 pub(crate) fn biases_mut(net: &mut ImFace) -> Vec<&mut Param<Tensor<3>>> {
-    let mut hypernets = vec![&mut net.id_net.hypernet];
-    if let Some(e) = net.exp_net.as_mut() {
-        hypernets.push(&mut e.hypernet);
-    }
-    let mut out = vec![];
-    for h in hypernets {
-        for layer in &mut h.layers {
-            for mlp in [&mut layer.weight, &mut layer.bias] {
-                if let Some(last) = mlp.layers.last_mut() {
-                    out.push(&mut last.bias);
-                }
-            }
-        }
-    }
-    out
+    net.generated_biases_mut()
 }
 
 /// `net` with `shifts` (one `[G, 1, out]` per bias of [`biases_mut`]) added to its

@@ -39,9 +39,11 @@ pub const REFINED_MODEL: &str = "model";
 /// The refined network in the scan directory `dir` (`<out>/<name>`), if one is there.
 pub fn refined_model_in(dir: &std::path::Path) -> Option<std::path::PathBuf> {
     let model = dir.join(REFINED_MODEL);
-    model
-        .join(imface_run::files::MODEL)
-        .is_file()
+    // Its weights: a full model's, or (the generated weights refined) a base's and its own.
+    let weights = [imface_run::files::MODEL, imface_run::files::REFINED];
+    weights
+        .iter()
+        .any(|f| model.join(f).is_file())
         .then_some(model)
 }
 

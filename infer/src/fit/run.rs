@@ -10,7 +10,7 @@
 //! raw input scans are preprocessed into `<out>/preprocessed/` (their
 //! ground-truth meshes).
 use super::generated::shifted;
-use super::refine::{REFINED_MODEL, Refined, refine, refined_model_in};
+use super::refine::{REFINED_MODEL, Refined, RefinedWeights, refine, refined_model_in};
 use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitOutcome, FitTerms, fit, weights};
 use crate::codes::{CODES_FILE, FaceCodes, Origin};
@@ -429,11 +429,21 @@ fn refine_scan(
         }
     };
     let path = dir.join(REFINED_MODEL);
-    let trained = imface_run::Trainable {
-        net: r.net,
-        codes: model.codes.clone(),
-    };
-    imface_run::write_model_like(&model.run, trained, cfg.refine.precision, &path)?;
+    let precision = cfg.refine.precision;
+    match cfg.refine.weights {
+        // Only the generated-weight biases differ from the shared model: they alone are
+        // written, beside the shared model's path and fingerprint (~0.2 MB, not 9.9).
+        RefinedWeights::Generated => {
+            imface_run::write_refined_like(&model.run, &model.fingerprint, r.net, precision, &path)?
+        }
+        RefinedWeights::Network => {
+            let trained = imface_run::Trainable {
+                net: r.net,
+                codes: model.codes.clone(),
+            };
+            imface_run::write_model_like(&model.run, trained, precision, &path)?
+        }
+    }
     // Read back: the codes carry the fingerprint of the bytes on disk, and a model that does
     // not load is caught here, not by the next reader.
     let refined = TrainedModel::load(&path, &model.device)?;

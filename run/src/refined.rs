@@ -1,0 +1,156 @@
+//! A model refined from another on one scan (`imface fit --refine`, the generated weights):
+//! its directory holds the base model's small files (config, code names, template landmarks,
+//! preprocessing settings), `refined.json` naming the base (its path and fingerprint), and
+//! `generated.bpk`, the generated-weight biases that differ from the base's
+//! (`ImFace::generated_biases_mut`, ~45k numbers): ~0.2 MB in all against the 9.9 MB of a
+//! full copy at f16, which a thousand refined scans would pay a thousand times. Loading reads
+//! the base's weights and puts the refined biases in; a base that moved or changed is named,
+//! not guessed at. `imface export` of a refined directory writes a full model that stands
+//! alone.
+use crate::config::TrainConfig;
+use crate::error::{Context, Result, bail};
+use crate::export::{WeightPrecision, replace_with, stage_with};
+use crate::files::{GENERATED, MODEL, REFINED};
+use crate::trainable::Trainable;
+use burn::module::{Module, Param};
+use burn::store::ModuleRecord;
+use burn::tensor::{DType, Tensor};
+use imface_model::ImFace;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// `refined.json`: the model a refined directory's other weights are.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RefinedFrom {
+    /// The base model's directory (absolute).
+    pub base: PathBuf,
+    /// The fingerprint of the base's weights when the scan was refined.
+    pub base_fingerprint: String,
+}
+
+/// The generated-weight biases as a module of their own, for their record.
+#[derive(Module, Debug)]
+struct GeneratedBiases {
+    biases: Vec<Param<Tensor<3>>>,
+}
+
+/// Whether `dir` is a refined model directory (it has `refined.json`).
+pub fn is_refined(dir: &Path) -> bool {
+    dir.join(REFINED).is_file()
+}
+
+/// The base of the refined directory `dir`, as its `refined.json` says.
+pub fn refined_from(dir: &Path) -> Result<RefinedFrom> {
+    let path = dir.join(REFINED);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a refined model's record", path.display()))
+}
+
+/// Writes `net` (the network of the model directory `like`, fingerprint `like_fingerprint`,
+/// with its generated-weight biases refined; nothing else may differ) into `out` as a refined
+/// model directory, the biases at `precision`. Its base is `like`, or `like`'s own base when
+/// `like` is refined itself (the biases are stored whole, not as a difference, so a refined
+/// model never depends on another refined one). An existing `out` is replaced only once the
+/// new directory is complete beside it.
+pub fn write_refined_like(
+    like: &Path,
+    like_fingerprint: &str,
+    mut net: ImFace,
+    precision: WeightPrecision,
+    out: &Path,
+) -> Result<()> {
+    let from = if is_refined(like) {
+        refined_from(like)?
+    } else {
+        let base = std::path::absolute(like)
+            .with_context(|| format!("cannot resolve {}", like.display()))?;
+        RefinedFrom {
+            base,
+            base_fingerprint: like_fingerprint.to_string(),
+        }
+    };
+    let mut biases = GeneratedBiases {
+        biases: net
+            .generated_biases_mut()
+            .into_iter()
+            .map(|b| b.clone())
+            .collect(),
+    };
+    if precision == WeightPrecision::F16 {
+        biases = biases.map(&mut crate::export::CastTo(DType::F16));
+    }
+    let generated = biases
+        .into_record()
+        .into_bytes()
+        .with_context(|| format!("cannot encode the refined weights for {}", out.display()))?
+        .to_vec();
+    let record = serde_json::to_vec_pretty(&from).expect("a plain record");
+    let staged = stage_with(like, &[(GENERATED, &generated), (REFINED, &record)], out)?;
+    replace_with(staged, out)
+}
+
+/// The refined directory `dir`'s config and module on `dev`, and the bytes its fingerprint
+/// is taken of (the base's fingerprint, then `generated.bpk`).
+pub(crate) fn load_refined(
+    dir: &Path,
+    dev: &burn::tensor::Device,
+) -> Result<(TrainConfig, Trainable, Vec<u8>)> {
+    let from = refined_from(dir)?;
+    let base_weights = from.base.join(MODEL);
+    if !base_weights.is_file() {
+        bail!(
+            "{}: refined from the model at {}, which is not there (its {MODEL} is missing); \
+             put that model back there, or fit the scan again",
+            dir.display(),
+            from.base.display()
+        );
+    }
+    let bytes = std::fs::read(&base_weights)
+        .with_context(|| format!("cannot read {}", base_weights.display()))?;
+    let fingerprint = imface_data::fingerprint::hex(&bytes);
+    if fingerprint != from.base_fingerprint {
+        bail!(
+            "{}: refined from the model at {} (fingerprint {}), whose weights have changed since \
+             (fingerprint {fingerprint}); fit the scan again",
+            dir.display(),
+            from.base.display(),
+            from.base_fingerprint
+        );
+    }
+    let (config, mut trained) = crate::load::load_trained_from(&from.base, bytes, dev)?;
+    let path = dir.join(GENERATED);
+    let generated =
+        std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let shapes = GeneratedBiases {
+        biases: trained
+            .net
+            .generated_biases_mut()
+            .into_iter()
+            .map(|b| b.clone())
+            .collect(),
+    };
+    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(generated.clone()))
+        .with_context(|| format!("{}: not a weights record (truncated?)", path.display()))?
+        .cast_to_module_dtype();
+    let loaded = shapes.try_load_record(record).with_context(|| {
+        format!(
+            "{}: does not fit the network of {}",
+            path.display(),
+            from.base.display()
+        )
+    })?;
+    for (bias, value) in trained
+        .net
+        .generated_biases_mut()
+        .into_iter()
+        .zip(loaded.biases)
+    {
+        *bias = Param::initialized(bias.id, value.val());
+    }
+    let mut material = from.base_fingerprint.into_bytes();
+    material.extend_from_slice(&generated);
+    Ok((config, trained, material))
+}

@@ -95,7 +95,7 @@ fn chamfer(metrics: &Value, method: &str) -> f64 {
 }
 
 #[test]
-fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
+fn the_demo_runs_every_stage_reports_four_methods_and_a_rerun_reuses_them() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
     let extra = quick(&small_config(dir.path()));
@@ -103,7 +103,7 @@ fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
     assert!(o.status.success(), "{}", text(&o));
 
     let metrics = json(&out.join("metrics.json"));
-    for method in ["imface", "shipped", "pca"] {
+    for method in ["imface", "shipped", "shipped_refined", "pca"] {
         let m = &metrics[method];
         assert_eq!(m["scans"], 2, "{method}: {m}");
         assert_eq!(m["failed"], 0, "{method}: {m}");
@@ -122,6 +122,20 @@ fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
         metrics["shipped"]["label"],
         imface_infer::shipped::DEFAULT_MODEL
     );
+    // Each refined fit has a network of its own, only its generated weights stored.
+    let mut refined = 0;
+    for id in std::fs::read_dir(out.join("shipped/refined")).unwrap() {
+        let id = id.unwrap().path();
+        if id.is_dir() && id.file_name().unwrap() != "preprocessed" {
+            for scan in std::fs::read_dir(&id).unwrap() {
+                let model = scan.unwrap().path().join("model");
+                assert!(model.join("refined.json").is_file(), "{}", model.display());
+                assert!(model.join("generated.bpk").is_file(), "{}", model.display());
+                refined += 1;
+            }
+        }
+    }
+    assert_eq!(refined, 2, "refined networks under shipped/refined");
     // Ten fitting steps with the converged shipped model land closer than a tiny network
     // trained for two epochs on two identities.
     assert!(
@@ -134,6 +148,7 @@ fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
     for needle in [
         "ImFace Chamfer".to_string(),
         format!("{shipped} Chamfer"),
+        format!("{shipped}, refined Chamfer"),
         "PCA Chamfer".to_string(),
         "| mean, openings excluded |".to_string(),
         "| mean, within the scan |".to_string(),
@@ -156,6 +171,7 @@ fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
         "train".to_string(),
         "fit (ImFace)".to_string(),
         format!("fit ({shipped})"),
+        format!("fit ({shipped}, refined)"),
         "eval (PCA)".to_string(),
         "renders".to_string(),
     ] {
@@ -175,7 +191,7 @@ fn the_demo_runs_every_stage_reports_three_methods_and_a_rerun_reuses_them() {
         "{said}"
     );
     let rerun = json(&out.join("metrics.json"));
-    for method in ["imface", "shipped", "pca"] {
+    for method in ["imface", "shipped", "shipped_refined", "pca"] {
         assert_eq!(
             chamfer(&rerun, method),
             chamfer(&metrics, method),

@@ -55,8 +55,10 @@ pub fn write_face(
 pub const MESH_FILE: &str = "mesh.obj";
 
 /// Meshes each codes file of `codes_files` that has no `mesh.obj` beside it yet (a refit
-/// removes the old one), writing it there; a progress bar counts them. Returns how many were
-/// meshed.
+/// removes the old one), writing it there, with the network it belongs to: the one refined
+/// beside it (`imface fit --refine`; read from the codes' directory, not the path recorded when
+/// it was written, so moved outputs still mesh), else `model`. A progress bar counts them.
+/// Returns how many were meshed.
 pub fn mesh_missing(
     model: &TrainedModel,
     codes_files: &[std::path::PathBuf],
@@ -69,9 +71,14 @@ pub fn mesh_missing(
         .collect();
     let bar = indicatif::ProgressBar::new(todo.len() as u64);
     for f in &todo {
-        let codes = FaceCodes::read(f, model)?;
+        let refined = match crate::fit::refine::refined_model_beside(f) {
+            Some(dir) => Some(TrainedModel::load(&dir, &model.device)?),
+            None => None,
+        };
+        let net = refined.as_ref().unwrap_or(model);
+        let codes = FaceCodes::read(f, net)?;
         let (mesh, _) =
-            mesh_face(model, &codes, opts).with_context(|| format!("meshing {}", codes.name))?;
+            mesh_face(net, &codes, opts).with_context(|| format!("meshing {}", codes.name))?;
         // A mesher killed while writing left its temporary beside the codes.
         if let Some(dir) = f.parent() {
             imface_data::io::atomic::remove_stale_temporaries(dir)?;

@@ -12,10 +12,8 @@ use imface_geometry::MeshOptions;
 use imface_geometry::meshing::MESH_RESOLUTIONS;
 use imface_infer::codes::CODES_FILE;
 use imface_infer::face_mesh::mesh_missing;
-use imface_infer::fit::refine::REFINED_MODEL;
 use imface_infer::fit::run::{FitRunOptions, FitStatus, fit_run};
 use imface_infer::fit::{FitConfig, InputKind};
-use imface_infer::trained::TrainedModel;
 use imface_model::backend::BackendKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -108,25 +106,14 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             resolution,
             ..MeshOptions::default()
         };
-        let mut shared = vec![];
-        for s in summary
+        // Each refined scan is meshed with its own network (`mesh_missing` finds it).
+        let codes: Vec<_> = summary
             .scans
             .iter()
             .filter(|s| s.status != FitStatus::Failed)
-        {
-            let dir = ScanId::dir_of_name(&a.out, &s.name);
-            let codes = dir.join(CODES_FILE);
-            if s.refined.is_some() {
-                // Each refined scan is meshed with its own network (read from the scan's
-                // directory, not the path recorded when it was written: the output may have
-                // moved since).
-                let refined = TrainedModel::load(&dir.join(REFINED_MODEL), &model.device)?;
-                mesh_missing(&refined, &[codes], &opts)?;
-            } else {
-                shared.push(codes);
-            }
-        }
-        mesh_missing(&model, &shared, &opts)?;
+            .map(|s| ScanId::dir_of_name(&a.out, &s.name).join(CODES_FILE))
+            .collect();
+        mesh_missing(&model, &codes, &opts)?;
     }
     println!(
         "fit: {} scans fitted, {} already done, {} failed in {:.1} s -> {}",

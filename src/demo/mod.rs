@@ -1,7 +1,8 @@
 //! `imface demo`: the main job on the embedded default (ICT-FaceKit synth),
 //! end to end: synthesise training and held-out identities, preprocess both,
 //! train ImFace (`configs/demo.toml`), fit the held-out scans with the
-//! network frozen (and with the shipped model, `models/ict-v5`), mesh them,
+//! network frozen (and with the shipped model, `models/ict-v5`, by its codes and
+//! refined on each scan), mesh them,
 //! evaluate against the ground truth, build and
 //! fit the PCA baseline on the same scans, render, and write `report.md` and
 //! `metrics.json`. A rerun skips finished stages and resumes an interrupted
@@ -10,8 +11,9 @@
 //! Layout of `--out`: `scans/{train,test}` (raw synth scans),
 //! `samples/{train,test}` (preprocessed; the test meshes are the ground
 //! truth), `run/` (the trained model), `fit/<id>/<expr>/` (codes, mesh),
-//! `shipped/fit/` (the shipped model's fits), `pca/{model,fit}`,
-//! `eval/{imface,shipped,pca}`, `renders/`, `report.md`, `metrics.json`.
+//! `shipped/fit/` (the shipped model's fits), `shipped/refined/` (refined on
+//! each scan, a network per scan), `pca/{model,fit}`,
+//! `eval/{imface,shipped,shipped_refined,pca}`, `renders/`, `report.md`, `metrics.json`.
 pub mod report;
 
 use anyhow::{Result, bail};
@@ -113,6 +115,7 @@ impl Stages {
 
 /// What every method's held-out fit shares: the ground truth, the fitting settings, the
 /// evaluation protocol, the mesh resolution.
+#[derive(Clone)]
 struct HeldOut {
     gt: PathBuf,
     fit: FitConfig,
@@ -154,6 +157,28 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
         )),
         None => None,
     };
+    // And refined on each scan (`imface fit --refine`: the generated weights fitted with the
+    // codes, in the same steps): the closest the shipped model comes to a new face.
+    let refined_label = shipped.as_ref().map(|(name, _)| format!("{name}, refined"));
+    let refined_eval = match (&shipped, &refined_label) {
+        (Some((_, m)), Some(label)) => {
+            let mut refined = held_out.fit.clone();
+            refined.refine.joint = true;
+            let held_out = HeldOut {
+                fit: refined,
+                ..held_out.clone()
+            };
+            Some(fit_and_evaluate(
+                &mut stages,
+                label,
+                m,
+                &held_out,
+                &a.out.join("shipped").join("refined"),
+                &a.out.join("eval").join("shipped_refined"),
+            )?)
+        }
+        _ => None,
+    };
     let pca_fit = a.out.join("pca").join("fit");
     let pca_eval = pca_and_evaluate(a, &mut stages, &pre, &held_out, &pca_fit)?;
     let pictures = stages.time("renders", || {
@@ -180,6 +205,13 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
         methods.push(Method {
             key: "shipped",
             label: name,
+            report: r,
+        });
+    }
+    if let (Some(label), Some(r)) = (&refined_label, &refined_eval) {
+        methods.push(Method {
+            key: "shipped_refined",
+            label,
             report: r,
         });
     }
@@ -326,7 +358,7 @@ fn facts(
         ),
         match shipped {
             Some((name, m)) => format!(
-                "{name}: the shipped model ({}), trained on {} identities x {} expressions ({} scans) for {} epochs of {} points per scan; fitted with the same settings.",
+                "{name}: the shipped model ({}), trained on {} identities x {} expressions ({} scans) for {} epochs of {} points per scan; fitted with the same settings, and refined on each scan (`{name}, refined`: `imface fit --refine`, the mini-net weights generated for the scan fitted with its codes in the same steps; each scan gets a network of its own).",
                 m.run.display(),
                 m.names.identities.len(),
                 m.names.expressions.len(),

@@ -1,4 +1,5 @@
-//! The demo's comparison report: the model it trained, the shipped model and the linear PCA
+//! The demo's comparison report: the model it trained, the shipped model (by its codes, and
+//! refined on each scan) and the linear PCA
 //! baseline on the same held-out scans, per expression and overall, as Markdown
 //! (`report.md`) and JSON (`metrics.json`).
 use imface_geometry::metrics::{Metrics, mean_metrics};
@@ -40,7 +41,7 @@ fn cell(m: Option<&Metrics>) -> String {
 
 /// One column pair of the report: a method's evaluation on the held-out scans.
 pub struct Method<'a> {
-    /// Key in `metrics.json` (`imface`, `shipped`, `pca`).
+    /// Key in `metrics.json` (`imface`, `shipped`, `shipped_refined`, `pca`).
     pub key: &'a str,
     /// Column heading.
     pub label: &'a str,

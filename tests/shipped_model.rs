@@ -186,3 +186,60 @@ fn fits_its_own_training_scan_as_well_as_its_training_codes() {
         "{name} fitted anew: Chamfer {fitted:.3} mm, its training codes {trained:.3} mm"
     );
 }
+
+/// A scan refined against a copy of the shipped model stores only its generated weights beside
+/// the copy's path; with the copy gone (a clone that moved), it loads against the shipped model
+/// of the same name wherever that is found, whose fingerprint is the copy's.
+#[test]
+fn a_refined_fit_finds_its_shipped_base_after_the_base_moved() {
+    let tmp = tempfile::tempdir().unwrap();
+    let copy = tmp.path().join(shipped::DEFAULT_MODEL);
+    std::fs::create_dir_all(&copy).unwrap();
+    for e in std::fs::read_dir(model_dir()).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_file() {
+            std::fs::copy(e.path(), copy.join(e.file_name())).unwrap();
+        }
+    }
+    // A held-out scan, raw.
+    let kit = common::kit().to_string_lossy().into_owned();
+    let p = |s: &str| tmp.path().join(s).to_string_lossy().into_owned();
+    let o = imface(&[
+        "synth",
+        "--ict",
+        &kit,
+        "--identities",
+        "1",
+        "--first-identity",
+        "905",
+        "--expressions",
+        "smile",
+        "--out",
+        &p("raw"),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let copy_str = copy.to_string_lossy().into_owned();
+    let o = imface(&[
+        "fit",
+        "--model",
+        &copy_str,
+        "--input",
+        &p("raw"),
+        "--out",
+        &p("fit"),
+        "--steps",
+        "2",
+        "--set",
+        "points_per_scan=64",
+        "--refine",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let codes = tmp.path().join("fit/905/smile/codes.json");
+    let refined_dir = codes.parent().unwrap().join("model");
+    let dev = device(BackendKind::Flex, Precision::F32).unwrap();
+    let before = TrainedModel::load(&refined_dir, &dev).unwrap();
+    std::fs::remove_dir_all(&copy).unwrap();
+    let after = TrainedModel::load(&refined_dir, &dev).unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!(before.fingerprint, after.fingerprint);
+    FaceCodes::read(&codes, &after).unwrap();
+}

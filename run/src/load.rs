@@ -56,8 +56,18 @@ pub struct LoadedModel {
 
 /// The finished run or model directory `run` on `dev` (a refined one too, `crate::refined`).
 pub fn load_model(run: &Path, dev: &burn::tensor::Device) -> Result<LoadedModel> {
+    load_model_with_base(run, dev, None)
+}
+
+/// [`load_model`], a refined model's base looked for at `elsewhere` too when it is not at its
+/// recorded path (`crate::refined`).
+pub fn load_model_with_base(
+    run: &Path,
+    dev: &burn::tensor::Device,
+    elsewhere: Option<&Path>,
+) -> Result<LoadedModel> {
     let (config, trained, material) = if crate::refined::is_refined(run) {
-        crate::refined::load_refined(run, dev)?
+        crate::refined::load_refined(run, dev, elsewhere)?
     } else {
         let path = run.join(MODEL);
         let bytes =

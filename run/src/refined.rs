@@ -93,12 +93,18 @@ pub fn write_refined_like(
 }
 
 /// The refined directory `dir`'s config and module on `dev`, and the bytes its fingerprint
-/// is taken of (the base's fingerprint, then `generated.bpk`).
+/// is taken of (the base's fingerprint, then `generated.bpk`). `elsewhere` is where to look
+/// for the base when it is not at its recorded path (a shipped model of the same name, found
+/// where shipped models are: a clone that moved); its fingerprint must still match.
 pub(crate) fn load_refined(
     dir: &Path,
     dev: &burn::tensor::Device,
+    elsewhere: Option<&Path>,
 ) -> Result<(TrainConfig, Trainable, Vec<u8>)> {
-    let from = refined_from(dir)?;
+    let mut from = refined_from(dir)?;
+    if let Some(other) = elsewhere.filter(|_| !from.base.join(MODEL).is_file()) {
+        from.base = other.to_path_buf();
+    }
     let base_weights = from.base.join(MODEL);
     if !base_weights.is_file() {
         bail!(

@@ -10,7 +10,9 @@
 //! with the split into parts). The parts of a group run
 //! forward and backward on their own threads (`imface_model::parallel`);
 //! the network's parameters require no gradient, so backward only runs
-//! through the paths that reach the codes.
+//! through the paths that reach the codes. A joint fit (`refine.joint`) also
+//! moves each scan's shift of the generated weights (`generated.rs`), whose
+//! gradient that backward computes on its way to the codes.
 pub(crate) mod generated;
 pub mod nearest;
 pub mod refine;

@@ -181,14 +181,15 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
     };
     let pca_fit = a.out.join("pca").join("fit");
     let pca_eval = pca_and_evaluate(a, &mut stages, &pre, &held_out, &pca_fit)?;
+    let mut shipped_fits: Vec<(&str, &EvalReport)> = vec![];
+    if let Some((name, r)) = &shipped_eval {
+        shipped_fits.push((name, r));
+    }
+    if let (Some(label), Some(r)) = (&refined_label, &refined_eval) {
+        shipped_fits.push((label, r));
+    }
     let pictures = stages.time("renders", || {
-        renders(
-            a,
-            &imface_eval,
-            shipped_eval.as_ref(),
-            &pca_fit,
-            &held_out.gt,
-        )
+        renders(a, &imface_eval, &shipped_fits, &pca_fit, &held_out.gt)
     })?;
     let ctx = ReportContext {
         timings: stages.0,
@@ -577,12 +578,13 @@ fn pca_stage(a: &DemoOptions, pre: &PreprocessConfig, gt: &Path, fit_out: &Path)
     Ok(())
 }
 
-/// Ground truth, ImFace, the shipped model and PCA side by side, and their error heatmaps,
+/// Ground truth, ImFace, the shipped model's fits (`shipped`: label and evaluation; by its
+/// codes, refined) and PCA side by side, and their error heatmaps,
 /// for one scan per expression of the first held-out identity.
 fn renders(
     a: &DemoOptions,
     imface: &EvalReport,
-    shipped: Option<&(String, EvalReport)>,
+    shipped: &[(&str, &EvalReport)],
     pca_fit: &Path,
     gt: &Path,
 ) -> Result<Vec<(String, String)>> {
@@ -606,11 +608,11 @@ fn renders(
         let gt_mesh = read_mesh(&gt.join(&s.id).join(MESH_FILE))?;
         let mut labels = vec!["ImFace".to_string()];
         let mut meshes = vec![read_mesh(&s.pred)?];
-        if let Some(m) =
-            shipped.and_then(|(name, r)| r.scans.iter().find(|x| x.id == s.id).map(|x| (name, x)))
-        {
-            labels.push(m.0.clone());
-            meshes.push(read_mesh(&m.1.pred)?);
+        for (name, r) in shipped {
+            if let Some(x) = r.scans.iter().find(|x| x.id == s.id) {
+                labels.push(name.to_string());
+                meshes.push(read_mesh(&x.pred)?);
+            }
         }
         labels.push("PCA".into());
         meshes.push(read_mesh(&pca_fit.join(&s.id).join(MESH_FILE))?);

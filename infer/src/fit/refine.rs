@@ -96,7 +96,7 @@ impl Default for RefineConfig {
     fn default() -> Self {
         Self {
             steps: 0,
-            lr: 1e-4,
+            lr: 2e-4,
             final_lr_fraction: 0.2,
             points_per_scan: 1024,
             precision: WeightPrecision::F16,

@@ -1,9 +1,10 @@
 //! Refinement (`[refine]` of the fit config, `imface fit --refine STEPS`): after a scan's
 //! codes are fitted, the network is fine-tuned on that one scan, its codes held where the fit
 //! left them, on the fit's terms and weights. (Bare `--refine`, `refine.joint`, moves the same
-//! generated weights with the codes during their fit instead: `generated.rs`, `fit_group`.) By default only the hypernetworks' output
-//! biases move: the mini-net weights generated for this scan's codes (~45k numbers), shifted
-//! as the scan asks; the template, the fusion and landmark nets stay the shared model's.
+//! generated weights with the codes during their fit instead: `generated.rs`, `fit_group`.)
+//! By default only the hypernetworks' output biases move: the mini-net weights generated for
+//! this scan's codes (~45k numbers), shifted as the scan asks; the template, the fusion and
+//! landmark nets stay the shared model's.
 //!
 //! Why: a codes-only fit reaches what the shared network spans. The shipped model's held-out
 //! fits keep a faint texture on cheeks and forehead and lose the finest detail, and both are

@@ -102,7 +102,7 @@ fn moved_base(run: &Path) -> Option<std::path::PathBuf> {
         return None;
     }
     let name = from.base.file_name()?.to_str()?;
-    crate::shipped::resolve_in(Some(name), &crate::shipped::search_dirs())
+    crate::shipped::resolve(Some(name))
         .ok()
         .filter(|p| p.join(imface_run::files::MODEL).is_file())
 }

@@ -186,7 +186,7 @@ pub(crate) fn stage_with(
     Ok(tmp)
 }
 
-/// Renames a [`stage`]d directory to `out` (which must not exist) and makes the rename
+/// Renames a [`stage_with`]d directory to `out` (which must not exist) and makes the rename
 /// durable (the files were synced as they were written).
 fn place(staged: tempfile::TempDir, out: &Path) -> Result<()> {
     let done = staged.keep();

@@ -35,6 +35,18 @@ struct GeneratedBiases {
     biases: Vec<Param<Tensor<3>>>,
 }
 
+impl GeneratedBiases {
+    /// `net`'s ([`ImFace::generated_biases_mut`]).
+    fn of(net: &mut ImFace) -> Self {
+        let biases = net
+            .generated_biases_mut()
+            .into_iter()
+            .map(|b| b.clone())
+            .collect();
+        Self { biases }
+    }
+}
+
 /// Whether `dir` is a refined model directory (it has `refined.json`).
 pub fn is_refined(dir: &Path) -> bool {
     dir.join(REFINED).is_file()
@@ -72,13 +84,7 @@ pub fn write_refined_like(
             base_fingerprint: like_fingerprint.to_string(),
         }
     };
-    let mut biases = GeneratedBiases {
-        biases: net
-            .generated_biases_mut()
-            .into_iter()
-            .map(|b| b.clone())
-            .collect(),
-    };
+    let mut biases = GeneratedBiases::of(&mut net);
     if precision == WeightPrecision::F16 {
         biases = biases.map(&mut crate::export::CastTo(DType::F16));
     }
@@ -130,14 +136,7 @@ pub(crate) fn load_refined(
     let path = dir.join(GENERATED);
     let generated =
         std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let shapes = GeneratedBiases {
-        biases: trained
-            .net
-            .generated_biases_mut()
-            .into_iter()
-            .map(|b| b.clone())
-            .collect(),
-    };
+    let shapes = GeneratedBiases::of(&mut trained.net);
     let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(generated.clone()))
         .with_context(|| format!("{}: not a weights record (truncated?)", path.display()))?
         .cast_to_module_dtype();

@@ -4,24 +4,20 @@
 //! the mini-nets that leaves the template, fusion and landmark nets the shared model's.
 //!
 //! A refinement (`refine.rs`) moves them on one scan after its codes are fitted. A joint fit
-//! (`refine.joint`) moves them together with the codes at every step of the fit, a shift per scan of the group,
-//! [`GeneratedShift`]: a bank bias is `[G, 1, out]` and its hypernet's output `[G, B, out]`
-//! for B scans, so a bias of `[G, B, out]` broadcasts the same way and gives each scan its own,
-//! with no change to the network's forward.
+//! (`refine.joint`) moves them together with the codes at every step of the fit, a shift per
+//! scan of the group, [`GeneratedShift`]: a bank bias is `[G, 1, out]` and its hypernet's
+//! output `[G, B, out]` for B scans, so a bias of `[G, B, out]` broadcasts the same way and
+//! gives each scan its own, with no change to the network's forward. Which biases, in which
+//! order: [`ImFace::generated_biases_mut`].
 use burn::module::{Module, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor};
 use imface_model::ImFace;
 
-/// `net`'s generated-weight biases ([`ImFace::generated_biases_mut`]).
-pub(crate) fn biases_mut(net: &mut ImFace) -> Vec<&mut Param<Tensor<3>>> {
-    net.generated_biases_mut()
-}
-
-/// `net` with `shifts` (one `[G, 1, out]` per bias of [`biases_mut`]) added to its
+/// `net` with `shifts` (one `[G, 1, out]` per bias of [`ImFace::generated_biases_mut`]) added to its
 /// generated-weight biases: a scan's network after a joint fit.
 pub(crate) fn shifted(mut net: ImFace, shifts: &[Tensor<3>]) -> ImFace {
-    for (bias, shift) in biases_mut(&mut net).into_iter().zip(shifts) {
+    for (bias, shift) in net.generated_biases_mut().into_iter().zip(shifts) {
         let value = bias.val() + shift.clone();
         *bias = Param::initialized(bias.id, value);
     }
@@ -29,7 +25,7 @@ pub(crate) fn shifted(mut net: ImFace, shifts: &[Tensor<3>]) -> ImFace {
 }
 
 /// One shift of the generated-weight biases per scan of a group, trained with its codes:
-/// `[G, S, out]` per bias of [`biases_mut`], zero at first (the shared network).
+/// `[G, S, out]` per bias of [`ImFace::generated_biases_mut`], zero at first (the shared network).
 #[derive(Module, Debug)]
 pub(crate) struct GeneratedShift {
     shifts: Vec<Param<Tensor<3>>>,
@@ -39,7 +35,8 @@ impl GeneratedShift {
     /// Zero shifts for `scans` scans of `net`'s biases, trainable on the autodiff device `ad`.
     pub(crate) fn zeros(net: &ImFace, scans: usize, ad: &Device) -> Self {
         let mut net = net.clone();
-        let shifts = biases_mut(&mut net)
+        let shifts = net
+            .generated_biases_mut()
             .into_iter()
             .map(|b| {
                 let [g, _, out] = b.val().dims();
@@ -52,7 +49,7 @@ impl GeneratedShift {
     /// `net` (on the autodiff device) with scans `first..first + len` of the shifts added to
     /// its biases: the network a part of the group's step runs, its biases `[G, len, out]`.
     pub(crate) fn apply(&self, mut net: ImFace, first: usize, len: usize) -> ImFace {
-        for (bias, shift) in biases_mut(&mut net).into_iter().zip(&self.shifts) {
+        for (bias, shift) in net.generated_biases_mut().into_iter().zip(&self.shifts) {
             let value = bias.val() + shift.val().narrow(1, first, len);
             // A fresh id: the sum is not a parameter of the network, only what it reads.
             *bias = Param::initialized(ParamId::new(), value);
@@ -103,7 +100,8 @@ mod tests {
         let net = ImFace::new(&ModelConfig::tiny(), &dev);
         let (s, n, d) = (3, 7, 4);
         let mut plain = net.clone();
-        let shifts = biases_mut(&mut plain)
+        let shifts = plain
+            .generated_biases_mut()
             .into_iter()
             .enumerate()
             .map(|(k, b)| {

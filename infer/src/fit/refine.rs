@@ -224,7 +224,7 @@ fn trainable(net: ImFace, which: RefinedWeights) -> ImFace {
         return net;
     }
     let mut net = net.no_grad();
-    for bias in super::generated::biases_mut(&mut net) {
+    for bias in net.generated_biases_mut() {
         *bias = bias.clone().set_require_grad(true);
     }
     net

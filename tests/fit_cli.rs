@@ -2,7 +2,7 @@
 //! `sample` on a small model trained once for all of them.
 mod common;
 
-use common::{imface, json, synth, text};
+use common::{copy_files, imface, json, synth, text};
 use imface_data::io::npy::read_npy;
 use imface_infer::codes::FaceCodes;
 use imface_infer::fit::nearest::Candidates;
@@ -583,13 +583,7 @@ fn edit_swaps_expression_codes_and_sample_draws_faces() {
 fn a_codes_file_that_does_not_fit_the_tables_is_named() {
     // A copy of the run whose codes.json names one scan more than the model has codes for.
     let copy = fixture().join("run_extra_name");
-    std::fs::create_dir_all(&copy).unwrap();
-    for entry in std::fs::read_dir(fixture().join("run")).unwrap() {
-        let entry = entry.unwrap();
-        if entry.file_type().unwrap().is_file() {
-            std::fs::copy(entry.path(), copy.join(entry.file_name())).unwrap();
-        }
-    }
+    copy_files(&fixture().join("run"), &copy);
     let codes = copy.join("codes.json");
     let mut names: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&codes).unwrap()).unwrap();
@@ -622,13 +616,7 @@ fn a_codes_file_that_does_not_fit_the_tables_is_named() {
 #[test]
 fn a_sample_file_with_nan_is_named() {
     let dir = fixture().join("nan_scan/001/smile");
-    std::fs::create_dir_all(&dir).unwrap();
-    for entry in std::fs::read_dir(fixture().join("samples/001/smile")).unwrap() {
-        let entry = entry.unwrap();
-        if entry.file_type().unwrap().is_file() {
-            std::fs::copy(entry.path(), dir.join(entry.file_name())).unwrap();
-        }
-    }
+    copy_files(&fixture().join("samples/001/smile"), &dir);
     let mut surface = read_npy(&dir.join("surface.npy")).unwrap();
     surface.data[5 * surface.cols + 2] = f32::NAN;
     imface_data::io::npy::write_npy(&dir.join("surface.npy"), &surface).unwrap();
@@ -1057,13 +1045,7 @@ fn a_refined_network_stores_only_its_generated_weights_and_names_its_base() {
     let scan = fixture().join("samples/002/neutral");
     // A copy of the shared model to take away afterwards.
     let base = fixture().join("refine_base");
-    std::fs::create_dir_all(&base).unwrap();
-    for e in std::fs::read_dir(fixture().join("run")).unwrap() {
-        let e = e.unwrap();
-        if e.file_type().unwrap().is_file() {
-            std::fs::copy(e.path(), base.join(e.file_name())).unwrap();
-        }
-    }
+    copy_files(&fixture().join("run"), &base);
     let base_str = base.to_string_lossy().into_owned();
     let out = path("refine_small");
     let args = [

@@ -68,6 +68,18 @@ fn loads_and_its_fingerprint_matches_its_card_and_codes() {
 /// own preprocessed ground truth (`fit/preprocessed`).
 fn fit_raw_scan(tmp: &Path, identity: u64, expression: &str, extra: &[&str]) -> f64 {
     let p = |s: &str| tmp.join(s).to_string_lossy().into_owned();
+    synth_one(&tmp.join("scans"), identity, expression);
+    let (scans, fit) = (p("scans"), p("fit"));
+    let mut args = vec!["fit", "--input", &scans, "--out", &fit, "--mesh", "128"];
+    args.extend_from_slice(extra);
+    let o = imface(&args);
+    assert!(o.status.success(), "{}", text(&o));
+    // A raw scan's fit leaves its preprocessed ground truth under fit/preprocessed.
+    mean_chamfer(tmp, "fit", "eval")
+}
+
+/// ICT synth scan `identity`/`expression`, raw, into `out`.
+fn synth_one(out: &Path, identity: u64, expression: &str) {
     let kit = common::kit();
     let o = imface(&[
         "synth",
@@ -80,16 +92,9 @@ fn fit_raw_scan(tmp: &Path, identity: u64, expression: &str, extra: &[&str]) -> 
         "--expressions",
         expression,
         "--out",
-        &p("scans"),
+        out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    let (scans, fit) = (p("scans"), p("fit"));
-    let mut args = vec!["fit", "--input", &scans, "--out", &fit, "--mesh", "128"];
-    args.extend_from_slice(extra);
-    let o = imface(&args);
-    assert!(o.status.success(), "{}", text(&o));
-    // A raw scan's fit leaves its preprocessed ground truth under fit/preprocessed.
-    mean_chamfer(tmp, "fit", "eval")
 }
 
 /// `imface eval` of the meshes under `tmp/pred` against `tmp/fit/preprocessed`, into
@@ -194,30 +199,10 @@ fn fits_its_own_training_scan_as_well_as_its_training_codes() {
 fn a_refined_fit_finds_its_shipped_base_after_the_base_moved() {
     let tmp = tempfile::tempdir().unwrap();
     let copy = tmp.path().join(shipped::DEFAULT_MODEL);
-    std::fs::create_dir_all(&copy).unwrap();
-    for e in std::fs::read_dir(model_dir()).unwrap() {
-        let e = e.unwrap();
-        if e.file_type().unwrap().is_file() {
-            std::fs::copy(e.path(), copy.join(e.file_name())).unwrap();
-        }
-    }
+    common::copy_files(&model_dir(), &copy);
     // A held-out scan, raw.
-    let kit = common::kit().to_string_lossy().into_owned();
     let p = |s: &str| tmp.path().join(s).to_string_lossy().into_owned();
-    let o = imface(&[
-        "synth",
-        "--ict",
-        &kit,
-        "--identities",
-        "1",
-        "--first-identity",
-        "905",
-        "--expressions",
-        "smile",
-        "--out",
-        &p("raw"),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
+    synth_one(&tmp.path().join("raw"), 905, "smile");
     let copy_str = copy.to_string_lossy().into_owned();
     let o = imface(&[
         "fit",

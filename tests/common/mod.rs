@@ -30,6 +30,17 @@ pub fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
+/// The files directly in `from` copied into `to` (created): a model or scan directory to alter.
+pub fn copy_files(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        if entry.file_type().unwrap().is_file() {
+            std::fs::copy(entry.path(), to.join(entry.file_name())).unwrap();
+        }
+    }
+}
+
 /// `imface synth` of the kit into `out`, asserting that it succeeds.
 pub fn synth(out: &Path, identities: &str, expressions: &str) {
     let kit = kit();

@@ -1135,3 +1135,45 @@ fn a_refined_network_stores_only_its_generated_weights_and_names_its_base() {
         text(&o)
     );
 }
+
+#[test]
+fn a_refined_network_moved_together_with_its_base_still_loads() {
+    let scan = fixture().join("samples/002/neutral");
+    // A project directory: the model and the fits beside it, moved as one afterwards.
+    let project = fixture().join("refine_project");
+    let moved = fixture().join("refine_project_moved");
+    copy_files(&fixture().join("run"), &project.join("models/base"));
+    let base = project.join("models/base");
+    let out = project.join("fits");
+    let o = imface(&[
+        "fit",
+        "--model",
+        base.to_str().unwrap(),
+        "--input",
+        scan.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--steps",
+        "3",
+        "--refine",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let shared = model();
+    let before = TrainedModel::load(&out.join("002/neutral/model"), &shared.device).unwrap();
+    std::fs::rename(&project, &moved).unwrap();
+    let after = TrainedModel::load(&moved.join("fits/002/neutral/model"), &shared.device)
+        .unwrap_or_else(|e| panic!("after the move: {e}"));
+    assert_eq!(after.fingerprint, before.fingerprint);
+    assert!(parameters(&after.net) == parameters(&before.net));
+    // The fits moved without their base: named, with both places looked in.
+    let alone = fixture().join("refine_fits_alone");
+    std::fs::rename(moved.join("fits"), &alone).unwrap();
+    let err = TrainedModel::load(&alone.join("002/neutral/model"), &shared.device)
+        .err()
+        .expect("a refined network without its base");
+    let msg = format!("{err:#}");
+    assert!(
+        msg.contains(base.to_str().unwrap()) && msg.contains("beside this one"),
+        "{msg}"
+    );
+}

@@ -4,9 +4,12 @@
 //! `generated.bpk`, the generated-weight biases that differ from the base's
 //! (`ImFace::generated_biases_mut`, ~45k numbers): ~0.2 MB in all against the 9.9 MB of a
 //! full copy at f16, which a thousand refined scans would pay a thousand times. Loading reads
-//! the base's weights and puts the refined biases in; a base that moved or changed is named,
-//! not guessed at. `imface export` of a refined directory writes a full model that stands
-//! alone.
+//! the base's weights and puts the refined biases in. The base is looked for at its recorded
+//! absolute path, then at its path relative to the refined directory (the two moved together:
+//! a project directory copied to another disk), then where the caller says (a shipped model of
+//! the same name); whichever is found must still have the recorded fingerprint, and a base
+//! that is nowhere or changed is named, not guessed at. `imface export` of a refined directory
+//! writes a full model that stands alone.
 use crate::config::TrainConfig;
 use crate::error::{Context, Result, bail};
 use crate::export::{WeightPrecision, replace_with, stage_with};
@@ -27,6 +30,10 @@ pub struct RefinedFrom {
     pub base: PathBuf,
     /// The fingerprint of the base's weights when the scan was refined.
     pub base_fingerprint: String,
+    /// The base's directory relative to the refined directory, for when both have moved
+    /// together; absent where no relative path joins them (another drive).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_relative: Option<PathBuf>,
 }
 
 /// The generated-weight biases as a module of their own, for their record.
@@ -74,15 +81,20 @@ pub fn write_refined_like(
     precision: WeightPrecision,
     out: &Path,
 ) -> Result<()> {
-    let from = if is_refined(like) {
-        refined_from(like)?
+    let (base, base_fingerprint) = if is_refined(like) {
+        let from = refined_from(like)?;
+        (from.base, from.base_fingerprint)
     } else {
         let base = std::path::absolute(like)
             .with_context(|| format!("cannot resolve {}", like.display()))?;
-        RefinedFrom {
-            base,
-            base_fingerprint: like_fingerprint.to_string(),
-        }
+        (base, like_fingerprint.to_string())
+    };
+    let out_abs =
+        std::path::absolute(out).with_context(|| format!("cannot resolve {}", out.display()))?;
+    let from = RefinedFrom {
+        base_relative: relative_path(&base, &out_abs),
+        base,
+        base_fingerprint,
     };
     let mut biases = GeneratedBiases::of(&mut net);
     if precision == WeightPrecision::F16 {
@@ -108,18 +120,24 @@ pub(crate) fn load_refined(
     elsewhere: Option<&Path>,
 ) -> Result<(TrainConfig, Trainable, Vec<u8>)> {
     let mut from = refined_from(dir)?;
-    if let Some(other) = elsewhere.filter(|_| !from.base.join(MODEL).is_file()) {
-        from.base = other.to_path_buf();
-    }
-    let base_weights = from.base.join(MODEL);
-    if !base_weights.is_file() {
+    let beside = from.base_relative.as_ref().map(|r| dir.join(r));
+    let found = std::iter::once(from.base.clone())
+        .chain(beside.clone())
+        .chain(elsewhere.map(Path::to_path_buf))
+        .find(|base| base.join(MODEL).is_file());
+    let Some(found) = found else {
+        let also = beside
+            .map(|b| format!(" (nor at {}, where it was beside this one)", b.display()))
+            .unwrap_or_default();
         bail!(
-            "{}: refined from the model at {}, which is not there (its {MODEL} is missing); \
+            "{}: refined from the model at {}, which is not there (its {MODEL} is missing){also}; \
              put that model back there, or fit the scan again",
             dir.display(),
             from.base.display()
         );
-    }
+    };
+    from.base = found;
+    let base_weights = from.base.join(MODEL);
     let bytes = std::fs::read(&base_weights)
         .with_context(|| format!("cannot read {}", base_weights.display()))?;
     let fingerprint = imface_data::fingerprint::hex(&bytes);
@@ -158,4 +176,48 @@ pub(crate) fn load_refined(
     let mut material = from.base_fingerprint.into_bytes();
     material.extend_from_slice(&generated);
     Ok((config, trained, material))
+}
+
+/// The path that leads from the directory `from` to `to` (both absolute, neither with `..` in
+/// it), or `None` where none does (another drive or root). Written here rather than taken from
+/// a crate: the ten lines below are all of it.
+fn relative_path(to: &Path, from: &Path) -> Option<PathBuf> {
+    let (to, from): (Vec<_>, Vec<_>) = (to.components().collect(), from.components().collect());
+    if to.first() != from.first() {
+        return None;
+    }
+    let common = to.iter().zip(&from).take_while(|(a, b)| a == b).count();
+    let mut rel: PathBuf = from[common..].iter().map(|_| "..").collect();
+    rel.extend(&to[common..]);
+    Some(rel)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::relative_path;
+    use std::path::{Path, PathBuf};
+
+    #[test]
+    fn a_relative_path_leads_from_one_directory_to_the_other() {
+        let rel = |to: &str, from: &str| relative_path(Path::new(to), Path::new(from));
+        assert_eq!(
+            rel("/p/models/base", "/p/fits/a/neutral/model"),
+            Some(PathBuf::from("../../../../models/base"))
+        );
+        assert_eq!(rel("/p/base", "/p/base/x"), Some(PathBuf::from("..")));
+        assert_eq!(rel("/p/a/b", "/p"), Some(PathBuf::from("a/b")));
+        // Followed from `from`, it arrives at `to`'s directory.
+        let from = Path::new("/srv/runs/fits/002/neutral/model");
+        let joined = from.join(rel("/srv/models/ict", from.to_str().unwrap()).unwrap());
+        let mut resolved = PathBuf::new();
+        for c in joined.components() {
+            match c {
+                std::path::Component::ParentDir => {
+                    resolved.pop();
+                }
+                c => resolved.push(c),
+            }
+        }
+        assert_eq!(resolved, Path::new("/srv/models/ict"));
+    }
 }

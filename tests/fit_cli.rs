@@ -152,6 +152,46 @@ fn an_averaged_fit_returns_the_mean_of_its_last_codes() {
     assert!(s["scans"][0]["loss"].as_f64().unwrap().is_finite());
 }
 
+/// `average_tail` in a joint fit (`--refine`): the network returned is the mean of the last
+/// steps' networks, as its codes are the mean of their codes (the shifts of the generated
+/// weights averaged like the codes; the last step's shifts with averaged codes would pair a
+/// network with codes it never saw).
+#[test]
+fn an_averaged_joint_fit_returns_the_mean_of_its_last_networks() {
+    let scan = fixture().join("samples/002/smile");
+    let m = model();
+    let network = |out: &str, steps: &str, extra: &[&str]| {
+        let mut args = vec![
+            "--refine",
+            "--set",
+            "final_lr_fraction=1",
+            "--set",
+            "refine.precision=f32",
+        ];
+        args.extend_from_slice(extra);
+        let o = fit_with(scan.to_str().unwrap(), &path(out), steps, &args);
+        assert!(o.status.success(), "{}", text(&o));
+        let dir = fixture().join(out).join("002/smile");
+        let net = TrainedModel::load(&dir.join("model"), &m.device).unwrap();
+        FaceCodes::read(&dir.join("codes.json"), &net).unwrap();
+        parameters(&net.net)
+    };
+    let seven = network("javg_7", "7", &[]);
+    let eight = network("javg_8", "8", &[]);
+    let averaged = network("javg_8_tail", "8", &["--set", "average_tail=0.25"]);
+    let mut moved = 0f32;
+    for ((a, b), mean) in seven.iter().zip(&eight).zip(&averaged) {
+        for ((x, y), z) in a.iter().zip(b).zip(mean) {
+            assert!((z - (x + y) / 2.0).abs() <= 1e-6, "{z} vs ({x} + {y}) / 2");
+            moved = moved.max((x - y).abs());
+        }
+    }
+    assert!(
+        moved > 1e-6,
+        "the 8th step moved no generated weight ({moved})"
+    );
+}
+
 /// `init = "nearest"`: the start is the training face with the least mean |f| over the scan's
 /// surface points, first among the identities at rest, then among the winner's scans; checked
 /// against `sdf_many`, the meshing path, one face at a time.

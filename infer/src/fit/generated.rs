@@ -11,7 +11,7 @@
 //! order: [`ImFace::generated_biases_mut`].
 use burn::module::{Module, Param, ParamId};
 use burn::optim::GradientsParams;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
 use imface_model::ImFace;
 
 /// `net` with `shifts` (one `[G, 1, out]` per bias of [`ImFace::generated_biases_mut`]) added to its
@@ -65,6 +65,15 @@ impl GeneratedShift {
             .collect()
     }
 
+    /// The shifts' values, each with its shape, for a running sum (`ShiftSums`).
+    fn values(&self) -> impl Iterator<Item = (Vec<f32>, [usize; 3])> + '_ {
+        self.shifts.iter().map(|s| {
+            let v = s.val();
+            let dims = v.dims();
+            (v.try_into_vec_as::<f32>().expect("float data"), dims)
+        })
+    }
+
     /// The shifts' gradients, taken out of `grads` (which then holds the codes' alone).
     pub(crate) fn take_grads(&self, grads: &mut GradientsParams) -> GradientsParams {
         let mut own = GradientsParams::new();
@@ -77,10 +86,46 @@ impl GeneratedShift {
     }
 }
 
+/// The running sums of a joint fit's shifts over the averaged steps (`average_tail`), in f64
+/// like the codes' (`CodeSums`), so that the network returned is the average's as its codes are.
+#[derive(Default)]
+pub(crate) struct ShiftSums {
+    sums: Vec<(Vec<f64>, [usize; 3])>,
+}
+
+impl ShiftSums {
+    /// Adds `shift`'s values.
+    pub(crate) fn add(&mut self, shift: &GeneratedShift) {
+        if self.sums.is_empty() {
+            self.sums = shift
+                .values()
+                .map(|(v, dims)| (vec![0.0; v.len()], dims))
+                .collect();
+        }
+        for ((sum, _), (v, _)) in self.sums.iter_mut().zip(shift.values()) {
+            for (a, x) in sum.iter_mut().zip(v) {
+                *a += x as f64;
+            }
+        }
+    }
+
+    /// The mean of `count` added shifts, trainable on the autodiff device `ad`.
+    pub(crate) fn mean(&self, count: usize, ad: &Device) -> GeneratedShift {
+        let shifts = self
+            .sums
+            .iter()
+            .map(|(sum, dims)| {
+                let mean: Vec<f32> = sum.iter().map(|a| (a / count as f64) as f32).collect();
+                Param::from_tensor(Tensor::<3>::from_data(TensorData::new(mean, *dims), ad))
+            })
+            .collect();
+        GeneratedShift { shifts }.train()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::TensorData;
     use imface_model::ModelConfig;
     use imface_model::backend::{BackendKind, Precision, device};
 

@@ -28,7 +28,7 @@ use crate::trained::{TrainedModel, to_vec};
 use burn::module::{Module, Param};
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
-use generated::GeneratedShift;
+use generated::{GeneratedShift, ShiftSums};
 use imface_data::config_file::{self, Override};
 use imface_data::seed::mix;
 use imface_model::losses::{
@@ -811,11 +811,9 @@ fn fit_group(
         bar.set_message(format!("loss {:.4e}", total / s as f64));
     }
     if sum.count > 0 {
-        // The result is the average; its terms are measured on the last step's points, so the
-        // loss reported is that of the codes returned.
-        let shift = codes.shift.take();
-        codes = sum.mean(s, d, &ad);
-        codes.shift = shift;
+        // The result is the average (of the shifts too, in a joint fit); its terms are measured
+        // on the last step's points, so the loss reported is that of the codes returned.
+        codes = sum.mean(s, d, codes.shift.is_some(), &ad);
         let (_, _, rows) = evaluate(&codes, batch.as_ref().expect("at least one step"));
         let scans = diverged(&rows);
         if !scans.is_empty() {
@@ -849,10 +847,11 @@ fn fit_group(
 }
 
 /// The running sums of a group's codes over the averaged steps (`FitConfig::average_tail`), in
-/// f64 so that a long tail adds no rounding of its own.
+/// f64 so that a long tail adds no rounding of its own; in a joint fit, of the shifts too.
 struct CodeSums {
     z_exp: Vec<f64>,
     z_id: Vec<f64>,
+    shifts: ShiftSums,
     count: usize,
 }
 
@@ -861,6 +860,7 @@ impl CodeSums {
         Self {
             z_exp: vec![0.0; len],
             z_id: vec![0.0; len],
+            shifts: ShiftSums::default(),
             count: 0,
         }
     }
@@ -874,13 +874,19 @@ impl CodeSums {
                 *a += v as f64;
             }
         }
+        if let Some(shift) = &codes.shift {
+            self.shifts.add(shift);
+        }
         self.count += 1;
     }
 
-    /// The mean codes `[s, d]`, fresh parameters on the autodiff device `ad`.
-    fn mean(&self, s: usize, d: usize, ad: &Device) -> FitCodes {
+    /// The mean codes `[s, d]` (and shifts, `joint`), fresh parameters on the autodiff device
+    /// `ad`.
+    fn mean(&self, s: usize, d: usize, joint: bool, ad: &Device) -> FitCodes {
         let mean = |sum: &[f64]| sum.iter().map(|a| (a / self.count as f64) as f32).collect();
-        FitCodes::new(mean(&self.z_exp), mean(&self.z_id), s, d, ad)
+        let mut codes = FitCodes::new(mean(&self.z_exp), mean(&self.z_id), s, d, ad);
+        codes.shift = joint.then(|| self.shifts.mean(self.count, ad));
+        codes
     }
 }
 

@@ -37,7 +37,7 @@ impl TrainedModel {
             config,
             trained,
             fingerprint,
-        } = imface_run::load::load_model_with_base(run, device, moved_base(run).as_deref())?;
+        } = imface_run::load::load_model_with_base(run, device, &moved_base)?;
         let names = CodeNames::read(run)?;
         let names_path = run.join(CODES);
         // The names index the embedding tables: one name per row, or lookups would run off
@@ -89,18 +89,11 @@ pub(crate) fn to_vec(t: Tensor<2>) -> Vec<f32> {
     t.try_into_vec_as::<f32>().expect("float data")
 }
 
-/// Where the base of the refined model `run` is now, if it was a shipped model that is no
-/// longer at the path recorded (a clone that moved, or one installed elsewhere): the shipped
-/// model of the same name wherever `shipped::resolve` finds it. Its fingerprint is checked on
-/// load like the recorded one's.
-fn moved_base(run: &Path) -> Option<std::path::PathBuf> {
-    if !imface_run::refined::is_refined(run) {
-        return None;
-    }
-    let from = imface_run::refined::refined_from(run).ok()?;
-    if from.base.join(imface_run::files::MODEL).is_file() {
-        return None;
-    }
+/// Where the base of a refined model is now when it is neither at the path recorded nor beside
+/// the refined directory, if it was a shipped model (a clone that moved, or one installed
+/// elsewhere): the shipped model of the same name wherever `shipped::resolve` finds it. Its
+/// fingerprint is checked on load like the recorded one's.
+fn moved_base(from: &imface_run::refined::RefinedFrom) -> Option<std::path::PathBuf> {
     let name = from.base.file_name()?.to_str()?;
     crate::shipped::resolve(Some(name))
         .ok()

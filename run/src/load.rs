@@ -56,15 +56,15 @@ pub struct LoadedModel {
 
 /// The finished run or model directory `run` on `dev` (a refined one too, `crate::refined`).
 pub fn load_model(run: &Path, dev: &burn::tensor::Device) -> Result<LoadedModel> {
-    load_model_with_base(run, dev, None)
+    load_model_with_base(run, dev, &|_| None)
 }
 
-/// [`load_model`], a refined model's base looked for at `elsewhere` too when it is not at its
-/// recorded path (`crate::refined`).
+/// [`load_model`], a refined model's base also looked for where `elsewhere` says when it is
+/// neither at its recorded path nor beside the refined directory (`crate::refined`).
 pub fn load_model_with_base(
     run: &Path,
     dev: &burn::tensor::Device,
-    elsewhere: Option<&Path>,
+    elsewhere: crate::refined::FindBase,
 ) -> Result<LoadedModel> {
     let (config, trained, material) = if crate::refined::is_refined(run) {
         crate::refined::load_refined(run, dev, elsewhere)?

@@ -110,20 +110,25 @@ pub fn write_refined_like(
     replace_with(staged, out)
 }
 
+/// Where else a refined model's base may be, asked of its record only when the base is at
+/// neither its recorded path nor beside the refined directory (`imface-infer` looks for a
+/// shipped model of the same name where shipped models are: a clone that moved).
+pub type FindBase<'a> = &'a dyn Fn(&RefinedFrom) -> Option<PathBuf>;
+
 /// The refined directory `dir`'s config and module on `dev`, and the bytes its fingerprint
-/// is taken of (the base's fingerprint, then `generated.bpk`). `elsewhere` is where to look
-/// for the base when it is not at its recorded path (a shipped model of the same name, found
-/// where shipped models are: a clone that moved); its fingerprint must still match.
+/// is taken of (the base's fingerprint, then `generated.bpk`). The base is looked for at its
+/// recorded path, then beside `dir`, then where `elsewhere` says; its fingerprint must match
+/// wherever it is found.
 pub(crate) fn load_refined(
     dir: &Path,
     dev: &burn::tensor::Device,
-    elsewhere: Option<&Path>,
+    elsewhere: FindBase,
 ) -> Result<(TrainConfig, Trainable, Vec<u8>)> {
     let mut from = refined_from(dir)?;
     let beside = from.base_relative.as_ref().map(|r| dir.join(r));
     let found = std::iter::once(from.base.clone())
         .chain(beside.clone())
-        .chain(elsewhere.map(Path::to_path_buf))
+        .chain(std::iter::once_with(|| elsewhere(&from)).flatten())
         .find(|base| base.join(MODEL).is_file());
     let Some(found) = found else {
         let also = beside

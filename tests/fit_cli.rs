@@ -1217,3 +1217,154 @@ fn a_refined_network_moved_together_with_its_base_still_loads() {
         "{msg}"
     );
 }
+
+/// Two scans fitted with `--refine` have two networks of one model: `mesh` of their directory,
+/// `correspond` and `edit` read each face with its own network, and an edit's mixed network
+/// (IDNet's generated weights from A's, ExpNet's from B's) is written beside its codes, so that
+/// they mesh again without `--model`.
+#[test]
+fn faces_of_two_refined_networks_mesh_correspond_and_edit() {
+    let scans = path("refined_pair_scans");
+    for scan in ["001/smile", "002/mouth_stretch"] {
+        copy_files(
+            &fixture().join("samples").join(scan),
+            &Path::new(&scans).join(scan),
+        );
+    }
+    let out = path("refined_pair");
+    let extra = [
+        "--refine",
+        "--set",
+        "refine.lr=3e-3",
+        "--set",
+        "refine.precision=f32",
+    ];
+    let o = fit_with(&scans, &out, "10", &extra);
+    assert!(o.status.success(), "{}", text(&o));
+    let codes = |scan: &str| format!("{out}/{scan}/codes.json");
+    let (a, b) = (codes("001/smile"), codes("002/mouth_stretch"));
+    let shared = model();
+    let net_a = TrainedModel::load(
+        &fixture().join("refined_pair/001/smile/model"),
+        &shared.device,
+    )
+    .unwrap();
+    let net_b = TrainedModel::load(
+        &fixture().join("refined_pair/002/mouth_stretch/model"),
+        &shared.device,
+    )
+    .unwrap();
+    assert_ne!(net_a.fingerprint, net_b.fingerprint);
+    // Their directory meshes, each face with its network.
+    let meshes = path("refined_pair_meshes");
+    let o = imface(&[
+        "mesh",
+        "--codes",
+        &out,
+        "--out",
+        &meshes,
+        "--resolution",
+        "16",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    for scan in ["001/smile", "002/mouth_stretch"] {
+        assert!(
+            Path::new(&meshes).join(scan).join("mesh.obj").is_file(),
+            "{scan}"
+        );
+    }
+    // A refined face with itself corresponds exactly; with the other, every vertex matched.
+    let correspond = |x: &str, y: &str, to: &str| {
+        imface(&[
+            "correspond",
+            "--codes",
+            x,
+            y,
+            "--out",
+            &path(to),
+            "--resolution",
+            "32",
+        ])
+    };
+    let o = correspond(&a, &a, "corr_refined_self");
+    assert!(o.status.success(), "{}", text(&o));
+    let c = read_npy(&fixture().join("corr_refined_self/correspondence.npy")).unwrap();
+    assert!(c.rows > 100);
+    assert!((0..c.rows).all(|r| c.row(r)[0] as usize == r && c.row(r)[1] == 0.0));
+    let o = correspond(&a, &b, "corr_refined");
+    assert!(o.status.success(), "{}", text(&o));
+    let mesh_b = imface_data::io::read_mesh(&fixture().join("corr_refined/b.ply")).unwrap();
+    let c = read_npy(&fixture().join("corr_refined/correspondence.npy")).unwrap();
+    assert_eq!(c.rows, mesh_b.vertices.len());
+    // A's identity with B's expression.
+    let edit = path("edit_refined");
+    let o = imface(&[
+        "edit",
+        "--codes",
+        &a,
+        "--expression-of",
+        &b,
+        "--out",
+        &edit,
+        "--resolution",
+        "16",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let face = fixture().join("edit_refined/001_smile+expression_of_002_mouth_stretch");
+    let mixed = TrainedModel::load(&face.join("model"), &shared.device).unwrap();
+    let e = FaceCodes::read(&face.join("codes.json"), &mixed).unwrap();
+    let fitted_a = FaceCodes::read(Path::new(&a), &net_a).unwrap();
+    let fitted_b = FaceCodes::read(Path::new(&b), &net_b).unwrap();
+    assert_eq!((&e.z_id, &e.z_exp), (&fitted_a.z_id, &fitted_b.z_exp));
+    let (mut m, mut na, mut nb) = (mixed.net.clone(), net_a.net.clone(), net_b.net.clone());
+    let warps = m.generated_bias_warps();
+    let value = |b: &mut burn::module::Param<burn::tensor::Tensor<3>>| {
+        b.val().try_into_vec_as::<f32>().unwrap()
+    };
+    let (got, of_a, of_b): (Vec<_>, Vec<_>, Vec<_>) = (
+        m.generated_biases_mut().into_iter().map(value).collect(),
+        na.generated_biases_mut().into_iter().map(value).collect(),
+        nb.generated_biases_mut().into_iter().map(value).collect(),
+    );
+    for (((g, x), y), w) in got.iter().zip(&of_a).zip(&of_b).zip(&warps) {
+        let want = match w {
+            imface_model::Warp::Identity => x,
+            imface_model::Warp::Expression => y,
+        };
+        assert!(
+            g == want,
+            "{w:?}'s generated weights are not the right face's"
+        );
+    }
+    assert!(of_a != of_b, "the two refined networks are alike");
+    // The edit's faces, A's own too, mesh again from their codes alone.
+    for dir in ["001_smile", "001_smile+expression_of_002_mouth_stretch"] {
+        let codes = fixture().join("edit_refined").join(dir).join("codes.json");
+        let o = imface(&[
+            "mesh",
+            "--codes",
+            codes.to_str().unwrap(),
+            "--out",
+            &path(&format!("edit_refined_{dir}.ply")),
+            "--resolution",
+            "16",
+        ]);
+        assert!(o.status.success(), "{dir}: {}", text(&o));
+    }
+    // The shared model named explicitly refuses refined codes, naming their network.
+    let o = imface(&[
+        "correspond",
+        "--model",
+        &path("run"),
+        "--codes",
+        &a,
+        &b,
+        "--out",
+        &path("corr_wrong"),
+    ]);
+    assert!(
+        !o.status.success() && text(&o).contains("refined_pair/001/smile/model"),
+        "{}",
+        text(&o)
+    );
+}

@@ -47,6 +47,7 @@ fn model() -> TrainedModel {
             expressions: vec!["smile".into()],
         },
         fingerprint: "bench".into(),
+        base_fingerprint: "bench".into(),
         device: dev,
     }
 }

@@ -5,7 +5,12 @@
 //! to B: where it lands shows what the model thinks is the same point of the
 //! face (a checkerboard for local detail, coloured left to right so that a
 //! mirrored match would show).
+//!
+//! Each face is meshed and warped by its own network: two networks refined from one model
+//! (`imface fit --refine`, each scan's generated weights its own) share the template, so their
+//! faces correspond through it as two faces of one network do.
 use crate::codes::FaceCodes;
+use crate::edit::{Face, ensure_one_model};
 use crate::face_mesh::mesh_face;
 use crate::trained::TrainedModel;
 use glam::DVec3;
@@ -70,17 +75,13 @@ pub fn match_vertices(template_a: &[DVec3], template_b: &[DVec3]) -> (Vec<u32>, 
         .unzip()
 }
 
-/// Meshes A and B and transfers `pattern` (squares of `square` units) from A to B.
-pub fn correspond(
-    model: &TrainedModel,
-    a: &FaceCodes,
-    b: &FaceCodes,
-    opts: &MeshOptions,
-    square: f64,
-) -> Result<Correspondence> {
-    let (mut mesh_a, _) = mesh_face(model, a, opts)?;
-    let (mut mesh_b, _) = mesh_face(model, b, opts)?;
-    for (m, c) in [(&mesh_a, a), (&mesh_b, b)] {
+/// Meshes A and B, each with its own network (two of one model), and transfers `pattern`
+/// (squares of `square` units) from A to B.
+pub fn correspond(a: Face, b: Face, opts: &MeshOptions, square: f64) -> Result<Correspondence> {
+    ensure_one_model(a, b)?;
+    let (mut mesh_a, _) = mesh_face(a.model, a.codes, opts)?;
+    let (mut mesh_b, _) = mesh_face(b.model, b.codes, opts)?;
+    for (m, c) in [(&mesh_a, a.codes), (&mesh_b, b.codes)] {
         if m.vertices.is_empty() {
             bail!(
                 "{}: the SDF has no zero crossing in the unit sphere",
@@ -88,8 +89,8 @@ pub fn correspond(
             );
         }
     }
-    let ta = to_template(model, a, &mesh_a);
-    let tb = to_template(model, b, &mesh_b);
+    let ta = to_template(a.model, a.codes, &mesh_a);
+    let tb = to_template(b.model, b.codes, &mesh_b);
     let (b_to_a, template_distance) = match_vertices(&ta, &tb);
     let colors_a: Vec<[u8; 3]> = mesh_a
         .vertices

@@ -23,8 +23,12 @@ pub struct TrainedModel {
     pub codes: Embeddings,
     /// The names of the code tables' rows.
     pub names: CodeNames,
-    /// FNV-1a of `model.bpk`.
+    /// FNV-1a of `model.bpk` (of a refined model's base fingerprint and `generated.bpk`).
     pub fingerprint: String,
+    /// The fingerprint of the model this one was refined from, or its own
+    /// (`imface_run::LoadedModel::base_fingerprint`): models with the same base share the
+    /// template space.
+    pub base_fingerprint: String,
     /// The device the network is on.
     pub device: Device,
 }
@@ -37,6 +41,7 @@ impl TrainedModel {
             config,
             trained,
             fingerprint,
+            base_fingerprint,
         } = imface_run::load::load_model_with_base(run, device, &moved_base)?;
         let names = CodeNames::read(run)?;
         let names_path = run.join(CODES);
@@ -62,6 +67,7 @@ impl TrainedModel {
             codes: trained.codes,
             names,
             fingerprint,
+            base_fingerprint,
             device: device.clone(),
         })
     }
@@ -80,6 +86,7 @@ impl TrainedModel {
             codes: self.codes.clone().to_device(device),
             names: self.names.clone(),
             fingerprint: self.fingerprint.clone(),
+            base_fingerprint: self.base_fingerprint.clone(),
             device: device.clone(),
         }
     }

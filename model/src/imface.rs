@@ -83,6 +83,15 @@ pub struct ImFace {
     pub config: ModelConfig,
 }
 
+/// The two code-driven warps, IDNet's (z_id) and ExpNet's (z_exp).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Warp {
+    /// IDNet: the face to the template, driven by the identity code.
+    Identity,
+    /// ExpNet: the expression to the neutral face, driven by the expression code.
+    Expression,
+}
+
 impl ImFace {
     /// The generated-weight biases: the last-layer biases of IDNet's hypernetwork, then
     /// ExpNet's (where it has one), layer by layer, weight before bias, `[G, 1, out]` each.
@@ -90,16 +99,33 @@ impl ImFace {
     /// shift every code's weights alike: what a per-scan refinement moves, and what a model
     /// refined that way stores (`imface_run::refined`). One fixed order for every use.
     pub fn generated_biases_mut(&mut self) -> Vec<&mut Param<Tensor<3>>> {
-        let mut hypernets = vec![&mut self.id_net.hypernet];
+        self.generated_biases_by_net()
+            .into_iter()
+            .map(|(_, b)| b)
+            .collect()
+    }
+
+    /// Which warp each of [`Self::generated_biases_mut`]'s biases is generated for, in its
+    /// order: an edit that gives one face another's expression takes IDNet's from the first
+    /// and ExpNet's from the second.
+    pub fn generated_bias_warps(&mut self) -> Vec<Warp> {
+        self.generated_biases_by_net()
+            .into_iter()
+            .map(|(w, _)| w)
+            .collect()
+    }
+
+    fn generated_biases_by_net(&mut self) -> Vec<(Warp, &mut Param<Tensor<3>>)> {
+        let mut hypernets = vec![(Warp::Identity, &mut self.id_net.hypernet)];
         if let Some(e) = self.exp_net.as_mut() {
-            hypernets.push(&mut e.hypernet);
+            hypernets.push((Warp::Expression, &mut e.hypernet));
         }
         let mut out = vec![];
-        for h in hypernets {
+        for (warp, h) in hypernets {
             for layer in &mut h.layers {
                 for mlp in [&mut layer.weight, &mut layer.bias] {
                     if let Some(last) = mlp.layers.last_mut() {
-                        out.push(&mut last.bias);
+                        out.push((warp, &mut last.bias));
                     }
                 }
             }

@@ -57,4 +57,4 @@ pub mod temp_net;
 
 pub use config::ModelConfig;
 pub use embeddings::Embeddings;
-pub use imface::{Conditioned, ImFace, ImFaceOutput};
+pub use imface::{Conditioned, ImFace, ImFaceOutput, Warp};

@@ -52,6 +52,10 @@ pub struct LoadedModel {
     /// FNV-1a of the weights' bytes (`model.bpk`; for a refined model, the base's fingerprint
     /// followed by its `generated.bpk`): what codes files are tied to.
     pub fingerprint: String,
+    /// The fingerprint of the model it was refined from (`crate::refined`), or its own: two
+    /// models with the same base differ in their generated weights alone, so they share the
+    /// template space and every weight but those.
+    pub base_fingerprint: String,
 }
 
 /// The finished run or model directory `run` on `dev` (a refined one too, `crate::refined`).
@@ -66,19 +70,25 @@ pub fn load_model_with_base(
     dev: &burn::tensor::Device,
     elsewhere: crate::refined::FindBase,
 ) -> Result<LoadedModel> {
-    let (config, trained, material) = if crate::refined::is_refined(run) {
-        crate::refined::load_refined(run, dev, elsewhere)?
-    } else {
-        let path = run.join(MODEL);
-        let bytes =
-            std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-        let (config, trained) = load_trained_from(run, bytes.clone(), dev)?;
-        (config, trained, bytes)
-    };
+    if crate::refined::is_refined(run) {
+        let (config, trained, material, base_fingerprint) =
+            crate::refined::load_refined(run, dev, elsewhere)?;
+        return Ok(LoadedModel {
+            config,
+            trained,
+            fingerprint: imface_data::fingerprint::hex(&material),
+            base_fingerprint,
+        });
+    }
+    let path = run.join(MODEL);
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let (config, trained) = load_trained_from(run, bytes.clone(), dev)?;
+    let fingerprint = imface_data::fingerprint::hex(&bytes);
     Ok(LoadedModel {
         config,
         trained,
-        fingerprint: imface_data::fingerprint::hex(&material),
+        base_fingerprint: fingerprint.clone(),
+        fingerprint,
     })
 }
 

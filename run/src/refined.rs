@@ -115,15 +115,15 @@ pub fn write_refined_like(
 /// shipped model of the same name where shipped models are: a clone that moved).
 pub type FindBase<'a> = &'a dyn Fn(&RefinedFrom) -> Option<PathBuf>;
 
-/// The refined directory `dir`'s config and module on `dev`, and the bytes its fingerprint
-/// is taken of (the base's fingerprint, then `generated.bpk`). The base is looked for at its
+/// The refined directory `dir`'s config and module on `dev`, the bytes its fingerprint
+/// is taken of (the base's fingerprint, then `generated.bpk`), and the base's fingerprint. The base is looked for at its
 /// recorded path, then beside `dir`, then where `elsewhere` says; its fingerprint must match
 /// wherever it is found.
 pub(crate) fn load_refined(
     dir: &Path,
     dev: &burn::tensor::Device,
     elsewhere: FindBase,
-) -> Result<(TrainConfig, Trainable, Vec<u8>)> {
+) -> Result<(TrainConfig, Trainable, Vec<u8>, String)> {
     let mut from = refined_from(dir)?;
     let beside = from.base_relative.as_ref().map(|r| dir.join(r));
     let found = std::iter::once(from.base.clone())
@@ -178,9 +178,9 @@ pub(crate) fn load_refined(
     {
         *bias = Param::initialized(bias.id, value.val());
     }
-    let mut material = from.base_fingerprint.into_bytes();
+    let mut material = from.base_fingerprint.clone().into_bytes();
     material.extend_from_slice(&generated);
-    Ok((config, trained, material))
+    Ok((config, trained, material, from.base_fingerprint))
 }
 
 /// The path that leads from the directory `from` to `to` (both absolute, neither with `..` in

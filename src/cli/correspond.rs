@@ -1,15 +1,15 @@
 //! `imface correspond`: dense correspondence of two faces through the
 //! template space; a pattern painted on A, transferred to B, in PLY files and
 //! a side-by-side render.
-use super::model_arg::ModelArg;
-use anyhow::{Result, bail};
+use super::model_arg::{ModelArg, Networks};
+use anyhow::Result;
 use imface_data::io::atomic;
 use imface_data::io::npy::{Array2, write_npy};
 use imface_data::io::write_mesh;
 use imface_geometry::MeshOptions;
 use imface_geometry::picture::render::{RenderOptions, render_panels};
-use imface_infer::codes::resolve;
 use imface_infer::correspond::correspond;
+use imface_infer::edit::Face;
 use imface_model::backend::BackendKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -32,25 +32,21 @@ pub struct CorrespondArgs {
 }
 
 pub fn run(a: &CorrespondArgs) -> Result<ExitCode> {
-    let specs: Vec<&std::path::Path> = a.codes.iter().map(|c| c.as_path()).collect();
-    let model = a.model.load_for(BackendKind::Flex, &specs)?;
-    let mut faces = vec![];
-    for spec in &a.codes {
-        let mut v = resolve(spec, &model)?;
-        if v.len() != 1 {
-            bail!(
-                "{}: holds {} faces; name one codes file",
-                spec.display(),
-                v.len()
-            );
-        }
-        faces.push(v.remove(0).1);
-    }
+    let mut networks = Networks::new(&a.model, BackendKind::Flex);
+    let (_, codes_a, model_a) = networks.one(&a.codes[0])?;
+    let (_, codes_b, model_b) = networks.one(&a.codes[1])?;
+    let faces = [&codes_a, &codes_b];
     let opts = MeshOptions {
         resolution: a.resolution,
         ..MeshOptions::default()
     };
-    let c = correspond(&model, &faces[0], &faces[1], &opts, a.square_mm / 100.0)?;
+    let face = |codes, model| Face { codes, model };
+    let c = correspond(
+        face(&codes_a, &model_a),
+        face(&codes_b, &model_b),
+        &opts,
+        a.square_mm / 100.0,
+    )?;
     std::fs::create_dir_all(&a.out)?;
     write_mesh(&a.out.join("a.ply"), &c.a)?;
     write_mesh(&a.out.join("b.ply"), &c.b)?;

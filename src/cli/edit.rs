@@ -1,15 +1,13 @@
 //! `imface edit`: give face A the expression of face B (A's z_id with B's
-//! z_exp), or interpolate from A to B; codes, meshes and a strip of renders.
-use super::model_arg::ModelArg;
+//! z_exp), or interpolate from A to B; codes, meshes and a strip of renders. Faces fitted with
+//! `--refine` bring their own networks (`imface_infer::edit`).
+use super::model_arg::{ModelArg, Networks};
 use anyhow::{Result, bail};
 use imface_geometry::MeshOptions;
 use imface_geometry::picture::render::{RenderOptions, render_panels};
-use imface_infer::codes::{FaceCodes, resolve};
-use imface_infer::edit::{interpolate, transfer_expression};
-use imface_infer::face_mesh::write_face;
-use imface_infer::trained::TrainedModel;
+use imface_infer::edit::{Edited, Face, interpolate, transfer_expression, write_edited};
 use imface_model::backend::BackendKind;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(clap::Args)]
@@ -35,50 +33,46 @@ pub struct EditArgs {
     pub resolution: u32,
 }
 
-fn one(spec: &Path, model: &TrainedModel) -> Result<FaceCodes> {
-    let mut v = resolve(spec, model)?;
-    if v.len() != 1 {
-        bail!(
-            "{}: holds {} faces; name one codes file",
-            spec.display(),
-            v.len()
-        );
-    }
-    Ok(v.remove(0).1)
-}
-
 pub fn run(a: &EditArgs) -> Result<ExitCode> {
-    let model = a.model.load(BackendKind::Flex)?;
-    let face_a = one(&a.codes, &model)?;
-    let faces: Vec<FaceCodes> = match (&a.expression_of, &a.interpolate_to) {
-        (Some(b), None) => {
-            let face_b = one(b, &model)?;
-            vec![
-                face_a.clone(),
-                face_b.clone(),
-                transfer_expression(&face_a, &face_b)?,
-            ]
-        }
-        (None, Some(b)) => {
-            let face_b = one(b, &model)?;
-            if a.frames < 2 {
-                bail!("--frames must be at least 2");
-            }
-            (0..a.frames)
-                .map(|k| interpolate(&face_a, &face_b, k as f32 / (a.frames - 1) as f32))
-                .collect::<Result<_, _>>()?
-        }
+    let mut networks = Networks::new(&a.model, BackendKind::Flex);
+    let (_, codes_a, model_a) = networks.one(&a.codes)?;
+    let b = match (&a.expression_of, &a.interpolate_to) {
+        (Some(b), None) | (None, Some(b)) => networks.one(b)?,
         _ => bail!("give --expression-of B or --interpolate-to B"),
+    };
+    let (_, codes_b, model_b) = &b;
+    let face_a = Face {
+        codes: &codes_a,
+        model: &model_a,
+    };
+    let face_b = Face {
+        codes: codes_b,
+        model: model_b,
+    };
+    let faces: Vec<Edited> = if a.expression_of.is_some() {
+        vec![
+            Edited::input(face_a),
+            Edited::input(face_b),
+            transfer_expression(face_a, face_b)?,
+        ]
+    } else {
+        if a.frames < 2 {
+            bail!("--frames must be at least 2");
+        }
+        (0..a.frames)
+            .map(|k| interpolate(face_a, face_b, k as f32 / (a.frames - 1) as f32))
+            .collect::<Result<_, _>>()?
     };
     let opts = MeshOptions {
         resolution: a.resolution,
         ..MeshOptions::default()
     };
     let mut meshes = vec![];
-    for f in &faces {
-        let dir = a.out.join(f.name.replace('/', "_"));
-        meshes.push(write_face(&model, f, &dir, &opts)?);
-        println!("{} -> {}", f.name, dir.display());
+    for f in faces {
+        let name = f.codes.name.clone();
+        let dir = a.out.join(name.replace('/', "_"));
+        meshes.push(write_edited(f, &dir, &opts)?);
+        println!("{name} -> {}", dir.display());
     }
     let img = render_panels(&meshes, &RenderOptions::default(), None)?;
     imface_data::io::atomic::write_bytes(&a.out.join("edit.png"), &img.png_bytes()?)?;

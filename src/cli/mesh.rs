@@ -2,11 +2,10 @@
 //! (a codes file, a directory of them, or a training scan's name), evaluated
 //! only near the surface (coarse to fine), vertex normals from the analytic
 //! gradient.
-use super::model_arg::ModelArg;
+use super::model_arg::{ModelArg, Networks};
 use anyhow::{Context, Result, bail};
 use imface_data::io::write_mesh;
 use imface_geometry::MeshOptions;
-use imface_infer::codes::resolve;
 use imface_infer::face_mesh::{MESH_FILE, mesh_face};
 use imface_model::backend::BackendKind;
 use indicatif::ProgressBar;
@@ -34,8 +33,7 @@ pub struct MeshArgs {
 
 pub fn run(a: &MeshArgs) -> Result<ExitCode> {
     let kind: BackendKind = a.backend.parse()?;
-    let model = a.model.load_for(kind, &[a.codes.as_path()])?;
-    let faces = resolve(&a.codes, &model)?;
+    let faces = Networks::new(&a.model, kind).faces(&a.codes)?;
     let opts = MeshOptions {
         resolution: a.resolution,
         ..MeshOptions::default()
@@ -53,14 +51,14 @@ pub fn run(a: &MeshArgs) -> Result<ExitCode> {
     } else {
         ProgressBar::hidden()
     };
-    for (_, codes) in &faces {
+    for (_, codes, model) in &faces {
         let out = if batch {
             a.out.join(&codes.name).join(MESH_FILE)
         } else {
             a.out.clone()
         };
         let (mesh, stats) =
-            mesh_face(&model, codes, &opts).with_context(|| format!("meshing {}", codes.name))?;
+            mesh_face(model, codes, &opts).with_context(|| format!("meshing {}", codes.name))?;
         if mesh.triangles.is_empty() {
             bail!(
                 "{}: the SDF has no zero crossing in the unit sphere",

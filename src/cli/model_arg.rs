@@ -1,11 +1,13 @@
 //! The `--model` argument of every command that needs a trained network: a run directory or
 //! a shipped model's name (`imface_infer::shipped`), the default model when left out (or, for
-//! codes written by `imface fit --refine`, the network refined beside them).
+//! codes written by `imface fit --refine`, the network refined beside them: [`Networks`]).
 use anyhow::{Result, bail};
+use imface_infer::codes::{FaceCodes, codes_files, resolve};
 use imface_infer::fit::refine::refined_model_beside;
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 
 #[derive(clap::Args)]
 pub struct ModelArg {
@@ -21,33 +23,102 @@ impl ModelArg {
         let run = imface_infer::shipped::resolve(self.model.as_deref())?;
         Ok(TrainedModel::load(&run, &device(kind, Precision::F32)?)?)
     }
+}
 
-    /// [`ModelArg::load`] for commands that read codes `specs`: without `--model`, codes
-    /// files that `imface fit --refine` wrote beside their scan's own network are read with
-    /// that network (all of them the same one), where the default model would refuse them.
-    pub fn load_for(&self, kind: BackendKind, specs: &[&Path]) -> Result<TrainedModel> {
-        if self.model.is_some() {
-            return self.load(kind);
+/// The networks codes are read with: without `--model`, a codes file that `imface fit
+/// --refine` wrote beside its scan's own network is read with that network (where the default
+/// model would refuse it); everything else with the model `--model` names, or the default.
+/// Each network is loaded once.
+pub struct Networks<'a> {
+    arg: &'a ModelArg,
+    kind: BackendKind,
+    shared: Option<Rc<TrainedModel>>,
+    refined: Vec<(PathBuf, Rc<TrainedModel>)>,
+}
+
+/// A face named on the command line: where its codes are, the codes, their network.
+pub type NamedFace = (PathBuf, FaceCodes, Rc<TrainedModel>);
+
+impl<'a> Networks<'a> {
+    /// The networks of `arg`, loaded onto a device of `kind` (f32) when first asked for.
+    pub fn new(arg: &'a ModelArg, kind: BackendKind) -> Self {
+        Self {
+            arg,
+            kind,
+            shared: None,
+            refined: vec![],
         }
-        let refined: Vec<PathBuf> = specs
-            .iter()
-            .filter(|s| s.is_file())
-            .filter_map(|s| refined_model_beside(s))
-            .collect();
-        match refined.as_slice() {
-            [] => self.load(kind),
-            [first, rest @ ..] => {
-                if let Some(other) = rest.iter().find(|m| *m != first) {
-                    bail!(
-                        "the codes belong to two refined networks, {} and {}; give --model, \
-                         or use codes fitted without --refine (the shared model's)",
-                        first.display(),
-                        other.display()
-                    );
-                }
-                tracing::info!(model = %first.display(), "reading the codes with the network refined beside them");
-                Ok(TrainedModel::load(first, &device(kind, Precision::F32)?)?)
-            }
+    }
+
+    /// The model `--model` names, or the default.
+    pub fn shared(&mut self) -> Result<Rc<TrainedModel>> {
+        if self.shared.is_none() {
+            self.shared = Some(Rc::new(self.arg.load(self.kind)?));
         }
+        Ok(self.shared.clone().expect("just loaded"))
+    }
+
+    /// The network the codes file `codes` is read with.
+    fn of_file(&mut self, codes: &Path) -> Result<Rc<TrainedModel>> {
+        let beside = self
+            .arg
+            .model
+            .is_none()
+            .then(|| refined_model_beside(codes))
+            .flatten();
+        let Some(dir) = beside else {
+            return self.shared();
+        };
+        if let Some((_, m)) = self.refined.iter().find(|(d, _)| *d == dir) {
+            return Ok(m.clone());
+        }
+        tracing::info!(model = %dir.display(), codes = %codes.display(), "reading the codes with the network refined beside them");
+        let m = Rc::new(TrainedModel::load(
+            &dir,
+            &device(self.kind, Precision::F32)?,
+        )?);
+        self.refined.push((dir, m.clone()));
+        Ok(m)
+    }
+
+    /// The faces `spec` names (a codes file, a directory of them, or a training scan's name:
+    /// `imface_infer::codes::resolve`), each with its network.
+    pub fn faces(&mut self, spec: &Path) -> Result<Vec<NamedFace>> {
+        let files = if spec.is_dir() {
+            codes_files(spec)?
+        } else if spec.is_file() {
+            vec![spec.to_path_buf()]
+        } else {
+            vec![]
+        };
+        if files.is_empty() {
+            // A training scan's name, or nothing: `resolve` says which.
+            let shared = self.shared()?;
+            return Ok(resolve(spec, &shared)?
+                .into_iter()
+                .map(|(p, c)| (p, c, shared.clone()))
+                .collect());
+        }
+        files
+            .into_iter()
+            .map(|f| {
+                let net = self.of_file(&f)?;
+                let codes = FaceCodes::read(&f, &net)?;
+                Ok((f, codes, net))
+            })
+            .collect()
+    }
+
+    /// The one face `spec` names.
+    pub fn one(&mut self, spec: &Path) -> Result<NamedFace> {
+        let mut v = self.faces(spec)?;
+        if v.len() != 1 {
+            bail!(
+                "{}: holds {} faces; name one codes file",
+                spec.display(),
+                v.len()
+            );
+        }
+        Ok(v.remove(0))
     }
 }

@@ -220,7 +220,7 @@ mod tests {
             m.embeddings.expressions,
         ) = (1, 1, 1);
         let m = config.model.clone();
-        let dev = device(BackendKind::Flex, Precision::F32).unwrap();
+        let dev = device(BackendKind::Flex, Precision::F64).unwrap();
         let (mut net, codes) = imface_run::load::seeded(&dev, 7, || {
             (ImFace::new(&m, &dev), Embeddings::new(&m, &dev))
         });

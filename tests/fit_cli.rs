@@ -1216,6 +1216,14 @@ fn a_refined_network_moved_together_with_its_base_still_loads() {
         msg.contains(base.to_str().unwrap()) && msg.contains("beside this one"),
         "{msg}"
     );
+    // A broken record: named.
+    let record = alone.join("002/neutral/model/refined.json");
+    std::fs::write(&record, "{\"base\": 3").unwrap();
+    let err = TrainedModel::load(&alone.join("002/neutral/model"), &shared.device)
+        .err()
+        .expect("a broken refined.json");
+    let msg = format!("{err:#}");
+    assert!(msg.contains(record.to_str().unwrap()), "{msg}");
 }
 
 /// Two scans fitted with `--refine` have two networks of one model: `mesh` of their directory,

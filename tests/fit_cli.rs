@@ -1359,6 +1359,26 @@ fn faces_of_two_refined_networks_mesh_correspond_and_edit() {
         ]);
         assert!(o.status.success(), "{dir}: {}", text(&o));
     }
+    // The same edit of the shared model's faces in its place: no network is left to claim them.
+    let o = imface(&[
+        "edit",
+        "--model",
+        &path("run"),
+        "--codes",
+        "001/smile",
+        "--expression-of",
+        "002/mouth_stretch",
+        "--out",
+        &edit,
+        "--resolution",
+        "16",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        !face.join("model").exists(),
+        "a stale mixed network was left"
+    );
+    FaceCodes::read(&face.join("codes.json"), &shared).unwrap();
     // The shared model named explicitly refuses refined codes, naming their network.
     let o = imface(&[
         "correspond",

@@ -16,7 +16,7 @@ use imface_data::TriMesh;
 use imface_geometry::meshing::MeshOptions;
 use imface_model::{ImFace, Warp};
 use imface_run::WeightPrecision;
-use imface_run::error::{Result, ensure};
+use imface_run::error::{Context, Result, ensure};
 use std::path::Path;
 
 /// A face: its codes and the network they belong to.
@@ -174,14 +174,19 @@ pub fn interpolate<'m>(a: Face<'m>, b: Face<'m>, t: f32) -> Result<Edited<'m>> {
 /// so that the codes mesh again without `--model`); returns the mesh. A network written here
 /// stores its generated weights at f32 (a blend of two f16 ones is not one).
 pub fn write_edited(face: Edited, dir: &Path, opts: &MeshOptions) -> Result<TriMesh> {
+    let model_dir = dir.join(REFINED_MODEL);
     let (net, like) = match face.network {
         Network::Of(m) if m.fingerprint == m.base_fingerprint => {
+            // A network an earlier edit left here would claim these codes.
+            if model_dir.exists() {
+                std::fs::remove_dir_all(&model_dir)
+                    .with_context(|| format!("cannot remove {}", model_dir.display()))?;
+            }
             return write_face(m, &face.codes, dir, opts);
         }
         Network::Of(m) => (m.net.clone(), m),
         Network::Mixed { net, like } => (*net, like),
     };
-    let model_dir = dir.join(REFINED_MODEL);
     imface_run::write_refined_like(
         &like.run,
         &like.fingerprint,

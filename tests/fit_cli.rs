@@ -187,7 +187,7 @@ fn an_averaged_joint_fit_returns_the_mean_of_its_last_networks() {
         }
     }
     assert!(
-        moved > 1e-6,
+        moved > 5e-5,
         "the 8th step moved no generated weight ({moved})"
     );
 }
@@ -1205,6 +1205,36 @@ fn a_refined_network_moved_together_with_its_base_still_loads() {
         .unwrap_or_else(|e| panic!("after the move: {e}"));
     assert_eq!(after.fingerprint, before.fingerprint);
     assert!(parameters(&after.net) == parameters(&before.net));
+    // Another model where the base was (retrained there): the copy that moved along is still
+    // the one with the recorded weights.
+    copy_files(&fixture().join("run"), &base);
+    let weights = base.join("model.bpk");
+    let mut changed = std::fs::read(&weights).unwrap();
+    let k = changed.len() - 1;
+    changed[k] ^= 1;
+    std::fs::write(&weights, &changed).unwrap();
+    let again = TrainedModel::load(&moved.join("fits/002/neutral/model"), &shared.device)
+        .unwrap_or_else(|e| panic!("with a changed model at the old place: {e}"));
+    assert_eq!(again.fingerprint, before.fingerprint);
+    // An edit of the moved faces writes networks that name the base where it is now.
+    let codes = moved.join("fits/002/neutral/codes.json");
+    let edit = fixture().join("refine_project_edit");
+    let o = imface(&[
+        "edit",
+        "--codes",
+        codes.to_str().unwrap(),
+        "--expression-of",
+        codes.to_str().unwrap(),
+        "--out",
+        edit.to_str().unwrap(),
+        "--resolution",
+        "16",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let record = json(&edit.join("002_neutral/model/refined.json"));
+    let moved_base = moved.join("models/base").canonicalize().unwrap();
+    assert_eq!(Path::new(record["base"].as_str().unwrap()), moved_base);
+    std::fs::remove_dir_all(project.join("models")).unwrap();
     // The fits moved without their base: named, with both places looked in.
     let alone = fixture().join("refine_fits_alone");
     std::fs::rename(moved.join("fits"), &alone).unwrap();
@@ -1213,7 +1243,7 @@ fn a_refined_network_moved_together_with_its_base_still_loads() {
         .expect("a refined network without its base");
     let msg = format!("{err:#}");
     assert!(
-        msg.contains(base.to_str().unwrap()) && msg.contains("beside this one"),
+        msg.contains(base.to_str().unwrap()) && msg.matches("no model.bpk").count() == 2,
         "{msg}"
     );
     // A broken record: named.
@@ -1359,6 +1389,18 @@ fn faces_of_two_refined_networks_mesh_correspond_and_edit() {
         ]);
         assert!(o.status.success(), "{dir}: {}", text(&o));
     }
+    // The edit's output as a directory: its faces, not its networks' code names.
+    let o = imface(&[
+        "mesh",
+        "--codes",
+        &edit,
+        "--out",
+        &path("edit_refined_meshes"),
+        "--resolution",
+        "16",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).matches("vertices").count() >= 3, "{}", text(&o));
     // The same edit of the shared model's faces in its place: no network is left to claim them.
     let o = imface(&[
         "edit",
@@ -1379,6 +1421,49 @@ fn faces_of_two_refined_networks_mesh_correspond_and_edit() {
         "a stale mixed network was left"
     );
     FaceCodes::read(&face.join("codes.json"), &shared).unwrap();
+    // A scan refined in every weight has a full network of its own; an edit copies it along.
+    let whole = path("refined_whole");
+    let o = fit_with(
+        &scans,
+        &whole,
+        "3",
+        &["--refine", "2", "--set", "refine.weights=network"],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let whole_codes = format!("{whole}/001/smile/codes.json");
+    let whole_edit = path("edit_whole");
+    let o = imface(&[
+        "edit",
+        "--codes",
+        &whole_codes,
+        "--expression-of",
+        &whole_codes,
+        "--out",
+        &whole_edit,
+        "--resolution",
+        "16",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let copied = fixture().join("edit_whole/001_smile/model");
+    assert!(
+        copied.join("model.bpk").is_file(),
+        "the full network was not copied"
+    );
+    let o = imface(&[
+        "mesh",
+        "--codes",
+        copied
+            .parent()
+            .unwrap()
+            .join("codes.json")
+            .to_str()
+            .unwrap(),
+        "--out",
+        &path("edit_whole.ply"),
+        "--resolution",
+        "16",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
     // The shared model named explicitly refuses refined codes, naming their network.
     let o = imface(&[
         "correspond",

@@ -227,4 +227,13 @@ fn a_refined_fit_finds_its_shipped_base_after_the_base_moved() {
     let after = TrainedModel::load(&refined_dir, &dev).unwrap_or_else(|e| panic!("{e:#}"));
     assert_eq!(before.fingerprint, after.fingerprint);
     FaceCodes::read(&codes, &after).unwrap();
+    // Exported, it finds it too.
+    let o = imface(&[
+        "export",
+        "--model",
+        refined_dir.to_str().unwrap(),
+        "--out",
+        &p("exported"),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
 }

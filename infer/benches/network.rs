@@ -48,6 +48,7 @@ fn model() -> TrainedModel {
         },
         fingerprint: "bench".into(),
         base_fingerprint: "bench".into(),
+        base_dir: "untrained".into(),
         device: dev,
     }
 }

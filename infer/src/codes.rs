@@ -92,7 +92,7 @@ impl FaceCodes {
             if let Some(m) = refined.filter(|m| m.as_path() != model.run.as_path()) {
                 bail!(
                     "{}: codes of the network refined for this scan; read them with --model {} \
-                     (`imface mesh` and `correspond` do without --model)",
+                     (`imface mesh`, `correspond` and `edit` do without --model)",
                     path.display(),
                     m.display()
                 );
@@ -162,7 +162,9 @@ pub fn resolve(spec: &Path, model: &TrainedModel) -> Result<Vec<(PathBuf, FaceCo
     )
 }
 
-/// `<dir>/<a>/<b>/codes.json` and `<dir>/<a>/codes.json`, sorted.
+/// `<dir>/<a>/<b>/codes.json` and `<dir>/<a>/codes.json`, sorted; not inside model
+/// directories (a refined scan's `<scan>/model/`, whose `codes.json` names the training codes)
+/// nor unfinished temporaries (`.imface-*`).
 pub fn codes_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut out = vec![];
     let direct = dir.join(CODES_FILE);
@@ -178,7 +180,10 @@ pub fn codes_files(dir: &Path) -> Result<Vec<PathBuf>> {
             std::fs::read_dir(&d).with_context(|| format!("{}: cannot list", d.display()))?
         {
             let p = entry?.path();
-            if p.is_dir() {
+            let temporary = p
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with(".imface-"));
+            if p.is_dir() && !temporary && !p.join(imface_run::files::CONFIG).is_file() {
                 if p.join(CODES_FILE).is_file() {
                     out.push(p.join(CODES_FILE));
                 }

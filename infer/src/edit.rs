@@ -114,7 +114,8 @@ pub fn transfer_expression<'m>(a: Face<'m>, b: Face<'m>) -> Result<Edited<'m>> {
         z_id: a.codes.z_id.clone(),
         ..a.codes.clone()
     };
-    let network = if a.model.fingerprint == b.model.fingerprint {
+    // A neutral B bypasses ExpNet: A's network draws the face as a mixed one would.
+    let network = if a.model.fingerprint == b.model.fingerprint || b.codes.neutral {
         Network::Of(a.model)
     } else {
         let net = mixed(a.model, b.model, |warp, ours, theirs| match warp {
@@ -169,37 +170,75 @@ pub fn interpolate<'m>(a: Face<'m>, b: Face<'m>, t: f32) -> Result<Edited<'m>> {
     Ok(Edited::new(codes, network))
 }
 
-/// Meshes `face` and writes `<dir>/codes.json` and `<dir>/mesh.obj`, and its network as
-/// `<dir>/model/` where it is not a plain model of its own (a mixed one, or a refined scan's,
-/// so that the codes mesh again without `--model`); returns the mesh. A network written here
-/// stores its generated weights at f32 (a blend of two f16 ones is not one).
+/// Whether `model` is a scan's own network, the one `imface fit --refine` writes beside the
+/// scan's codes (`<scan>/model/`, a refined or, refining every weight, a full model), which
+/// codes copied elsewhere must take along.
+fn is_scan_network(model: &TrainedModel) -> bool {
+    model.fingerprint != model.base_fingerprint
+        || (model.run.file_name() == Some(REFINED_MODEL.as_ref())
+            && model
+                .run
+                .parent()
+                .is_some_and(|scan| scan.join(crate::codes::CODES_FILE).is_file()))
+}
+
+/// Meshes `face` and writes `<dir>/codes.json` and `<dir>/mesh.obj`, and, where its network
+/// is a mixed one or a scan's own (refined by `imface fit --refine`), that network as
+/// `<dir>/model/`, so that the codes mesh again without `--model`; returns the mesh. A network
+/// written here stores its weights at f32 (a blend of two f16 ones is not one). A failed mesh
+/// leaves no network behind that its codes do not belong to.
 pub fn write_edited(face: Edited, dir: &Path, opts: &MeshOptions) -> Result<TriMesh> {
     let model_dir = dir.join(REFINED_MODEL);
-    let (net, like) = match face.network {
-        Network::Of(m) if m.fingerprint == m.base_fingerprint => {
+    let remove = |what: &Path| {
+        std::fs::remove_dir_all(what).with_context(|| format!("cannot remove {}", what.display()))
+    };
+    let written = match face.network {
+        Network::Of(m) if !is_scan_network(m) => {
             // A network an earlier edit left here would claim these codes.
             if model_dir.exists() {
-                std::fs::remove_dir_all(&model_dir)
-                    .with_context(|| format!("cannot remove {}", model_dir.display()))?;
+                remove(&model_dir)?;
             }
             return write_face(m, &face.codes, dir, opts);
         }
-        Network::Of(m) => (m.net.clone(), m),
-        Network::Mixed { net, like } => (*net, like),
+        // Already beside its codes (the edit's output is the fit's): nothing to copy.
+        Network::Of(m) if m.run == model_dir => return write_face(m, &face.codes, dir, opts),
+        Network::Of(m) if m.fingerprint == m.base_fingerprint => {
+            let trained = imface_run::Trainable {
+                net: m.net.clone(),
+                codes: m.codes.clone(),
+            };
+            imface_run::write_model_like(&m.run, trained, WeightPrecision::F32, &model_dir)?;
+            m
+        }
+        Network::Of(m) => {
+            write_refined(m, m.net.clone(), &model_dir)?;
+            m
+        }
+        Network::Mixed { net, like } => {
+            write_refined(like, *net, &model_dir)?;
+            like
+        }
     };
-    imface_run::write_refined_like(
-        &like.run,
-        &like.fingerprint,
-        net,
-        WeightPrecision::F32,
-        &model_dir,
-    )?;
-    let model = TrainedModel::load(&model_dir, &like.device)?;
+    let written = TrainedModel::load(&model_dir, &written.device)?;
     let codes = FaceCodes {
-        model: model.fingerprint.clone(),
+        model: written.fingerprint.clone(),
         ..face.codes
     };
-    write_face(&model, &codes, dir, opts)
+    write_face(&written, &codes, dir, opts).inspect_err(|_| {
+        let _ = std::fs::remove_dir_all(&model_dir);
+    })
+}
+
+/// `net`, a network refined from `like`'s base, written into `out` as a refined model.
+fn write_refined(like: &TrainedModel, net: ImFace, out: &Path) -> Result<()> {
+    imface_run::write_refined_like(
+        &like.run,
+        &like.base_dir,
+        &like.base_fingerprint,
+        net,
+        WeightPrecision::F32,
+        out,
+    )
 }
 
 #[cfg(test)]
@@ -361,7 +400,7 @@ mod tests {
             differing,
             warps.iter().filter(|w| **w == Warp::Expression).count()
         );
-        // A neutral B: the face is A's identity at rest, as A's own network draws it.
+        // A neutral B bypasses ExpNet: the face is A's identity at rest, on A's own network.
         let n = face(&mb, "2/neutral", true, 0.0, 0.4);
         let at_rest = transfer_expression(
             fa,
@@ -371,21 +410,9 @@ mod tests {
             },
         )
         .unwrap();
-        let points: Vec<[f32; 3]> = (0..64)
-            .map(|k| {
-                let t = k as f32 * 0.37;
-                [0.5 * t.sin(), 0.5 * (1.3 * t).cos(), 0.3 * (0.7 * t).sin()]
-            })
-            .collect();
-        let codes = at_rest.codes.clone();
-        let sdf = |net: &ImFace| {
-            let cond = ma.condition(&[&codes]);
-            sdf_many(net, &cond, &points, 64, &ma.device)
-        };
-        let (mixed, own) = (sdf(&mixed_net(at_rest)), sdf(&ma.net));
-        for (x, y) in mixed.iter().zip(&own) {
-            assert!((x - y).abs() <= 1e-6, "{x} vs {y}");
-        }
+        assert!(at_rest.codes.neutral);
+        assert_eq!(at_rest.codes.model, ma.fingerprint);
+        assert!(matches!(at_rest.network, Network::Of(m) if m.fingerprint == ma.fingerprint));
     }
 
     #[test]

@@ -29,6 +29,8 @@ pub struct TrainedModel {
     /// (`imface_run::LoadedModel::base_fingerprint`): models with the same base share the
     /// template space.
     pub base_fingerprint: String,
+    /// Where that model is (`imface_run::LoadedModel::base_dir`).
+    pub base_dir: PathBuf,
     /// The device the network is on.
     pub device: Device,
 }
@@ -42,7 +44,8 @@ impl TrainedModel {
             trained,
             fingerprint,
             base_fingerprint,
-        } = imface_run::load::load_model_with_base(run, device, &moved_base)?;
+            base_dir,
+        } = imface_run::load::load_model_with_base(run, device, &moved_shipped_base)?;
         let names = CodeNames::read(run)?;
         let names_path = run.join(CODES);
         // The names index the embedding tables: one name per row, or lookups would run off
@@ -68,6 +71,7 @@ impl TrainedModel {
             names,
             fingerprint,
             base_fingerprint,
+            base_dir,
             device: device.clone(),
         })
     }
@@ -87,6 +91,7 @@ impl TrainedModel {
             names: self.names.clone(),
             fingerprint: self.fingerprint.clone(),
             base_fingerprint: self.base_fingerprint.clone(),
+            base_dir: self.base_dir.clone(),
             device: device.clone(),
         }
     }
@@ -100,7 +105,7 @@ pub(crate) fn to_vec(t: Tensor<2>) -> Vec<f32> {
 /// the refined directory, if it was a shipped model (a clone that moved, or one installed
 /// elsewhere): the shipped model of the same name wherever `shipped::resolve` finds it. Its
 /// fingerprint is checked on load like the recorded one's.
-fn moved_base(from: &imface_run::refined::RefinedFrom) -> Option<std::path::PathBuf> {
+pub fn moved_shipped_base(from: &imface_run::refined::RefinedFrom) -> Option<std::path::PathBuf> {
     let name = from.base.file_name()?.to_str()?;
     crate::shipped::resolve(Some(name))
         .ok()

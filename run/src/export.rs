@@ -62,8 +62,15 @@ impl ModuleMapper for CastTo {
 /// Writes the finished run `run` into `out` as a model directory with its network's weights
 /// at `precision`. `out` must not exist (nothing finished is overwritten); the directory is
 /// assembled under a temporary name beside it, every file synced, and renamed into place, so
-/// a failure or a crash leaves no half-written model (and a failure no temporary either).
-pub fn export(run: &Path, out: &Path, precision: WeightPrecision, dev: &Device) -> Result<()> {
+/// a failure or a crash leaves no half-written model (and a failure no temporary either). A
+/// refined model's base is looked for where `elsewhere` says too (`crate::refined`).
+pub fn export(
+    run: &Path,
+    out: &Path,
+    precision: WeightPrecision,
+    dev: &Device,
+    elsewhere: crate::refined::FindBase,
+) -> Result<()> {
     if out.exists() {
         bail!(
             "{}: already exists; export writes a new directory",
@@ -73,7 +80,7 @@ pub fn export(run: &Path, out: &Path, precision: WeightPrecision, dev: &Device) 
     require_finished(run)?;
     if crate::refined::is_refined(run) {
         // A refined model exported stands alone: its base's weights with its own biases.
-        let model = crate::load::load_model(run, dev)?;
+        let model = crate::load::load_model_with_base(run, dev, elsewhere)?;
         let weights = encode(model.trained, precision, run)?;
         return place(stage_with(run, &[(MODEL, &weights)], out)?, out);
     }

@@ -7,7 +7,7 @@ use crate::trainable::Trainable;
 use burn::module::Module;
 use burn::store::ModuleRecord;
 use imface_model::{Embeddings, ImFace};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Runs `init` right after seeding `device`'s generator, holding the generator's lock
 /// (`imface_model::init::seed_exclusively`), so that runs started concurrently in one process
@@ -56,6 +56,9 @@ pub struct LoadedModel {
     /// models with the same base differ in their generated weights alone, so they share the
     /// template space and every weight but those.
     pub base_fingerprint: String,
+    /// Where that model is (absolute): a refined model's base as found on load, or `run`
+    /// itself. What a model refined from this one records.
+    pub base_dir: PathBuf,
 }
 
 /// The finished run or model directory `run` on `dev` (a refined one too, `crate::refined`).
@@ -71,13 +74,13 @@ pub fn load_model_with_base(
     elsewhere: crate::refined::FindBase,
 ) -> Result<LoadedModel> {
     if crate::refined::is_refined(run) {
-        let (config, trained, material, base_fingerprint) =
-            crate::refined::load_refined(run, dev, elsewhere)?;
+        let (config, trained, material, base) = crate::refined::load_refined(run, dev, elsewhere)?;
         return Ok(LoadedModel {
             config,
             trained,
             fingerprint: imface_data::fingerprint::hex(&material),
-            base_fingerprint,
+            base_fingerprint: base.base_fingerprint,
+            base_dir: base.base,
         });
     }
     let path = run.join(MODEL);
@@ -89,6 +92,8 @@ pub fn load_model_with_base(
         trained,
         base_fingerprint: fingerprint.clone(),
         fingerprint,
+        base_dir: std::path::absolute(run)
+            .with_context(|| format!("cannot resolve {}", run.display()))?,
     })
 }
 

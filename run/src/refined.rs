@@ -68,33 +68,26 @@ pub fn refined_from(dir: &Path) -> Result<RefinedFrom> {
         .with_context(|| format!("{}: not a refined model's record", path.display()))
 }
 
-/// Writes `net` (the network of the model directory `like`, fingerprint `like_fingerprint`,
-/// with its generated-weight biases refined; nothing else may differ) into `out` as a refined
-/// model directory, the biases at `precision`. Its base is `like`, or `like`'s own base when
-/// `like` is refined itself (the biases are stored whole, not as a difference, so a refined
-/// model never depends on another refined one). An existing `out` is replaced only once the
-/// new directory is complete beside it.
+/// Writes `net` (the network of the model directory `like`, with its generated-weight biases
+/// refined; nothing else may differ) into `out` as a refined model directory, the biases at
+/// `precision`. Its base is the model at `base` with fingerprint `base_fingerprint`: `like`
+/// itself, or `like`'s own base where it was found when `like` is refined too (the biases are
+/// stored whole, not as a difference, so a refined model never depends on another refined
+/// one). An existing `out` is replaced only once the new directory is complete beside it.
 pub fn write_refined_like(
     like: &Path,
-    like_fingerprint: &str,
+    base: &Path,
+    base_fingerprint: &str,
     mut net: ImFace,
     precision: WeightPrecision,
     out: &Path,
 ) -> Result<()> {
-    let (base, base_fingerprint) = if is_refined(like) {
-        let from = refined_from(like)?;
-        (from.base, from.base_fingerprint)
-    } else {
-        let base = std::path::absolute(like)
-            .with_context(|| format!("cannot resolve {}", like.display()))?;
-        (base, like_fingerprint.to_string())
-    };
-    let out_abs =
-        std::path::absolute(out).with_context(|| format!("cannot resolve {}", out.display()))?;
+    let base =
+        std::path::absolute(base).with_context(|| format!("cannot resolve {}", base.display()))?;
     let from = RefinedFrom {
-        base_relative: relative_path(&base, &out_abs),
+        base_relative: path_between(&base, out)?,
         base,
-        base_fingerprint,
+        base_fingerprint: base_fingerprint.to_string(),
     };
     let mut biases = GeneratedBiases::of(&mut net);
     if precision == WeightPrecision::F16 {
@@ -115,46 +108,59 @@ pub fn write_refined_like(
 /// shipped model of the same name where shipped models are: a clone that moved).
 pub type FindBase<'a> = &'a dyn Fn(&RefinedFrom) -> Option<PathBuf>;
 
-/// The refined directory `dir`'s config and module on `dev`, the bytes its fingerprint
-/// is taken of (the base's fingerprint, then `generated.bpk`), and the base's fingerprint. The base is looked for at its
-/// recorded path, then beside `dir`, then where `elsewhere` says; its fingerprint must match
-/// wherever it is found.
+/// The refined directory `dir`'s config and module on `dev`, the bytes its fingerprint is
+/// taken of (the base's fingerprint, then `generated.bpk`), and its base as found. The base is
+/// looked for at its recorded path, then beside `dir`, then where `elsewhere` says, and the
+/// first with the recorded fingerprint is taken.
 pub(crate) fn load_refined(
     dir: &Path,
     dev: &burn::tensor::Device,
     elsewhere: FindBase,
-) -> Result<(TrainConfig, Trainable, Vec<u8>, String)> {
+) -> Result<(TrainConfig, Trainable, Vec<u8>, RefinedFrom)> {
     let mut from = refined_from(dir)?;
     let beside = from.base_relative.as_ref().map(|r| dir.join(r));
-    let found = std::iter::once(from.base.clone())
-        .chain(beside.clone())
-        .chain(std::iter::once_with(|| elsewhere(&from)).flatten())
-        .find(|base| base.join(MODEL).is_file());
-    let Some(found) = found else {
-        let also = beside
-            .map(|b| format!(" (nor at {}, where it was beside this one)", b.display()))
-            .unwrap_or_default();
+    // The first place whose weights are the base's: a copy beside the refined directory
+    // still loads when the recorded one has since been retrained.
+    let mut looked = vec![];
+    let candidates = std::iter::once(from.base.clone())
+        .chain(beside)
+        .chain(std::iter::once_with(|| elsewhere(&from)).flatten());
+    let mut found = None;
+    for base in candidates {
+        let weights = base.join(MODEL);
+        if !weights.is_file() {
+            looked.push(format!("{}: no {MODEL}", base.display()));
+            continue;
+        }
+        let bytes = std::fs::read(&weights)
+            .with_context(|| format!("cannot read {}", weights.display()))?;
+        let fingerprint = imface_data::fingerprint::hex(&bytes);
+        if fingerprint == from.base_fingerprint {
+            found = Some((base, bytes));
+            break;
+        }
+        looked.push(format!(
+            "{}: weights changed since (fingerprint {fingerprint})",
+            base.display()
+        ));
+    }
+    let Some((found, bytes)) = found else {
         bail!(
-            "{}: refined from the model at {}, which is not there (its {MODEL} is missing){also}; \
-             put that model back there, or fit the scan again",
-            dir.display(),
-            from.base.display()
-        );
-    };
-    from.base = found;
-    let base_weights = from.base.join(MODEL);
-    let bytes = std::fs::read(&base_weights)
-        .with_context(|| format!("cannot read {}", base_weights.display()))?;
-    let fingerprint = imface_data::fingerprint::hex(&bytes);
-    if fingerprint != from.base_fingerprint {
-        bail!(
-            "{}: refined from the model at {} (fingerprint {}), whose weights have changed since \
-             (fingerprint {fingerprint}); fit the scan again",
+            "{}: refined from the model at {} (fingerprint {}), which is not there as it was \
+             ({}); put that model back there, or fit the scan again",
             dir.display(),
             from.base.display(),
-            from.base_fingerprint
+            from.base_fingerprint,
+            looked.join("; ")
         );
-    }
+    };
+    // Found elsewhere than recorded (through `..`): as the file system has it, for what a
+    // model refined from this one records.
+    from.base = if found == from.base {
+        found
+    } else {
+        std::fs::canonicalize(&found).unwrap_or(found)
+    };
     let (config, mut trained) = crate::load::load_trained_from(&from.base, bytes, dev)?;
     let path = dir.join(GENERATED);
     let generated =
@@ -180,7 +186,29 @@ pub(crate) fn load_refined(
     }
     let mut material = from.base_fingerprint.clone().into_bytes();
     material.extend_from_slice(&generated);
-    Ok((config, trained, material, from.base_fingerprint))
+    Ok((config, trained, material, from))
+}
+
+/// The path from the directory `out` (created if missing) to the directory `base`, both
+/// resolved as the file system has them (symbolic links followed, `..` taken out: a `..` read
+/// from `out` is the file system's), or `None` where none leads (another drive or root).
+fn path_between(base: &Path, out: &Path) -> Result<Option<PathBuf>> {
+    let canonical = |p: &Path| {
+        std::fs::canonicalize(p).with_context(|| format!("cannot resolve {}", p.display()))
+    };
+    let parent = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    std::fs::create_dir_all(parent)
+        .with_context(|| format!("cannot create {}", parent.display()))?;
+    let name = out
+        .file_name()
+        .with_context(|| format!("{}: not a directory's name", out.display()))?;
+    Ok(relative_path(
+        &canonical(base)?,
+        &canonical(parent)?.join(name),
+    ))
 }
 
 /// The path that leads from the directory `from` to `to` (both absolute, neither with `..` in
@@ -199,8 +227,37 @@ fn relative_path(to: &Path, from: &Path) -> Option<PathBuf> {
 
 #[cfg(test)]
 mod tests {
-    use super::relative_path;
+    use super::{path_between, relative_path};
     use std::path::{Path, PathBuf};
+
+    /// Written from an output path with `..` in it, or reached through a symbolic link, the
+    /// relative path still leads to the base, as the file system follows it.
+    #[test]
+    fn the_path_between_two_directories_is_the_file_systems() {
+        let t = tempfile::tempdir().unwrap();
+        let root = t.path();
+        let base = root.join("models/base");
+        std::fs::create_dir_all(&base).unwrap();
+        std::fs::create_dir_all(root.join("work")).unwrap();
+        let mut outs = vec![root.join("work/../fits/002/neutral/model")];
+        #[cfg(unix)]
+        {
+            std::fs::create_dir_all(root.join("deep/real")).unwrap();
+            std::os::unix::fs::symlink(root.join("deep/real"), root.join("link")).unwrap();
+            outs.push(root.join("link/fits/model"));
+        }
+        for out in outs {
+            let rel = path_between(&base, &out).unwrap().expect("one root");
+            std::fs::create_dir_all(&out).unwrap();
+            assert_eq!(
+                out.join(&rel).canonicalize().unwrap(),
+                base.canonicalize().unwrap(),
+                "{} + {}",
+                out.display(),
+                rel.display()
+            );
+        }
+    }
 
     #[test]
     fn a_relative_path_leads_from_one_directory_to_the_other() {

@@ -23,7 +23,8 @@ pub struct ExportArgs {
 pub fn run(a: &ExportArgs) -> Result<ExitCode> {
     let run = imface_infer::shipped::resolve(Some(&a.model))?;
     let dev = device(BackendKind::Flex, Precision::F32)?;
-    imface_run::export(&run, &a.out, a.precision, &dev)?;
+    let moved = imface_infer::trained::moved_shipped_base;
+    imface_run::export(&run, &a.out, a.precision, &dev, &moved)?;
     let weights = a.out.join(imface_run::files::MODEL);
     let size = std::fs::metadata(&weights)
         .with_context(|| format!("cannot read {}", weights.display()))?

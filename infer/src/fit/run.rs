@@ -433,9 +433,14 @@ fn refine_scan(
     match cfg.refine.weights {
         // Only the generated-weight biases differ from the shared model: they alone are
         // written, beside the shared model's path and fingerprint (~0.2 MB, not 9.9).
-        RefinedWeights::Generated => {
-            imface_run::write_refined_like(&model.run, &model.fingerprint, r.net, precision, &path)?
-        }
+        RefinedWeights::Generated => imface_run::write_refined_like(
+            &model.run,
+            &model.base_dir,
+            &model.base_fingerprint,
+            r.net,
+            precision,
+            &path,
+        )?,
         RefinedWeights::Network => {
             let trained = imface_run::Trainable {
                 net: r.net,

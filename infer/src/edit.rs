@@ -246,7 +246,6 @@ mod tests {
     use super::*;
     use burn::module::{Module, ModuleVisitor};
     use imface_model::backend::{BackendKind, Precision, device};
-    use imface_model::parallel::sdf_many;
     use imface_model::{Embeddings, ModelConfig};
     use imface_run::{CodeNames, TrainConfig};
 
@@ -284,6 +283,7 @@ mod tests {
             },
             fingerprint: format!("base+{shift}"),
             base_fingerprint: "base".into(),
+            base_dir: "base".into(),
             device: dev,
         }
     }

@@ -96,14 +96,12 @@ pub(crate) struct ShiftSums {
 impl ShiftSums {
     /// Adds `shift`'s values.
     pub(crate) fn add(&mut self, shift: &GeneratedShift) {
-        if self.sums.is_empty() {
-            self.sums = shift
-                .values()
-                .map(|(v, dims)| (vec![0.0; v.len()], dims))
-                .collect();
-        }
-        for ((sum, _), (v, _)) in self.sums.iter_mut().zip(shift.values()) {
-            for (a, x) in sum.iter_mut().zip(v) {
+        let first = self.sums.is_empty();
+        for (k, (v, dims)) in shift.values().enumerate() {
+            if first {
+                self.sums.push((vec![0.0; v.len()], dims));
+            }
+            for (a, x) in self.sums[k].0.iter_mut().zip(v) {
                 *a += x as f64;
             }
         }

@@ -276,9 +276,11 @@ fn killed_runs_finish_complete_and_equal_to_uninterrupted_ones() {
     println!("{hits} of {} kills hit a running process", 3 * KILLS);
     assert!(hits >= KILLS, "the kills came too late to test anything");
     nothing_half_written(&dir.path().join("fit"));
+    // The default fit refines: each scan's codes and the generated weights of its own network
+    // (`model/`, whose code names are a codes.json of their own) as the uninterrupted run's.
     let codes: Vec<PathBuf> = files(&dir.path().join("fit_ref"))
         .into_iter()
-        .filter(|f| f.ends_with("codes.json"))
+        .filter(|f| f.ends_with("codes.json") && !f.parent().unwrap().ends_with("model"))
         .collect();
     assert_eq!(codes.len(), 4);
     for f in codes {
@@ -289,5 +291,8 @@ fn killed_runs_finish_complete_and_equal_to_uninterrupted_ones() {
             "{}",
             rel.display()
         );
+        let generated = rel.parent().unwrap().join("model/generated.bpk");
+        let bytes = |root: &str| std::fs::read(dir.path().join(root).join(&generated)).unwrap();
+        assert!(bytes("fit_ref") == bytes("fit"), "{}", generated.display());
     }
 }

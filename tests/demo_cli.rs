@@ -122,20 +122,39 @@ fn the_demo_runs_every_stage_reports_four_methods_and_a_rerun_reuses_them() {
         metrics["shipped"]["label"],
         imface_infer::shipped::DEFAULT_MODEL
     );
-    // Each refined fit has a network of its own, only its generated weights stored.
-    let mut refined = 0;
-    for id in std::fs::read_dir(out.join("shipped/refined")).unwrap() {
-        let id = id.unwrap().path();
-        if id.is_dir() && id.file_name().unwrap() != "preprocessed" {
-            for scan in std::fs::read_dir(&id).unwrap() {
-                let model = scan.unwrap().path().join("model");
-                assert!(model.join("refined.json").is_file(), "{}", model.display());
-                assert!(model.join("generated.bpk").is_file(), "{}", model.display());
-                refined += 1;
+    // Each refined fit has a network of its own, only its generated weights stored; the
+    // codes-only fits (the trained model's, the shipped model's by its codes) have none,
+    // although `imface fit` refines by default.
+    let scan_dirs = |fits: &str| {
+        let mut scans = vec![];
+        for id in std::fs::read_dir(out.join(fits)).unwrap() {
+            let id = id.unwrap().path();
+            if id.is_dir() && id.file_name().unwrap() != "preprocessed" {
+                for scan in std::fs::read_dir(&id).unwrap() {
+                    scans.push(scan.unwrap().path());
+                }
             }
         }
+        scans
+    };
+    let refined = scan_dirs("shipped/refined");
+    assert_eq!(refined.len(), 2, "refined fits under shipped/refined");
+    for scan in &refined {
+        let model = scan.join("model");
+        assert!(model.join("refined.json").is_file(), "{}", model.display());
+        assert!(model.join("generated.bpk").is_file(), "{}", model.display());
     }
-    assert_eq!(refined, 2, "refined networks under shipped/refined");
+    for fits in ["fit", "shipped/fit"] {
+        let scans = scan_dirs(fits);
+        assert_eq!(scans.len(), 2, "fits under {fits}");
+        for scan in scans {
+            assert!(
+                !scan.join("model").exists(),
+                "{} has a network",
+                scan.display()
+            );
+        }
+    }
     // Ten fitting steps with the converged shipped model land closer than a tiny network
     // trained for two epochs on two identities.
     assert!(

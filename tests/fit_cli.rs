@@ -97,7 +97,20 @@ fn fit(input: &str, out: &str, steps: &str) -> std::process::Output {
     fit_with(input, out, steps, &[])
 }
 
+/// `imface fit` of `input` with the test run: the codes alone (`--codes-only`), which most of
+/// these tests are about, unless `extra` says how to refine (`--refine`).
 fn fit_with(input: &str, out: &str, steps: &str, extra: &[&str]) -> std::process::Output {
+    let refines = extra.iter().any(|a| a.starts_with("--refine"));
+    let mut extra = extra.to_vec();
+    if !refines {
+        extra.insert(0, "--codes-only");
+    }
+    fit_as_given(input, out, steps, &extra)
+}
+
+/// `imface fit` of `input` with the test run and `extra` as given (the embedded
+/// configs/fit.toml refines by default).
+fn fit_as_given(input: &str, out: &str, steps: &str, extra: &[&str]) -> std::process::Output {
     let run = path("run");
     let mut args = vec![
         "fit",
@@ -915,18 +928,36 @@ fn a_diverging_refinement_fails_by_name_and_keeps_the_earlier_fit() {
     assert_eq!(summary["scans"][0]["status"], "failed", "{summary}");
 }
 
-/// `--refine` without a number fits the generated weights with the codes (`refine.joint`), no
-/// steps after them; with a number, that many steps after the codes and no joint fit.
+/// The default fit, and `--refine` without a number, fit the generated weights with the codes
+/// (`refine.joint`), no steps after them; with a number, that many steps after the codes and no
+/// joint fit; `--codes-only` and `--refine 0` fit the codes alone (no refinement in the
+/// settings' record, no network of the scan's own).
 #[test]
 fn a_bare_refine_flag_fits_the_generated_weights_with_the_codes() {
     let scan = fixture().join("samples/001/neutral");
     for (out, extra, joint, steps) in [
+        ("refine_default", vec![], true, 0),
         ("refine_bare", vec!["--refine"], true, 0),
         ("refine_after", vec!["--refine", "2"], false, 2),
+        ("refine_none", vec!["--codes-only"], false, 0),
+        ("refine_zero", vec!["--refine", "0"], false, 0),
     ] {
-        let o = fit_with(scan.to_str().unwrap(), &path(out), "2", &extra);
+        let o = fit_as_given(scan.to_str().unwrap(), &path(out), "2", &extra);
         assert!(o.status.success(), "{}", text(&o));
         let summary = json(&fixture().join(out).join("summary.json"));
+        let network = fixture().join(out).join("001/neutral/model");
+        if !joint && steps == 0 {
+            assert!(
+                summary["config"].get("refine").is_none(),
+                "{out}: {summary}"
+            );
+            assert!(
+                summary["scans"][0].get("refined").is_none(),
+                "{out}: {summary}"
+            );
+            assert!(!network.exists(), "{out}: a network of the scan's own");
+            continue;
+        }
         let refine = &summary["config"]["refine"];
         assert_eq!(refine["steps"], steps, "{out}: {summary}");
         assert_eq!(
@@ -938,7 +969,17 @@ fn a_bare_refine_flag_fits_the_generated_weights_with_the_codes() {
             summary["scans"][0]["refined"]["loss"].is_number(),
             "{out}: {summary}"
         );
+        assert!(network.join("refined.json").is_file(), "{out}: no network");
     }
+    // --codes-only and --refine N say opposite things.
+    let o = fit_as_given(
+        scan.to_str().unwrap(),
+        &path("refine_conflict"),
+        "2",
+        &["--codes-only", "--refine", "2"],
+    );
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("--codes-only"), "{}", text(&o));
 }
 
 /// Every float parameter of `net` as numbers, in the module's visiting order.

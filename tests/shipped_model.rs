@@ -116,8 +116,10 @@ fn mean_chamfer(tmp: &Path, pred: &str, out: &str) -> f64 {
         .expect("a mean Chamfer")
 }
 
+/// A held-out scan fitted by its codes alone (`--codes-only`, the paper's fit) without being
+/// told the model lands under the card's codes-only bound.
 #[test]
-fn fits_a_held_out_raw_scan_without_being_told_the_model() {
+fn fits_a_held_out_raw_scan_by_its_codes_without_being_told_the_model() {
     let card = card();
     let bound = card["test"]["chamfer_bound_mm"].as_f64().expect("a bound");
     let identity = card["test"]["identity"]
@@ -125,7 +127,11 @@ fn fits_a_held_out_raw_scan_without_being_told_the_model() {
         .expect("an identity number");
     let expression = card["test"]["expression"].as_str().expect("an expression");
     let tmp = tempfile::tempdir().unwrap();
-    let chamfer = fit_raw_scan(tmp.path(), identity, expression, &[]);
+    let chamfer = fit_raw_scan(tmp.path(), identity, expression, &["--codes-only"]);
+    let own_network = tmp
+        .path()
+        .join(format!("fit/{identity:03}/{expression}/model"));
+    assert!(!own_network.exists(), "--codes-only wrote a network");
     eprintln!("held-out {identity:03}/{expression}: Chamfer {chamfer:.3} mm (bound {bound})");
     assert!(
         chamfer <= bound,
@@ -160,8 +166,8 @@ fn a_refined_fit_of_the_held_out_scan_lands_under_its_own_bound() {
     );
 }
 
-/// A scan the model was trained on, fitted anew with the default fit, comes back about as close
-/// as its own training codes do. The fit of before 2026-12-20 (noise around zero, lr 1e-2)
+/// A scan the model was trained on, fitted anew with the default fit (which refines the scan's
+/// generated weights with its codes), comes back about as close as its own training codes do. The fit of before 2026-12-20 (noise around zero, lr 1e-2)
 /// carried the codes ten times further out than any training code and fitted this scan
 /// (001/jaw_left) 24 % worse than its training codes (0.452 against 0.366 mm); today's (the
 /// nearest training face, lr 3e-3) 1 % better (0.362; 0.356 with 225 steps of 512 points since
@@ -172,6 +178,11 @@ fn fits_its_own_training_scan_as_well_as_its_training_codes() {
     let (identity, expression) = (1, "jaw_left");
     let fitted = fit_raw_scan(tmp.path(), identity, expression, &[]);
     let name = format!("{identity:03}/{expression}");
+    let own_network = tmp.path().join("fit").join(&name).join("model");
+    assert!(
+        own_network.join("refined.json").is_file(),
+        "the default fit did not refine {name}"
+    );
     let mesh = tmp.path().join("codes_mesh").join(&name).join("mesh.obj");
     std::fs::create_dir_all(mesh.parent().unwrap()).unwrap();
     let o = imface(&[

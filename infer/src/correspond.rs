@@ -7,7 +7,7 @@
 //! mirrored match would show).
 //!
 //! Each face is meshed and warped by its own network: two networks refined from one model
-//! (`imface fit --refine`, each scan's generated weights its own) share the template, so their
+//! (`imface fit`'s default refinement, each scan's generated weights its own) share the template, so their
 //! faces correspond through it as two faces of one network do.
 use crate::codes::FaceCodes;
 use crate::edit::{Face, ensure_one_model};

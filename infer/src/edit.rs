@@ -1,8 +1,8 @@
 //! Editing faces in code space: give face A the expression of face B (swap z_exp, keep
 //! z_id), or blend two faces' codes linearly.
 //!
-//! The two faces may belong to two networks refined from one model (`imface fit --refine`:
-//! each scan's generated weights, the hypernetworks' output biases, its own). Their networks
+//! The two faces may belong to two networks refined from one model (`imface fit`'s default
+//! refinement: each scan's generated weights, the hypernetworks' output biases, its own). Their networks
 //! then differ in those biases alone, IDNet's and ExpNet's, so an edit mixes them as it mixes
 //! the codes: A's identity with B's expression takes IDNet's generated weights from A's network
 //! and ExpNet's from B's; a blend blends them. Such a face's network is neither input's, and
@@ -170,7 +170,7 @@ pub fn interpolate<'m>(a: Face<'m>, b: Face<'m>, t: f32) -> Result<Edited<'m>> {
     Ok(Edited::new(codes, network))
 }
 
-/// Whether `model` is a scan's own network, the one `imface fit --refine` writes beside the
+/// Whether `model` is a scan's own network, the one a refined `imface fit` writes beside the
 /// scan's codes (`<scan>/model/`, a refined or, refining every weight, a full model), which
 /// codes copied elsewhere must take along.
 fn is_scan_network(model: &TrainedModel) -> bool {
@@ -183,7 +183,7 @@ fn is_scan_network(model: &TrainedModel) -> bool {
 }
 
 /// Meshes `face` and writes `<dir>/codes.json` and `<dir>/mesh.obj`, and, where its network
-/// is a mixed one or a scan's own (refined by `imface fit --refine`), that network as
+/// is a mixed one or a scan's own (refined by `imface fit`), that network as
 /// `<dir>/model/`, so that the codes mesh again without `--model`; returns the mesh. A network
 /// written here stores its weights at f32 (a blend of two f16 ones is not one). A failed mesh
 /// leaves no network behind that its codes do not belong to.

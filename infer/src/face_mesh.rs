@@ -56,7 +56,7 @@ pub const MESH_FILE: &str = "mesh.obj";
 
 /// Meshes each codes file of `codes_files` that has no `mesh.obj` beside it yet (a refit
 /// removes the old one), writing it there, with the network it belongs to: the one refined
-/// beside it (`imface fit --refine`; read from the codes' directory, not the path recorded when
+/// beside it (a refined `imface fit`, the default; read from the codes' directory, not the path recorded when
 /// it was written, so moved outputs still mesh), else `model`. A progress bar counts them.
 /// Returns how many were meshed.
 pub fn mesh_missing(

@@ -1,4 +1,4 @@
-//! A model refined from another on one scan (`imface fit --refine`, the generated weights):
+//! A model refined from another on one scan (`imface fit`'s default refinement, the generated weights):
 //! its directory holds the base model's small files (config, code names, template landmarks,
 //! preprocessing settings), `refined.json` naming the base (its path and fingerprint), and
 //! `generated.bpk`, the generated-weight biases that differ from the base's

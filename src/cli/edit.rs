@@ -1,6 +1,6 @@
 //! `imface edit`: give face A the expression of face B (A's z_id with B's
-//! z_exp), or interpolate from A to B; codes, meshes and a strip of renders. Faces fitted with
-//! `--refine` bring their own networks (`imface_infer::edit`).
+//! z_exp), or interpolate from A to B; codes, meshes and a strip of renders. Refined faces
+//! (`imface fit`'s default) bring their own networks (`imface_infer::edit`).
 use super::model_arg::{ModelArg, Networks};
 use anyhow::{Result, bail};
 use imface_geometry::MeshOptions;

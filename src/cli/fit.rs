@@ -1,9 +1,10 @@
-//! `imface fit`: fresh codes for new scans with the network frozen (paper
-//! Sec. 3.4). Raw scans with landmarks, preprocessed scans or point clouds;
+//! `imface fit`: fresh codes for new scans (paper Sec. 3.4), by default with
+//! the mini-net weights generated for each scan fitted with them. Raw scans with landmarks, preprocessed scans or point clouds;
 //! a whole directory at once. Writes `<out>/<name>/codes.json` (what
 //! `imface mesh --codes` reads) and `<out>/summary.json`; with `--mesh`
-//! also `<out>/<name>/mesh.obj`; with `--refine` the network fine-tuned on
-//! each scan, `<out>/<name>/model/`, which its codes and mesh belong to.
+//! also `<out>/<name>/mesh.obj`; and, by default (not with `--codes-only`), the
+//! network fine-tuned on each scan, `<out>/<name>/model/`, which its codes and
+//! mesh belong to.
 use super::model_arg::ModelArg;
 use anyhow::Result;
 use imface_data::ScanId;
@@ -42,12 +43,17 @@ pub struct FitArgs {
     pub steps: Option<usize>,
     #[arg(long)]
     pub lr: Option<f64>,
-    /// Refine the network on each scan (its own model, `<out>/<name>/model/`): without a
-    /// number, the generated weights are fitted with the codes at every step (`refine.joint`:
-    /// closer surfaces in the codes' time); with one, that many steps more after the codes,
-    /// the codes held (`refine.steps`); 0: off.
-    #[arg(long, num_args = 0..=1, value_name = "STEPS")]
+    /// How the network is refined on each scan (its own model, `<out>/<name>/model/`; the
+    /// embedded configs/fit.toml refines by default): without a number, the generated weights
+    /// are fitted with the codes at every step (`refine.joint`: closer surfaces in the codes'
+    /// time); with one, that many steps after the codes fitted alone, the codes held
+    /// (`refine.steps`, `refine.joint` off); 0: the codes alone, as --codes-only.
+    #[arg(long, num_args = 0..=1, value_name = "STEPS", conflicts_with = "codes_only")]
     pub refine: Option<Option<usize>>,
+    /// The paper's fit: the codes alone, read with the shared network as it is (no network of
+    /// the scan's own; `refine.joint=false`, `refine.steps=0`).
+    #[arg(long)]
+    pub codes_only: bool,
     /// Refit scans that a previous run finished.
     #[arg(long)]
     pub force: bool,
@@ -59,7 +65,13 @@ pub struct FitArgs {
 }
 
 pub fn run(a: &FitArgs) -> Result<ExitCode> {
-    let mut overrides: Vec<Override> = a.set.iter().map(|s| s.as_str().into()).collect();
+    let mut overrides: Vec<Override> = vec![];
+    if a.codes_only {
+        // Before --set: a refine key given there explicitly still counts.
+        overrides.push(Override::flag("--codes-only", "refine.joint=false"));
+        overrides.push(Override::flag("--codes-only", "refine.steps=0"));
+    }
+    overrides.extend(a.set.iter().map(|s| s.as_str().into()));
     if let Some(s) = a.steps {
         overrides.push(Override::flag(format!("--steps {s}"), format!("steps={s}")));
     }
@@ -67,10 +79,11 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
         overrides.push(Override::flag(format!("--lr {lr}"), format!("lr={lr}")));
     }
     match a.refine {
-        Some(Some(n)) => overrides.push(Override::flag(
-            format!("--refine {n}"),
-            format!("refine.steps={n}"),
-        )),
+        Some(Some(n)) => {
+            let flag = format!("--refine {n}");
+            overrides.push(Override::flag(&flag, "refine.joint=false"));
+            overrides.push(Override::flag(flag, format!("refine.steps={n}")));
+        }
         Some(None) => overrides.push(Override::flag("--refine", "refine.joint=true")),
         None => {}
     }

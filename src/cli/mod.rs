@@ -60,8 +60,8 @@ enum Command {
     Export(export::ExportArgs),
     /// Marching cubes of a trained model's SDF for given codes (or a training scan).
     Mesh(mesh::MeshArgs),
-    /// Fit new scans (raw, preprocessed or point clouds): fresh codes, the network frozen (with
-    /// `--refine`, its weights generated for each scan fitted too).
+    /// Fit new scans (raw, preprocessed or point clouds): fresh codes, and the weights the
+    /// network generates for each scan fitted with them (`--codes-only`: the codes alone).
     Fit(fit::FitArgs),
     /// Dense correspondence of two faces through the template space (colour transfer).
     Correspond(correspond::CorrespondArgs),

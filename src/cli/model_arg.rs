@@ -1,6 +1,6 @@
 //! The `--model` argument of every command that needs a trained network: a run directory or
 //! a shipped model's name (`imface_infer::shipped`), the default model when left out (or, for
-//! codes written by `imface fit --refine`, the network refined beside them: [`Networks`]).
+//! codes of a refined fit, `imface fit`'s default, the network refined beside them: [`Networks`]).
 use anyhow::{Result, bail};
 use imface_infer::codes::{FaceCodes, codes_files, resolve};
 use imface_infer::fit::refine::refined_model_beside;
@@ -25,8 +25,8 @@ impl ModelArg {
     }
 }
 
-/// The networks codes are read with: without `--model`, a codes file that `imface fit
-/// --refine` wrote beside its scan's own network is read with that network (where the default
+/// The networks codes are read with: without `--model`, a codes file that a refined `imface
+/// fit` (the default) wrote beside its scan's own network is read with that network (where the default
 /// model would refuse it); everything else with the model `--model` names, or the default.
 /// Each network is loaded once.
 pub struct Networks<'a> {

@@ -1,8 +1,8 @@
 //! `imface demo`: the main job on the embedded default (ICT-FaceKit synth),
 //! end to end: synthesise training and held-out identities, preprocess both,
-//! train ImFace (`configs/demo.toml`), fit the held-out scans with the
-//! network frozen (and with the shipped model, `models/ict-v5`, by its codes and
-//! refined on each scan), mesh them,
+//! train ImFace (`configs/demo.toml`), fit the held-out scans with it by
+//! their codes alone (and with the shipped model, `models/ict-v5`, by its codes
+//! and refined on each scan as `imface fit` does by default), mesh them,
 //! evaluate against the ground truth, build and
 //! fit the PCA baseline on the same scans, render, and write `report.md` and
 //! `metrics.json`. A rerun skips finished stages and resumes an interrupted
@@ -157,15 +157,13 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
         )),
         None => None,
     };
-    // And refined on each scan (`imface fit --refine`: the generated weights fitted with the
+    // And refined on each scan (`imface fit` by default: the generated weights fitted with the
     // codes, in the same steps): the closest the shipped model comes to a new face.
     let refined_label = shipped.as_ref().map(|(name, _)| format!("{name}, refined"));
     let refined_eval = match (&shipped, &refined_label) {
         (Some((_, m)), Some(label)) => {
-            let mut refined = held_out.fit.clone();
-            refined.refine.joint = true;
             let held_out = HeldOut {
-                fit: refined,
+                fit: refined_fit(a)?,
                 ..held_out.clone()
             };
             Some(fit_and_evaluate(
@@ -225,17 +223,16 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The held-out scans and how they are fitted (`configs/fit.toml` with `--fit-set`), meshed and
-/// evaluated.
+/// The held-out scans and how they are fitted (`configs/fit.toml` with `--fit-set`, the codes
+/// alone: what each model reaches by its codes, whatever `--fit-set` says of `refine`), meshed
+/// and evaluated.
 fn held_out(a: &DemoOptions) -> Result<HeldOut> {
-    let fit_set: Vec<Override> = a
-        .fit_set
-        .iter()
-        .map(|s| Override::flag(format!("--fit-set {s}"), s.as_str()))
-        .collect();
+    let mut fit = FitConfig::embedded(&fit_overrides(a))?;
+    fit.refine.joint = false;
+    fit.refine.steps = 0;
     Ok(HeldOut {
         gt: a.out.join("samples").join("test"),
-        fit: FitConfig::embedded(&fit_set)?,
+        fit,
         eval: EvalOptions {
             points: a.eval_points,
             icp: Some(IcpOptions::default()),
@@ -243,6 +240,25 @@ fn held_out(a: &DemoOptions) -> Result<HeldOut> {
         },
         resolution: a.resolution,
     })
+}
+
+/// `--fit-set`'s overrides of `configs/fit.toml`, blamed on the flag.
+fn fit_overrides(a: &DemoOptions) -> Vec<Override> {
+    a.fit_set
+        .iter()
+        .map(|s| Override::flag(format!("--fit-set {s}"), s.as_str()))
+        .collect()
+}
+
+/// The shipped model's refined row: `configs/fit.toml` as `imface fit` runs it (the generated
+/// weights fitted with the codes), with `--fit-set`; the joint fit if `--fit-set` turned every
+/// refinement off.
+fn refined_fit(a: &DemoOptions) -> Result<FitConfig> {
+    let mut fit = FitConfig::embedded(&fit_overrides(a))?;
+    if !fit.refine.enabled() {
+        fit.refine.joint = true;
+    }
+    Ok(fit)
 }
 
 /// The PCA baseline built from the training scans, fitted to the held-out ones into `pca_fit`,
@@ -348,7 +364,7 @@ fn facts(
             a.test_expressions
         ),
         format!(
-            "ImFace: {} epochs of {} scans x {} points per step (configs/demo.toml), lr {:e}; fitting: {} steps x {} points per scan (configs/fit.toml); meshes at {}^3.",
+            "ImFace: {} epochs of {} scans x {} points per step (configs/demo.toml), lr {:e}; fitting: {} steps x {} points per scan (configs/fit.toml), the codes alone; meshes at {}^3.",
             train_cfg.optim.epochs,
             train_cfg.optim.batch_scans,
             train_cfg.data.points_per_scan,
@@ -359,7 +375,7 @@ fn facts(
         ),
         match shipped {
             Some((name, m)) => format!(
-                "{name}: the shipped model ({}), trained on {} identities x {} expressions ({} scans) for {} epochs of {} points per scan; fitted with the same settings, and refined on each scan (`{name}, refined`: `imface fit --refine`, the mini-net weights generated for the scan fitted with its codes in the same steps; each scan gets a network of its own).",
+                "{name}: the shipped model ({}), trained on {} identities x {} expressions ({} scans) for {} epochs of {} points per scan; fitted with the same settings, the codes alone (`imface fit --codes-only`), and refined on each scan as `imface fit` does by default (`{name}, refined`: the mini-net weights generated for the scan fitted with its codes in the same steps; each scan gets a network of its own).",
                 m.run.display(),
                 m.names.identities.len(),
                 m.names.expressions.len(),

@@ -1,5 +1,6 @@
-//! Test-time fitting (paper Sec. 3.4): the network frozen, fresh codes
-//! (z_exp, z_id) per scan, minimising sdf + eikonal + embedding, plus the
+//! Test-time fitting (paper Sec. 3.4): fresh codes (z_exp, z_id) per scan,
+//! the network frozen (or, with `refine.joint`, `imface fit`'s default, its
+//! generated weights fitted too: `generated.rs`), minimising sdf + eikonal + embedding, plus the
 //! normal term where normals are known and the landmark term where landmarks
 //! are, with Adam.
 //!
@@ -113,9 +114,10 @@ pub struct FitConfig {
     /// covariance, in (0, 1] (1: isotropic around the codes' mean).
     #[serde(default = "default_prior_shrinkage")]
     pub prior_shrinkage: f64,
-    /// After the codes, the network fine-tuned on each scan (`refine.rs`); off by default.
-    /// Left out of the settings' record while off, so that fits made before it existed keep
-    /// their fingerprints and are not refitted.
+    /// The network fine-tuned on each scan, with the codes or after them (`refine.rs`): on in
+    /// the embedded `configs/fit.toml` (the generated weights fitted with the codes), off in a
+    /// file without the `[refine]` table. Left out of the settings' record while off, so that
+    /// codes-only fits made before it existed keep their fingerprints and are not refitted.
     #[serde(default, skip_serializing_if = "refine::RefineConfig::is_off")]
     pub refine: refine::RefineConfig,
 }

@@ -1,7 +1,7 @@
 //! Refinement (`[refine]` of the fit config, `imface fit --refine STEPS`): after a scan's
 //! codes are fitted, the network is fine-tuned on that one scan, its codes held where the fit
-//! left them, on the fit's terms and weights. (Bare `--refine`, `refine.joint`, moves the same
-//! generated weights with the codes during their fit instead: `generated.rs`, `fit_group`.)
+//! left them, on the fit's terms and weights. (`refine.joint`, `imface fit`'s default and bare `--refine`,
+//! moves the same generated weights with the codes during their fit instead: `generated.rs`, `fit_group`.)
 //! By default only the hypernetworks' output biases move: the mini-net weights generated for
 //! this scan's codes (~45k numbers), shifted as the scan asks; the template, the fusion and
 //! landmark nets stay the shared model's.
@@ -134,7 +134,8 @@ impl RefineConfig {
         if self.joint && self.weights != RefinedWeights::Generated {
             bail!(
                 "refine.joint moves the generated weights with the codes, a shift per scan; \
-                 with refine.weights = \"network\" set refine.joint=false and use refine.steps"
+                 with refine.weights = \"network\" set refine.joint=false and use refine.steps \
+                 (`imface fit --refine N` turns refine.joint off)"
             );
         }
         Ok(())
@@ -241,10 +242,18 @@ mod tests {
     }
 
     #[test]
-    fn refinement_is_off_unless_asked_for_and_its_settings_are_checked() {
+    fn the_embedded_fit_refines_jointly_and_a_file_without_the_table_does_not() {
         let cfg = parsed(&[]).unwrap();
-        assert!(!cfg.refine.enabled());
+        assert!(
+            cfg.refine.joint && cfg.refine.steps == 0,
+            "{:?}",
+            cfg.refine
+        );
         assert_eq!(cfg.refine.weights, RefinedWeights::Generated);
+        let bare = "steps = 10\nlr = 0.003\nfinal_lr_fraction = 0.2\npoints_per_scan = 64\n\
+                    surface_fraction = 0.8\nscans_per_group = 1\ninit_std = 0.01\nseed = 0\n";
+        let own = FitConfig::parse(bare, "own.toml", &[]).unwrap();
+        assert!(!own.refine.enabled(), "{:?}", own.refine);
         let on = parsed(&["refine.steps=300", "refine.precision=f32"]).unwrap();
         assert_eq!(
             (on.refine.steps, on.refine.precision),
@@ -262,9 +271,15 @@ mod tests {
             assert!(e.contains(key), "{set}: {e}");
         }
         // A joint fit shifts the generated weights per scan; every weight cannot be.
-        assert!(parsed(&["refine.joint=true"]).unwrap().refine.enabled());
-        let e = parsed(&["refine.joint=true", "refine.weights=network"]).unwrap_err();
-        assert!(e.contains("refine.joint"), "{e}");
+        assert!(!parsed(&["refine.joint=false"]).unwrap().refine.enabled());
+        let e = parsed(&["refine.weights=network"]).unwrap_err();
+        assert!(e.contains("refine.joint=false"), "{e}");
+        let network = parsed(&[
+            "refine.joint=false",
+            "refine.weights=network",
+            "refine.steps=3",
+        ]);
+        assert_eq!(network.unwrap().refine.weights, RefinedWeights::Network);
     }
 
     #[test]
@@ -283,9 +298,11 @@ mod tests {
     #[test]
     fn a_fit_without_refinement_records_the_settings_it_recorded_before() {
         // Fits made before refinement existed keep their fingerprints (no `refine` key).
-        let off = serde_json::to_string(&parsed(&[]).unwrap()).unwrap();
+        let off = parsed(&["refine.joint=false"]).unwrap();
+        let off = serde_json::to_string(&off).unwrap();
         assert!(!off.contains("refine"), "{off}");
-        let on = serde_json::to_string(&parsed(&["refine.steps=3"]).unwrap()).unwrap();
+        let on = serde_json::to_string(&parsed(&[]).unwrap()).unwrap();
         assert!(on.contains("\"refine\""), "{on}");
+        assert!(on.contains("\"joint\":true"), "{on}");
     }
 }

@@ -516,13 +516,17 @@ fn a_point_cloud_in_the_model_frame_is_fitted() {
     let cloud = fixture().join("clouds");
     std::fs::create_dir_all(&cloud).unwrap();
     std::fs::write(cloud.join("face.xyz"), text_cloud).unwrap();
-    let o = fit(cloud.to_str().unwrap(), &path("fit_points"), "60");
+    // As `imface fit` runs by default: the codes and the generated weights together.
+    let o = fit_as_given(cloud.to_str().unwrap(), &path("fit_points"), "60", &[]);
     assert!(o.status.success(), "{}", text(&o));
     let s = json(&fixture().join("fit_points/summary.json"));
     let scan = &s["scans"][0];
     assert_eq!(scan["name"], "face");
     assert_eq!(scan["terms"]["normal"], 0.0, "no normals, no normal term");
     assert!(scan["loss"].as_f64().unwrap() < scan["initial_loss"].as_f64().unwrap());
+    let network = fixture().join("fit_points/face/model");
+    let refined = TrainedModel::load(&network, &model().device).unwrap();
+    FaceCodes::read(&fixture().join("fit_points/face/codes.json"), &refined).unwrap();
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! `imface fit`: fresh codes for new scans (paper Sec. 3.4), by default with
-//! the mini-net weights generated for each scan fitted with them. Raw scans with landmarks, preprocessed scans or point clouds;
-//! a whole directory at once. Writes `<out>/<name>/codes.json` (what
+//! the mini-net weights generated for each scan fitted with them. Raw scans
+//! with landmarks, preprocessed scans or point clouds; a whole directory at
+//! once. Writes `<out>/<name>/codes.json` (what
 //! `imface mesh --codes` reads) and `<out>/summary.json`; with `--mesh`
 //! also `<out>/<name>/mesh.obj`; and, by default (not with `--codes-only`), the
 //! network fine-tuned on each scan, `<out>/<name>/model/`, which its codes and

@@ -254,11 +254,14 @@ fn fit_overrides(a: &DemoOptions) -> Vec<Override> {
 /// weights fitted with the codes), with `--fit-set`; the joint fit if `--fit-set` turned every
 /// refinement off.
 fn refined_fit(a: &DemoOptions) -> Result<FitConfig> {
-    let mut fit = FitConfig::embedded(&fit_overrides(a))?;
-    if !fit.refine.enabled() {
-        fit.refine.joint = true;
+    let mut overrides = fit_overrides(a);
+    let fit = FitConfig::embedded(&overrides)?;
+    if fit.refine.enabled() {
+        return Ok(fit);
     }
-    Ok(fit)
+    // Parsed again, so that the joint fit's own checks apply to what --fit-set left.
+    overrides.push(Override::flag("the demo's refined row", "refine.joint=true"));
+    Ok(FitConfig::embedded(&overrides)?)
 }
 
 /// The PCA baseline built from the training scans, fitted to the held-out ones into `pca_fit`,

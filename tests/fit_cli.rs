@@ -844,11 +844,29 @@ fn a_refined_fit_is_closer_and_its_codes_belong_to_its_own_network() {
     );
     assert!(moved_mesh.is_file(), "the moved refined fit was not meshed");
     std::fs::rename(&moved, &refined_out).unwrap();
-    // The shared model refuses the refined codes and says where their network is.
+    // --model naming the model they were refined from reads them with their own network.
     let o = imface(&[
         "mesh",
         "--model",
         &path("run"),
+        "--codes",
+        dir.join("codes.json").to_str().unwrap(),
+        "--out",
+        &path("refine_named.ply"),
+        "--resolution",
+        "16",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("refined beside them"),
+        "not read with their own network: {}",
+        text(&o)
+    );
+    // Another model refuses the refined codes and says where their network is.
+    let o = imface(&[
+        "mesh",
+        "--model",
+        imface_infer::shipped::DEFAULT_MODEL,
         "--codes",
         dir.join("codes.json").to_str().unwrap(),
         "--out",
@@ -935,7 +953,7 @@ fn a_diverging_refinement_fails_by_name_and_keeps_the_earlier_fit() {
 /// The default fit, and `--refine` without a number, fit the generated weights with the codes
 /// (`refine.joint`), no steps after them; with a number, that many steps after the codes and no
 /// joint fit; `--codes-only` and `--refine 0` fit the codes alone (no refinement in the
-/// settings' record, no network of the scan's own).
+/// settings' record, no network of the scan's own); `--set refine.*` counts over the flags.
 #[test]
 fn a_bare_refine_flag_fits_the_generated_weights_with_the_codes() {
     let scan = fixture().join("samples/001/neutral");
@@ -945,6 +963,19 @@ fn a_bare_refine_flag_fits_the_generated_weights_with_the_codes() {
         ("refine_after", vec!["--refine", "2"], false, 2),
         ("refine_none", vec!["--codes-only"], false, 0),
         ("refine_zero", vec!["--refine", "0"], false, 0),
+        // A refine key given with --set counts over what the flags switch off.
+        (
+            "refine_joint_then",
+            vec!["--set", "refine.joint=true", "--refine", "2"],
+            true,
+            2,
+        ),
+        (
+            "refine_codes_then",
+            vec!["--codes-only", "--set", "refine.steps=2"],
+            false,
+            2,
+        ),
     ] {
         let o = fit_as_given(scan.to_str().unwrap(), &path(out), "2", &extra);
         assert!(o.status.success(), "{}", text(&o));

@@ -166,16 +166,23 @@ fn a_refined_fit_of_the_held_out_scan_lands_under_its_own_bound() {
     );
 }
 
-/// A scan the model was trained on, fitted anew with the default fit (which refines the scan's
-/// generated weights with its codes), comes back about as close as its own training codes do. The fit of before 2026-12-20 (noise around zero, lr 1e-2)
-/// carried the codes ten times further out than any training code and fitted this scan
-/// (001/jaw_left) 24 % worse than its training codes (0.452 against 0.366 mm); today's (the
-/// nearest training face, lr 3e-3) 1 % better (0.362; 0.356 with 225 steps of 512 points since
-/// 2026-12-21). QUALITY.md, "The codes' scale".
+/// A scan the model was trained on, fitted anew by its codes alone (`--codes-only`), comes back
+/// about as close as its own training codes do; fitted as `imface fit` does by default (the
+/// scan's generated weights refined with its codes), closer. The codes' fit of before 2026-12-20
+/// (noise around zero, lr 1e-2) carried the codes ten times further out than any training code
+/// and fitted this scan (001/jaw_left) 24 % worse than its training codes (0.452 against 0.366
+/// mm); the nearest training face at lr 3e-3 1 % better (0.362; 0.356 with 225 steps of 512
+/// points since 2026-12-21). QUALITY.md, "The codes' scale".
 #[test]
 fn fits_its_own_training_scan_as_well_as_its_training_codes() {
-    let tmp = tempfile::tempdir().unwrap();
     let (identity, expression) = (1, "jaw_left");
+    let by_codes = fit_raw_scan(
+        tempfile::tempdir().unwrap().path(),
+        identity,
+        expression,
+        &["--codes-only"],
+    );
+    let tmp = tempfile::tempdir().unwrap();
     let fitted = fit_raw_scan(tmp.path(), identity, expression, &[]);
     let name = format!("{identity:03}/{expression}");
     let own_network = tmp.path().join("fit").join(&name).join("model");
@@ -196,10 +203,16 @@ fn fits_its_own_training_scan_as_well_as_its_training_codes() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let trained = mean_chamfer(tmp.path(), "codes_mesh", "codes_eval");
-    eprintln!("{name}: fitted anew {fitted:.3} mm, from its training codes {trained:.3} mm");
+    eprintln!(
+        "{name}: fitted anew {fitted:.3} mm ({by_codes:.3} by the codes alone), from its training codes {trained:.3} mm"
+    );
     assert!(
-        fitted <= 1.1 * trained,
-        "{name} fitted anew: Chamfer {fitted:.3} mm, its training codes {trained:.3} mm"
+        by_codes <= 1.1 * trained,
+        "{name} fitted anew by its codes: Chamfer {by_codes:.3} mm, its training codes {trained:.3} mm"
+    );
+    assert!(
+        fitted <= trained,
+        "{name} fitted anew (refined): Chamfer {fitted:.3} mm, its training codes {trained:.3} mm"
     );
 }
 

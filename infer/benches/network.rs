@@ -1,7 +1,8 @@
 //! Timing of the network-side inference (`cargo bench -p imface-infer --bench
 //! network`): meshing a face at 256^3 and 128^3 through the network (sparse
 //! grid, analytic normals), and fitting one scan and a batch of eight with the
-//! default fitting config (configs/fit.toml; $IMFACE_BENCH_FIT_SET, space-separated
+//! default fitting config (configs/fit.toml: the joint fit, `refine.joint=false` the codes
+//! alone; $IMFACE_BENCH_FIT_SET, space-separated
 //! `key=value` overrides such as `init=noise lr=0.01`, changes it). Arguments after
 //! `--` pick rows (`mesh`, `fit`); none: all.
 //!
@@ -131,10 +132,15 @@ fn main() {
         let first = out[0].as_ref().expect("the bench scan fits");
         let secs = t.elapsed().as_secs_f64();
         println!(
-            "fit {scans} scan(s), {} steps x {} points from {:?}: {secs:.1} s ({:.1} s per scan); loss {:.1} -> {:.1}",
+            "fit {scans} scan(s), {} steps x {} points from {:?}, {}: {secs:.1} s ({:.1} s per scan); loss {:.1} -> {:.1}",
             cfg.steps,
             cfg.points_per_scan,
             cfg.init,
+            if cfg.refine.joint {
+                "the generated weights with the codes"
+            } else {
+                "the codes alone"
+            },
             secs / scans as f64,
             first.initial_loss,
             first.loss

@@ -48,7 +48,8 @@ pub struct FitArgs {
     /// embedded configs/fit.toml refines by default): without a number, the generated weights
     /// are fitted with the codes at every step (`refine.joint`: closer surfaces in the codes'
     /// time); with one, that many steps after the codes fitted alone, the codes held
-    /// (`refine.steps`, `refine.joint` off); 0: the codes alone, as --codes-only.
+    /// (`refine.steps`, `refine.joint` off unless --set turns it on); 0: no steps after the
+    /// codes, so the codes alone (as --codes-only).
     #[arg(long, num_args = 0..=1, value_name = "STEPS", conflicts_with = "codes_only")]
     pub refine: Option<Option<usize>>,
     /// The paper's fit: the codes alone, read with the shared network as it is (no network of
@@ -67,10 +68,17 @@ pub struct FitArgs {
 
 pub fn run(a: &FitArgs) -> Result<ExitCode> {
     let mut overrides: Vec<Override> = vec![];
+    // What the flags switch off goes before --set: a refine key given there explicitly still
+    // counts (`--set refine.joint=true --refine 100`: the joint fit and 100 steps after it).
     if a.codes_only {
-        // Before --set: a refine key given there explicitly still counts.
         overrides.push(Override::flag("--codes-only", "refine.joint=false"));
         overrides.push(Override::flag("--codes-only", "refine.steps=0"));
+    }
+    if let Some(Some(n)) = a.refine {
+        overrides.push(Override::flag(
+            format!("--refine {n}"),
+            "refine.joint=false",
+        ));
     }
     overrides.extend(a.set.iter().map(|s| s.as_str().into()));
     if let Some(s) = a.steps {
@@ -80,11 +88,10 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
         overrides.push(Override::flag(format!("--lr {lr}"), format!("lr={lr}")));
     }
     match a.refine {
-        Some(Some(n)) => {
-            let flag = format!("--refine {n}");
-            overrides.push(Override::flag(&flag, "refine.joint=false"));
-            overrides.push(Override::flag(flag, format!("refine.steps={n}")));
-        }
+        Some(Some(n)) => overrides.push(Override::flag(
+            format!("--refine {n}"),
+            format!("refine.steps={n}"),
+        )),
         Some(None) => overrides.push(Override::flag("--refine", "refine.joint=true")),
         None => {}
     }

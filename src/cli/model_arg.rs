@@ -25,10 +25,10 @@ impl ModelArg {
     }
 }
 
-/// The networks codes are read with: without `--model`, a codes file that a refined `imface
-/// fit` (the default) wrote beside its scan's own network is read with that network (where the default
-/// model would refuse it); everything else with the model `--model` names, or the default.
-/// Each network is loaded once.
+/// The networks codes are read with: a codes file that a refined `imface fit` (the default)
+/// wrote beside its scan's own network is read with that network (where the shared model would
+/// refuse it) when `--model` is left out or names the model it was refined from; everything
+/// else with the model `--model` names, or the default. Each network is loaded once.
 pub struct Networks<'a> {
     arg: &'a ModelArg,
     kind: BackendKind,
@@ -60,24 +60,26 @@ impl<'a> Networks<'a> {
 
     /// The network the codes file `codes` is read with.
     fn of_file(&mut self, codes: &Path) -> Result<Rc<TrainedModel>> {
-        let beside = self
-            .arg
-            .model
-            .is_none()
-            .then(|| refined_model_beside(codes))
-            .flatten();
-        let Some(dir) = beside else {
+        let Some(dir) = refined_model_beside(codes) else {
             return self.shared();
         };
-        if let Some((_, m)) = self.refined.iter().find(|(d, _)| *d == dir) {
-            return Ok(m.clone());
+        let m = match self.refined.iter().find(|(d, _)| *d == dir) {
+            Some((_, m)) => m.clone(),
+            None => {
+                let m = Rc::new(TrainedModel::load(
+                    &dir,
+                    &device(self.kind, Precision::F32)?,
+                )?);
+                self.refined.push((dir.clone(), m.clone()));
+                m
+            }
+        };
+        // A model named with --model reads the codes refined from it with their own network;
+        // codes refined from another (or a whole network of their own) are its to refuse.
+        if self.arg.model.is_some() && m.base_fingerprint != self.shared()?.fingerprint {
+            return self.shared();
         }
         tracing::info!(model = %dir.display(), codes = %codes.display(), "reading the codes with the network refined beside them");
-        let m = Rc::new(TrainedModel::load(
-            &dir,
-            &device(self.kind, Precision::F32)?,
-        )?);
-        self.refined.push((dir, m.clone()));
         Ok(m)
     }
 

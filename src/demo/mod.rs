@@ -89,7 +89,9 @@ pub struct DemoOptions {
     /// Override any training key: --set section.key=value (repeatable).
     #[arg(long = "set")]
     pub set: Vec<String>,
-    /// Override a fitting key (configs/fit.toml): --fit-set key=value (repeatable).
+    /// Override a fitting key (configs/fit.toml): --fit-set key=value (repeatable). The
+    /// trained model's and the shipped model's codes rows fit the codes alone whatever it says
+    /// of refine.*; the refined row fits as `imface fit` does with these keys.
     #[arg(long = "fit-set")]
     pub fit_set: Vec<String>,
     /// Marching-cubes resolution of the fitted meshes.
@@ -125,6 +127,9 @@ struct HeldOut {
 
 /// Runs the demo: every stage that is not finished yet, then the report.
 pub fn run(a: &DemoOptions) -> Result<ExitCode> {
+    // The fitting settings first: a mistake in --fit-set is named before hours of training.
+    let held_out = held_out(a)?;
+    let refined = refined_fit(a)?;
     let mut stages = Stages::default();
     let pre = prepare_data(a, &mut stages)?;
     let run = a.out.join("run");
@@ -132,7 +137,6 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
 
     imface_model::backend::tune_allocator();
     let model = TrainedModel::load(&run, &device(BackendKind::Flex, Precision::F32)?)?;
-    let held_out = held_out(a)?;
     let imface_eval = fit_and_evaluate(
         &mut stages,
         "ImFace",
@@ -163,7 +167,7 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
     let refined_eval = match (&shipped, &refined_label) {
         (Some((_, m)), Some(label)) => {
             let held_out = HeldOut {
-                fit: refined_fit(a)?,
+                fit: refined,
                 ..held_out.clone()
             };
             Some(fit_and_evaluate(
@@ -227,12 +231,13 @@ pub fn run(a: &DemoOptions) -> Result<ExitCode> {
 /// alone: what each model reaches by its codes, whatever `--fit-set` says of `refine`), meshed
 /// and evaluated.
 fn held_out(a: &DemoOptions) -> Result<HeldOut> {
-    let mut fit = FitConfig::embedded(&fit_overrides(a))?;
-    fit.refine.joint = false;
-    fit.refine.steps = 0;
+    let mut overrides = fit_overrides(a);
+    for off in ["refine.joint=false", "refine.steps=0"] {
+        overrides.push(Override::flag("the demo's codes rows", off));
+    }
     Ok(HeldOut {
         gt: a.out.join("samples").join("test"),
-        fit,
+        fit: FitConfig::embedded(&overrides)?,
         eval: EvalOptions {
             points: a.eval_points,
             icp: Some(IcpOptions::default()),
@@ -260,7 +265,10 @@ fn refined_fit(a: &DemoOptions) -> Result<FitConfig> {
         return Ok(fit);
     }
     // Parsed again, so that the joint fit's own checks apply to what --fit-set left.
-    overrides.push(Override::flag("the demo's refined row", "refine.joint=true"));
+    overrides.push(Override::flag(
+        "the demo's refined row",
+        "refine.joint=true",
+    ));
     Ok(FitConfig::embedded(&overrides)?)
 }
 

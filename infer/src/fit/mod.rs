@@ -246,6 +246,7 @@ impl FitConfig {
     }
 }
 
+/// The embedded `configs/fit.toml`: a joint fit (see [`FitOutcome::codes`]).
 impl Default for FitConfig {
     fn default() -> Self {
         Self::embedded(&[]).expect("the embedded config is valid")
@@ -290,7 +291,11 @@ fn weighted(row: &TermRow, w: &LossWeights) -> f64 {
 /// One fitted scan.
 #[derive(Debug, Clone)]
 pub struct FitOutcome {
-    /// The fitted codes.
+    /// The fitted codes, under the shared model's fingerprint. After a joint fit (the embedded
+    /// `configs/fit.toml`'s default) they belong to the shared network with `generated` added
+    /// to its generated-weight biases, not to the shared network alone: `run.rs` writes that
+    /// network beside them and the codes under its fingerprint. For codes the shared network
+    /// reads alone, fit with `refine.joint = false` (`imface fit --codes-only`).
     pub codes: FaceCodes,
     /// The weighted loss at the last step.
     pub loss: f64,

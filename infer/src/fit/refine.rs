@@ -49,8 +49,8 @@ pub fn refined_model_in(dir: &std::path::Path) -> Option<std::path::PathBuf> {
         .then_some(model)
 }
 
-/// The refined network beside the codes file `codes` (written by `imface fit --refine`), if
-/// one is there.
+/// The refined network beside the codes file `codes` (written by a refined `imface fit`, the
+/// default), if one is there.
 pub fn refined_model_beside(codes: &std::path::Path) -> Option<std::path::PathBuf> {
     codes.parent().and_then(refined_model_in)
 }
@@ -59,8 +59,8 @@ pub fn refined_model_beside(codes: &std::path::Path) -> Option<std::path::PathBu
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RefineConfig {
-    /// Adam steps on the network's weights after the codes are fitted; 0: no refinement (the
-    /// paper's fit, the codes alone).
+    /// Adam steps on the network's weights after the codes are fitted; 0: none (with `joint`
+    /// off too, no refinement: the paper's fit, the codes alone).
     pub steps: usize,
     /// Adam's learning rate for the weights.
     pub lr: f64,

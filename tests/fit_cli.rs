@@ -1540,11 +1540,29 @@ fn faces_of_two_refined_networks_mesh_correspond_and_edit() {
         "16",
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    // The shared model named explicitly refuses refined codes, naming their network.
+    // The model they were refined from, named explicitly, reads them with their own networks;
+    // another model refuses them, naming their network.
     let o = imface(&[
         "correspond",
         "--model",
         &path("run"),
+        "--codes",
+        &a,
+        &b,
+        "--out",
+        &path("corr_named"),
+        "--resolution",
+        "16",
+    ]);
+    assert!(
+        o.status.success() && text(&o).matches("refined beside them").count() == 2,
+        "{}",
+        text(&o)
+    );
+    let o = imface(&[
+        "correspond",
+        "--model",
+        imface_infer::shipped::DEFAULT_MODEL,
         "--codes",
         &a,
         &b,

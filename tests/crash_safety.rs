@@ -253,9 +253,10 @@ fn killed_runs_finish_complete_and_equal_to_uninterrupted_ones() {
     };
     assert_eq!(losses(&dir.path().join("run_ref")), losses(&run));
 
-    // Fitting, one scan per group so kills land between scans too.
-    let fit = |out: &str| {
-        strings(&[
+    // Fitting, one scan per group so kills land between scans too: as `imface fit` does by
+    // default (the generated weights refined with the codes) and by the codes alone.
+    let fit = |out: &str, extra: &[&str]| {
+        let mut args = strings(&[
             "fit",
             "--model",
             &p("run_ref"),
@@ -269,30 +270,40 @@ fn killed_runs_finish_complete_and_equal_to_uninterrupted_ones() {
             "points_per_scan=128",
             "--set",
             "scans_per_group=1",
-        ])
+        ]);
+        args.extend(strings(extra));
+        args
     };
-    let typical = complete(&fit(&p("fit_ref")));
-    hits += kill_then_finish(|| fit(&p("fit")), typical, &mut moments);
-    println!("{hits} of {} kills hit a running process", 3 * KILLS);
-    assert!(hits >= KILLS, "the kills came too late to test anything");
-    nothing_half_written(&dir.path().join("fit"));
-    // The default fit refines: each scan's codes and the generated weights of its own network
-    // (`model/`, whose code names are a codes.json of their own) as the uninterrupted run's.
-    let codes: Vec<PathBuf> = files(&dir.path().join("fit_ref"))
-        .into_iter()
-        .filter(|f| f.ends_with("codes.json") && !f.parent().unwrap().ends_with("model"))
-        .collect();
-    assert_eq!(codes.len(), 4);
-    for f in codes {
-        let rel = f.strip_prefix(dir.path().join("fit_ref")).unwrap();
-        assert_eq!(
-            json_without_times(&f),
-            json_without_times(&dir.path().join("fit").join(rel)),
-            "{}",
-            rel.display()
-        );
-        let generated = rel.parent().unwrap().join("model/generated.bpk");
-        let bytes = |root: &str| std::fs::read(dir.path().join(root).join(&generated)).unwrap();
-        assert!(bytes("fit_ref") == bytes("fit"), "{}", generated.display());
+    for (tag, extra) in [("fit", &[][..]), ("codes", &["--codes-only"][..])] {
+        let (reference, killed) = (format!("{tag}_ref"), tag.to_string());
+        let typical = complete(&fit(&p(&reference), extra));
+        hits += kill_then_finish(|| fit(&p(&killed), extra), typical, &mut moments);
+        nothing_half_written(&dir.path().join(&killed));
+        // Each scan's codes as the uninterrupted run's, and in the default fit the generated
+        // weights of its own network (`model/`, whose code names are a codes.json of their own).
+        let codes: Vec<PathBuf> = files(&dir.path().join(&reference))
+            .into_iter()
+            .filter(|f| f.ends_with("codes.json") && !f.parent().unwrap().ends_with("model"))
+            .collect();
+        assert_eq!(codes.len(), 4, "{tag}");
+        for f in codes {
+            let rel = f.strip_prefix(dir.path().join(&reference)).unwrap();
+            assert_eq!(
+                json_without_times(&f),
+                json_without_times(&dir.path().join(&killed).join(rel)),
+                "{}",
+                rel.display()
+            );
+            let generated = rel.parent().unwrap().join("model/generated.bpk");
+            let bytes = |root: &str| std::fs::read(dir.path().join(root).join(&generated)).ok();
+            assert!(
+                bytes(&reference) == bytes(&killed),
+                "{}",
+                generated.display()
+            );
+            assert_eq!(bytes(&killed).is_some(), extra.is_empty(), "{tag}: {rel:?}");
+        }
     }
+    println!("{hits} of {} kills hit a running process", 4 * KILLS);
+    assert!(hits >= KILLS, "the kills came too late to test anything");
 }

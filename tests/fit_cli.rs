@@ -1431,16 +1431,18 @@ fn faces_of_two_refined_networks_mesh_correspond_and_edit() {
     let fitted_b = FaceCodes::read(Path::new(&b), &net_b).unwrap();
     assert_eq!((&e.z_id, &e.z_exp), (&fitted_a.z_id, &fitted_b.z_exp));
     let (mut m, mut na, mut nb) = (mixed.net.clone(), net_a.net.clone(), net_b.net.clone());
-    let warps = m.generated_bias_warps();
     let value = |b: &mut burn::module::Param<burn::tensor::Tensor<3>>| {
         b.val().try_into_vec_as::<f32>().unwrap()
     };
     let (got, of_a, of_b): (Vec<_>, Vec<_>, Vec<_>) = (
-        m.generated_biases_mut().into_iter().map(value).collect(),
+        m.generated_biases_by_warp()
+            .into_iter()
+            .map(|(w, b)| (w, value(b)))
+            .collect(),
         na.generated_biases_mut().into_iter().map(value).collect(),
         nb.generated_biases_mut().into_iter().map(value).collect(),
     );
-    for (((g, x), y), w) in got.iter().zip(&of_a).zip(&of_b).zip(&warps) {
+    for (((w, g), x), y) in got.iter().zip(&of_a).zip(&of_b) {
         let want = match w {
             imface_model::Warp::Identity => x,
             imface_model::Warp::Expression => y,

@@ -87,12 +87,10 @@ fn mixed(
 ) -> ImFace {
     let mut net = a.net.clone();
     let mut other = b.net.clone();
-    let warps = net.generated_bias_warps();
-    for ((bias, theirs), warp) in net
-        .generated_biases_mut()
+    for ((warp, bias), theirs) in net
+        .generated_biases_by_warp()
         .into_iter()
         .zip(other.generated_biases_mut())
-        .zip(warps)
     {
         let value = pick(warp, bias.val(), theirs.val());
         *bias = Param::initialized(bias.id, value);
@@ -314,13 +312,11 @@ mod tests {
     }
 
     fn biases(net: &ImFace) -> Vec<(Warp, Vec<f32>)> {
-        let mut net = net.clone();
-        let warps = net.generated_bias_warps();
-        let values = net
-            .generated_biases_mut()
+        net.clone()
+            .generated_biases_by_warp()
             .into_iter()
-            .map(|b| b.val().try_into_vec_as::<f32>().unwrap());
-        warps.into_iter().zip(values).collect()
+            .map(|(w, b)| (w, b.val().try_into_vec_as::<f32>().unwrap()))
+            .collect()
     }
 
     fn mixed_net(e: Edited) -> ImFace {

@@ -99,23 +99,16 @@ impl ImFace {
     /// shift every code's weights alike: what a per-scan refinement moves, and what a model
     /// refined that way stores (`imface_run::refined`). One fixed order for every use.
     pub fn generated_biases_mut(&mut self) -> Vec<&mut Param<Tensor<3>>> {
-        self.generated_biases_by_net()
+        self.generated_biases_by_warp()
             .into_iter()
             .map(|(_, b)| b)
             .collect()
     }
 
-    /// Which warp each of [`Self::generated_biases_mut`]'s biases is generated for, in its
-    /// order: an edit that gives one face another's expression takes IDNet's from the first
-    /// and ExpNet's from the second.
-    pub fn generated_bias_warps(&mut self) -> Vec<Warp> {
-        self.generated_biases_by_net()
-            .into_iter()
-            .map(|(w, _)| w)
-            .collect()
-    }
-
-    fn generated_biases_by_net(&mut self) -> Vec<(Warp, &mut Param<Tensor<3>>)> {
+    /// [`Self::generated_biases_mut`], each with the warp it is generated for: an edit that
+    /// gives one face another's expression takes IDNet's from the first and ExpNet's from the
+    /// second.
+    pub fn generated_biases_by_warp(&mut self) -> Vec<(Warp, &mut Param<Tensor<3>>)> {
         let mut hypernets = vec![(Warp::Identity, &mut self.id_net.hypernet)];
         if let Some(e) = self.exp_net.as_mut() {
             hypernets.push((Warp::Expression, &mut e.hypernet));

@@ -35,7 +35,6 @@ pub fn run(a: &CorrespondArgs) -> Result<ExitCode> {
     let mut networks = Networks::new(&a.model, BackendKind::Flex);
     let (_, codes_a, model_a) = networks.one(&a.codes[0])?;
     let (_, codes_b, model_b) = networks.one(&a.codes[1])?;
-    let faces = [&codes_a, &codes_b];
     let opts = MeshOptions {
         resolution: a.resolution,
         ..MeshOptions::default()
@@ -69,15 +68,15 @@ pub fn run(a: &CorrespondArgs) -> Result<ExitCode> {
     atomic::write_json(
         &a.out.join("summary.json"),
         &serde_json::json!({
-            "a": faces[0].name, "b": faces[1].name,
+            "a": codes_a.name, "b": codes_b.name,
             "a_vertices": c.a.vertices.len(), "b_vertices": c.b.vertices.len(),
             "template_distance_mm": {"mean": mean, "p95": p95},
         }),
     )?;
     println!(
         "{} -> {}: {} vertices of B matched in the template space (mean distance {mean:.2} mm, 95% under {p95:.2} mm) -> {}",
-        faces[0].name,
-        faces[1].name,
+        codes_a.name,
+        codes_b.name,
         c.b.vertices.len(),
         a.out.display()
     );

@@ -2,8 +2,8 @@
 //!
 //! Burn's flex backend threads its matmuls but runs elementwise ops on one core, and most of a
 //! jet forward and its backward is elementwise. Splitting the batch into one part per core and
-//! running forward and backward of each part on its own thread keeps every core busy; the
-//! parameter gradients of the parts are then summed.
+//! running forward and backward of each part on its own worker of rayon's pool keeps every
+//! core busy; the parameter gradients of the parts are then summed.
 
 use burn::module::Module;
 use burn::optim::{GradientsAccumulator, GradientsParams};
@@ -14,8 +14,8 @@ pub fn threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// Gradients of sum_i loss(module, part_i): each part's forward and backward on its own
-/// thread, at most `threads()` parts at a time (more parts than cores bound the memory that
+/// Gradients of sum_i loss(module, part_i): each part's forward and backward as a task of
+/// rayon's pool, at most `threads()` parts at a time (more parts than cores bound the memory that
 /// autodiff holds: a part's graph is freed by its backward before the next wave starts).
 /// `loss` should already weight its part (e.g. by its share of the batch for a mean). Data the
 /// parts read should live on the plain (non-autodiff) device, for the same reason as the leaves.
@@ -26,7 +26,7 @@ where
     P: Send,
     F: Fn(&M, P) -> Tensor<1> + Sync,
 {
-    in_waves(module, parts, threads(), |_, part| {
+    in_waves(module, parts, threads(), Spread::Pool, |_, part| {
         // Fresh autodiff leaves per thread: parts sharing leaf nodes would share one autodiff
         // graph, whose backward runs under a single lock (burn-autodiff's GraphMutexClient),
         // serialising the threads.
@@ -37,9 +37,30 @@ where
     })
 }
 
-/// Runs `work(j, part_j)` on its own thread, `wave` parts at a time, and sums the gradients and
-/// losses it returns.
-fn in_waves<M, P, W>(module: &M, parts: Vec<P>, wave: usize, work: W) -> (GradientsParams, f64)
+/// Where the parts of a wave run.
+#[derive(Clone, Copy)]
+enum Spread {
+    /// As tasks of rayon's pool, one worker per core. The kernels inside a part (the fused
+    /// sine and layer norm, gemm) are rayon tasks too, so both levels share the pool's workers.
+    /// Parts on threads of their own would each hand their kernels to the same pool and wait:
+    /// twice as many threads as cores, trading places (measured: one scan's fit 24 % slower, a
+    /// training step 10 %; BENCHMARKS.md).
+    Pool,
+    /// Each part on a thread of its own: parts on other devices, which mostly wait for them,
+    /// all run at once instead of holding the CPU pool's workers.
+    OwnThreads,
+}
+
+/// Runs `work(j, part_j)`, `wave` parts at a time spread as `spread` says, and sums the
+/// gradients and losses it returns in the parts' order (so the sum does not depend on which
+/// part finished first).
+fn in_waves<M, P, W>(
+    module: &M,
+    parts: Vec<P>,
+    wave: usize,
+    spread: Spread,
+    work: W,
+) -> (GradientsParams, f64)
 where
     M: Module,
     P: Send,
@@ -50,17 +71,26 @@ where
     let mut parts = parts.into_iter().enumerate().peekable();
     while parts.peek().is_some() {
         let batch: Vec<(usize, P)> = parts.by_ref().take(wave.max(1)).collect();
-        let results: Vec<(GradientsParams, f64)> = std::thread::scope(|scope| {
-            let work = &work;
-            let handles: Vec<_> = batch
-                .into_iter()
-                .map(|(j, part)| scope.spawn(move || work(j, part)))
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().expect("gradient thread panicked"))
-                .collect()
-        });
+        let work = &work;
+        let results: Vec<(GradientsParams, f64)> = match spread {
+            Spread::Pool => {
+                use rayon::prelude::*;
+                batch
+                    .into_par_iter()
+                    .map(|(j, part)| work(j, part))
+                    .collect()
+            }
+            Spread::OwnThreads => std::thread::scope(|scope| {
+                let handles: Vec<_> = batch
+                    .into_iter()
+                    .map(|(j, part)| scope.spawn(move || work(j, part)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().expect("gradient thread panicked"))
+                    .collect()
+            }),
+        };
         for (grads, value) in results {
             accumulator.accumulate(module, grads);
             total += value;
@@ -96,7 +126,8 @@ where
         .iter()
         .map(|d| crate::init::replicate(module.clone(), &d.clone().autodiff()))
         .collect();
-    in_waves(module, parts, threads().max(devices.len()), |j, part| {
+    let wave = threads().max(devices.len());
+    in_waves(module, parts, wave, Spread::OwnThreads, |j, part| {
         let k = j % devices.len();
         let m = if k == 0 {
             module.valid().train()
@@ -227,29 +258,18 @@ where
     F: Fn(Tensor<3>) -> Tensor<1> + Sync,
 {
     use burn::tensor::TensorData;
+    use rayon::prelude::*;
     let chunk = chunk.max(1);
-    let chunks: Vec<&[[f32; 3]]> = points.chunks(chunk).collect();
-    let threads = threads().min(chunks.len()).max(1);
     let mut out = vec![0.0f32; points.len() * width];
-    std::thread::scope(|scope| {
-        let mut slots: Vec<&mut [f32]> = out.chunks_mut(chunk * width).collect();
-        // Thread t takes chunks t, t + threads, ...
-        type Work<'a> = Vec<(&'a [[f32; 3]], &'a mut [f32])>;
-        let mut work: Vec<Work> = (0..threads).map(|_| Vec::new()).collect();
-        for (i, (c, slot)) in chunks.iter().zip(slots.drain(..)).enumerate() {
-            work[i % threads].push((c, slot));
-        }
-        let f = &f;
-        for items in work {
-            scope.spawn(move || {
-                for (c, slot) in items {
-                    let flat: Vec<f32> = c.iter().flatten().copied().collect();
-                    let p = Tensor::<3>::from_data(TensorData::new(flat, [1, c.len(), 3]), device);
-                    let values = f(p).try_into_vec_as::<f32>().expect("float data");
-                    slot.copy_from_slice(&values);
-                }
-            });
-        }
-    });
+    // Chunks as rayon tasks: the kernels inside (the fused sine, layer norm, gemm) are rayon
+    // tasks too, so the pool's workers share both levels without more threads than cores.
+    out.par_chunks_mut(chunk * width)
+        .zip(points.par_chunks(chunk))
+        .for_each(|(slot, c)| {
+            let flat: Vec<f32> = c.iter().flatten().copied().collect();
+            let p = Tensor::<3>::from_data(TensorData::new(flat, [1, c.len(), 3]), device);
+            let values = f(p).try_into_vec_as::<f32>().expect("float data");
+            slot.copy_from_slice(&values);
+        });
     out
 }

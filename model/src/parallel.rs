@@ -259,7 +259,8 @@ where
 {
     use burn::tensor::TensorData;
     use rayon::prelude::*;
-    let chunk = chunk.max(1);
+    // Few points (a coarse level of the sparse grid) still go to every core.
+    let chunk = chunk.min(points.len().div_ceil(threads())).max(1);
     let mut out = vec![0.0f32; points.len() * width];
     // Chunks as rayon tasks: the kernels inside (the fused sine, layer norm, gemm) are rayon
     // tasks too, so the pool's workers share both levels without more threads than cores.

@@ -3,7 +3,7 @@
 mod common;
 
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
-use burn::optim::GradientsParams;
+use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::tensor::Tensor;
 use common::{f64_device, max_error, to_vec};
 use imface_model::config::{LANDMARKS, ModelConfig};
@@ -41,8 +41,12 @@ fn flat(grads: &GradientsParams, ids: &[(ParamId, usize)]) -> Vec<f64> {
     out
 }
 
-#[test]
-fn parts_on_threads_sum_to_the_whole_batch_gradient() {
+/// A tiny network with its codes, a batch of four scans, and the loss of a part of it.
+fn problem() -> (
+    Trainable,
+    Batch,
+    impl Fn(&Trainable, usize, &Batch) -> Tensor<1> + Sync,
+) {
     let device = f64_device();
     let _rng = imface_model::init::seed_exclusively(&device, 31);
     let config = ModelConfig::tiny();
@@ -59,7 +63,7 @@ fn parts_on_threads_sum_to_the_whole_batch_gradient() {
         neutral: vec![true, false, false, false],
     };
     let weights = LossWeights::default();
-    let loss = |m: &Trainable, start: usize, part: &Batch| {
+    let loss = move |m: &Trainable, start: usize, part: &Batch| {
         let ids: Vec<usize> = (start..start + part.neutral.len()).collect();
         let (z_exp, z_id) = m.codes.lookup(&ids, &ids);
         let share = part.neutral.len() as f64 / b as f64;
@@ -67,6 +71,12 @@ fn parts_on_threads_sum_to_the_whole_batch_gradient() {
             .total(&weights)
             .mul_scalar(share)
     };
+    (trainable, batch, loss)
+}
+
+#[test]
+fn parts_on_threads_sum_to_the_whole_batch_gradient() {
+    let (trainable, batch, loss) = problem();
     let whole = loss(&trainable, 0, &batch);
     let whole_value = whole.clone().into_scalar::<f64>();
     let whole = GradientsParams::from_grads(whole.backward(), &trainable);
@@ -87,4 +97,45 @@ fn parts_on_threads_sum_to_the_whole_batch_gradient() {
     );
     assert_eq!(a.len(), p.len());
     assert!(max_error(&p, &a) < 1e-10, "{}", max_error(&p, &a));
+}
+
+/// The parts' gradients are summed in the parts' order, not in the order they finish: with the
+/// first part of each wave made to finish last, the sum is bit for bit the one made part after
+/// part (floating-point addition is not associative, so another order shows in the bits).
+#[test]
+fn the_parts_sum_in_their_order_whichever_finishes_first() {
+    let (trainable, batch, loss) = problem();
+    let mut ids = Ids(Vec::new());
+    trainable.visit(&mut ids);
+    let parts = batch.split(4);
+    assert_eq!(
+        parts.len(),
+        4,
+        "more parts than the two cores of CI: several waves"
+    );
+    let mut in_order = GradientsAccumulator::<Trainable>::new();
+    let mut in_order_value = 0.0;
+    for part in parts.clone() {
+        let (g, v) = gradients(&trainable, vec![part], |m, (start, part)| {
+            loss(m, start, &part)
+        });
+        in_order.accumulate(&trainable, g);
+        in_order_value += v;
+    }
+    let in_order = flat(&in_order.grads(), &ids.0);
+    let (grads, value) = gradients(&trainable, parts, |m, (start, part)| {
+        // Earlier parts finish later.
+        std::thread::sleep(std::time::Duration::from_millis(40 * (4 - start) as u64));
+        loss(m, start, &part)
+    });
+    assert_eq!(value.to_bits(), in_order_value.to_bits());
+    let parallel = flat(&grads, &ids.0);
+    assert_eq!(parallel.len(), in_order.len());
+    assert!(
+        parallel
+            .iter()
+            .zip(&in_order)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "the sum depends on the order the parts finished in"
+    );
 }

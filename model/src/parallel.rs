@@ -9,9 +9,10 @@ use burn::module::Module;
 use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::tensor::Tensor;
 
-/// Threads worth using: the available cores.
+/// Threads worth using: the workers of rayon's pool, where the parts run (the available cores,
+/// unless `RAYON_NUM_THREADS` says fewer or more).
 pub fn threads() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+    rayon::current_num_threads()
 }
 
 /// Gradients of sum_i loss(module, part_i): each part's forward and backward as a task of

@@ -11,6 +11,7 @@ pub mod config_file;
 pub mod error;
 pub mod expressions;
 pub mod fingerprint;
+pub mod foreign;
 pub mod ict;
 pub mod io;
 pub mod job;

@@ -9,6 +9,7 @@
 //! - [`meshing`]: marching cubes of an SDF over a sparse grid;
 //! - [`metrics`]: Chamfer distance and F-score;
 //! - [`openings`]: which points lie over a scan's eye and mouth openings;
+//! - [`support`]: where a scan has data (mesh or point cloud), and the observed part of a mesh;
 //! - [`picture`]: one image type, one font, colour maps, renders, error heatmaps and plots.
 //!
 //! Meshing takes a batched SDF closure, so a network plugs in as it is:
@@ -34,6 +35,7 @@ pub mod picture;
 pub mod registration;
 pub mod sampling;
 pub mod shape;
+pub mod support;
 
 pub use error::{GeometryError, Result};
 pub use meshing::{MeshOptions, MeshStats, Strategy, mesh_sdf};

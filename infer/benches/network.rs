@@ -78,6 +78,7 @@ fn target(name: &str) -> FitTarget {
         free: Some(Array2::new(n, 7, free)),
         landmarks: None,
         source: "bench".into(),
+        support: Default::default(),
     }
 }
 

@@ -19,6 +19,15 @@
 //! the outline (on FaceScape's heads the scans fill the sphere nearly to its rim; the ICT
 //! kit's face area ends inside it on many faces, QUALITY.md "The floor and the outline").
 //!
+//! Each scan is also aligned a second way, robustly (`robust`): ICP on the matches the
+//! reconstruction shares with the scan only (a reconstruction sample is matched where its
+//! closest point on the scan lies inside the surface, not on the outline nor on a rim, and
+//! matches beyond three times the round's median distance are trimmed:
+//! [`imface_geometry::registration::icp::icp_robust`]), then measured over all its samples and
+//! within the scan. The authors' ICP aligns every sample, so surface a model puts where a
+//! narrower scan has none (a brim past its outline) rotates a well-fitted face off its scan;
+//! the robust figure within the scan is the one that measures the face the scan saw.
+//!
 //! Each scan also gets its normal error ([`imface_geometry::metrics::normal_error_deg`]), the
 //! openings left out the same way: the figure that sees a bumpy texture over the right shape.
 //!
@@ -26,6 +35,7 @@
 //! `<root>/<identity>/<expression>/mesh.obj` (or `mesh.ply`). A scan whose
 //! mesh cannot be read or sampled is reported as failed, naming the file,
 //! and the others still finish.
+use glam::DVec3;
 use imface_data::io::{atomic, read_mesh};
 use imface_geometry::metrics::{
     Metrics, from_distances, mean_metrics, nearest_distances_mm, normal_angles_deg,
@@ -33,7 +43,7 @@ use imface_geometry::metrics::{
 };
 use imface_geometry::openings::{Closest, Openings};
 use imface_geometry::partitioning::nearest::KdTree;
-use imface_geometry::registration::icp::{IcpOptions, icp};
+use imface_geometry::registration::icp::{IcpOptions, IcpResult, Trim, icp, icp_robust};
 use imface_geometry::sampling::sample_with_normals;
 use imface_run::error::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -64,9 +74,12 @@ pub struct EvalOptions {
     pub threshold_mm: f64,
     /// Length of one normalised unit (100 mm for the preprocessed data).
     pub mm_per_unit: f64,
-    /// Rigid ICP before measuring (`None`: measure as given).
+    /// Rigid ICP before measuring (`None`: measure as given; the robust figures then too).
     #[serde(skip)]
     pub icp: Option<IcpOptions>,
+    /// The robust alignment's outlier rule: matches beyond this many times the round's
+    /// median distance are left out of its fit (never those within `threshold_mm`).
+    pub robust_median_factor: f64,
 }
 
 impl Default for EvalOptions {
@@ -77,6 +90,7 @@ impl Default for EvalOptions {
             threshold_mm: 1.0,
             mm_per_unit: 100.0,
             icp: Some(IcpOptions::default()),
+            robust_median_factor: 3.0,
         }
     }
 }
@@ -119,6 +133,8 @@ pub struct ScanResult {
     /// it; counted in `metrics` and `openings_excluded`, left out of `within_scan`): a face
     /// wider or taller than the scan.
     pub past_outline_percent: f64,
+    /// The reconstruction aligned robustly (on the matches it shares with the scan) instead.
+    pub robust: RobustResult,
     /// ICP iterations run (0 without ICP).
     pub icp_iterations: usize,
     /// RMS nearest distance of the ICP subsample before and after, mm.
@@ -127,6 +143,20 @@ pub struct ScanResult {
     pub icp_rms_after_mm: f64,
     /// Wall time of the scan's evaluation.
     pub seconds: f64,
+}
+
+/// A scan measured after the robust alignment ([`icp_robust`], see the module comment).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RobustResult {
+    /// Over all the reconstruction's samples, as `ScanResult::metrics`.
+    pub metrics: Metrics,
+    /// Within the scan, as `ScanResult::within_scan`: the figure to quote for a scan that
+    /// covers less than the crop sphere.
+    pub within_scan: Metrics,
+    /// Rounds of the robust ICP (0 without ICP).
+    pub icp_iterations: usize,
+    /// RMS distance of the matches it kept after its last round, mm (NaN without ICP).
+    pub icp_rms_after_mm: f64,
 }
 
 /// A scan that could not be evaluated.
@@ -153,6 +183,10 @@ pub struct EvalReport {
     pub mean_within_scan: Option<Metrics>,
     /// Mean of the scans' `normal_error_deg`.
     pub mean_normal_error_deg: Option<f64>,
+    /// Mean of the scans' `robust.metrics`.
+    pub mean_robust: Option<Metrics>,
+    /// Mean of the scans' `robust.within_scan`.
+    pub mean_robust_within_scan: Option<Metrics>,
     /// Every scan evaluated, in input order.
     pub scans: Vec<ScanResult>,
     /// The scans that failed.
@@ -307,82 +341,145 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
     // against the scan at 150k points and 0.145 at 600k; QUALITY.md.)
     let (gt_mesh, gt) = load(&pair.gt, opts.seed)?;
     let gt_tree = KdTree::new(&gt.points);
-    let (rec_points, rec_normals, it, before, after) = match &opts.icp {
-        Some(o) => {
-            let r = icp(&rec.points, &gt_tree, Some(&gt.normals), o);
-            let moved: Vec<_> = rec.points.iter().map(|p| r.transform.apply(*p)).collect();
-            let turned: Vec<_> = rec
-                .normals
-                .iter()
-                .map(|n| r.transform.rotation * *n)
-                .collect();
-            (moved, turned, r.iterations, r.rms_before, r.rms_after)
-        }
-        None => (rec.points, rec.normals, 0, f64::NAN, f64::NAN),
-    };
-    let rec_tree = KdTree::new(&rec_points);
-    // One search per point and direction: its distance and its nearest point's normal.
-    let (nearest_rec, nearest_gt) = (
-        rec_tree.nearest_each(&gt.points),
-        gt_tree.nearest_each(&rec_points),
-    );
-    let gt_to_rec = nearest_distances_mm(&nearest_rec, opts.mm_per_unit);
-    let rec_to_gt = nearest_distances_mm(&nearest_gt, opts.mm_per_unit);
-    let metrics = from_distances(&gt_to_rec, &rec_to_gt, opts.threshold_mm);
     let openings = Openings::of(&gt_mesh);
-    let closest: Vec<Option<Closest>> = rec_points
-        .par_iter()
-        .map(|p| openings.closest(*p))
-        .collect();
-    let share = |c: Closest| {
-        100.0 * closest.iter().filter(|x| **x == Some(c)).count() as f64 / rec_points.len() as f64
+    let gt_side = GroundTruth {
+        id: &pair.id,
+        samples: &gt,
+        tree: &gt_tree,
+        openings: &openings,
     };
-    let (excluded_percent, past_outline_percent) =
-        (share(Closest::Opening), share(Closest::Outline));
-    let kept = |values: &[f64], leave_out: &[Closest]| -> Vec<f64> {
-        values
-            .iter()
-            .zip(&closest)
-            .filter_map(|(d, c)| (!c.is_some_and(|c| leave_out.contains(&c))).then_some(*d))
-            .collect()
+    let aligned = |r: Option<IcpResult>| -> (Vec<DVec3>, Vec<DVec3>) {
+        match r {
+            Some(r) => (
+                rec.points.iter().map(|p| r.transform.apply(*p)).collect(),
+                rec.normals
+                    .iter()
+                    .map(|n| r.transform.rotation * *n)
+                    .collect(),
+            ),
+            None => (rec.points.clone(), rec.normals.clone()),
+        }
     };
-    let rec_to_gt_angles = normal_angles_deg(&nearest_gt, &gt.normals, &rec_normals);
-    let (mut rec_to_surface, mut rec_to_surface_angles) = (
-        kept(&rec_to_gt, &[Closest::Opening]),
-        kept(&rec_to_gt_angles, &[Closest::Opening]),
-    );
-    if rec_to_surface.is_empty() {
-        // A reconstruction entirely over a hole has nothing left to measure: count it all
-        // rather than report a mean of nothing.
-        tracing::warn!(scan = %pair.id, "every sample of the reconstruction lies over an opening of the scan; counting them all");
-        rec_to_surface = rec_to_gt.clone();
-        rec_to_surface_angles = rec_to_gt_angles;
-    }
-    let openings_excluded = from_distances(&gt_to_rec, &rec_to_surface, opts.threshold_mm);
-    let mut rec_within = kept(&rec_to_gt, &[Closest::Opening, Closest::Outline]);
-    if rec_within.is_empty() {
-        // As above: count what the openings figure counts rather than a mean of nothing.
-        tracing::warn!(scan = %pair.id, "every sample of the reconstruction lies past the scan's boundaries; counting those past its outline");
-        rec_within = rec_to_surface.clone();
-    }
-    let within_scan = from_distances(&gt_to_rec, &rec_within, opts.threshold_mm);
-    let gt_to_rec_angles = normal_angles_deg(&nearest_rec, &rec_normals, &gt.normals);
-    let normal_error_deg = normal_error_deg(&gt_to_rec_angles, &rec_to_surface_angles);
+    let authors = opts
+        .icp
+        .as_ref()
+        .map(|o| icp(&rec.points, &gt_tree, Some(&gt.normals), o));
+    let (points, normals) = aligned(authors);
+    let m = gt_side.measure(&points, &normals, opts);
+    let robust_icp = opts.icp.as_ref().map(|o| {
+        let trim = Trim {
+            median_factor: opts.robust_median_factor,
+            floor: opts.threshold_mm / opts.mm_per_unit,
+        };
+        icp_robust(&rec.points, &gt_tree, Some(&gt.normals), o, &trim, |p| {
+            openings.closest(p) == Some(Closest::Surface)
+        })
+    });
+    let (points, normals) = aligned(robust_icp);
+    let r = gt_side.measure(&points, &normals, opts);
+    let (it, before, after) = authors.map_or((0, f64::NAN, f64::NAN), |r| {
+        (r.iterations, r.rms_before, r.rms_after)
+    });
     Ok(ScanResult {
         id: pair.id.clone(),
         pred: pair.pred.clone(),
         gt: pair.gt.clone(),
-        metrics,
-        openings_excluded,
-        within_scan,
-        normal_error_deg,
-        excluded_percent,
-        past_outline_percent,
+        metrics: m.metrics,
+        openings_excluded: m.openings_excluded,
+        within_scan: m.within_scan,
+        normal_error_deg: m.normal_error_deg,
+        excluded_percent: m.excluded_percent,
+        past_outline_percent: m.past_outline_percent,
+        robust: RobustResult {
+            metrics: r.metrics,
+            within_scan: r.within_scan,
+            icp_iterations: robust_icp.map_or(0, |r| r.iterations),
+            icp_rms_after_mm: robust_icp.map_or(f64::NAN, |r| r.rms_after * opts.mm_per_unit),
+        },
         icp_iterations: it,
         icp_rms_before_mm: before * opts.mm_per_unit,
         icp_rms_after_mm: after * opts.mm_per_unit,
         seconds: t.elapsed().as_secs_f64(),
     })
+}
+
+/// A scan's side of the comparison: its samples, their tree and its openings.
+struct GroundTruth<'a> {
+    id: &'a str,
+    samples: &'a imface_geometry::sampling::Samples,
+    tree: &'a KdTree,
+    openings: &'a Openings,
+}
+
+/// What one alignment of a reconstruction measures (the fields of [`ScanResult`]).
+struct Measured {
+    metrics: Metrics,
+    openings_excluded: Metrics,
+    within_scan: Metrics,
+    normal_error_deg: f64,
+    excluded_percent: f64,
+    past_outline_percent: f64,
+}
+
+impl GroundTruth<'_> {
+    /// The three figures and the normal error of the reconstruction's samples `rec_points`
+    /// (with their normals) where they stand.
+    fn measure(&self, rec_points: &[DVec3], rec_normals: &[DVec3], opts: &EvalOptions) -> Measured {
+        let gt = self.samples;
+        let rec_tree = KdTree::new(rec_points);
+        // One search per point and direction: its distance and its nearest point's normal.
+        let (nearest_rec, nearest_gt) = (
+            rec_tree.nearest_each(&gt.points),
+            self.tree.nearest_each(rec_points),
+        );
+        let gt_to_rec = nearest_distances_mm(&nearest_rec, opts.mm_per_unit);
+        let rec_to_gt = nearest_distances_mm(&nearest_gt, opts.mm_per_unit);
+        let metrics = from_distances(&gt_to_rec, &rec_to_gt, opts.threshold_mm);
+        let closest: Vec<Option<Closest>> = rec_points
+            .par_iter()
+            .map(|p| self.openings.closest(*p))
+            .collect();
+        let share = |c: Closest| {
+            100.0 * closest.iter().filter(|x| **x == Some(c)).count() as f64
+                / rec_points.len() as f64
+        };
+        let kept = |values: &[f64], leave_out: &[Closest]| -> Vec<f64> {
+            values
+                .iter()
+                .zip(&closest)
+                .filter_map(|(d, c)| (!c.is_some_and(|c| leave_out.contains(&c))).then_some(*d))
+                .collect()
+        };
+        let rec_to_gt_angles = normal_angles_deg(&nearest_gt, &gt.normals, rec_normals);
+        let (mut rec_to_surface, mut rec_to_surface_angles) = (
+            kept(&rec_to_gt, &[Closest::Opening]),
+            kept(&rec_to_gt_angles, &[Closest::Opening]),
+        );
+        if rec_to_surface.is_empty() {
+            // A reconstruction entirely over a hole has nothing left to measure: count it all
+            // rather than report a mean of nothing.
+            tracing::warn!(scan = %self.id, "every sample of the reconstruction lies over an opening of the scan; counting them all");
+            rec_to_surface = rec_to_gt.clone();
+            rec_to_surface_angles = rec_to_gt_angles;
+        }
+        let openings_excluded = from_distances(&gt_to_rec, &rec_to_surface, opts.threshold_mm);
+        let mut rec_within = kept(&rec_to_gt, &[Closest::Opening, Closest::Outline]);
+        if rec_within.is_empty() {
+            // As above: count what the openings figure counts rather than a mean of nothing.
+            tracing::warn!(scan = %self.id, "every sample of the reconstruction lies past the scan's boundaries; counting those past its outline");
+            rec_within = rec_to_surface.clone();
+        }
+        let within_scan = from_distances(&gt_to_rec, &rec_within, opts.threshold_mm);
+        let gt_to_rec_angles = normal_angles_deg(&nearest_rec, rec_normals, &gt.normals);
+        Measured {
+            metrics,
+            openings_excluded,
+            within_scan,
+            normal_error_deg: normal_error_deg(&gt_to_rec_angles, &rec_to_surface_angles),
+            excluded_percent: share(Closest::Opening),
+            past_outline_percent: share(Closest::Outline),
+        }
+    }
 }
 
 /// Evaluates all pairs (in parallel, with a progress bar).
@@ -420,6 +517,8 @@ pub fn evaluate(pairs: &[Pair], opts: &EvalOptions) -> EvalReport {
     let excluded: Vec<Metrics> = scans.iter().map(|s| s.openings_excluded).collect();
     let within: Vec<Metrics> = scans.iter().map(|s| s.within_scan).collect();
     let angles = scans.iter().map(|s| s.normal_error_deg);
+    let robust: Vec<Metrics> = scans.iter().map(|s| s.robust.metrics).collect();
+    let robust_within: Vec<Metrics> = scans.iter().map(|s| s.robust.within_scan).collect();
     EvalReport {
         options: *opts,
         icp: opts.icp.is_some(),
@@ -428,6 +527,8 @@ pub fn evaluate(pairs: &[Pair], opts: &EvalOptions) -> EvalReport {
         mean_within_scan: mean_metrics(&within),
         mean_normal_error_deg: (!scans.is_empty())
             .then(|| angles.sum::<f64>() / scans.len() as f64),
+        mean_robust: mean_metrics(&robust),
+        mean_robust_within_scan: mean_metrics(&robust_within),
         scans,
         failed,
     }
@@ -440,6 +541,8 @@ struct Row<'a> {
     openings_excluded: &'a Metrics,
     within_scan: &'a Metrics,
     normal_error_deg: f64,
+    robust: &'a Metrics,
+    robust_within_scan: &'a Metrics,
     icp_iterations: String,
 }
 
@@ -450,13 +553,16 @@ fn rows(r: &EvalReport) -> (Option<Row<'_>>, Vec<Row<'_>>) {
         &r.mean_openings_excluded,
         &r.mean_within_scan,
         r.mean_normal_error_deg,
+        (&r.mean_robust, &r.mean_robust_within_scan),
     ) {
-        (Some(m), Some(x), Some(w), Some(a)) => Some(Row {
+        (Some(m), Some(x), Some(w), Some(a), (Some(rm), Some(rw))) => Some(Row {
             id: "mean".into(),
             all: m,
             openings_excluded: x,
             within_scan: w,
             normal_error_deg: a,
+            robust: rm,
+            robust_within_scan: rw,
             icp_iterations: String::new(),
         }),
         _ => None,
@@ -470,6 +576,8 @@ fn rows(r: &EvalReport) -> (Option<Row<'_>>, Vec<Row<'_>>) {
             openings_excluded: &x.openings_excluded,
             within_scan: &x.within_scan,
             normal_error_deg: x.normal_error_deg,
+            robust: &x.robust.metrics,
+            robust_within_scan: &x.robust.within_scan,
             icp_iterations: x.icp_iterations.to_string(),
         })
         .collect();
@@ -481,13 +589,14 @@ pub fn to_csv(r: &EvalReport) -> String {
     let mut s = String::from(
         "id,chamfer_mm,gt_to_rec_mm,rec_to_gt_mm,precision,recall,fscore,icp_iterations,\
          chamfer_openings_excluded_mm,rec_to_gt_openings_excluded_mm,fscore_openings_excluded,\
-         chamfer_within_scan_mm,rec_to_gt_within_scan_mm,fscore_within_scan,normal_error_deg\n",
+         chamfer_within_scan_mm,rec_to_gt_within_scan_mm,fscore_within_scan,normal_error_deg,\
+         chamfer_robust_mm,fscore_robust,chamfer_robust_within_scan_mm,fscore_robust_within_scan\n",
     );
     let row = |s: &mut String, r: &Row| {
         let (m, x, w) = (r.all, r.openings_excluded, r.within_scan);
         let _ = writeln!(
             s,
-            "{},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{},{:.6},{:.6},{:.4},{:.6},{:.6},{:.4},{:.4}",
+            "{},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{},{:.6},{:.6},{:.4},{:.6},{:.6},{:.4},{:.4},{:.6},{:.4},{:.6},{:.4}",
             r.id,
             m.chamfer_mm,
             m.gt_to_rec_mm,
@@ -502,7 +611,11 @@ pub fn to_csv(r: &EvalReport) -> String {
             w.chamfer_mm,
             w.rec_to_gt_mm,
             w.fscore,
-            r.normal_error_deg
+            r.normal_error_deg,
+            r.robust.chamfer_mm,
+            r.robust.fscore,
+            r.robust_within_scan.chamfer_mm,
+            r.robust_within_scan.fscore
         );
     };
     let (mean, scans) = rows(r);
@@ -531,15 +644,21 @@ pub fn to_markdown(r: &EvalReport) -> String {
         "\"Openings excluded\" leaves out the reconstruction's samples over the scan's openings \
          (closest point on the rim of a hole; past the outline still counts), and so does the \
          normal error, the mean angle between the normals of nearest samples; \"within the \
-         scan\" leaves out those past the scan's outline too.\n\n",
+         scan\" leaves out those past the scan's outline too. \"Robust\" aligns the \
+         reconstruction on the matches it shares with the scan instead (closest point inside \
+         the scan, outliers past three median distances trimmed), so that surface where the \
+         scan has none cannot pull the face off it; quote the robust figure within the scan \
+         for scans that cover less than the crop sphere.\n\n",
     );
-    s.push_str("| scan | Chamfer (mm) | gt->rec (mm) | rec->gt (mm) | precision (%) | recall (%) | F-score (%) | Chamfer, openings excluded (mm) | F-score, openings excluded (%) | Chamfer, within the scan (mm) | F-score, within the scan (%) | normal error (deg) |\n");
-    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    s.push_str("| scan | Chamfer (mm) | gt->rec (mm) | rec->gt (mm) | precision (%) | recall (%) | F-score (%) | Chamfer, openings excluded (mm) | F-score, openings excluded (%) | Chamfer, within the scan (mm) | F-score, within the scan (%) | normal error (deg) | Chamfer, robust (mm) | F-score, robust (%) | Chamfer, robust within the scan (mm) | F-score, robust within the scan (%) |\n");
+    s.push_str(
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
     let row = |s: &mut String, id: &str, r: &Row| {
         let (m, x, w) = (r.all, r.openings_excluded, r.within_scan);
         let _ = writeln!(
             s,
-            "| {id} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {:.3} | {:.2} | {:.2} |",
+            "| {id} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {:.3} | {:.2} | {:.2} | {:.3} | {:.2} | {:.3} | {:.2} |",
             m.chamfer_mm,
             m.gt_to_rec_mm,
             m.rec_to_gt_mm,
@@ -550,7 +669,11 @@ pub fn to_markdown(r: &EvalReport) -> String {
             x.fscore,
             w.chamfer_mm,
             w.fscore,
-            r.normal_error_deg
+            r.normal_error_deg,
+            r.robust.chamfer_mm,
+            r.robust.fscore,
+            r.robust_within_scan.chamfer_mm,
+            r.robust_within_scan.fscore
         );
     };
     let (mean, scans) = rows(r);
@@ -794,6 +917,71 @@ mod tests {
     }
 
     #[test]
+    fn a_shell_past_the_scan_drags_the_authors_alignment_but_not_the_robust_one() {
+        // The scan is a bumpy square of half-width 0.3; the reconstruction is that surface
+        // exactly, plus, on one side only, a shell past the outline that curls away from the
+        // scan's plane (up to 0.6 x 0.2^2 / 0.2 = 2.4 cm over 2 cm): what a fit draws past a
+        // narrow crop. ICP on every sample turns the face to bring the shell nearer the
+        // outline; the robust alignment matches only samples over the scan's surface.
+        let bump = |x: f64, y: f64| 0.05 * (-(x * x + 2.0 * y * y) * 20.0).exp() + 0.02 * x * y;
+        let face = TriMesh::height_field([-0.3, -0.3], [0.3, 0.3], [60, 60], bump);
+        let shelled = TriMesh::height_field([-0.3, -0.3], [0.5, 0.3], [80, 60], |x, y| {
+            bump(x, y)
+                + if x > 0.3 {
+                    0.6 * (x - 0.3).powi(2) / 0.2
+                } else {
+                    0.0
+                }
+        });
+        let dir = tempfile::tempdir().unwrap();
+        let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
+        write_mesh(&gt.join("a/perfect/mesh.obj"), &face).unwrap();
+        write_mesh(&gt.join("a/shelled/mesh.obj"), &face).unwrap();
+        write_mesh(&pred.join("a/perfect/mesh.obj"), &face).unwrap();
+        write_mesh(&pred.join("a/shelled/mesh.obj"), &shelled).unwrap();
+        let opts = EvalOptions {
+            points: 100_000,
+            ..Default::default()
+        };
+        let r = evaluate(&pair_up(&pred, &gt, false).unwrap(), &opts);
+        assert!(r.failed.is_empty(), "{:?}", r.failed);
+        let [perfect, shelled] = [&r.scans[0], &r.scans[1]];
+        // The same surface: identical samples, 0 mm however aligned.
+        assert_eq!(perfect.robust.within_scan.chamfer_mm, 0.0, "{perfect:?}");
+        assert_eq!(perfect.within_scan.chamfer_mm, 0.0, "{perfect:?}");
+        // With the shell, the authors' alignment tilts the face off its scan...
+        assert!(
+            shelled.within_scan.chamfer_mm > 0.3 && shelled.within_scan.fscore < 97.0,
+            "{shelled:?}"
+        );
+        // ...the robust one leaves it where it is: within the scan, only the sampling noise
+        // of two different samplings of the same surface (the scan's 100k points spaced
+        // 0.19 mm apart, the reconstruction's 0.25: about half of that each way).
+        let w = &shelled.robust.within_scan;
+        assert!(w.chamfer_mm < 0.15 && w.fscore > 99.9, "{shelled:?}");
+        assert!(
+            shelled.robust.icp_rms_after_mm < 0.2,
+            "the kept matches fit: {shelled:?}"
+        );
+        // Over all samples the shell still counts, after either alignment.
+        assert!(shelled.robust.metrics.rec_to_gt_mm > 1.0, "{shelled:?}");
+        let mean = r.mean_robust_within_scan.unwrap();
+        assert!((mean.chamfer_mm - w.chamfer_mm / 2.0).abs() < 1e-12);
+        write_report(dir.path(), &r).unwrap();
+        let csv = std::fs::read_to_string(dir.path().join(CSV)).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let row: Vec<&str> = csv.lines().nth(2).unwrap().split(',').collect();
+        let col = header
+            .iter()
+            .position(|h| *h == "chamfer_robust_within_scan_mm")
+            .unwrap();
+        assert_eq!(row.len(), header.len());
+        assert!((row[col].parse::<f64>().unwrap() - w.chamfer_mm).abs() < 1e-5);
+        let md = std::fs::read_to_string(dir.path().join(MARKDOWN)).unwrap();
+        assert!(md.contains("Chamfer, robust within the scan (mm)"), "{md}");
+    }
+
+    #[test]
     fn a_rippled_surface_has_a_normal_error_its_chamfer_distance_hides() {
         // The patch with ripples of 0.1 mm amplitude and 10 mm wavelength along x over it, on
         // a grid of 1 mm along x: the surface moves by their mean height, 0.06 mm, while their
@@ -828,9 +1016,12 @@ mod tests {
         let csv = std::fs::read_to_string(dir.path().join(CSV)).unwrap();
         let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
         let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
-        assert_eq!(header.last(), Some(&"normal_error_deg"));
+        let col = header
+            .iter()
+            .position(|h| *h == "normal_error_deg")
+            .unwrap();
         assert_eq!(last.len(), header.len());
-        assert!((last.last().unwrap().parse::<f64>().unwrap() - mean).abs() < 1e-4);
+        assert!((last[col].parse::<f64>().unwrap() - mean).abs() < 1e-4);
     }
 
     #[test]

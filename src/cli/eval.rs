@@ -54,18 +54,21 @@ pub fn run(a: &EvalArgs) -> Result<ExitCode> {
         threshold_mm: a.threshold_mm,
         mm_per_unit: a.mm_per_unit,
         icp: (!a.no_icp).then(IcpOptions::default),
+        ..EvalOptions::default()
     };
     let report = evaluate(&pairs, &opts);
     let out = a.out.clone().unwrap_or_else(|| a.pred.clone());
     write_report(&out, &report)?;
-    if let (Some(m), Some(x), Some(w), Some(angle)) = (
+    if let (Some(m), Some(x), Some(w), Some(angle), Some(rm), Some(rw)) = (
         &report.mean,
         &report.mean_openings_excluded,
         &report.mean_within_scan,
         report.mean_normal_error_deg,
+        &report.mean_robust,
+        &report.mean_robust_within_scan,
     ) {
         println!(
-            "{} scans: Chamfer {:.3} mm, F-score@{} mm {:.2} % ({:.3} mm, {:.2} % with the openings excluded; {:.3} mm, {:.2} % within the scan), normal error {angle:.2} deg",
+            "{} scans, the authors' ICP: Chamfer {:.3} mm, F-score@{} mm {:.2} % ({:.3} mm, {:.2} % with the openings excluded; {:.3} mm, {:.2} % within the scan), normal error {angle:.2} deg",
             report.scans.len(),
             m.chamfer_mm,
             a.threshold_mm,
@@ -74,6 +77,14 @@ pub fn run(a: &EvalArgs) -> Result<ExitCode> {
             x.fscore,
             w.chamfer_mm,
             w.fscore
+        );
+        println!(
+            "{} scans, robust ICP (on the scan's support, outliers trimmed): Chamfer {:.3} mm, F-score {:.2} %; within the scan {:.3} mm, {:.2} %",
+            report.scans.len(),
+            rm.chamfer_mm,
+            rm.fscore,
+            rw.chamfer_mm,
+            rw.fscore
         );
     }
     println!("wrote {}, {}, {} in {}", CSV, MARKDOWN, JSON, out.display());

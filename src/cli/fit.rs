@@ -13,8 +13,12 @@ use imface_data::config_file::Override;
 use imface_geometry::MeshOptions;
 use imface_geometry::meshing::MESH_RESOLUTIONS;
 use imface_infer::codes::CODES_FILE;
+use imface_infer::face_mesh::MESH_FILE;
 use imface_infer::face_mesh::mesh_missing;
-use imface_infer::fit::run::{FitRunOptions, FitStatus, fit_run};
+use imface_infer::fit::observed::{OBSERVED_MESH, SUPPORT_FILE, support_of_source, write_observed};
+use imface_infer::fit::run::{
+    FitRunOptions, FitStatus, FittedScan, fit_run, training_preprocess_config,
+};
 use imface_infer::fit::{FitConfig, InputKind};
 use imface_model::backend::BackendKind;
 use std::path::PathBuf;
@@ -62,8 +66,36 @@ pub struct FitArgs {
     /// Also mesh every fitted scan at this resolution (mesh.obj next to its codes).
     #[arg(long, value_parser = clap::value_parser!(u32).range(MESH_RESOLUTIONS))]
     pub mesh: Option<u32>,
+    /// With --mesh, also write the part of each fitted face that its scan saw,
+    /// `<out>/<name>/observed.obj` (every fitted mesh gets `support.npy` beside it: per vertex
+    /// the distance to the scan in mm and 1 where observed, 0 where the model completed it).
+    #[arg(long, requires = "mesh")]
+    pub observed: bool,
     #[arg(long, default_value = "flex")]
     pub backend: String,
+}
+
+/// `support.npy` (and with `observed`, `observed.obj`) beside each fitted scan's mesh that has
+/// none yet, from the scan it was fitted to.
+fn write_support(
+    model: &imface_infer::trained::TrainedModel,
+    out: &std::path::Path,
+    scans: &[FittedScan],
+    observed: bool,
+) -> Result<()> {
+    let preprocess = training_preprocess_config(model);
+    for s in scans.iter().filter(|s| s.status != FitStatus::Failed) {
+        let dir = ScanId::dir_of_name(out, &s.name);
+        let done =
+            dir.join(SUPPORT_FILE).is_file() && (!observed || dir.join(OBSERVED_MESH).is_file());
+        if done || !dir.join(MESH_FILE).is_file() {
+            continue;
+        }
+        let support = support_of_source(&s.source, &preprocess)?;
+        let stats = write_observed(&dir, &support, preprocess.crop.radius_mm, observed)?;
+        tracing::info!(scan = %s.name, vertices = stats.vertices, observed = stats.observed, "observed part");
+    }
+    Ok(())
 }
 
 pub fn run(a: &FitArgs) -> Result<ExitCode> {
@@ -135,6 +167,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             .map(|s| ScanId::dir_of_name(&a.out, &s.name).join(CODES_FILE))
             .collect();
         mesh_missing(&model, &codes, &opts)?;
+        write_support(&model, &a.out, &summary.scans, a.observed)?;
     }
     println!(
         "fit: {} scans fitted, {} already done, {} failed in {:.1} s -> {}",

@@ -15,6 +15,7 @@ mod model_arg;
 mod model_info;
 mod preprocess;
 mod render;
+mod robustness;
 mod sample;
 mod synth;
 mod train;
@@ -69,6 +70,9 @@ enum Command {
     Edit(edit::EditArgs),
     /// New faces from the learnt code distributions; principal components as a grid.
     Sample(sample::SampleArgs),
+    /// The foreign-scans suite: held-out ICT faces cropped, holed, noised, re-triangulated and
+    /// posed, fitted and measured (robust alignment, completion, shell).
+    Robustness(robustness::RobustnessArgs),
 }
 
 /// Exit status of a run where some scans failed and the others finished.
@@ -102,6 +106,7 @@ pub fn run() -> ExitCode {
         Command::Correspond(a) => correspond::run(a),
         Command::Edit(a) => edit::run(a),
         Command::Sample(a) => sample::run(a),
+        Command::Robustness(a) => robustness::run(a),
     };
     match result {
         Ok(code) => code,

@@ -3,11 +3,16 @@
 //! (`--within-scan`: grey where the ground truth has no data).
 use anyhow::{Context, Result};
 use imface_data::io::read_mesh;
-use imface_geometry::picture::heatmap::{HeatmapOptions, error_heatmap};
+use imface_geometry::picture::heatmap::{HeatmapOptions, NO_DATA, error_heatmap};
 use imface_geometry::picture::render::{RenderOptions, render_panels};
 use imface_geometry::registration::icp::IcpOptions;
+use imface_infer::fit::observed::{SUPPORT_FILE, read_observed};
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+/// The colour of a fitted face's observed part with `--observed` (the completed part is
+/// [`NO_DATA`] grey).
+const SKIN: [u8; 3] = [224, 186, 160];
 
 #[derive(clap::Args)]
 pub struct RenderArgs {
@@ -37,6 +42,11 @@ pub struct RenderArgs {
     /// colour scale and the mean from the rest.
     #[arg(long, requires = "error_to")]
     pub within_scan: bool,
+    /// Grey out the part of each fitted face that its scan did not see (the model's
+    /// completion), read from the `support.npy` that `imface fit --mesh` writes beside its
+    /// `mesh.obj`; the observed part is skin-coloured (or keeps its --error-to colours).
+    #[arg(long)]
+    pub observed: bool,
     /// Pixels per panel (16 to 8192).
     #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(16..=8192))]
     pub size: u32,
@@ -106,6 +116,28 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
             h.max_mm
         }
     };
+    if a.observed {
+        for (m, p) in meshes.iter_mut().zip(&a.meshes) {
+            let observed = read_observed(p, m.vertices.len())?.with_context(|| {
+                format!(
+                    "{}: no {SUPPORT_FILE} beside it (imface fit --mesh writes one) for --observed",
+                    p.display()
+                )
+            })?;
+            let base = m.colors.take();
+            m.colors = Some(
+                observed
+                    .iter()
+                    .enumerate()
+                    .map(|(i, o)| match (o, &base) {
+                        (false, _) => NO_DATA,
+                        (true, Some(c)) => c[i],
+                        (true, None) => SKIN,
+                    })
+                    .collect(),
+            );
+        }
+    }
     let img = render_panels(&meshes, &opts, bar)?;
     imface_data::io::atomic::write_bytes(&a.out, &img.png_bytes()?)?;
     println!("wrote {} ({}x{})", a.out.display(), img.width, img.height);

@@ -96,11 +96,21 @@ pub fn markdown(methods: &[Method], ctx: &ReportContext) -> String {
         .iter()
         .map(|m| cell(m.report.mean_within_scan.as_ref()))
         .collect();
+    let robust: Vec<String> = methods
+        .iter()
+        .map(|m| cell(m.report.mean_robust.as_ref()))
+        .collect();
+    let robust_within: Vec<String> = methods
+        .iter()
+        .map(|m| cell(m.report.mean_robust_within_scan.as_ref()))
+        .collect();
     let _ = writeln!(
         s,
-        "| mean, openings excluded | {} |\n| mean, within the scan | {} |\n\nThe second-last row leaves out the reconstructions' points over the scans' eye and mouth openings (where the scan has no surface; the paper's ground truth bridges the openings, so its figures compare with this row); the last also those past the scan's outline (a face that goes on where the scan ends inside the crop sphere; QUALITY.md, \"The floor and the outline\").",
+        "| mean, openings excluded | {} |\n| mean, within the scan | {} |\n| mean, robust alignment | {} |\n| mean, robust alignment, within the scan | {} |\n\nThe first three rows align each reconstruction as the authors' protocol does (rigid ICP of all its points). \"Openings excluded\" leaves out the reconstructions' points over the scans' eye and mouth openings (where the scan has no surface; the paper's ground truth bridges the openings, so its figures compare with this row); \"within the scan\" also those past the scan's outline (a face that goes on where the scan ends inside the crop sphere; QUALITY.md, \"The floor and the outline\"). The last two rows align robustly instead, on the points whose closest scan point lies inside the scan, outliers trimmed (`imface eval`), so that surface where a scan has none cannot pull the face off it: the figure to quote for scans narrower than the crop.",
         excluded.join(" | "),
-        within.join(" | ")
+        within.join(" | "),
+        robust.join(" | "),
+        robust_within.join(" | ")
     );
     if let (Some(first), Some(last)) = (methods.first(), methods.last())
         && let (Some(i), Some(p)) = (&first.report.mean, &last.report.mean)
@@ -159,6 +169,10 @@ pub fn metrics_json(methods: &[Method], ctx: &ReportContext) -> Value {
                 "fscore_openings_excluded": r.mean_openings_excluded.map(|m| m.fscore),
                 "chamfer_within_scan_mm": r.mean_within_scan.map(|m| m.chamfer_mm),
                 "fscore_within_scan": r.mean_within_scan.map(|m| m.fscore),
+                "chamfer_robust_mm": r.mean_robust.map(|m| m.chamfer_mm),
+                "fscore_robust": r.mean_robust.map(|m| m.fscore),
+                "chamfer_robust_within_scan_mm": r.mean_robust_within_scan.map(|m| m.chamfer_mm),
+                "fscore_robust_within_scan": r.mean_robust_within_scan.map(|m| m.fscore),
                 "scans": r.scans.len(),
                 "failed": r.failed.len(),
                 "per_expression": per_expression(r),
@@ -207,6 +221,12 @@ mod tests {
             normal_error_deg: 1.0,
             excluded_percent: 1.0,
             past_outline_percent: 0.0,
+            robust: imface_infer::eval::RobustResult {
+                metrics: metrics(chamfer * 0.9, fscore),
+                within_scan: metrics(chamfer / 4.0, (300.0 + fscore) / 4.0),
+                icp_iterations: 0,
+                icp_rms_after_mm: 0.0,
+            },
             icp_iterations: 0,
             icp_rms_before_mm: 0.0,
             icp_rms_after_mm: 0.0,
@@ -231,6 +251,13 @@ mod tests {
                 &scans.iter().map(|s| s.within_scan).collect::<Vec<_>>(),
             ),
             mean_normal_error_deg: None,
+            mean_robust: mean_metrics(&scans.iter().map(|s| s.robust.metrics).collect::<Vec<_>>()),
+            mean_robust_within_scan: mean_metrics(
+                &scans
+                    .iter()
+                    .map(|s| s.robust.within_scan)
+                    .collect::<Vec<_>>(),
+            ),
             scans,
             failed: vec![],
         }
@@ -295,6 +322,14 @@ mod tests {
         assert!(
             md.contains(
                 "| mean, within the scan | 0.233 | 93.33 | 0.133 | 98.33 | 0.500 | 85.00 |"
+            ),
+            "{md}"
+        );
+        // A quarter of the error after the robust alignment within the scan: 0.7 / 4, and
+        // F (300 + 80) / 4 for ImFace, whose scans' F-score within the scan (200 + F) / 3 is 93.33.
+        assert!(
+            md.contains(
+                "| mean, robust alignment, within the scan | 0.175 | 95.00 | 0.100 | 98.75 | 0.375 | 88.75 |"
             ),
             "{md}"
         );

@@ -61,8 +61,52 @@ pub fn icp(
     normals: Option<&[DVec3]>,
     opts: &IcpOptions,
 ) -> IcpResult {
+    icp_matching(source, target, normals, opts, None, |_| true)
+}
+
+/// Which matches a robust ICP ([`icp_robust`]) rejects, each round: those farther than
+/// `median_factor` times the round's median match distance (but never below `floor`, in the
+/// points' units, so that an aligned pair keeps its matches).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trim {
+    /// Matches beyond this many medians are outliers.
+    pub median_factor: f64,
+    /// The distance under which no match is rejected.
+    pub floor: f64,
+}
+
+/// ICP on the matches a reconstruction and its scan share: a source point (where the round's
+/// transform puts it) is matched only when `supported` says the scan has data there (its
+/// closest point on the scan inside the surface, not on a boundary: `crate::support`), and
+/// only when its match is not an outlier by `trim`. Surface that a model puts where the scan
+/// has none (past its outline, over a hole) then cannot drag the alignment off the face: the
+/// trimmed ICP of range-scan registration (Chetverikov et al. 2002), with Turk and Levoy's
+/// boundary rejection.
+pub fn icp_robust(
+    source: &[DVec3],
+    target: &KdTree,
+    normals: Option<&[DVec3]>,
+    opts: &IcpOptions,
+    trim: &Trim,
+    supported: impl Fn(DVec3) -> bool + Sync,
+) -> IcpResult {
+    icp_matching(source, target, normals, opts, Some(trim), supported)
+}
+
+/// One match of a round: the target point, squared distance, its index in the tree.
+type Match = (DVec3, f64, usize);
+
+/// The rounds of [`icp`] and [`icp_robust`]: match, keep what `trim` and `accept` allow, fit.
+fn icp_matching(
+    source: &[DVec3],
+    target: &KdTree,
+    normals: Option<&[DVec3]>,
+    opts: &IcpOptions,
+    trim: Option<&Trim>,
+    accept: impl Fn(DVec3) -> bool + Sync,
+) -> IcpResult {
     let stride = source.len().div_ceil(opts.subsample.max(1)).max(1);
-    let src: Vec<DVec3> = source.iter().step_by(stride).copied().collect();
+    let all: Vec<DVec3> = source.iter().step_by(stride).copied().collect();
     let mut transform = Similarity::IDENTITY;
     let mut result = IcpResult {
         transform,
@@ -70,20 +114,36 @@ pub fn icp(
         rms_before: f64::NAN,
         rms_after: f64::NAN,
     };
-    if src.len() < 3 || target.len() < 3 {
+    if all.len() < 3 || target.len() < 3 {
         return result;
     }
     let mut previous = f64::INFINITY;
     for it in 0..opts.max_iterations {
-        let matches: Vec<(DVec3, f64, usize)> = src
+        let matched: Vec<Option<(DVec3, Match)>> = all
             .par_iter()
             .map(|p| {
-                let n = target
-                    .nearest(transform.apply(*p))
-                    .expect("target not empty");
-                (n.point, n.distance_squared, n.index)
+                let moved = transform.apply(*p);
+                if !accept(moved) {
+                    return None;
+                }
+                let n = target.nearest(moved).expect("target not empty");
+                Some((*p, (n.point, n.distance_squared, n.index)))
             })
             .collect();
+        let mut kept: Vec<(DVec3, Match)> = matched.into_iter().flatten().collect();
+        if let Some(t) = trim {
+            let mut d2: Vec<f64> = kept.iter().map(|m| m.1.1).collect();
+            if !d2.is_empty() {
+                let mid = d2.len() / 2;
+                let median = d2.select_nth_unstable_by(mid, f64::total_cmp).1.sqrt();
+                let limit = (t.median_factor * median).max(t.floor);
+                kept.retain(|m| m.1.1 <= limit * limit);
+            }
+        }
+        if kept.len() < 3 {
+            break;
+        }
+        let (src, matches): (Vec<DVec3>, Vec<Match>) = kept.into_iter().unzip();
         let mse = matches.iter().map(|m| m.1).sum::<f64>() / matches.len() as f64;
         if it == 0 {
             result.rms_before = mse.sqrt();
@@ -118,7 +178,7 @@ pub fn icp(
 fn point_to_plane_step(
     src: &[DVec3],
     transform: &Similarity,
-    matches: &[(DVec3, f64, usize)],
+    matches: &[Match],
     normals: &[DVec3],
 ) -> Similarity {
     let mut a = [[0.0f64; 6]; 6];

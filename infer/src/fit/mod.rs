@@ -16,8 +16,10 @@
 //! gradient that backward computes on its way to the codes.
 pub(crate) mod generated;
 pub mod nearest;
+pub mod observed;
 pub mod refine;
 pub mod run;
+pub mod support;
 pub mod targets;
 
 pub use run::{FitRunOptions, FitRunSummary, fit_run};
@@ -120,6 +122,10 @@ pub struct FitConfig {
     /// codes-only fits made before it existed keep their fingerprints and are not refitted.
     #[serde(default, skip_serializing_if = "refine::RefineConfig::is_off")]
     pub refine: refine::RefineConfig,
+    /// What the fit does where the scan has no data (`support.rs`): its free samples there
+    /// left out, a refined network anchored to the shared one.
+    #[serde(default)]
+    pub support: support::SupportConfig,
 }
 
 /// Where a fit's codes start. The embedded `configs/fit.toml` says `nearest`; a file without
@@ -212,6 +218,7 @@ impl FitConfig {
             bail!("init_std must be a finite std >= 0, not {}", self.init_std);
         }
         self.refine.validate()?;
+        self.support.validate()?;
         if let Some(w) = &self.weights {
             let named = [
                 ("sdf", w.sdf),
@@ -340,6 +347,11 @@ impl FitCodes {
 struct StepBatch {
     batch: Batch,
     weights: TargetWeights,
+    /// `[S, N]`: 1 at the points the scan does not support (`support.rs`), where a refined
+    /// network is anchored to the shared one; 0 elsewhere.
+    unsupported: Tensor<2>,
+    /// Whether any point of the step is unsupported.
+    any_unsupported: bool,
 }
 
 /// One part of a step, run on its own thread: scans `first..first + len`, points
@@ -410,7 +422,43 @@ impl StepBatch {
                 normal: per_point(&w.normal),
                 landmarks: w.landmarks.clone().narrow(0, p.first, p.len),
             },
+            unsupported: per_point(&self.unsupported),
+            any_unsupported: self.any_unsupported,
         }
+    }
+
+    /// Ties the unsupported points to `base` `[S, N]` (the SDF of the network the refinement
+    /// started from, at the same codes): their SDF target becomes `base`, weighed `weight` in
+    /// the SDF term, and their normal target none (the anchor term of `support.rs`).
+    fn anchor(&mut self, base: Tensor<2>, weight: f64) {
+        let m = self.unsupported.clone();
+        let rest = m.clone().neg().add_scalar(1.0);
+        self.batch.sdf = self.batch.sdf.clone() * rest.clone() + base * m.clone();
+        self.weights.sdf = self.weights.sdf.clone() * rest.clone() + m.mul_scalar(weight);
+        self.weights.normal = self.weights.normal.clone() * rest;
+    }
+
+    /// [`StepBatch::anchor`] to `net`'s SDF at the codes `z_exp, z_id` `[S, D]` (any device; the
+    /// SDF is computed on `plain`, without gradients), when there is anything to anchor.
+    fn anchor_to(
+        &mut self,
+        net: &imface_model::ImFace,
+        z_exp: Tensor<2>,
+        z_id: Tensor<2>,
+        weight: f64,
+        plain: &Device,
+    ) {
+        if !self.any_unsupported || weight == 0.0 {
+            return;
+        }
+        let on_plain = |t: Tensor<2>| Tensor::<2>::from_data(t.into_data(), plain);
+        let base = net.sdf(
+            self.batch.points.clone(),
+            on_plain(z_exp),
+            on_plain(z_id),
+            &self.batch.neutral,
+        );
+        self.anchor(base, weight);
     }
 }
 
@@ -438,6 +486,7 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
     let mut normal_w = Vec::with_capacity(s * n);
     let mut landmarks = Vec::with_capacity(s * 15);
     let mut landmark_w = Vec::with_capacity(s);
+    let mut unsupported = Vec::with_capacity(s * n);
     for t in group {
         let seed = mix(
             cfg.seed ^ 0x5eed,
@@ -458,13 +507,23 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
                     normals.extend_from_slice(&[0.0, 0.0, 1.0]);
                     normal_w.push(0.0);
                 }
+                unsupported.push(0.0);
             } else if let Some(free) = t.free.as_ref().filter(|f| f.rows > 0) {
-                let row = free.row(rng.random_range(0..free.rows));
+                let r = rng.random_range(0..free.rows);
+                let row = free.row(r);
+                // A sample whose closest scan point is on a boundary says nothing of the face.
+                let supported = t.support.free_supported(r);
+                let w = if supported || !cfg.support.drop_unsupported {
+                    1.0
+                } else {
+                    0.0
+                };
                 points.extend_from_slice(&row[..3]);
                 sdf.push(row[3]);
-                sdf_w.push(1.0);
+                sdf_w.push(w);
                 normals.extend_from_slice(&row[4..7]);
-                normal_w.push(1.0);
+                normal_w.push(w);
+                unsupported.push(if supported { 0.0 } else { 1.0 });
             } else {
                 // Uniform in the unit ball: only the eikonal terms see it.
                 let p = loop {
@@ -478,6 +537,11 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
                 sdf_w.push(0.0);
                 normals.extend_from_slice(&[0.0, 0.0, 1.0]);
                 normal_w.push(0.0);
+                unsupported.push(if t.support.drawn_supported(p) {
+                    0.0
+                } else {
+                    1.0
+                });
             }
         }
         match &t.landmarks {
@@ -493,7 +557,10 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
     }
     let t2 = |v: Vec<f32>, d: [usize; 2]| Tensor::<2>::from_data(TensorData::new(v, d), device);
     let t3 = |v: Vec<f32>, d: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v, d), device);
+    let any_unsupported = unsupported.iter().any(|&u| u > 0.0);
     StepBatch {
+        unsupported: t2(unsupported, [s, n]),
+        any_unsupported,
         batch: Batch {
             points: t3(points, [s, n, 3]),
             sdf: t2(sdf, [s, n]),
@@ -785,7 +852,17 @@ fn fit_group(
     let mut sum = CodeSums::new(s * d);
     let mut batch = None;
     for step in 0..cfg.steps {
-        let drawn = draw(group, step, cfg, &plain);
+        let mut drawn = draw(group, step, cfg, &plain);
+        if codes.shift.is_some() {
+            // The refined network keeps the shared one's surface where the scan has no data.
+            drawn.anchor_to(
+                &model.net,
+                codes.z_exp.val(),
+                codes.z_id.val(),
+                cfg.support.anchor,
+                &plain,
+            );
+        }
         let (mut grads, total, rows) = evaluate(&codes, &drawn);
         let scans = diverged(&rows);
         if !scans.is_empty() {
@@ -987,6 +1064,7 @@ mod tests {
                 std::array::from_fn(|c| wave(3 * i + c, 0.8))
             })),
             source: "test".into(),
+            support: Default::default(),
         }
     }
 
@@ -1066,6 +1144,120 @@ mod tests {
             let weighed = t.weight(&w) != 0.0;
             assert_eq!(super::FIT_TERMS.contains(&t), weighed, "{}", t.name());
         }
+    }
+
+    /// The values of `t` as f64 numbers.
+    fn values<const D: usize>(t: &Tensor<D>) -> Vec<f64> {
+        t.clone().try_into_vec_as::<f64>().unwrap()
+    }
+
+    #[test]
+    fn free_samples_the_scan_does_not_support_leave_the_sdf_and_normal_terms() {
+        let dev = device(BackendKind::Flex, Precision::F64).unwrap();
+        // Every third free sample is over no data (its closest scan point on a boundary).
+        let mut t = target("a/smile", false);
+        let flags: Vec<bool> = (0..40).map(|r| r % 3 != 0).collect();
+        t.support = super::support::ScanSupport {
+            free: Some(std::sync::Arc::new(flags.clone())),
+            scan: None,
+        };
+        let cfg = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
+        let keep = FitConfig::parse(
+            super::DEFAULT_CONFIG,
+            "fit.toml",
+            &["support.drop_unsupported=false".into()],
+        )
+        .unwrap();
+        let group = [&t];
+        let (dropped, kept) = (draw(&group, 5, &cfg, &dev), draw(&group, 5, &keep, &dev));
+        // Which row each point came from: the free rows' sdf values are all distinct.
+        let free = t.free.as_ref().unwrap();
+        let sdf = values(&dropped.batch.sdf);
+        let (w, nw, m) = (
+            values(&dropped.weights.sdf),
+            values(&dropped.weights.normal),
+            values(&dropped.unsupported),
+        );
+        let (kw, knw) = (values(&kept.weights.sdf), values(&kept.weights.normal));
+        let mut seen = [0usize; 2];
+        let n_surface = (cfg.points_per_scan as f64 * cfg.surface_fraction).round() as usize;
+        for k in n_surface..cfg.points_per_scan {
+            let row = (0..free.rows)
+                .find(|&r| (free.row(r)[3] as f64 - sdf[k]).abs() < 1e-7)
+                .expect("a free row");
+            let supported = flags[row];
+            seen[supported as usize] += 1;
+            let want = if supported { 1.0 } else { 0.0 };
+            assert_eq!(
+                (w[k], nw[k], m[k]),
+                (want, want, 1.0 - want),
+                "point {k}, row {row}"
+            );
+            assert_eq!((kw[k], knw[k]), (1.0, 1.0), "kept: point {k}");
+        }
+        assert!(seen[0] > 10 && seen[1] > 10, "{seen:?}");
+        // The surface points are all supported and weighed.
+        assert!(m[..n_surface].iter().all(|&x| x == 0.0));
+        assert!(w[..n_surface].iter().all(|&x| x == 1.0));
+        assert!(dropped.any_unsupported);
+        // The loss sees none of them: the SDF term is the mean over the supported points only,
+        // so changing an unsupported sample's target changes nothing.
+        let net = ImFace::new(&ModelConfig::tiny(), &dev);
+        let d = net.config.embeddings.dim;
+        let z = Tensor::<2>::zeros([1, d], &dev);
+        let mut moved = draw(&group, 5, &cfg, &dev);
+        let unsupported = moved.unsupported.clone();
+        moved.batch.sdf = moved.batch.sdf.clone() + unsupported.mul_scalar(0.37);
+        let term = |b: &StepBatch| {
+            let t = fit_terms(&net, z.clone(), z.clone(), b, None);
+            t.get(Term::Sdf).unwrap().clone().into_scalar::<f64>()
+        };
+        assert_eq!(term(&dropped), term(&moved));
+        let mut kept_moved = draw(&group, 5, &keep, &dev);
+        kept_moved.batch.sdf =
+            kept_moved.batch.sdf.clone() + kept.unsupported.clone().mul_scalar(0.37);
+        assert!(term(&kept) != term(&kept_moved));
+    }
+
+    #[test]
+    fn an_anchored_point_is_tied_to_the_shared_networks_sdf() {
+        let dev = device(BackendKind::Flex, Precision::F64).unwrap();
+        let net = ImFace::new(&ModelConfig::tiny(), &dev);
+        let mut t = target("a/smile", false);
+        t.support = super::support::ScanSupport {
+            free: Some(std::sync::Arc::new((0..40).map(|r| r % 2 == 0).collect())),
+            scan: None,
+        };
+        let cfg = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
+        let group = [&t];
+        let mut step = draw(&group, 2, &cfg, &dev);
+        let before = (values(&step.batch.sdf), values(&step.weights.sdf));
+        let d = net.config.embeddings.dim;
+        let code = |f: f64| {
+            let v: Vec<f64> = (0..d)
+                .map(|i| ((i as f64 + 1.0) * f).sin() * 0.05)
+                .collect();
+            Tensor::<2>::from_data(TensorData::new(v, [1, d]), &dev)
+        };
+        let (z_exp, z_id) = (code(0.3), code(0.7));
+        step.anchor_to(&net, z_exp.clone(), z_id.clone(), 0.25, &dev);
+        let base = values(&net.sdf(step.batch.points.clone(), z_exp, z_id, &[false]));
+        let (sdf, w, nw, m) = (
+            values(&step.batch.sdf),
+            values(&step.weights.sdf),
+            values(&step.weights.normal),
+            values(&step.unsupported),
+        );
+        let mut anchored = 0;
+        for k in 0..sdf.len() {
+            if m[k] == 1.0 {
+                anchored += 1;
+                assert!((sdf[k] - base[k]).abs() < 1e-12 && w[k] == 0.25 && nw[k] == 0.0);
+            } else {
+                assert_eq!((sdf[k], w[k]), (before.0[k], before.1[k]), "point {k}");
+            }
+        }
+        assert!(anchored > 10, "{anchored}");
     }
 
     #[test]

@@ -178,6 +178,8 @@ pub fn refine(
     // The codes as constants on the plain device, as the points are: no gradient reaches them.
     let code = |z: &[f32]| Tensor::<2>::from_data(TensorData::new(z.to_vec(), [1, d]), &plain);
     let (z_exp, z_id) = (code(z_exp), code(z_id));
+    // What the refinement starts from, kept where the scan has no data (`support.rs`).
+    let base = start.clone();
     let mut net = trainable(start, r.weights).train();
     let mut optim = AdamConfig::new().init();
     let parts = plan_parts(1, r.points_per_scan, threads());
@@ -195,7 +197,14 @@ pub fn refine(
     let mut last: TermRow = [0.0; super::TERM_COUNT];
     for k in 0..r.steps {
         // Points the codes' fit did not draw (its steps are 0..cfg.steps).
-        let batch = draw(&group, cfg.steps + k, &draw_cfg, &plain);
+        let mut batch = draw(&group, cfg.steps + k, &draw_cfg, &plain);
+        batch.anchor_to(
+            &base,
+            z_exp.clone(),
+            z_id.clone(),
+            cfg.support.anchor,
+            &plain,
+        );
         let (grads, total, rows) = evaluate(&net, &batch);
         if !total.is_finite() {
             bail!(

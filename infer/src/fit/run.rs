@@ -372,11 +372,18 @@ fn write_fit(
         }
         (o.codes, None)
     };
-    // A mesh of the scan's previous codes no longer belongs to it.
-    let stale = dir.join(crate::face_mesh::MESH_FILE);
-    if stale.is_file() {
-        std::fs::remove_file(&stale)
-            .with_context(|| format!("cannot remove the stale {}", stale.display()))?;
+    // A mesh of the scan's previous codes no longer belongs to it, nor what says which part
+    // of that mesh the scan saw.
+    for name in [
+        crate::face_mesh::MESH_FILE,
+        super::observed::SUPPORT_FILE,
+        super::observed::OBSERVED_MESH,
+    ] {
+        let stale = dir.join(name);
+        if stale.is_file() {
+            std::fs::remove_file(&stale)
+                .with_context(|| format!("cannot remove the stale {}", stale.display()))?;
+        }
     }
     codes.write(&dir.join(CODES_FILE))?;
     let scan = FittedScan {

@@ -12,6 +12,7 @@
 //!   `<stem>.landmarks.txt` (5 or 68 `x y z` lines, the cloud's units) aligns
 //!   the cloud like a scan and adds the landmark term; without one the cloud
 //!   must already be in the model's normalised frame.
+use super::support::ScanSupport;
 use crate::eval::sorted_dirs;
 use glam::DVec3;
 use imface_data::Landmarks;
@@ -40,6 +41,8 @@ pub struct FitTarget {
     pub landmarks: Option<[[f32; 3]; 5]>,
     /// Where it was read from.
     pub source: PathBuf,
+    /// What the scan supports: which free samples count, where a refined fit is anchored.
+    pub support: ScanSupport,
 }
 
 /// What an input path of `imface fit` holds.
@@ -173,9 +176,23 @@ fn point_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// One preprocessed scan directory ([`layout::read_scan`]).
+/// One preprocessed scan directory ([`layout::read_scan`]); its mesh, when there, gives the
+/// support of its free samples.
 pub fn read_scan_dir(dir: &Path, name: &str, neutral: bool) -> Result<FitTarget> {
     let scan = layout::read_scan(dir)?;
+    let mesh_file = dir.join(layout::MESH);
+    let support = if mesh_file.is_file() {
+        let mesh = read_mesh(&mesh_file)?;
+        let free: Vec<DVec3> = (0..scan.free.rows)
+            .map(|r| {
+                let row = scan.free.row(r);
+                DVec3::new(row[0] as f64, row[1] as f64, row[2] as f64)
+            })
+            .collect();
+        ScanSupport::of_mesh(&mesh, &free)
+    } else {
+        ScanSupport::default()
+    };
     Ok(FitTarget {
         name: name.to_string(),
         neutral,
@@ -183,6 +200,7 @@ pub fn read_scan_dir(dir: &Path, name: &str, neutral: bool) -> Result<FitTarget>
         free: Some(scan.free),
         landmarks: scan.landmarks,
         source: dir.to_path_buf(),
+        support,
     })
 }
 
@@ -329,6 +347,10 @@ pub fn read_points(path: &Path, cfg: &PreprocessConfig) -> Result<FitTarget> {
         }
     }
     let rows = data.len() / cols;
+    let kept: Vec<DVec3> = data
+        .chunks(cols)
+        .map(|r| DVec3::new(r[0] as f64, r[1] as f64, r[2] as f64))
+        .collect();
     if rows == 0 {
         bail!(
             "{}: none of its {} points lies in the unit sphere of the model's frame{}",
@@ -348,5 +370,6 @@ pub fn read_points(path: &Path, cfg: &PreprocessConfig) -> Result<FitTarget> {
         free: None,
         landmarks,
         source: path.to_path_buf(),
+        support: ScanSupport::of_cloud(&kept),
     })
 }

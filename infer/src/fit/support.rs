@@ -1,0 +1,118 @@
+//! What a scan supports, as the fit uses it (`[support]` of the fit config): which of its
+//! free-space samples say something about the face, and where a refined network must keep the
+//! shared network's surface.
+//!
+//! A scan that ends inside the crop sphere (a narrower crop than the training data's, a hole,
+//! a partial head) has free samples whose closest scan point lies on its outline or on a
+//! hole's rim ([`imface_geometry::support`]). Their distance is to the scan's edge and their
+//! sign comes from the front/back rule, so together they describe a brim that goes on from the
+//! edge, not a face: fitted as they are, they grow a shell of surface past the scan. They are
+//! left out of the SDF and normal terms (the eikonal terms keep them), so past the scan the
+//! surface is the model's own completion of the face.
+//!
+//! A refined fit (the generated weights fitted per scan) could still draw anything where no
+//! sample constrains it. The anchor term can tie it, at those same unsupported points and at
+//! the points a point cloud's fit draws away from every cloud point, to the shared network's
+//! SDF at the same codes, `|f_refined(p) - f_shared(p)|`, weighed like an SDF sample times
+//! `anchor`. It is off by default: the refined face then meets the shared one along the scan's
+//! outline in a seam, and the completion past the outline came out worse the stronger the tie
+//! (QUALITY.md); with the boundary samples dropped the refinement grows no shell without it.
+use imface_geometry::support::Support;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// A point cloud supports the points within this distance of one of its points (normalised
+/// units: 5 mm at the default 100 mm crop); farther out a refined fit is anchored.
+pub const CLOUD_MARGIN: f64 = 0.05;
+
+/// `[support]`: how the fit treats what the scan does not cover.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupportConfig {
+    /// Leave the free samples whose closest scan point lies on the scan's outline or on an
+    /// opening's rim out of the SDF and normal terms.
+    pub drop_unsupported: bool,
+    /// In a refined fit, the weight of the anchor term at each unsupported point, relative to
+    /// an SDF sample's (0: no anchor).
+    pub anchor: f64,
+}
+
+impl Default for SupportConfig {
+    fn default() -> Self {
+        Self {
+            drop_unsupported: true,
+            anchor: 0.0,
+        }
+    }
+}
+
+impl SupportConfig {
+    /// Each key against its range; the message starts with the key.
+    pub(super) fn validate(&self) -> imface_run::error::Result<()> {
+        if !(self.anchor.is_finite() && self.anchor >= 0.0) {
+            imface_run::bail!(
+                "support.anchor must be a finite weight >= 0, not {}",
+                self.anchor
+            );
+        }
+        Ok(())
+    }
+}
+
+/// What one scan supports.
+#[derive(Debug, Clone, Default)]
+pub struct ScanSupport {
+    /// Per free sample (row of `FitTarget::free`), whether its closest scan point lies inside
+    /// the scan; `None`: every one does (a scan read without its mesh).
+    pub free: Option<Arc<Vec<bool>>>,
+    /// The scan's surface for support queries of other points (the points a point cloud's
+    /// fit draws, the vertices of a fitted mesh); `None`: unknown, everything supported.
+    pub scan: Option<Arc<Support>>,
+}
+
+impl ScanSupport {
+    /// The support of a scan mesh (normalised), and of its free samples `free_points`.
+    pub fn of_mesh(mesh: &imface_geometry::TriMesh, free_points: &[glam::DVec3]) -> Self {
+        let scan = Support::of_mesh(mesh);
+        let free = scan
+            .locate_each(free_points)
+            .into_iter()
+            .map(|l| l.is_none_or(|l| l.supported))
+            .collect();
+        Self {
+            free: Some(Arc::new(free)),
+            scan: Some(Arc::new(scan)),
+        }
+    }
+
+    /// The support of a point cloud (normalised), [`CLOUD_MARGIN`] around its points.
+    pub fn of_cloud(points: &[glam::DVec3]) -> Self {
+        Self {
+            free: None,
+            scan: Some(Arc::new(Support::of_cloud(points, CLOUD_MARGIN))),
+        }
+    }
+
+    /// Whether free sample `row` is supported.
+    pub fn free_supported(&self, row: usize) -> bool {
+        self.free.as_ref().is_none_or(|f| f[row])
+    }
+
+    /// Whether a point the fit draws itself (uniform in the ball) is supported: only a point
+    /// cloud's support answers no; a mesh's free samples are judged by [`Self::free_supported`].
+    pub fn drawn_supported(&self, p: [f32; 3]) -> bool {
+        match self.scan.as_deref() {
+            Some(s @ Support::Cloud { .. }) => {
+                s.supports(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            }
+            _ => true,
+        }
+    }
+
+    /// The share of free samples that are not supported (0 without free samples).
+    pub fn unsupported_share(&self) -> f64 {
+        self.free.as_ref().map_or(0.0, |f| {
+            f.iter().filter(|s| !**s).count() as f64 / f.len().max(1) as f64
+        })
+    }
+}

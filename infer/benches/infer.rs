@@ -88,10 +88,30 @@ fn main() {
     imface_data::io::write_mesh(&pair.gt, &gt).unwrap();
     let (secs, r) = best_of(3, || evaluate_pair(&pair, &EvalOptions::default()).unwrap());
     println!(
-        "eval one pair ({} triangles each, 150k points): {secs:.2} s; Chamfer {:.3} mm, F-score {:.2} %, {} ICP iterations",
+        "eval one pair ({} triangles each, 150k points, both alignments): {secs:.2} s; Chamfer {:.3} mm, F-score {:.2} %, {} ICP iterations; robust {:.3} mm, {} iterations",
         gt.triangles.len(),
         r.metrics.chamfer_mm,
         r.metrics.fscore,
-        r.icp_iterations
+        r.icp_iterations,
+        r.robust.metrics.chamfer_mm,
+        r.robust.icp_iterations
+    );
+
+    // What a fit adds per preprocessed scan to tell its free samples over no data
+    // (`fit::support`): the scan's boundary loops and BVH, and 15,000 closest-point queries.
+    let free: Vec<glam::DVec3> = (0..15_000)
+        .map(|i| {
+            let t = i as f64 / 15_000.0;
+            glam::DVec3::new((t * 977.0).sin(), (t * 613.0).cos(), (t * 311.0).sin()) * 0.57
+        })
+        .collect();
+    let (secs, support) = best_of(3, || {
+        imface_infer::fit::support::ScanSupport::of_mesh(&gt, &free)
+    });
+    println!(
+        "support of a scan ({} triangles, 15,000 free samples): {:.3} s, {:.1} % unsupported",
+        gt.triangles.len(),
+        secs,
+        100.0 * support.unsupported_share()
     );
 }

@@ -352,6 +352,9 @@ struct StepBatch {
     unsupported: Tensor<2>,
     /// Whether any point of the step is unsupported.
     any_unsupported: bool,
+    /// `[S, N]`: the anchor's share of its weight at each unsupported point, by its distance to
+    /// the scan (`SupportConfig::ramp`); 0 elsewhere.
+    anchor_ramp: Tensor<2>,
 }
 
 /// One part of a step, run on its own thread: scans `first..first + len`, points
@@ -424,17 +427,19 @@ impl StepBatch {
             },
             unsupported: per_point(&self.unsupported),
             any_unsupported: self.any_unsupported,
+            anchor_ramp: per_point(&self.anchor_ramp),
         }
     }
 
     /// Ties the unsupported points to `base` `[S, N]` (the SDF of the network the refinement
-    /// started from, at the same codes): their SDF target becomes `base`, weighed `weight` in
-    /// the SDF term, and their normal target none (the anchor term of `support.rs`).
+    /// started from, at the same codes): their SDF target becomes `base`, weighed `weight` times
+    /// their ramp in the SDF term, and their normal target none (the anchor term of `support.rs`).
     fn anchor(&mut self, base: Tensor<2>, weight: f64) {
         let m = self.unsupported.clone();
         let rest = m.clone().neg().add_scalar(1.0);
         self.batch.sdf = self.batch.sdf.clone() * rest.clone() + base * m.clone();
-        self.weights.sdf = self.weights.sdf.clone() * rest.clone() + m.mul_scalar(weight);
+        self.weights.sdf = self.weights.sdf.clone() * rest.clone()
+            + m * self.anchor_ramp.clone().mul_scalar(weight);
         self.weights.normal = self.weights.normal.clone() * rest;
     }
 
@@ -487,6 +492,7 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
     let mut landmarks = Vec::with_capacity(s * 15);
     let mut landmark_w = Vec::with_capacity(s);
     let mut unsupported = Vec::with_capacity(s * n);
+    let mut ramp = Vec::with_capacity(s * n);
     for t in group {
         let seed = mix(
             cfg.seed ^ 0x5eed,
@@ -508,6 +514,7 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
                     normal_w.push(0.0);
                 }
                 unsupported.push(0.0);
+                ramp.push(0.0);
             } else if let Some(free) = t.free.as_ref().filter(|f| f.rows > 0) {
                 let r = rng.random_range(0..free.rows);
                 let row = free.row(r);
@@ -524,6 +531,11 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
                 normals.extend_from_slice(&row[4..7]);
                 normal_w.push(w);
                 unsupported.push(if supported { 0.0 } else { 1.0 });
+                ramp.push(if supported {
+                    0.0
+                } else {
+                    cfg.support.ramp(t.support.free_distance(r)) as f32
+                });
             } else {
                 // Uniform in the unit ball: only the eikonal terms see it.
                 let p = loop {
@@ -537,11 +549,9 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
                 sdf_w.push(0.0);
                 normals.extend_from_slice(&[0.0, 0.0, 1.0]);
                 normal_w.push(0.0);
-                unsupported.push(if t.support.drawn_supported(p) {
-                    0.0
-                } else {
-                    1.0
-                });
+                let away = t.support.drawn_unsupported(p);
+                unsupported.push(if away.is_some() { 1.0 } else { 0.0 });
+                ramp.push(away.map_or(0.0, |d| cfg.support.ramp(d) as f32));
             }
         }
         match &t.landmarks {
@@ -561,6 +571,7 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
     StepBatch {
         unsupported: t2(unsupported, [s, n]),
         any_unsupported,
+        anchor_ramp: t2(ramp, [s, n]),
         batch: Batch {
             points: t3(points, [s, n, 3]),
             sdf: t2(sdf, [s, n]),
@@ -1159,6 +1170,7 @@ mod tests {
         let flags: Vec<bool> = (0..40).map(|r| r % 3 != 0).collect();
         t.support = super::support::ScanSupport {
             free: Some(std::sync::Arc::new(flags.clone())),
+            free_distance: None,
             scan: None,
         };
         let cfg = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
@@ -1224,8 +1236,13 @@ mod tests {
         let dev = device(BackendKind::Flex, Precision::F64).unwrap();
         let net = ImFace::new(&ModelConfig::tiny(), &dev);
         let mut t = target("a/smile", false);
+        // Half the free samples over no data, at distances 0, 0.01, ... 0.39 from the scan:
+        // the anchor is off within 0.05 and full from 0.2 on (the embedded ramp).
         t.support = super::support::ScanSupport {
             free: Some(std::sync::Arc::new((0..40).map(|r| r % 2 == 0).collect())),
+            free_distance: Some(std::sync::Arc::new(
+                (0..40).map(|r| r as f32 * 0.01).collect(),
+            )),
             scan: None,
         };
         let cfg = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
@@ -1248,16 +1265,28 @@ mod tests {
             values(&step.weights.normal),
             values(&step.unsupported),
         );
-        let mut anchored = 0;
+        let free = t.free.as_ref().unwrap();
+        let (mut anchored, mut ramped) = (0, 0);
         for k in 0..sdf.len() {
             if m[k] == 1.0 {
                 anchored += 1;
-                assert!((sdf[k] - base[k]).abs() < 1e-12 && w[k] == 0.25 && nw[k] == 0.0);
+                let row = (0..free.rows)
+                    .find(|&r| (free.row(r)[3] as f64 - before.0[k]).abs() < 1e-7)
+                    .expect("a free row");
+                // By hand: the ramp from 0.05 to 0.2 at distance row / 100.
+                let ramp = ((row as f64 * 0.01 - 0.05) / 0.15).clamp(0.0, 1.0);
+                ramped += usize::from(ramp > 0.0 && ramp < 1.0);
+                assert!((sdf[k] - base[k]).abs() < 1e-12, "point {k}");
+                assert!(
+                    (w[k] - 0.25 * ramp).abs() < 1e-6 && nw[k] == 0.0,
+                    "point {k}, row {row}: {}",
+                    w[k]
+                );
             } else {
                 assert_eq!((sdf[k], w[k]), (before.0[k], before.1[k]), "point {k}");
             }
         }
-        assert!(anchored > 10, "{anchored}");
+        assert!(anchored > 10 && ramped > 3, "{anchored}, {ramped}");
     }
 
     #[test]

@@ -35,6 +35,12 @@ pub struct SupportConfig {
     /// In a refined fit, the weight of the anchor term at each unsupported point, relative to
     /// an SDF sample's (0: no anchor).
     pub anchor: f64,
+    /// The anchor is off at unsupported points nearer than this to the scan (normalised units)
+    /// and rises linearly to its full weight at `anchor_far`: a band past the scan's edge where
+    /// the refined surface is free to meet the shared one without a seam.
+    pub anchor_near: f64,
+    /// Where the anchor reaches its full weight (normalised units).
+    pub anchor_far: f64,
 }
 
 impl Default for SupportConfig {
@@ -42,6 +48,8 @@ impl Default for SupportConfig {
         Self {
             drop_unsupported: true,
             anchor: 0.0,
+            anchor_near: 0.05,
+            anchor_far: 0.2,
         }
     }
 }
@@ -55,7 +63,23 @@ impl SupportConfig {
                 self.anchor
             );
         }
+        if !(self.anchor_near.is_finite()
+            && self.anchor_near >= 0.0
+            && self.anchor_far > self.anchor_near
+            && self.anchor_far.is_finite())
+        {
+            imface_run::bail!(
+                "support.anchor_near and support.anchor_far must satisfy 0 <= anchor_near < anchor_far, not {} and {}",
+                self.anchor_near,
+                self.anchor_far
+            );
+        }
         Ok(())
+    }
+
+    /// The anchor's share of its weight at an unsupported point `distance` from the scan.
+    pub fn ramp(&self, distance: f64) -> f64 {
+        ((distance - self.anchor_near) / (self.anchor_far - self.anchor_near)).clamp(0.0, 1.0)
     }
 }
 
@@ -65,6 +89,8 @@ pub struct ScanSupport {
     /// Per free sample (row of `FitTarget::free`), whether its closest scan point lies inside
     /// the scan; `None`: every one does (a scan read without its mesh).
     pub free: Option<Arc<Vec<bool>>>,
+    /// Per free sample, its distance to the scan (normalised units), when `free` is known.
+    pub free_distance: Option<Arc<Vec<f32>>>,
     /// The scan's surface for support queries of other points (the points a point cloud's
     /// fit draws, the vertices of a fitted mesh); `None`: unknown, everything supported.
     pub scan: Option<Arc<Support>>,
@@ -74,13 +100,18 @@ impl ScanSupport {
     /// The support of a scan mesh (normalised), and of its free samples `free_points`.
     pub fn of_mesh(mesh: &imface_geometry::TriMesh, free_points: &[glam::DVec3]) -> Self {
         let scan = Support::of_mesh(mesh);
-        let free = scan
-            .locate_each(free_points)
-            .into_iter()
+        let located = scan.locate_each(free_points);
+        let free = located
+            .iter()
             .map(|l| l.is_none_or(|l| l.supported))
+            .collect();
+        let distance = located
+            .iter()
+            .map(|l| l.map_or(0.0, |l| l.distance as f32))
             .collect();
         Self {
             free: Some(Arc::new(free)),
+            free_distance: Some(Arc::new(distance)),
             scan: Some(Arc::new(scan)),
         }
     }
@@ -89,6 +120,7 @@ impl ScanSupport {
     pub fn of_cloud(points: &[glam::DVec3]) -> Self {
         Self {
             free: None,
+            free_distance: None,
             scan: Some(Arc::new(Support::of_cloud(points, CLOUD_MARGIN))),
         }
     }
@@ -98,14 +130,21 @@ impl ScanSupport {
         self.free.as_ref().is_none_or(|f| f[row])
     }
 
-    /// Whether a point the fit draws itself (uniform in the ball) is supported: only a point
-    /// cloud's support answers no; a mesh's free samples are judged by [`Self::free_supported`].
-    pub fn drawn_supported(&self, p: [f32; 3]) -> bool {
+    /// Free sample `row`'s distance to the scan (0 when unknown).
+    pub fn free_distance(&self, row: usize) -> f64 {
+        self.free_distance.as_ref().map_or(0.0, |d| d[row] as f64)
+    }
+
+    /// For a point the fit draws itself (uniform in the ball): `None` where supported, else its
+    /// distance to the scan. Only a point cloud's support answers; a mesh's free samples are
+    /// judged by [`Self::free_supported`].
+    pub fn drawn_unsupported(&self, p: [f32; 3]) -> Option<f64> {
         match self.scan.as_deref() {
-            Some(s @ Support::Cloud { .. }) => {
-                s.supports(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            }
-            _ => true,
+            Some(s @ Support::Cloud { .. }) => s
+                .locate(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                .filter(|l| !l.supported)
+                .map(|l| l.distance),
+            _ => None,
         }
     }
 

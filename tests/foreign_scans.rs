@@ -1,0 +1,185 @@
+//! Scans as they come (issue 34): a held-out ICT face cropped narrower than the training
+//! scans, fitted by the shipped model as a user fits it, keeps its fitted surface on the face
+//! (no shell past the crop), and its outputs say which part the scan saw.
+mod common;
+
+use common::{imface, kit, text};
+use glam::DVec3;
+use imface_data::foreign::{Variant, make_foreign};
+use imface_data::io::npy::read_npy;
+use imface_data::io::{read_mesh, write_mesh};
+use imface_data::landmarks::Landmarks;
+use std::path::Path;
+
+/// Held-out identity 901's neutral scan, cropped to `radius_mm`, as a generic scan directory
+/// (mesh, sidecar landmarks, manifest) under `dir`.
+fn cropped_scan(dir: &Path, radius_mm: f64) {
+    let synth = dir.join("synth");
+    let o = imface(&[
+        "synth",
+        "--ict",
+        kit().to_str().unwrap(),
+        "--identities",
+        "1",
+        "--first-identity",
+        "901",
+        "--expressions",
+        "neutral",
+        "--out",
+        synth.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let src = synth.join("901/models_reg/1_neutral.obj");
+    let mesh = read_mesh(&src).unwrap();
+    let landmarks = Landmarks::read_coordinates(&src.with_extension("landmarks.txt")).unwrap();
+    let (crop, landmarks) =
+        make_foreign(&mesh, &landmarks, &Variant::Crop { radius_mm }, 0, &src).unwrap();
+    let raw = dir.join("raw");
+    write_mesh(&raw.join("901-neutral.obj"), &crop).unwrap();
+    landmarks
+        .write(&raw.join("901-neutral.landmarks.txt"))
+        .unwrap();
+    std::fs::write(
+        raw.join("manifest.csv"),
+        "mesh,identity,expression,landmarks\n901-neutral.obj,901,neutral,901-neutral.landmarks.txt\n",
+    )
+    .unwrap();
+}
+
+/// Identity 901's neutral face uncropped, in the shipped model's normalised frame.
+fn true_face(dir: &Path) -> imface_data::TriMesh {
+    let src = dir.join("synth/901/models_reg/1_neutral.obj");
+    let mut mesh = read_mesh(&src).unwrap();
+    let landmarks = Landmarks::read_coordinates(&src.with_extension("landmarks.txt")).unwrap();
+    let cfg = imface_data::preprocess::PreprocessConfig::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("models/ict-v5/preprocess.toml"),
+    )
+    .unwrap();
+    let t =
+        imface_data::preprocess::scan::normalising_transform(&landmarks.five(&src).unwrap(), &cfg);
+    mesh.map_vertices(|v| t.apply(v));
+    mesh
+}
+
+/// The share of `mesh`'s vertices farther than 10 mm from `truth`'s surface.
+fn far_share(mesh: &imface_data::TriMesh, truth: &imface_data::TriMesh) -> f64 {
+    let bvh = imface_geometry::partitioning::Bvh::new(truth);
+    let far = mesh
+        .vertices
+        .iter()
+        .filter(|v| bvh.closest(**v).unwrap().distance_squared.sqrt() > 0.1)
+        .count();
+    far as f64 / mesh.vertices.len() as f64
+}
+
+/// The distance from `p` to the nearest of `points`, by brute force.
+fn nearest(points: &[DVec3], p: DVec3) -> f64 {
+    points
+        .iter()
+        .map(|q| q.distance(p))
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn a_narrow_crop_is_fitted_without_a_shell_and_its_observed_part_is_written() {
+    let tmp = tempfile::tempdir().unwrap();
+    cropped_scan(tmp.path(), 70.0);
+    let p = |s: &str| tmp.path().join(s).to_string_lossy().into_owned();
+    let (raw, fit) = (p("raw"), p("fit"));
+    let o = imface(&[
+        "fit",
+        "--input",
+        &raw,
+        "--out",
+        &fit,
+        "--mesh",
+        "64",
+        "--observed",
+        "--set",
+        "steps=120",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let dir = tmp.path().join("fit/901/neutral");
+    let mesh = read_mesh(&dir.join("mesh.obj")).unwrap();
+    let observed = read_mesh(&dir.join("observed.obj")).unwrap();
+    let support = read_npy(&dir.join("support.npy")).unwrap();
+    assert_eq!((support.rows, support.cols), (mesh.vertices.len(), 2));
+    // The scan as the fit saw it: the crop, preprocessed (normalised, 1 unit = 100 mm).
+    let scan = read_mesh(&tmp.path().join("fit/preprocessed/901/neutral/mesh.obj")).unwrap();
+    // Every observed vertex lies within 3 mm of the scan's surface, so within 3 mm plus the
+    // scan's vertex spacing (under 2.5 mm on the ICT face) of one of its vertices.
+    for v in &observed.vertices {
+        let mm = 100.0 * nearest(&scan.vertices, *v);
+        assert!(mm < 5.5, "an observed vertex {mm:.2} mm from the scan");
+    }
+    // The per-vertex record agrees with the observed mesh, and the crop leaves a real part of
+    // the whole face to the model's completion (the 70 mm crop keeps about half of the face
+    // the 100 mm training crop gives).
+    let flagged = (0..support.rows)
+        .filter(|&r| support.row(r)[1] == 1.0)
+        .count();
+    assert!(flagged >= observed.vertices.len(), "{flagged} flagged");
+    let share = flagged as f64 / mesh.vertices.len() as f64;
+    assert!((0.25..0.9).contains(&share), "observed share {share:.3}");
+    for r in 0..support.rows {
+        let [mm, flag] = [support.row(r)[0], support.row(r)[1]];
+        assert!(flag == 0.0 || mm <= 3.0, "row {r}: observed at {mm} mm");
+    }
+    // No shell: the share of the fitted surface farther than 10 mm from the true face (the
+    // uncropped scan, normalised as the fit's frame is) against the same fit with the samples
+    // over no data kept, as every fit made them before: the brim they describe goes on from
+    // the crop's outline, a hood several centimetres wide.
+    let old = p("fit_old");
+    let o = imface(&[
+        "fit",
+        "--input",
+        &raw,
+        "--out",
+        &old,
+        "--mesh",
+        "64",
+        "--set",
+        "steps=120",
+        "--set",
+        "support.drop_unsupported=false",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let truth = true_face(tmp.path());
+    let (now, before) = (
+        far_share(&mesh, &truth),
+        far_share(
+            &read_mesh(&tmp.path().join("fit_old/901/neutral/mesh.obj")).unwrap(),
+            &truth,
+        ),
+    );
+    eprintln!(
+        "far from the true face: {:.2} % now, {:.2} % with the boundary samples kept",
+        100.0 * now,
+        100.0 * before
+    );
+    assert!(
+        now < 0.5 * before && now < 0.08,
+        "far from the true face: {:.1} % of the fit's vertices, {:.1} % with the boundary samples kept",
+        100.0 * now,
+        100.0 * before
+    );
+    // The render greys the completion out: its pixels are of two colours, skin and grey.
+    let png = p("observed.png");
+    let o = imface(&[
+        "render",
+        dir.join("mesh.obj").to_str().unwrap(),
+        "--observed",
+        "--out",
+        &png,
+        "--size",
+        "64",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(Path::new(&png).is_file());
+    // A mesh without its support file is refused with the file named.
+    let bare = p("bare.obj");
+    write_mesh(Path::new(&bare), &mesh).unwrap();
+    let o = imface(&["render", &bare, "--observed", "--out", &p("x.png")]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("support.npy"), "{}", text(&o));
+}

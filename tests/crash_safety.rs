@@ -1,7 +1,8 @@
 //! Crash safety: `preprocess`, `train` and `fit` killed (SIGKILL) at random moments, several
 //! times each, then run again to the end, leave every output complete, nothing half-written,
 //! and the same results as a run never interrupted. The kill moments are drawn from a seed
-//! printed by the test (`IMFACE_CRASH_SEED=N` repeats a run).
+//! printed by the test (`IMFACE_CRASH_SEED=N` repeats a run); every command is interrupted
+//! mid-work at least once.
 mod common;
 
 use common::{TINY_MODEL, small_config, synth, text, training_sdf};
@@ -46,17 +47,23 @@ fn complete(args: &[String]) -> Duration {
 
 /// Starts `args()` and SIGKILLs it after a random share of `typical`, `KILLS` times (each
 /// start continues what the last one left), then runs it to the end. Returns how many of
-/// the kills hit a running process (not one that had finished already).
+/// the kills hit a running process (not one that had finished already), at least one: while
+/// none has, a start that finished before its kill came is undone (its output `out` removed)
+/// and tried again with the kill drawn from half the time, so every command is interrupted
+/// mid-work at least once.
 fn kill_then_finish(
     args: impl Fn() -> Vec<String>,
+    out: &Path,
     typical: Duration,
     moments: &mut Moments,
 ) -> usize {
     let mut hits = 0;
-    for _ in 0..KILLS {
+    // Within the first 70% of a full run: a rerun has less left to do.
+    let mut share = 0.7;
+    let mut kills = 0;
+    while kills < KILLS {
         let mut child = command(&args()).spawn().unwrap();
-        // Within the first 70% of a full run: a rerun has less left to do.
-        let at = typical.mul_f64(0.7 * moments.next_fraction());
+        let at = typical.mul_f64(share * moments.next_fraction());
         let deadline = Instant::now() + at;
         while Instant::now() < deadline {
             if child.try_wait().unwrap().is_some() {
@@ -64,13 +71,24 @@ fn kill_then_finish(
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        if child.try_wait().unwrap().is_none() {
-            hits += 1;
-        }
+        let hit = child.try_wait().unwrap().is_none();
         child.kill().ok(); // SIGKILL on unix; an error only if it had finished
         child.wait().unwrap();
+        if hit {
+            hits += 1;
+        } else if hits == 0 {
+            // Finished before the kill came: nothing was interrupted. Start over, earlier.
+            assert!(share > 0.01, "{:?} always finished before its kill", args());
+            if out.exists() {
+                std::fs::remove_dir_all(out).unwrap();
+            }
+            share /= 2.0;
+            continue;
+        }
+        kills += 1;
     }
     complete(&args());
+    assert!(hits >= 1, "{:?}: no kill hit a running process", args());
     hits
 }
 
@@ -162,7 +180,12 @@ fn killed_runs_finish_complete_and_equal_to_uninterrupted_ones() {
         ])
     };
     let typical = complete(&preprocess(&p("samples_ref")));
-    let mut hits = kill_then_finish(|| preprocess(&p("samples")), typical, &mut moments);
+    let mut hits = kill_then_finish(
+        || preprocess(&p("samples")),
+        &dir.path().join("samples"),
+        typical,
+        &mut moments,
+    );
     nothing_half_written(&dir.path().join("samples"));
     for f in files(&dir.path().join("samples_ref")) {
         let rel = f.strip_prefix(dir.path().join("samples_ref")).unwrap();
@@ -209,7 +232,12 @@ fn killed_runs_finish_complete_and_equal_to_uninterrupted_ones() {
         a
     };
     let typical = complete(&train(&p("run_ref")));
-    hits += kill_then_finish(|| train(&p("run")), typical, &mut moments);
+    hits += kill_then_finish(
+        || train(&p("run")),
+        &dir.path().join("run"),
+        typical,
+        &mut moments,
+    );
     let run = dir.path().join("run");
     nothing_half_written(&run);
     // The weights compared by what they compute.
@@ -277,7 +305,12 @@ fn killed_runs_finish_complete_and_equal_to_uninterrupted_ones() {
     for (tag, extra) in [("fit", &[][..]), ("codes", &["--codes-only"][..])] {
         let (reference, killed) = (format!("{tag}_ref"), tag.to_string());
         let typical = complete(&fit(&p(&reference), extra));
-        hits += kill_then_finish(|| fit(&p(&killed), extra), typical, &mut moments);
+        hits += kill_then_finish(
+            || fit(&p(&killed), extra),
+            &dir.path().join(&killed),
+            typical,
+            &mut moments,
+        );
         nothing_half_written(&dir.path().join(&killed));
         // Each scan's codes as the uninterrupted run's, and in the default fit the generated
         // weights of its own network (`model/`, whose code names are a codes.json of their own).
@@ -304,6 +337,6 @@ fn killed_runs_finish_complete_and_equal_to_uninterrupted_ones() {
             assert_eq!(bytes(&killed).is_some(), extra.is_empty(), "{tag}: {rel:?}");
         }
     }
+    // Each command was interrupted mid-work at least once (`kill_then_finish`).
     println!("{hits} of {} kills hit a running process", 4 * KILLS);
-    assert!(hits >= KILLS, "the kills came too late to test anything");
 }

@@ -182,6 +182,13 @@ fn two_processes_train_as_one_and_fail_and_resume_together() {
     };
     let done = json_epochs(&d.join("killed"));
     assert!(done < 3, "the kill came after epoch {done}");
+    // The epochs finished before the kill, as written then (with their wall times): a resume
+    // keeps them, a restart would write them anew.
+    let before: Vec<String> = std::fs::read_to_string(d.join("killed/metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
     let r1 = resume(1);
     let r0 = resume(0);
     let (o0, o1) = (
@@ -191,6 +198,37 @@ fn two_processes_train_as_one_and_fail_and_resume_together() {
     assert!(o0.status.success(), "rank 0: {}", text(&o0));
     assert!(o1.status.success(), "rank 1: {}", text(&o1));
     assert_eq!(losses(&d.join("killed")).len(), 3);
+    // Resumed on two processes, the run is the one-process run never interrupted: the same
+    // losses epoch by epoch and the same weights, to what two processes' sums round to (the
+    // learning-rate schedule does not depend on the epochs asked for before its decay starts).
+    // (Their records are read back and written again, so compare their wall times, which a
+    // rerun of those epochs could not reproduce.)
+    let after = std::fs::read_to_string(d.join("killed/metrics.jsonl")).unwrap();
+    let seconds = |line: &str| -> f64 {
+        serde_json::from_str::<serde_json::Value>(line).unwrap()["seconds"]
+            .as_f64()
+            .unwrap()
+    };
+    for (b, a) in before.iter().zip(after.lines()) {
+        assert_eq!(
+            seconds(b),
+            seconds(a),
+            "the resume ran an epoch before the kill again"
+        );
+    }
+    let resumed = losses(&d.join("killed"));
+    for (ra, rb) in a.iter().zip(&resumed) {
+        for (x, y) in ra.iter().zip(rb) {
+            assert!(close(*x, *y), "one process {ra:?} vs resumed on two {rb:?}");
+        }
+    }
+    let resumed = training_sdf(&d.join("killed"), &scans);
+    for (x, y) in training_sdf(&d.join("one"), &scans).iter().zip(resumed) {
+        assert!(
+            (x - y).abs() < 1e-5,
+            "sdf {x} one process vs {y} resumed on two"
+        );
+    }
 }
 
 /// Epochs in a run's metrics so far.

@@ -333,7 +333,7 @@ fn fitting_a_training_scan_recovers_its_reconstruction() {
     // face is. Not "nearer than where the fit started": the fixture's short training leaves
     // every code near the initial one, so the start is sometimes already close. The margin
     // is chaotic in the kernels' rounding (40 epochs of training, then 300 Adam steps): with
-    // four variants of the kernels that agree to 3e-4 on every gradient (model/tests/fused.rs)
+    // four variants of the kernels that agree to 5e-4 on every gradient (model/tests/fused.rs)
     // the ratio below measured 0.28, 0.40, 0.59 and 0.74; a fit that did not work lands near
     // or above 1.
     let nearest_other = [
@@ -600,6 +600,55 @@ fn edit_swaps_expression_codes_and_sample_draws_faces() {
     assert_eq!(e.z_exp, b.z_exp);
     assert!(!e.neutral);
     assert!(fixture().join("edit/edit.png").is_file());
+    // Interpolation through the program: 3 frames are A, the midpoint and B, each code the
+    // linear mix (1 - t) a + t b by hand.
+    let o = imface(&[
+        "edit",
+        "--model",
+        &path("run"),
+        "--codes",
+        "001/neutral",
+        "--interpolate-to",
+        "002/smile",
+        "--frames",
+        "3",
+        "--out",
+        &path("interpolate"),
+        "--resolution",
+        "24",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    for (t, name) in [(0.0f32, "t0.00"), (0.5, "t0.50"), (1.0, "t1.00")] {
+        let dir = fixture().join(format!("interpolate/001_neutral_to_002_smile_{name}"));
+        let f = FaceCodes::read(&dir.join("codes.json"), &m).unwrap();
+        for k in 0..f.z_id.len() {
+            let want_id = (1.0 - t) * a.z_id[k] + t * b.z_id[k];
+            let want_exp = (1.0 - t) * a.z_exp[k] + t * b.z_exp[k];
+            assert!((f.z_id[k] - want_id).abs() < 1e-6, "t {t}: z_id[{k}]");
+            assert!((f.z_exp[k] - want_exp).abs() < 1e-6, "t {t}: z_exp[{k}]");
+        }
+        assert!(dir.join("mesh.obj").is_file(), "{}", dir.display());
+        // Only A is neutral, and only at t = 0.
+        assert_eq!(f.neutral, t == 0.0, "t {t}");
+    }
+    let o = imface(&[
+        "edit",
+        "--model",
+        &path("run"),
+        "--codes",
+        "001/neutral",
+        "--interpolate-to",
+        "002/smile",
+        "--frames",
+        "1",
+        "--out",
+        &path("interpolate1"),
+    ]);
+    assert!(
+        !o.status.success() && text(&o).contains("--frames"),
+        "{}",
+        text(&o)
+    );
     let o = imface(&[
         "sample",
         "--model",
@@ -634,6 +683,51 @@ fn edit_swaps_expression_codes_and_sample_draws_faces() {
     for k in 0..mean.z_id.len() {
         assert!((mean.z_id[k] - 0.5 * (i1.z_id[k] + i2.z_id[k])).abs() < 1e-5);
     }
+    // Other sigmas through the program: the columns are -5, -2, 0, +2, +5 sigma, and the
+    // component's faces lie on one line through the mean, +5 sigma 2.5 times as far out as +2
+    // and -2 the mirror of +2.
+    let o = imface(&[
+        "sample",
+        "--model",
+        &path("run"),
+        "--out",
+        &path("sample_sigmas"),
+        "--count",
+        "1",
+        "--components",
+        "1",
+        "--sigmas",
+        "2,5",
+        "--resolution",
+        "16",
+        "--size",
+        "32",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let at = |c: &str| {
+        FaceCodes::read(
+            &fixture().join(format!("sample_sigmas/components/id1/{c}/codes.json")),
+            &m,
+        )
+        .unwrap()
+    };
+    let (zero, two, five, minus_two) = (at("+0s"), at("+2s"), at("+5s"), at("-2s"));
+    let mut moved = 0.0f32;
+    for k in 0..zero.z_id.len() {
+        let (d2, d5, dm) = (
+            two.z_id[k] - zero.z_id[k],
+            five.z_id[k] - zero.z_id[k],
+            minus_two.z_id[k] - zero.z_id[k],
+        );
+        assert!(
+            (d5 - 2.5 * d2).abs() < 1e-5,
+            "z_id[{k}]: {d5} vs 2.5 x {d2}"
+        );
+        assert!((dm + d2).abs() < 1e-5, "z_id[{k}]: {dm} vs -{d2}");
+        moved = moved.max(d2.abs());
+    }
+    assert!(moved > 0.0, "the +2 sigma face is the mean");
+    assert!(!fixture().join("sample_sigmas/components/id1/+3s").exists());
 }
 
 #[test]

@@ -176,6 +176,49 @@ fn a_narrow_crop_is_fitted_without_a_shell_and_its_observed_part_is_written() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(Path::new(&png).is_file());
+    // The error heatmap within the scan, through the program: against the crop, the fitted
+    // face's vertices past the crop are painted grey and left out of the mean, so it is taken
+    // over fewer vertices, and over a surface the fit matches, a smaller error.
+    let vertex_error = |within: bool| -> (f64, usize) {
+        let scan_file = tmp.path().join("fit/preprocessed/901/neutral/mesh.obj");
+        let mut args: Vec<String> = vec![
+            "render".into(),
+            dir.join("mesh.obj").to_str().unwrap().to_string(),
+            "--error-to".into(),
+            scan_file.to_str().unwrap().into(),
+            "--out".into(),
+            p("heat.png"),
+            "--size".into(),
+            "64".into(),
+        ];
+        if within {
+            args.push("--within-scan".into());
+        }
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = imface(&args);
+        assert!(o.status.success(), "{}", text(&o));
+        let t = text(&o);
+        let line = t
+            .lines()
+            .find(|l| l.contains("mean vertex error"))
+            .expect("the mean");
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let at = |w: &str| words.iter().position(|x| *x == w).unwrap();
+        (
+            words[at("error") + 1].parse().unwrap(),
+            words[at("over") + 1].parse().unwrap(),
+        )
+    };
+    let ((all_mm, all_n), (within_mm, within_n)) = (vertex_error(false), vertex_error(true));
+    assert_eq!(all_n, mesh.vertices.len());
+    assert!(
+        within_n < all_n && (within_n as f64) > 0.2 * all_n as f64,
+        "{within_n} of {all_n}"
+    );
+    assert!(
+        within_mm < all_mm,
+        "{within_mm} mm within, {all_mm} mm over all"
+    );
     // A mesh without its support file is refused with the file named.
     let bare = p("bare.obj");
     write_mesh(Path::new(&bare), &mesh).unwrap();

@@ -113,10 +113,15 @@ fn wgpu_rejects_f64_and_unbuilt_backends_are_errors() {
 }
 
 #[test]
+#[cfg_attr(
+    not(feature = "wgpu"),
+    ignore = "needs the wgpu feature (CI's wgpu step runs it on lavapipe)"
+)]
 fn wgpu_gradients_pass_the_f32_check() {
-    if !BackendKind::Wgpu.is_available() {
-        return;
-    }
+    assert!(
+        BackendKind::Wgpu.is_available(),
+        "wgpu built but not available"
+    );
     let wgpu = device(BackendKind::Wgpu, Precision::F32).unwrap();
     let options = imface_model::grad_check::GradCheckOptions::default();
     let report = imface_model::grad_check::check(&ModelConfig::tiny(), &wgpu, &options);
@@ -135,16 +140,21 @@ fn wgpu_gradients_pass_the_f32_check() {
 /// With the template sphere (`ModelConfig::template_sphere`, on in `tiny`) wgpu's parameter
 /// gradients differed from flex's by a relative 1.3-4.1 on lavapipe, through a bug of Burn's
 /// CubeCL `sum_dim` in the backward of the sphere's channel sum: `wgpu_minimal.rs`, and the
-/// workaround `Jet::sum_channels`. Measured since: 2e-5.
+/// workaround `Jet::sum_channels`. Measured since: 2e-5 (README); bounded at five times that.
 #[test]
+#[cfg_attr(
+    not(feature = "wgpu"),
+    ignore = "needs the wgpu feature (CI's wgpu step runs it on lavapipe)"
+)]
 fn wgpu_parameter_gradients_match_flex() {
     use burn::module::Module;
     use burn::optim::GradientsParams;
     use burn::tensor::{Tensor, TensorData};
     use imface_model::losses::{Batch, LossWeights, loss_terms};
-    if !BackendKind::Wgpu.is_available() {
-        return;
-    }
+    assert!(
+        BackendKind::Wgpu.is_available(),
+        "wgpu built but not available"
+    );
     let flex = device(BackendKind::Flex, Precision::F32).unwrap();
     let wgpu = device(BackendKind::Wgpu, Precision::F32).unwrap();
     let cfg = ModelConfig::tiny();
@@ -190,8 +200,9 @@ fn wgpu_parameter_gradients_match_flex() {
     let (a, g) = (grads(&net, &flex), grads(&on_wgpu, &wgpu_plain));
     let c = imface_model::grad_check::gradient_difference(&net, &a, &g);
     assert!(c.compared > 10, "{} parameters compared", c.compared);
+    eprintln!("worst relative difference {:.2e}", c.worst_relative);
     assert!(
-        c.worst_relative < 1e-3,
+        c.worst_relative < 1e-4,
         "worst relative difference {:.2e}",
         c.worst_relative
     );

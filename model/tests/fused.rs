@@ -102,11 +102,19 @@ fn fused_and_plain_kernels_agree_on_the_whole_model() {
         };
         let (sdf_f, grad_f, grads_f, m) = run(true);
         let (sdf_p, grad_p, grads_p, _) = run(false);
-        assert!(max_diff(&sdf_f, &sdf_p) < 1e-4, "{mininet:?} sdf");
-        assert!(max_diff(&grad_f, &grad_p) < 1e-3, "{mininet:?} grad_sdf");
+        // The bounds: about four times what this seed measures, per-landmark mini-nets the
+        // larger (the fused kernels against Burn's composed ops).
+        assert!(max_diff(&sdf_f, &sdf_p) < 5e-5, "{mininet:?} sdf");
+        assert!(max_diff(&grad_f, &grad_p) < 2e-4, "{mininet:?} grad_sdf");
         let diff = gradient_difference(&m, &grads_f, &grads_p);
+        eprintln!(
+            "{mininet:?}: sdf {:.1e}, grad_sdf {:.1e}, parameter gradients {:.1e} worst relative",
+            max_diff(&sdf_f, &sdf_p),
+            max_diff(&grad_f, &grad_p),
+            diff.worst_relative
+        );
         assert!(diff.compared > 10 && diff.one_sided == 0, "{diff:?}");
-        assert!(diff.worst_relative < 1e-2, "{mininet:?}: {diff:?}");
+        assert!(diff.worst_relative < 2e-3, "{mininet:?}: {diff:?}");
     }
 }
 

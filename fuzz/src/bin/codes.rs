@@ -28,6 +28,9 @@ fn main() {
             expressions: vec![],
         },
         fingerprint: "0123456789abcdef".into(),
+        // A model of its own: its base is itself.
+        base_fingerprint: "0123456789abcdef".into(),
+        base_dir: "fuzz-run".into(),
         device,
     };
     // afl aborts on a panic, so nothing observes the model after one.

@@ -22,7 +22,7 @@ mod common;
 #[path = "../infer/examples/correspondence_truth.rs"]
 mod truth;
 
-use common::{imface, json, text};
+use common::{imface, text};
 use std::path::Path;
 use truth::{Kind, Stats, pooled};
 
@@ -66,14 +66,22 @@ fn synth(out: &Path, first: &str, count: &str, expressions: &str) {
     assert!(o.status.success(), "{}", text(&o));
 }
 
-/// `imface fit` (the shipped model, its default fit) of `input` into `out` with `sets`.
-fn fit(input: &Path, out: &Path, sets: &[&str]) {
+/// `imface fit` (the shipped model, its default fit) of `input` into `out` with `sets`, on
+/// `threads` threads (RAYON_NUM_THREADS). The fit splits each step into parts by threads, and
+/// the split's f32 rounding, carried by Adam, moves the codes (the group test below); pinning
+/// the threads makes every machine split alike, as the measurements behind the bounds did.
+fn fit(threads: &str, input: &Path, out: &Path, sets: &[&str]) {
     let mut args = vec!["fit", "--input", input.to_str().unwrap()];
     args.extend(["--out", out.to_str().unwrap()]);
     for s in sets {
         args.extend(["--set", s]);
     }
-    let o = imface(&args);
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_imface"))
+        .args(&args)
+        .env_remove("IMFACE_ICT")
+        .env("RAYON_NUM_THREADS", threads)
+        .output()
+        .expect("the imface binary runs");
     assert!(o.status.success(), "{}", text(&o));
 }
 
@@ -82,7 +90,7 @@ fn transferred_vertices_land_near_their_true_counterparts() {
     let tmp = tempfile::tempdir().unwrap();
     let (scans, fitted) = (tmp.path().join("scans"), tmp.path().join("fit"));
     synth(&scans, "901", "2", "neutral,mouth_stretch");
-    fit(&scans, &fitted, &[STEPS]);
+    fit("2", &scans, &fitted, &[STEPS]);
     let faces = truth::load_all(&scans, &fitted, 128).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(faces.len(), 4, "two identities x two expressions");
     let pairs = truth::all_pairs(&faces);
@@ -125,75 +133,69 @@ fn transferred_vertices_land_near_their_true_counterparts() {
     );
 }
 
-/// z_id then z_exp of a codes file.
-fn codes(path: &Path) -> Vec<f64> {
-    let c = json(path);
-    let v = |k: &str| -> Vec<f64> {
-        c[k].as_array()
-            .unwrap_or_else(|| panic!("{}: no {k}", path.display()))
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect()
-    };
-    [v("z_id"), v("z_exp")].concat()
-}
+// The figures of `scripts/correspondence-study group` (these settings: 901/smile and 902/smile,
+// `--set steps=150`); measured: see QUALITY.md.
+/// 901/smile fitted alone on two threads (its points split in two) against fitted in a group of
+/// two on two threads (one thread each): its codes' distance over their norm. The two splits
+/// round differently, and Adam's normalised steps carry that into codes that differ by about
+/// half their norm while the surface barely moves: the fit's loss is flat along those codes.
+const MEASURED_SPLIT_CODES: f64 = f64::NAN;
+/// The same two fits: the mean |SDF difference| at the scan's surface samples, mm.
+const MEASURED_SPLIT_SDF_MM: f64 = f64::NAN;
 
-fn distance(a: &[f64], b: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y) * (x - y))
-        .sum::<f64>()
-        .sqrt()
-}
-
-/// How far the codes of one scan fitted alone and in a group of two may lie apart, over the
-/// norm of its codes: the margin over the largest of the two scans measured at these settings
-/// (`scripts/correspondence-study group`; measured: see QUALITY.md).
-const MEASURED_GROUP_DIFFERENCE: f64 = f64::NAN;
-/// The two scans' codes (901/smile and 902/smile, each fitted alone) lie apart by this over the
-/// norm of 901's (measured: see QUALITY.md); the check below asks for a tenth of it.
-const MEASURED_SEPARATION: f64 = f64::NAN;
-
+/// Scans fitted together share each step but not their losses, so a scan's fit is its own:
+/// 901/smile fitted in a group of two on two threads, where each scan is one part of the step
+/// on its own thread, must come out exactly as 901/smile fitted alone on one thread, where it
+/// is again one part (the same arithmetic: whatever of 902/smile reached it would show as a
+/// difference). Alone on two threads, its points split in two, the rounding differs and Adam
+/// carries it into the codes; the surface must stay within what that rounding moves it, far
+/// nearer than 902/smile's fit.
 #[test]
-fn a_scans_codes_do_not_depend_on_its_group() {
+fn a_scans_fit_does_not_depend_on_its_group() {
     let tmp = tempfile::tempdir().unwrap();
     let p = |s: &str| tmp.path().join(s);
     synth(&p("scans"), "901", "2", "smile");
-    let steps = STEPS;
-    fit(&p("scans"), &p("together"), &[steps, "scans_per_group=2"]);
-    let names = ["901/smile", "902/smile"];
-    let mut alone = vec![];
-    for name in names {
-        // Each scan alone, from the preprocessed scan the group's run left (the same samples).
-        let out = p(&format!("alone-{}", &name[..3]));
-        fit(
-            &p("together/preprocessed").join(name),
-            &out,
-            &[steps, "scans_per_group=1"],
-        );
-        alone.push(codes(&out.join(name).join("codes.json")));
-    }
-    let together: Vec<Vec<f64>> = names
-        .iter()
-        .map(|n| codes(&p("together").join(n).join("codes.json")))
-        .collect();
-    let norm = |a: &[f64]| distance(a, &vec![0.0; a.len()]);
-    let bound = MARGIN * MEASURED_GROUP_DIFFERENCE;
-    for ((name, a), t) in names.iter().zip(&alone).zip(&together) {
-        let d = distance(a, t) / norm(a);
-        eprintln!("{name}: alone against together {d:.3e} of its codes' norm (bound {bound:.3e})");
-        assert!(
-            d < bound,
-            "{name}: its codes fitted alone and in a group of two differ by {d:.3e} of their \
-             norm, more than f32 rounding carries (bound {bound:.3e})"
-        );
-    }
-    // Not vacuous: another scan's codes lie much further away than the rounding moves them.
-    let apart = distance(&alone[0], &alone[1]) / norm(&alone[0]);
-    eprintln!("901/smile against 902/smile: {apart:.3e} of 901's codes' norm");
+    let (alone, group) = (["scans_per_group=1", STEPS], ["scans_per_group=2", STEPS]);
+    fit("2", &p("scans"), &p("together"), &group);
+    let (name, other) = ("901/smile", "902/smile");
+    // Alone from the preprocessed scan the group's run left: the same samples.
+    let scan = p("together/preprocessed").join(name);
+    fit("1", &scan, &p("alone-1"), &alone);
+    fit("2", &scan, &p("alone-2"), &alone);
+
+    let shared = truth::shared_model().unwrap();
+    let points = truth::surface_points(&scan, truth::COMPARE_POINTS).unwrap();
+    let compare = |a: &Path, b: &Path| {
+        let d = truth::compare_fits(&a.join(name), &b.join(name), &points, &shared).unwrap();
+        eprintln!("{} against {}: {d:?}", a.display(), b.display());
+        d
+    };
+    let same_split = compare(&p("alone-1"), &p("together"));
     assert!(
-        apart > MEASURED_SEPARATION / 10.0 && apart > 10.0 * bound,
-        "901/smile and 902/smile: codes {apart:.3e} apart, too close to tell the group's \
-         rounding from another scan (bound {bound:.3e})"
+        same_split.codes == 0.0 && same_split.sdf_max_mm == 0.0,
+        "{name} alone and in a group of two, split alike, differ: {same_split:?}"
+    );
+    let split = compare(&p("alone-2"), &p("together"));
+    let (codes_bound, sdf_bound) = (
+        MARGIN * MEASURED_SPLIT_CODES,
+        MARGIN * MEASURED_SPLIT_SDF_MM,
+    );
+    assert!(
+        split.codes < codes_bound && split.sdf_mean_mm < sdf_bound,
+        "{name} alone (split in two) and in a group of two: {split:?}; bounds: codes {codes_bound:.3} \
+         of their norm, SDF {sdf_bound:.3} mm"
+    );
+    // Not vacuous: another scan's fit lies much further off than the rounding moves this one.
+    let d = truth::compare_fits(
+        &p("together").join(other),
+        &p("together").join(name),
+        &points,
+        &shared,
+    )
+    .unwrap();
+    eprintln!("{other} against {name} at {name}'s samples: {d:?}");
+    assert!(
+        d.codes > codes_bound && d.sdf_mean_mm > 10.0 * sdf_bound,
+        "{other}'s fit is too near {name}'s ({d:?}) to tell a group's rounding from another scan"
     );
 }

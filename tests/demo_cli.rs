@@ -111,9 +111,14 @@ fn the_demo_runs_every_stage_reports_four_methods_and_a_rerun_reuses_them() {
         assert!(c.is_finite() && c > 0.0, "{method}: Chamfer {c}");
         let f = m["fscore"].as_f64().unwrap();
         assert!((0.0..=100.0).contains(&f), "{method}: F-score {f}");
-        // The second and third measures (openings excluded, within the scan) are reported
-        // for every method.
-        for key in ["chamfer_openings_excluded_mm", "chamfer_within_scan_mm"] {
+        // The other measures (openings excluded, within the scan, and both after the robust
+        // alignment) are reported for every method.
+        for key in [
+            "chamfer_openings_excluded_mm",
+            "chamfer_within_scan_mm",
+            "chamfer_robust_mm",
+            "chamfer_robust_within_scan_mm",
+        ] {
             let x = m[key].as_f64().unwrap();
             assert!(x.is_finite() && x > 0.0, "{method} {key}: {m}");
         }
@@ -155,11 +160,28 @@ fn the_demo_runs_every_stage_reports_four_methods_and_a_rerun_reuses_them() {
             );
         }
     }
-    // Ten fitting steps with the converged shipped model land closer than a tiny network
-    // trained for two epochs on two identities.
+    eprintln!(
+        "Chamfer: imface {:.3}, shipped {:.3}, shipped refined {:.3}, pca {:.3}",
+        chamfer(&metrics, "imface"),
+        chamfer(&metrics, "shipped"),
+        chamfer(&metrics, "shipped_refined"),
+        chamfer(&metrics, "pca")
+    );
+    // The methods' order at this size: the shipped model refined on each scan, then by its
+    // codes alone, then PCA, then the tiny network trained for two epochs on two identities
+    // (at the demo's full size that network comes before PCA: README, "The shipped model").
+    // Each step is asserted with a margin of about half the gap measured at this size
+    // (QUALITY.md, "Tests that prove it").
+    let [refined, codes, pca, own] =
+        ["shipped_refined", "shipped", "pca", "imface"].map(|m| chamfer(&metrics, m));
     assert!(
-        chamfer(&metrics, "shipped") < chamfer(&metrics, "imface"),
-        "{metrics}"
+        refined < 0.97 * codes,
+        "refined {refined} vs codes {codes}: {metrics}"
+    );
+    assert!(codes < 0.8 * pca, "codes {codes} vs PCA {pca}: {metrics}");
+    assert!(
+        pca < 0.8 * own,
+        "PCA {pca} vs the demo's network {own}: {metrics}"
     );
 
     let shipped = imface_infer::shipped::DEFAULT_MODEL;
@@ -171,6 +193,8 @@ fn the_demo_runs_every_stage_reports_four_methods_and_a_rerun_reuses_them() {
         "PCA Chamfer".to_string(),
         "| mean, openings excluded |".to_string(),
         "| mean, within the scan |".to_string(),
+        "| mean, robust alignment |".to_string(),
+        "| mean, robust alignment, within the scan |".to_string(),
     ] {
         assert!(
             report.contains(&needle),

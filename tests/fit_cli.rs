@@ -1671,3 +1671,61 @@ fn faces_of_two_refined_networks_mesh_correspond_and_edit() {
         text(&o)
     );
 }
+
+#[test]
+fn mesh_normals_are_the_networks_gradient_by_finite_differences() {
+    // `imface mesh` gives each vertex the network's analytic gradient, normalised: checked
+    // against central differences of the network's own SDF (f64 arithmetic on f32 values,
+    // step 1e-3 of the unit: its error, curvature x h^2 plus f32 rounding / h, is far below
+    // the 1 degree allowed).
+    fixture();
+    // PLY: its reader keeps the normals (the OBJ reader drops `vn`).
+    let out = path("mesh_normals.ply");
+    let o = imface(&[
+        "mesh",
+        "--model",
+        &path("run"),
+        "--codes",
+        "001/smile",
+        "--out",
+        &out,
+        "--resolution",
+        "48",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let mesh = imface_data::io::read_mesh(Path::new(&out)).unwrap();
+    let normals = mesh.normals.as_ref().expect("vertex normals");
+    let m = model();
+    let codes = m.training_codes("001/smile").unwrap();
+    let cond = m.condition(&[&codes]);
+    let h = 1e-3f32;
+    let mut worst = 0.0f64;
+    for (v, n) in mesh.vertices.iter().zip(normals).step_by(97) {
+        let p = [v.x as f32, v.y as f32, v.z as f32];
+        let mut probes = vec![];
+        for axis in 0..3 {
+            for sign in [1.0f32, -1.0] {
+                let mut q = p;
+                q[axis] += sign * h;
+                probes.push(q);
+            }
+        }
+        let f = sdf_many(&m.net, &cond, &probes, 64, &m.device);
+        let g = glam::DVec3::new(
+            (f[0] - f[1]) as f64 / (2.0 * h as f64),
+            (f[2] - f[3]) as f64 / (2.0 * h as f64),
+            (f[4] - f[5]) as f64 / (2.0 * h as f64),
+        );
+        let angle = g
+            .normalize()
+            .dot(n.normalize())
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees();
+        worst = worst.max(angle);
+    }
+    assert!(
+        worst < 1.0,
+        "a normal {worst:.3} degrees off the SDF's gradient"
+    );
+}

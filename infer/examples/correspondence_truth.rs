@@ -22,13 +22,15 @@
 //!
 //! ```sh
 //! cargo run -p imface-infer --example correspondence_truth -- --scans SYNTH --fit FIT [--resolution 128] [--json OUT]
+//! cargo run -p imface-infer --example correspondence_truth -- --compare FIT_A/ID/EXPR FIT_B/ID/EXPR PREPROCESSED/ID/EXPR
 //! ```
 //!
 //! `SYNTH` is an `imface synth` output, `FIT` an `imface fit --input SYNTH` output (the raw
 //! scans preprocessed into `FIT/preprocessed`); every fitted scan is paired with every other one
 //! (ordered pairs) and the figures printed as markdown tables (`scripts/correspondence-study`).
-//! `tests/correspondence_truth.rs` includes this file as a module, so the test measures exactly
-//! what the study does.
+//! `--compare` sets two fits of one scan side by side (their codes, and their SDFs at the scan's
+//! surface samples): how far a scan's fit moves with its group. `tests/correspondence_truth.rs`
+//! includes this file as a module, so the tests measure exactly what the study does.
 use glam::DVec3;
 use imface_data::io::read_mesh;
 use imface_data::preprocess::layout::{LANDMARKS, MESH, TRANSFORM, read_five_landmarks};
@@ -43,6 +45,9 @@ use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// Surface samples two fits of one scan are compared at (`--compare`).
+pub const COMPARE_POINTS: usize = 8192;
 
 /// Normalised units to mm.
 pub const MM: f64 = 100.0;
@@ -190,6 +195,92 @@ pub fn fitted_scans(fit: &Path) -> Result<Vec<(String, String)>, String> {
     Ok(out)
 }
 
+/// The network and codes of the fitted scan in `scan_dir` (`<fit>/<identity>/<expression>`):
+/// its own network where the fit refined one beside its codes (None: `shared`'s).
+pub fn network(
+    scan_dir: &Path,
+    shared: &TrainedModel,
+) -> Result<(Option<TrainedModel>, FaceCodes), String> {
+    let codes_file = scan_dir.join("codes.json");
+    let refined = match refined_model_beside(&codes_file) {
+        Some(dir) => Some(TrainedModel::load(&dir, &shared.device).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let codes = FaceCodes::read(&codes_file, refined.as_ref().unwrap_or(shared))
+        .map_err(|e| e.to_string())?;
+    Ok((refined, codes))
+}
+
+/// The shipped default model on the CPU (f32): the network of codes fitted without refinement
+/// and the base of refined ones.
+pub fn shared_model() -> Result<TrainedModel, String> {
+    let dev = device(BackendKind::Flex, Precision::F32).map_err(|e| e.to_string())?;
+    let dir = imface_infer::shipped::resolve(None).map_err(|e| e.to_string())?;
+    TrainedModel::load(&dir, &dev).map_err(|e| e.to_string())
+}
+
+/// Two fits of one scan compared: how far apart their codes are and their surfaces.
+#[derive(Debug, Clone, Copy)]
+pub struct FitDifference {
+    /// |codes_a - codes_b| / |codes_a|, the codes z_id then z_exp.
+    pub codes: f64,
+    /// The largest entry of |codes_a - codes_b|.
+    pub codes_max_entry: f64,
+    /// The mean |sdf_a - sdf_b| at the points, mm.
+    pub sdf_mean_mm: f64,
+    /// The largest |sdf_a - sdf_b| at the points, mm.
+    pub sdf_max_mm: f64,
+    /// The mean |sdf_a| at the points, mm: A's own distance from the scan where the points are
+    /// its surface samples.
+    pub sdf_a_mean_mm: f64,
+}
+
+/// The first `n` surface samples (x y z) of the preprocessed scan in `dir`.
+pub fn surface_points(dir: &Path, n: usize) -> Result<Vec<[f32; 3]>, String> {
+    let a = imface_data::io::npy::read_samples(&dir.join(imface_data::preprocess::layout::SURFACE))
+        .map_err(|e| e.to_string())?;
+    Ok(a.data
+        .chunks(a.cols)
+        .take(n)
+        .map(|r| [r[0], r[1], r[2]])
+        .collect())
+}
+
+/// The fitted scans in `a` and `b` (each `<fit>/<identity>/<expression>`, each with its own
+/// network where refined) compared at `points`.
+pub fn compare_fits(
+    a: &Path,
+    b: &Path,
+    points: &[[f32; 3]],
+    shared: &TrainedModel,
+) -> Result<FitDifference, String> {
+    let sdf = |dir: &Path| -> Result<(Vec<f64>, Vec<f64>), String> {
+        let (refined, codes) = network(dir, shared)?;
+        let model = refined.as_ref().unwrap_or(shared);
+        let cond = model.condition(&[&codes]);
+        let s = imface_model::parallel::sdf_many(&model.net, &cond, points, 16_384, &model.device);
+        let z = codes
+            .z_id
+            .iter()
+            .chain(&codes.z_exp)
+            .map(|&x| x as f64)
+            .collect();
+        Ok((z, s.into_iter().map(|x| x as f64 * MM).collect()))
+    };
+    let ((za, sa), (zb, sb)) = (sdf(a)?, sdf(b)?);
+    let dz: Vec<f64> = za.iter().zip(&zb).map(|(x, y)| x - y).collect();
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let ds: Vec<f64> = sa.iter().zip(&sb).map(|(x, y)| (x - y).abs()).collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    Ok(FitDifference {
+        codes: norm(&dz) / norm(&za),
+        codes_max_entry: dz.iter().fold(0.0, |m, x| x.abs().max(m)),
+        sdf_mean_mm: mean(&ds),
+        sdf_max_mm: ds.iter().fold(0.0, |m: f64, x| x.max(m)),
+        sdf_a_mean_mm: mean(&sa.iter().map(|x| x.abs()).collect::<Vec<_>>()),
+    })
+}
+
 /// Loads `identity`/`expression`: its raw scan from `synth`, its frame, landmarks and visible
 /// surface from `<fit>/preprocessed`, its codes and network from `<fit>`; meshes its fitted face
 /// at `resolution` (as `imface correspond` does, 128 by default) and carries both its true
@@ -225,13 +316,8 @@ pub fn load_scan(
         .map_err(|e| e.to_string())?
         .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
 
-    let codes_file = fit.join(identity).join(expression).join("codes.json");
-    let refined = match refined_model_beside(&codes_file) {
-        Some(dir) => Some(TrainedModel::load(&dir, &shared.device).map_err(|e| e.to_string())?),
-        None => None,
-    };
-    let model = refined.as_ref().unwrap_or(shared);
-    let codes = FaceCodes::read(&codes_file, model).map_err(|e| e.to_string())?;
+    let refined = network(&fit.join(identity).join(expression), shared)?;
+    let (model, codes) = (refined.0.as_ref().unwrap_or(shared), refined.1);
     let opts = MeshOptions {
         resolution,
         // Vertex positions do not depend on the normals, which nothing here reads.
@@ -490,9 +576,7 @@ pub fn report(pairs: &[PairErrors]) -> serde_json::Value {
 /// Loads every fitted scan of `fit` (the shipped default model for codes fitted without
 /// refinement).
 pub fn load_all(synth: &Path, fit: &Path, resolution: u32) -> Result<Vec<Scan>, String> {
-    let dev = device(BackendKind::Flex, Precision::F32).map_err(|e| e.to_string())?;
-    let shared_dir = imface_infer::shipped::resolve(None).map_err(|e| e.to_string())?;
-    let shared = TrainedModel::load(&shared_dir, &dev).map_err(|e| e.to_string())?;
+    let shared = shared_model()?;
     fitted_scans(fit)?
         .iter()
         .map(|(id, expr)| {
@@ -511,7 +595,30 @@ pub fn load_all(synth: &Path, fit: &Path, resolution: u32) -> Result<Vec<Scan>, 
 
 #[allow(dead_code)] // the test includes this file for its functions alone
 fn main() -> Result<(), String> {
-    let mut args = std::env::args().skip(1);
+    let all: Vec<String> = std::env::args().skip(1).collect();
+    if all.first().is_some_and(|a| a == "--compare") {
+        // --compare FIT_A/<id>/<expr> FIT_B/<id>/<expr> PREPROCESSED/<id>/<expr>
+        let [_, a, b, pre] = all.as_slice() else {
+            return Err(
+                "usage: correspondence_truth --compare SCAN_FIT_A SCAN_FIT_B PREPROCESSED_SCAN"
+                    .into(),
+            );
+        };
+        let points = surface_points(Path::new(pre), COMPARE_POINTS)?;
+        let d = compare_fits(Path::new(a), Path::new(b), &points, &shared_model()?)?;
+        println!(
+            "{a} against {b}: codes {:.3e} of |A|'s norm apart (largest entry {:.3e}); SDF at {} surface \
+             samples of {pre}: mean |A - B| {:.4} mm, largest {:.4} mm (A's mean |sdf| there {:.3} mm)",
+            d.codes,
+            d.codes_max_entry,
+            points.len(),
+            d.sdf_mean_mm,
+            d.sdf_max_mm,
+            d.sdf_a_mean_mm
+        );
+        return Ok(());
+    }
+    let mut args = all.into_iter();
     let (mut synth, mut fit, mut json, mut resolution) = (None, None, None, 128u32);
     while let Some(a) = args.next() {
         let mut value = || args.next().ok_or(format!("{a} needs a value"));

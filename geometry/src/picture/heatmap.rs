@@ -4,14 +4,15 @@
 //! mm, after the same rigid ICP as the evaluation so that the picture shows
 //! what the numbers measure. Optionally the vertices where the scan has no data (closest point
 //! on its outline or on the rim of an opening, [`crate::openings`]) are painted grey and left
-//! out of the scale, as `imface eval`'s within-the-scan figure leaves them out.
+//! out of the scale, as `imface eval`'s within-the-scan figure leaves them out; the alignment
+//! is then the robust one, on the matches over the scan's surface only.
 use crate::TriMesh;
 use crate::error::{Result, ensure};
 use crate::openings::{Closest, Openings};
 use crate::partitioning::bvh::Bvh;
 use crate::partitioning::nearest::KdTree;
 use crate::picture::colormap::colorize;
-use crate::registration::icp::{IcpOptions, icp};
+use crate::registration::icp::{IcpOptions, Trim, icp, icp_robust};
 use crate::sampling::sample_with_normals;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -58,12 +59,21 @@ pub fn error_heatmap(
     if let Some(o) = &opts.icp {
         let src = sample_with_normals(mesh, opts.icp_points, 0)?;
         let dst = sample_with_normals(gt, opts.icp_points, 0)?;
-        let r = icp(
-            &src.points,
-            &KdTree::new(&dst.points),
-            Some(&dst.normals),
-            o,
-        );
+        let tree = KdTree::new(&dst.points);
+        // Where only the scan's data counts, the alignment too matches only over it (the
+        // robust alignment of `imface eval`): surface past the scan would pull it off.
+        let r = if opts.grey_where_no_data {
+            let openings = Openings::of(gt);
+            let trim = Trim {
+                median_factor: 3.0,
+                floor: 1.0 / opts.mm_per_unit,
+            };
+            icp_robust(&src.points, &tree, Some(&dst.normals), o, &trim, |p| {
+                openings.closest(p) == Some(Closest::Surface)
+            })
+        } else {
+            icp(&src.points, &tree, Some(&dst.normals), o)
+        };
         out.map_vertices(|v| r.transform.apply(v));
         if let Some(n) = out.normals.as_mut() {
             for v in n.iter_mut() {

@@ -13,9 +13,9 @@
 //! when the warps are ignored (as a correspond whose warps returned their input would give).
 //!
 //! A scan's fit does not depend on its group (README, "Fitting and inference"): scans fitted
-//! together share each step but each has its own loss, so two scans fitted alone and fitted
-//! together get the same codes up to the f32 rounding that Adam carries, and far from each
-//! other's.
+//! together share each step but each has its own loss, so a scan fitted in a group gets the
+//! codes it gets alone where the step is split into the same parts, and otherwise differs only
+//! by the f32 rounding that Adam carries, far less than from another scan's fit.
 mod common;
 
 #[allow(dead_code)] // the study's example: its measurement is used here, not its `main`
@@ -26,9 +26,9 @@ use common::{imface, text};
 use std::path::Path;
 use truth::{Kind, Stats, pooled};
 
-/// The margin over the figures measured at these settings: fits differ in their f32 rounding
-/// from one machine (and thread split) to another, which moves the codes by hundredths
-/// (configs/fit.toml, `scans_per_group`).
+/// The margin over the figures measured at these settings. With the fit's threads pinned
+/// (`fit`), another machine still rounds f32 otherwise (its SIMD width), and Adam carries that
+/// rounding into the codes as it carries a different thread split's (the group test).
 const MARGIN: f64 = 1.3;
 
 /// `imface fit` settings of both tests: the default fit at 150 steps instead of 225 (which
@@ -36,16 +36,17 @@ const MARGIN: f64 = 1.3;
 const STEPS: &str = "steps=150";
 
 // The figures of `scripts/correspondence-study test` (these settings: 901-902 x neutral,
-// mouth_stretch, `--set steps=150`, meshed at 128^3), mm; measured: see QUALITY.md.
+// mouth_stretch, `--set steps=150` on two threads, meshed at 128^3), mm; measured: see
+// QUALITY.md.
 /// A scan's true vertices carried to its own fitted face and back: the floor.
-const MEASURED_FLOOR_MEAN_MM: f64 = f64::NAN;
+const MEASURED_FLOOR_MEAN_MM: f64 = 0.89;
 /// Every ordered pair of two different scans: the transfer's mean.
-const MEASURED_MEAN_MM: f64 = f64::NAN;
+const MEASURED_MEAN_MM: f64 = 4.39;
 /// Every ordered pair of two different scans: the transfer's 95th percentile.
-const MEASURED_P95_MM: f64 = f64::NAN;
+const MEASURED_P95_MM: f64 = 12.45;
 /// The expression pairs (one identity, neutral against mouth_stretch): the transfer's mean over
 /// the mean of the warps ignored.
-const MEASURED_EXPRESSION_RATIO: f64 = f64::NAN;
+const MEASURED_EXPRESSION_RATIO: f64 = 0.52;
 
 /// ICT synth scans of identities `first`.. (`count` of them) x `expressions` into `out`.
 fn synth(out: &Path, first: &str, count: &str, expressions: &str) {
@@ -134,14 +135,15 @@ fn transferred_vertices_land_near_their_true_counterparts() {
 }
 
 // The figures of `scripts/correspondence-study group` (these settings: 901/smile and 902/smile,
-// `--set steps=150`); measured: see QUALITY.md.
-/// 901/smile fitted alone on two threads (its points split in two) against fitted in a group of
-/// two on two threads (one thread each): its codes' distance over their norm. The two splits
-/// round differently, and Adam's normalised steps carry that into codes that differ by about
-/// half their norm while the surface barely moves: the fit's loss is flat along those codes.
-const MEASURED_SPLIT_CODES: f64 = f64::NAN;
+// `--set steps=150`), the larger of the two scans'; measured: see QUALITY.md.
+/// A scan fitted alone on two threads (its points split in two) against fitted in a group of
+/// two on two threads (one part each): its codes' distance over their norm. The two splits
+/// round differently, and Adam's normalised steps carry that into codes that differ by a large
+/// share of their norm while the surface barely moves: the fit's loss is nearly flat along
+/// those directions of the codes (the generated weights fitted with them make up the rest).
+const MEASURED_SPLIT_CODES: f64 = 0.72;
 /// The same two fits: the mean |SDF difference| at the scan's surface samples, mm.
-const MEASURED_SPLIT_SDF_MM: f64 = f64::NAN;
+const MEASURED_SPLIT_SDF_MM: f64 = 0.10;
 
 /// Scans fitted together share each step but not their losses, so a scan's fit is its own:
 /// 901/smile fitted in a group of two on two threads, where each scan is one part of the step

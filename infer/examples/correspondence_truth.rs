@@ -17,7 +17,9 @@
 //! Two baselines show what a broken warp would give: the identity map (A's vertex taken as its
 //! own correspondence in B's frame) and the warps ignored (the vertex of B's fitted mesh nearest
 //! to A's vertex in space, which is what the transfer becomes if both warps return their input).
-//! A region is given to each vertex by where it lies in A's frame relative to A's five landmarks
+//! The template gap is how far apart the two networks put the pair's true vertices in the
+//! template space: the part of the error that is the template's, not the matching's. A region is
+//! given to each vertex by where it lies in A's frame relative to A's five landmarks
 //! ([`region`]).
 //!
 //! ```sh
@@ -56,7 +58,8 @@ pub const MM: f64 = 100.0;
 const REGION_RADIUS: f64 = 0.2;
 
 /// A scan vertex is on the visible surface when the preprocessed mesh has a vertex this close
-/// (normalised; `mesh.obj` stores f32, ~1e-7 here, far below the scan's ~2 mm vertex spacing).
+/// (normalised; `mesh.obj` stores f32, whose rounding is far below this, and this is far below
+/// the scan's vertex spacing).
 const ON_MESH: f64 = 1e-5;
 
 /// Where a vertex lies on the face.
@@ -70,9 +73,9 @@ pub enum Region {
     Mouth,
     /// Above the outer eye corners' line (brows, forehead, temples).
     Forehead,
-    /// Between the eye line and the mouth line, more than 30 mm to the side of the nose tip.
+    /// Between the eye line and the chin, more than 30 mm to the side of the nose tip.
     Cheeks,
-    /// Below the mouth corners' line and more than 10 mm under it (chin and jaw).
+    /// More than 10 mm below the mouth corners' line (chin and jaw).
     Chin,
     /// The rest: between the features on the face's middle (the nose's sides and bridge, the
     /// upper lip, the mouth corners' sides).
@@ -235,7 +238,8 @@ pub struct FitDifference {
     pub sdf_a_mean_mm: f64,
 }
 
-/// The first `n` surface samples (x y z) of the preprocessed scan in `dir`.
+/// The first `n` surface samples (x y z) of the preprocessed scan in `dir`: each is drawn on
+/// its own (area-weighted), so the first `n` are a uniform sample of the surface.
 pub fn surface_points(dir: &Path, n: usize) -> Result<Vec<[f32; 3]>, String> {
     let a = imface_data::io::npy::read_samples(&dir.join(imface_data::preprocess::layout::SURFACE))
         .map_err(|e| e.to_string())?;
@@ -395,6 +399,9 @@ pub struct PairErrors {
     pub warps_ignored: Vec<f64>,
     /// The identity map: A's vertex itself.
     pub identity_map: Vec<f64>,
+    /// How far apart the two networks put the pair's true vertices in the template space: 0
+    /// for a template that corresponds the faces exactly (template units, in mm).
+    pub template_gap: Vec<f64>,
 }
 
 /// A's true vertices transferred to B through the template space, against B's true vertices
@@ -415,6 +422,7 @@ pub fn pair(a: &Scan, b: &Scan) -> PairErrors {
         transfer: vec![],
         warps_ignored: vec![],
         identity_map: vec![],
+        template_gap: vec![],
     };
     for (&i, &j) in idx.iter().zip(&matched) {
         let truth = b.truth[i];
@@ -423,6 +431,8 @@ pub fn pair(a: &Scan, b: &Scan) -> PairErrors {
         let near = space.nearest(a.truth[i]).expect("B has vertices").point;
         e.warps_ignored.push(near.distance(truth) * MM);
         e.identity_map.push(a.truth[i].distance(truth) * MM);
+        e.template_gap
+            .push(a.truth_template[i].distance(b.truth_template[i]) * MM);
     }
     e
 }
@@ -462,9 +472,10 @@ impl Stats {
 }
 
 /// Every vertex error of `pairs` pooled by pair kind (None: the pairs of two different scans)
-/// and region (None: all regions), for the transfer, the warps ignored and the identity map.
-pub fn pooled(pairs: &[PairErrors], kind: Option<Kind>, region: Option<Region>) -> [Vec<f64>; 3] {
-    let mut out = [vec![], vec![], vec![]];
+/// and region (None: all regions), for the transfer, the warps ignored, the identity map and
+/// the template gap.
+pub fn pooled(pairs: &[PairErrors], kind: Option<Kind>, region: Option<Region>) -> [Vec<f64>; 4] {
+    let mut out = [vec![], vec![], vec![], vec![]];
     let of_kind = |p: &&PairErrors| kind.map_or(p.kind != Kind::Itself, |k| p.kind == k);
     for p in pairs.iter().filter(of_kind) {
         for (i, r) in p.region.iter().enumerate() {
@@ -472,6 +483,7 @@ pub fn pooled(pairs: &[PairErrors], kind: Option<Kind>, region: Option<Region>) 
                 out[0].push(p.transfer[i]);
                 out[1].push(p.warps_ignored[i]);
                 out[2].push(p.identity_map[i]);
+                out[3].push(p.template_gap[i]);
             }
         }
     }
@@ -499,8 +511,8 @@ fn table_kinds() -> Vec<Option<Kind>> {
         .collect()
 }
 
-/// The markdown tables of `pairs`: per pair kind the transfer and both baselines; per region
-/// and pair kind the transfer and the warps ignored's mean.
+/// The markdown tables of `pairs`: per pair kind the transfer, both baselines and the template
+/// gap's mean; per region and pair kind the transfer and the warps ignored's mean.
 pub fn tables(pairs: &[PairErrors]) -> String {
     let f = |s: Stats| format!("{:.2} | {:.2} | {:.2}", s.mean, s.median, s.p95);
     let name = |k: Option<Kind>| k.map_or("all pairs of two scans", Kind::name);
@@ -511,18 +523,19 @@ pub fn tables(pairs: &[PairErrors]) -> String {
             .count()
     };
     let mut t = String::from(
-        "| pairs (ordered) | vertex pairs | transfer: mean | median | p95 | warps ignored: mean | median | p95 | identity map: mean | median | p95 |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| pairs (ordered) | vertex pairs | transfer: mean | median | p95 | warps ignored: mean | median | p95 | identity map: mean | median | p95 | template gap: mean |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for k in table_kinds() {
-        let [tr, wi, id] = pooled(pairs, k, None);
+        let [tr, wi, id, gap] = pooled(pairs, k, None);
         t += &format!(
-            "| {} ({}) | {} | {} | {} | {} |\n",
+            "| {} ({}) | {} | {} | {} | {} | {:.2} |\n",
             name(k),
             count(k),
             tr.len(),
             f(Stats::of(&tr)),
             f(Stats::of(&wi)),
             f(Stats::of(&id)),
+            Stats::of(&gap).mean,
         );
     }
     let kinds: Vec<Option<Kind>> = table_kinds().into_iter().skip(1).collect();
@@ -540,7 +553,7 @@ pub fn tables(pairs: &[PairErrors]) -> String {
         });
         t += &format!("| {} ({size}) |", r.name());
         for &k in &kinds {
-            let [tr, wi, _] = pooled(pairs, k, Some(r));
+            let [tr, wi, _, _] = pooled(pairs, k, Some(r));
             t += &format!(" {} | {:.2} |", f(Stats::of(&tr)), Stats::of(&wi).mean);
         }
         t += "\n";
@@ -558,13 +571,14 @@ pub fn report(pairs: &[PairErrors]) -> serde_json::Value {
     for k in table_kinds() {
         let mut regions = BTreeMap::new();
         for r in Region::ALL.into_iter().map(Some).chain([None]) {
-            let [tr, wi, id] = pooled(pairs, k, r);
+            let [tr, wi, id, gap] = pooled(pairs, k, r);
             regions.insert(
                 r.map_or("all", Region::name),
                 serde_json::json!({
                     "transfer": stats(&tr),
                     "warps_ignored": stats(&wi),
                     "identity_map": stats(&id),
+                    "template_gap": stats(&gap),
                 }),
             );
         }

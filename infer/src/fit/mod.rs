@@ -519,7 +519,8 @@ fn draw(group: &[&FitTarget], step: usize, cfg: &FitConfig, device: &Device) -> 
                 let r = rng.random_range(0..free.rows);
                 let row = free.row(r);
                 // A sample whose closest scan point is on a boundary says nothing of the face.
-                let supported = t.support.free_supported(r);
+                let supported = t.support.free_supported(r)
+                    || t.support.free_distance(r) < cfg.support.keep_within;
                 let w = if supported || !cfg.support.drop_unsupported {
                     1.0
                 } else {

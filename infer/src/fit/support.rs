@@ -32,6 +32,10 @@ pub struct SupportConfig {
     /// Leave the free samples whose closest scan point lies on the scan's outline or on an
     /// opening's rim out of the SDF and normal terms.
     pub drop_unsupported: bool,
+    /// Samples over no data nearer than this to the scan (normalised units; 0: none) still count: the
+    /// brim they describe starts at the scan's edge, and a fit measured against that edge (the
+    /// authors' protocol charges the surface past it) keeps to it there.
+    pub keep_within: f64,
     /// In a refined fit, the weight of the anchor term at each unsupported point, relative to
     /// an SDF sample's (0: no anchor).
     pub anchor: f64,
@@ -47,6 +51,7 @@ impl Default for SupportConfig {
     fn default() -> Self {
         Self {
             drop_unsupported: true,
+            keep_within: 0.0,
             anchor: 0.0,
             anchor_near: 0.05,
             anchor_far: 0.2,
@@ -61,6 +66,12 @@ impl SupportConfig {
             imface_run::bail!(
                 "support.anchor must be a finite weight >= 0, not {}",
                 self.anchor
+            );
+        }
+        if !(self.keep_within.is_finite() && self.keep_within >= 0.0) {
+            imface_run::bail!(
+                "support.keep_within must be a finite distance >= 0, not {}",
+                self.keep_within
             );
         }
         if !(self.anchor_near.is_finite()

@@ -1174,7 +1174,12 @@ mod tests {
             free_distance: None,
             scan: None,
         };
-        let cfg = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
+        let cfg = FitConfig::parse(
+            super::DEFAULT_CONFIG,
+            "fit.toml",
+            &["support.keep_within=0.1".into()],
+        )
+        .unwrap();
         let keep = FitConfig::parse(
             super::DEFAULT_CONFIG,
             "fit.toml",
@@ -1209,6 +1214,22 @@ mod tests {
             assert_eq!((kw[k], knw[k]), (1.0, 1.0), "kept: point {k}");
         }
         assert!(seen[0] > 10 && seen[1] > 10, "{seen:?}");
+        // Within `keep_within` of the scan they count after all: rows under 20 at 0.05 from
+        // it, the others at 0.5, against a threshold of 0.1.
+        let mut near = t.clone();
+        near.support.free_distance = Some(std::sync::Arc::new(
+            (0..40).map(|r| if r < 20 { 0.05 } else { 0.5 }).collect(),
+        ));
+        let near_group = [&near];
+        let kept_near = draw(&near_group, 5, &cfg, &dev);
+        let kw = values(&kept_near.weights.sdf);
+        for k in n_surface..cfg.points_per_scan {
+            let row = (0..free.rows)
+                .find(|&r| (free.row(r)[3] as f64 - sdf[k]).abs() < 1e-7)
+                .unwrap();
+            let want = if flags[row] || row < 20 { 1.0 } else { 0.0 };
+            assert_eq!(kw[k], want, "near: point {k}, row {row}");
+        }
         // The surface points are all supported and weighed.
         assert!(m[..n_surface].iter().all(|&x| x == 0.0));
         assert!(w[..n_surface].iter().all(|&x| x == 1.0));

@@ -51,7 +51,7 @@ impl Default for SupportConfig {
     fn default() -> Self {
         Self {
             drop_unsupported: true,
-            keep_within: 0.0,
+            keep_within: 0.1,
             anchor: 0.0,
             anchor_near: 0.05,
             anchor_far: 0.2,
@@ -141,9 +141,11 @@ impl ScanSupport {
         self.free.as_ref().is_none_or(|f| f[row])
     }
 
-    /// Free sample `row`'s distance to the scan (0 when unknown).
+    /// Free sample `row`'s distance to the scan (infinite when unknown: as far as can be).
     pub fn free_distance(&self, row: usize) -> f64 {
-        self.free_distance.as_ref().map_or(0.0, |d| d[row] as f64)
+        self.free_distance
+            .as_ref()
+            .map_or(f64::INFINITY, |d| d[row] as f64)
     }
 
     /// For a point the fit draws itself (uniform in the ball): `None` where supported, else its

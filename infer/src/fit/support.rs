@@ -51,7 +51,7 @@ impl Default for SupportConfig {
     fn default() -> Self {
         Self {
             drop_unsupported: true,
-            keep_within: 0.1,
+            keep_within: 0.0,
             anchor: 0.0,
             anchor_near: 0.05,
             anchor_far: 0.2,

@@ -226,3 +226,74 @@ fn a_narrow_crop_is_fitted_without_a_shell_and_its_observed_part_is_written() {
     assert!(!o.status.success());
     assert!(text(&o).contains("support.npy"), "{}", text(&o));
 }
+
+#[test]
+fn the_robustness_suite_runs_from_one_command() {
+    // The suite at a toy size: one held-out face, the full crop and one narrower, a short fit.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("rob");
+    let o = imface(&[
+        "robustness",
+        "--ict",
+        kit().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--identities",
+        "1",
+        "--expressions",
+        "neutral",
+        "--variants",
+        "crop70",
+        "--resolution",
+        "32",
+        "--eval-points",
+        "3000",
+        "--fit-set",
+        "steps=20",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("robustness.json")).unwrap())
+            .unwrap();
+    let rows = rows.as_array().unwrap();
+    // The full crop comes first even when not named: the changes are measured against it.
+    let names: Vec<&str> = rows
+        .iter()
+        .map(|r| r["variant"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["full", "crop70"]);
+    for r in rows {
+        let fits: Vec<&str> = r["fits"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["fit"].as_str().unwrap())
+            .collect();
+        assert_eq!(fits, ["codes", "default"], "{r}");
+    }
+    let fit = |row: usize, k: usize| &rows[row]["fits"][k];
+    // The full crop lacks nothing of itself; the crop lacks the face past 70 mm, and the
+    // change of the full crop from itself is zero.
+    assert!(fit(0, 1)["completion_mm"].is_null(), "{}", fit(0, 1));
+    assert!(fit(1, 1)["completion_mm"].as_f64().unwrap() > 0.0);
+    assert_eq!(fit(0, 1)["change_percent"].as_f64(), Some(0.0));
+    assert!(fit(1, 1)["change_percent"].as_f64().is_some());
+    let md = std::fs::read_to_string(out.join("robustness.md")).unwrap();
+    assert!(md.contains("| crop70 | default | 1 |"), "{md}");
+    // A variant the suite does not have is named with the ones it has.
+    let o = imface(&[
+        "robustness",
+        "--ict",
+        kit().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--variants",
+        "crop42",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("crop42") && text(&o).contains("holes_eye"),
+        "{}",
+        text(&o)
+    );
+}

@@ -219,6 +219,25 @@ fn a_narrow_crop_is_fitted_without_a_shell_and_its_observed_part_is_written() {
         within_mm < all_mm,
         "{within_mm} mm within, {all_mm} mm over all"
     );
+    // A preprocessed scan copied without its mesh is fitted and meshed all the same, named as
+    // having no support file (nothing to tell its observed part by).
+    let copied = tmp.path().join("copied/901/neutral");
+    common::copy_files(&tmp.path().join("fit/preprocessed/901/neutral"), &copied);
+    std::fs::remove_file(copied.join("mesh.obj")).unwrap();
+    let o = imface(&[
+        "fit",
+        "--input",
+        &p("copied"),
+        "--out",
+        &p("fit_copied"),
+        "--mesh",
+        "32",
+        "--set",
+        "steps=5",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("no support.npy written"), "{}", text(&o));
+    assert!(tmp.path().join("fit_copied/901/neutral/mesh.obj").is_file());
     // A mesh without its support file is refused with the file named.
     let bare = p("bare.obj");
     write_mesh(Path::new(&bare), &mesh).unwrap();

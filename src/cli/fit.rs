@@ -91,9 +91,20 @@ fn write_support(
         if done || !dir.join(MESH_FILE).is_file() {
             continue;
         }
-        let support = support_of_source(&s.source, &preprocess)?;
-        let stats = write_observed(&dir, &support, preprocess.crop.radius_mm, observed)?;
-        tracing::info!(scan = %s.name, vertices = stats.vertices, observed = stats.observed, "observed part");
+        // A scan whose support cannot be told (its preprocessed mesh gone) keeps its fit and
+        // mesh; it is named, the others go on.
+        let written = support_of_source(&s.source, &preprocess).and_then(|support| {
+            write_observed(&dir, &support, preprocess.crop.radius_mm, observed)
+        });
+        match written {
+            Ok(stats) => {
+                tracing::info!(scan = %s.name, vertices = stats.vertices, observed = stats.observed, "observed part")
+            }
+            Err(e) => {
+                tracing::warn!(scan = %s.name, "no {SUPPORT_FILE}: {e:#}");
+                eprintln!("{}: no {SUPPORT_FILE} written: {e:#}", s.name);
+            }
+        }
     }
     Ok(())
 }

@@ -140,7 +140,6 @@ pub fn run(model: &TrainedModel, o: &RobustnessOptions) -> Result<Vec<VariantRow
 /// The foreign copy `dst` of the synth scan `src`, with its landmarks beside it; left alone
 /// when it is there already.
 fn write_variant(src: &Path, dst: &Path, v: &Variant, seed: u64) -> Result<()> {
-    let (src, dst) = (src.to_path_buf(), dst.to_path_buf());
     // Seeded by the scan's name, not where the suite writes it.
     let file = dst
         .file_stem()
@@ -148,16 +147,16 @@ fn write_variant(src: &Path, dst: &Path, v: &Variant, seed: u64) -> Result<()> {
         .to_string_lossy()
         .into_owned();
     let landmarks_of = |p: &Path| p.with_extension("landmarks.txt");
-    if dst.is_file() && landmarks_of(&dst).is_file() {
+    if dst.is_file() && landmarks_of(dst).is_file() {
         return Ok(());
     }
-    let mesh = read_mesh(&src)?;
-    let landmarks = Landmarks::read_coordinates(&landmarks_of(&src))?;
+    let mesh = read_mesh(src)?;
+    let landmarks = Landmarks::read_coordinates(&landmarks_of(src))?;
     let scan_seed =
         imface_data::seed::mix(seed, imface_data::fingerprint::fnv1a(file.as_bytes()), 0);
-    let (foreign, landmarks) = make_foreign(&mesh, &landmarks, v, scan_seed, &src)?;
-    landmarks.write(&landmarks_of(&dst))?;
-    write_mesh(&dst, &foreign)?;
+    let (foreign, landmarks) = make_foreign(&mesh, &landmarks, v, scan_seed, src)?;
+    landmarks.write(&landmarks_of(dst))?;
+    write_mesh(dst, &foreign)?;
     Ok(())
 }
 
@@ -233,7 +232,7 @@ fn scan_mesh(root: &Path, id: &str) -> Result<imface_data::TriMesh> {
     read_mesh(&path).with_context(|| format!("the scan {id}"))
 }
 
-/// The preprocessing settings, for the measures that read them.
+/// Millimetres per normalised unit under the preprocessing settings `pre`.
 fn mm_per_unit(pre: &PreprocessConfig) -> f64 {
     pre.crop.radius_mm
 }

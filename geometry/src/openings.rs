@@ -139,6 +139,12 @@ impl Openings {
         self.rims > 0 && self.closest(p) == Some(Closest::Opening)
     }
 
+    /// Whether `p`'s closest point on the mesh lies inside its surface (not on the outline nor
+    /// on a rim): the scan has data about the surface near `p`.
+    pub fn supports(&self, p: DVec3) -> bool {
+        self.closest(p) == Some(Closest::Surface)
+    }
+
     /// Where `p`'s closest point on the mesh lies; None for an empty mesh.
     pub fn closest(&self, p: DVec3) -> Option<Closest> {
         self.locate(p).map(|(where_, _)| where_)

@@ -43,7 +43,9 @@ use imface_geometry::metrics::{
 };
 use imface_geometry::openings::{Closest, Openings};
 use imface_geometry::partitioning::nearest::KdTree;
-use imface_geometry::registration::icp::{IcpOptions, IcpResult, Trim, icp, icp_robust};
+use imface_geometry::registration::icp::{
+    IcpOptions, IcpResult, ROBUST_MEDIAN_FACTOR, Trim, icp, icp_robust,
+};
 use imface_geometry::sampling::sample_with_normals;
 use imface_run::error::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -90,7 +92,7 @@ impl Default for EvalOptions {
             threshold_mm: 1.0,
             mm_per_unit: 100.0,
             icp: Some(IcpOptions::default()),
-            robust_median_factor: 3.0,
+            robust_median_factor: ROBUST_MEDIAN_FACTOR,
         }
     }
 }
@@ -372,7 +374,7 @@ pub fn evaluate_pair(pair: &Pair, opts: &EvalOptions) -> Result<ScanResult> {
             floor: opts.threshold_mm / opts.mm_per_unit,
         };
         icp_robust(&rec.points, &gt_tree, Some(&gt.normals), o, &trim, |p| {
-            openings.closest(p) == Some(Closest::Surface)
+            openings.supports(p)
         })
     });
     let (points, normals) = aligned(robust_icp);

@@ -57,6 +57,12 @@ pub fn extras(
         .collect()
 }
 
+/// The distance from `q` to the surface of `bvh` (infinite for an empty one).
+fn distance(bvh: &Bvh, q: glam::DVec3) -> f64 {
+    bvh.closest(q)
+        .map_or(f64::INFINITY, |c| c.distance_squared.sqrt())
+}
+
 /// Mean distance (mm) from the samples of `true_face` that `scan` lacks to `fitted`.
 fn completion_mm(
     true_face: &imface_data::TriMesh,
@@ -80,13 +86,7 @@ fn completion_mm(
         return Ok(None);
     }
     let bvh = Bvh::new(fitted);
-    let total: f64 = missing
-        .par_iter()
-        .map(|q| {
-            bvh.closest(*q)
-                .map_or(f64::INFINITY, |c| c.distance_squared.sqrt())
-        })
-        .sum();
+    let total: f64 = missing.par_iter().map(|q| distance(&bvh, *q)).sum();
     Ok(Some(total / missing.len() as f64 * mm))
 }
 
@@ -100,13 +100,9 @@ fn shell(
 ) -> Result<ScanExtras> {
     let samples = sample_points(fitted, points, 2)?;
     let (to_scan, to_codes) = (Bvh::new(scan), Bvh::new(codes));
-    let distance = |bvh: &Bvh, q| {
-        bvh.closest(q)
-            .map_or(f64::INFINITY, |c| c.distance_squared.sqrt() * mm)
-    };
     let far: Vec<f64> = samples
         .par_iter()
-        .map(|q| distance(&to_scan, *q).min(distance(&to_codes, *q)))
+        .map(|q| mm * distance(&to_scan, *q).min(distance(&to_codes, *q)))
         .filter(|d| *d > SHELL_MM)
         .collect();
     Ok(ScanExtras {

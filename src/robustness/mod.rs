@@ -16,7 +16,7 @@
 mod measure;
 mod report;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use imface_data::expressions::ExpressionTable;
 use imface_data::foreign::{Variant, make_foreign};
 use imface_data::ict::IctKit;
@@ -27,7 +27,7 @@ use imface_data::preprocess::run::{RunOptions, run as preprocess};
 use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_geometry::MeshOptions;
-use imface_infer::eval::{EvalOptions, EvalReport, Pair, evaluate, write_report};
+use imface_infer::eval::{EvalOptions, EvalReport, evaluate, pair_up, write_report};
 use imface_infer::face_mesh::{MESH_FILE, mesh_missing};
 use imface_infer::fit::run::{FitRunOptions, fit_run, training_preprocess_config};
 use imface_infer::fit::{FitConfig, InputKind};
@@ -116,7 +116,8 @@ pub fn run(model: &TrainedModel, o: &RobustnessOptions) -> Result<Vec<VariantRow
         for (fit_name, codes_only) in FITS {
             let fitted = o.out.join("fits").join(&name).join(fit_name);
             fit_one(model, &gt, &fitted, codes_only, o.resolution, &o.fit_set)?;
-            let pairs = pairs_of(&fitted, &gt)?;
+            // A scan that could not be fitted is left out (and named), the others measured.
+            let pairs = pair_up(&fitted, &gt, true)?;
             let report = evaluate(
                 &pairs,
                 &EvalOptions {
@@ -207,23 +208,6 @@ fn fit_one(
     };
     mesh_missing(model, &imface_infer::codes::codes_files(fitted)?, &opts)?;
     Ok(())
-}
-
-/// Each fitted mesh with its preprocessed scan.
-fn pairs_of(fitted: &Path, gt: &Path) -> Result<Vec<Pair>> {
-    let pred = imface_infer::eval::scan_meshes(fitted)?;
-    let truth = imface_infer::eval::scan_meshes(gt)?;
-    let pairs: Vec<Pair> = truth
-        .into_iter()
-        .filter_map(|(id, gt)| {
-            let pred = pred.get(&id)?.clone();
-            Some(Pair { id, pred, gt })
-        })
-        .collect();
-    if pairs.is_empty() {
-        bail!("{}: no fitted scan has a mesh", fitted.display());
-    }
-    Ok(pairs)
 }
 
 /// The preprocessed mesh of scan `id` under `root`.

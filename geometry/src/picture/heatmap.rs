@@ -12,7 +12,7 @@ use crate::openings::{Closest, Openings};
 use crate::partitioning::bvh::Bvh;
 use crate::partitioning::nearest::KdTree;
 use crate::picture::colormap::colorize;
-use crate::registration::icp::{IcpOptions, Trim, icp, icp_robust};
+use crate::registration::icp::{IcpOptions, ROBUST_MEDIAN_FACTOR, Trim, icp, icp_robust};
 use crate::sampling::sample_with_normals;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -65,11 +65,11 @@ pub fn error_heatmap(
         let r = if opts.grey_where_no_data {
             let openings = Openings::of(gt);
             let trim = Trim {
-                median_factor: 3.0,
+                median_factor: ROBUST_MEDIAN_FACTOR,
                 floor: 1.0 / opts.mm_per_unit,
             };
             icp_robust(&src.points, &tree, Some(&dst.normals), o, &trim, |p| {
-                openings.closest(p) == Some(Closest::Surface)
+                openings.supports(p)
             })
         } else {
             icp(&src.points, &tree, Some(&dst.normals), o)

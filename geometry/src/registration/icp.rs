@@ -64,6 +64,10 @@ pub fn icp(
     icp_matching(source, target, normals, opts, None, |_| true)
 }
 
+/// The outlier rule of the robust alignment `imface eval` and the within-the-scan heatmaps use:
+/// matches beyond this many times the round's median distance ([`Trim::median_factor`]).
+pub const ROBUST_MEDIAN_FACTOR: f64 = 3.0;
+
 /// Which matches a robust ICP ([`icp_robust`]) rejects, each round: those farther than
 /// `median_factor` times the round's median match distance (but never below `floor`, in the
 /// points' units, so that an aligned pair keeps its matches).

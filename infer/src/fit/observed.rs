@@ -10,7 +10,6 @@
 //! to the scan in mm, and 1 where observed, 0 where completed), and with `--observed` also
 //! `observed.obj`, the triangles whose three vertices are observed. `imface render --observed`
 //! greys the completed part out.
-use super::support::CLOUD_MARGIN;
 use super::targets::read_points;
 use imface_data::TriMesh;
 use imface_data::io::npy::{Array2, read_npy, write_npy};
@@ -22,6 +21,7 @@ use imface_run::error::{Result, bail};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;
+use std::sync::Arc;
 
 /// Per-vertex support of a fitted mesh, beside it: `(V, 2)` float32, distance to the scan (mm)
 /// and observed (1) or completed (0).
@@ -44,7 +44,7 @@ pub struct ObservedStats {
 /// The support of the scan a fit read from `source` (a preprocessed scan directory, whose
 /// `mesh.obj` it is, or a point cloud file, read as the fit read it with `preprocess`), in the
 /// model's normalised frame.
-pub fn support_of_source(source: &Path, preprocess: &PreprocessConfig) -> Result<Support> {
+pub fn support_of_source(source: &Path, preprocess: &PreprocessConfig) -> Result<Arc<Support>> {
     if source.is_dir() {
         let mesh = source.join(layout::MESH);
         if !mesh.is_file() {
@@ -54,16 +54,14 @@ pub fn support_of_source(source: &Path, preprocess: &PreprocessConfig) -> Result
                 layout::MESH
             );
         }
-        return Ok(Support::of_mesh(&read_mesh(&mesh)?));
+        return Ok(Arc::new(Support::of_mesh(&read_mesh(&mesh)?)));
     }
+    // The cloud as the fit read it: the support its target was given.
     let cloud = read_points(source, preprocess)?;
-    let points: Vec<glam::DVec3> = (0..cloud.surface.rows)
-        .map(|r| {
-            let p = cloud.surface.row(r);
-            glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
-        })
-        .collect();
-    Ok(Support::of_cloud(&points, CLOUD_MARGIN))
+    Ok(cloud
+        .support
+        .scan
+        .expect("a point cloud's target has its support"))
 }
 
 /// Each vertex of `mesh` against `support`: its distance in mm (`mm_per_unit`) and whether it

@@ -605,15 +605,6 @@ mod tests {
         })
     }
 
-    fn inverse(s: &Similarity) -> Similarity {
-        let rotation = s.rotation.inverse();
-        Similarity {
-            rotation,
-            translation: -(rotation * s.translation) / s.scale,
-            scale: 1.0 / s.scale,
-        }
-    }
-
     fn foreign(variant: &Variant, seed: u64) -> (TriMesh, Landmarks) {
         let (mesh, landmarks) = test_face();
         make_foreign(&mesh, &landmarks, variant, seed, Path::new("scan.obj")).unwrap()
@@ -678,7 +669,7 @@ mod tests {
     #[test]
     fn crop_keeps_only_vertices_within_the_radius_of_the_crop_centre() {
         let (input, landmarks) = test_face();
-        let centre = inverse(&frame_of(&landmarks)).apply(DVec3::ZERO);
+        let centre = Similarity::inverse(&frame_of(&landmarks)).apply(DVec3::ZERO);
         assert!(
             centre.distance(DVec3::new(0.0, 0.0, -40.0)) < 1.0,
             "{centre}"

@@ -195,6 +195,7 @@ fn pipeline_on_an_ict_scan_gives_a_clean_height_field_and_consistent_samples() {
 
 fn record(dir: &Path, name: &str, landmarks: LandmarkSource) -> ScanRecord {
     ScanRecord {
+        mm_per_unit: 1.0,
         identity: "bad".into(),
         expression: name.into(),
         mesh: dir.join(format!("{name}.obj")),

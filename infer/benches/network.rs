@@ -79,6 +79,8 @@ fn target(name: &str) -> FitTarget {
         landmarks: None,
         source: "bench".into(),
         support: Default::default(),
+        frame: None,
+        located: false,
     }
 }
 

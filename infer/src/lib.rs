@@ -12,6 +12,7 @@ pub mod edit;
 pub mod eval;
 pub mod face_mesh;
 pub mod fit;
+pub mod locate;
 pub mod sample;
 pub mod shipped;
 pub mod trained;

@@ -1,8 +1,10 @@
 //! `imface fit`: fresh codes for new scans (paper Sec. 3.4), by default with
 //! the mini-net weights generated for each scan fitted with them. Raw scans
-//! with landmarks, preprocessed scans or point clouds; a whole directory at
-//! once. Writes `<out>/<name>/codes.json` (what
-//! `imface mesh --codes` reads) and `<out>/summary.json`; with `--mesh`
+//! (with landmarks, or found in any pose and unit without), preprocessed scans or point
+//! clouds; a whole directory at once. Writes `<out>/<name>/codes.json` (what
+//! `imface mesh --codes` reads), `<out>/<name>/landmarks.txt` (the fit's five landmarks in
+//! the scan's own frame and units; a scan whose face was found also has `located.json`) and
+//! `<out>/summary.json`; with `--mesh`
 //! also `<out>/<name>/mesh.obj`; and, by default (not with `--codes-only`), the
 //! network fine-tuned on each scan, `<out>/<name>/model/`, which its codes and
 //! mesh belong to.
@@ -28,9 +30,10 @@ use std::process::ExitCode;
 pub struct FitArgs {
     #[command(flatten)]
     pub model: ModelArg,
-    /// Scans to fit: raw scans with landmarks (any layout `imface preprocess`
-    /// reads), preprocessed scans (`imface preprocess` output or one scan
-    /// directory of it), or point clouds (.ply/.xyz, a file or a directory).
+    /// Scans to fit: raw scans (any layout `imface preprocess` reads; those without landmarks
+    /// have their face found, in any pose and unit), preprocessed scans (`imface preprocess`
+    /// output or one scan directory of it), or point clouds (.ply/.xyz, a file or a
+    /// directory; without a landmark sidecar, found as raw scans are).
     #[arg(long)]
     pub input: PathBuf,
     #[arg(long)]
@@ -60,6 +63,10 @@ pub struct FitArgs {
     /// the scan's own; `refine.joint=false`, `refine.steps=0`).
     #[arg(long)]
     pub codes_only: bool,
+    /// Find the face of every raw scan and point cloud, even of those with landmarks (theirs
+    /// are then left unread; `locate.ignore_landmarks`).
+    #[arg(long)]
+    pub ignore_landmarks: bool,
     /// Refit scans that a previous run finished.
     #[arg(long)]
     pub force: bool,
@@ -93,7 +100,7 @@ fn write_support(
         }
         // A scan whose support cannot be told (its preprocessed mesh gone) keeps its fit and
         // mesh; it is named, the others go on.
-        let written = support_of_source(&s.source, &preprocess).and_then(|support| {
+        let written = support_of_source(&s.source, &preprocess, &dir).and_then(|support| {
             write_observed(&dir, &support, preprocess.crop.radius_mm, observed)
         });
         match written {
@@ -121,6 +128,12 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
         overrides.push(Override::flag(
             format!("--refine {n}"),
             "refine.joint=false",
+        ));
+    }
+    if a.ignore_landmarks {
+        overrides.push(Override::flag(
+            "--ignore-landmarks",
+            "locate.ignore_landmarks=true",
         ));
     }
     overrides.extend(a.set.iter().map(|s| s.as_str().into()));

@@ -8,6 +8,7 @@ use super::config::PreprocessConfig;
 use super::layout;
 use super::scan::{StageCounts, StageSeconds, preprocess_scan};
 use crate::io::{atomic, npy::write_npy, obj::write_obj};
+use imface_geometry::registration::align::Similarity;
 use crate::job::{Counts, finished};
 use crate::sources::ScanRecord;
 use crate::{DataError, error::Result};
@@ -90,9 +91,20 @@ fn process(
 ) -> Result<ScanSummary> {
     let start = Instant::now();
     let t = Instant::now();
-    let (mesh, landmarks) = record.load()?;
+    let (mut mesh, mut landmarks) = record.load()?;
     let load = t.elapsed().as_secs_f64();
+    // A scan in other units is brought to mm first; its transform then starts from its own
+    // units, so that the normalised frame maps back onto the scan as it was given.
+    let to_mm = Similarity {
+        scale: record.mm_per_unit,
+        ..Similarity::IDENTITY
+    };
+    if record.mm_per_unit != 1.0 {
+        mesh.map_vertices(|v| to_mm.apply(v));
+        landmarks.0.iter_mut().for_each(|p| *p = to_mm.apply(*p));
+    }
     let mut r = preprocess_scan(mesh, &landmarks, cfg, scan_seed(cfg, record), &record.mesh)?;
+    r.transform = to_mm.then(&r.transform);
     r.seconds.load = load;
     let t = Instant::now();
     let dir = scan_dir(out, record);

@@ -55,6 +55,7 @@ pub fn discover(root: &Path, landmark_file: Option<&Path>) -> Result<Vec<ScanRec
                 expression,
                 mesh,
                 landmarks: landmarks.clone(),
+                mm_per_unit: 1.0,
             });
         }
     }

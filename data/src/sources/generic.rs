@@ -54,6 +54,7 @@ pub fn discover(dir: &Path, opts: &GenericOptions) -> Result<Vec<ScanRecord>> {
             expression,
             landmarks: find_sidecar(dir, &stem),
             mesh,
+            mm_per_unit: 1.0,
         });
     }
     Ok(scans)
@@ -131,6 +132,7 @@ pub fn parse_manifest(text: &str, dir: &Path, manifest: &Path) -> Result<Vec<Sca
             expression: f[2].to_string(),
             mesh,
             landmarks,
+            mm_per_unit: 1.0,
         });
     }
     Ok(scans)

@@ -35,6 +35,9 @@ pub struct ScanRecord {
     pub mesh: PathBuf,
     /// Where its landmarks are.
     pub landmarks: LandmarkSource,
+    /// Millimetres per unit of the mesh and its landmarks: 1 for scans in mm (every source's
+    /// default); the landmark-free fit sets it from the size of the face it finds.
+    pub mm_per_unit: f64,
 }
 
 impl ScanRecord {
@@ -48,7 +51,7 @@ impl ScanRecord {
         self.scan_id().to_string()
     }
 
-    /// Reads the mesh and its landmarks.
+    /// Reads the mesh and its landmarks, in the scan's own units.
     pub fn load(&self) -> Result<(TriMesh, Landmarks)> {
         let mesh = read_mesh(&self.mesh)?;
         let landmarks = match &self.landmarks {

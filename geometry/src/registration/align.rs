@@ -39,6 +39,16 @@ impl Similarity {
         }
     }
 
+    /// The transform that undoes this one (`inverse().apply(apply(p)) == p`).
+    pub fn inverse(&self) -> Similarity {
+        let rotation = self.rotation.inverse();
+        Similarity {
+            rotation,
+            translation: -(rotation * self.translation) / self.scale,
+            scale: 1.0 / self.scale,
+        }
+    }
+
     /// The linear part, scale * rotation, as a 3x3 matrix.
     pub fn matrix(&self) -> DMat3 {
         DMat3::from_quat(self.rotation) * self.scale

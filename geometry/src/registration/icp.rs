@@ -200,7 +200,7 @@ fn point_to_plane_step(
             }
         }
     }
-    match solve6(a, b) {
+    match solve(a, b) {
         Some(x) => Similarity {
             rotation: glam::DQuat::from_scaled_axis(DVec3::new(x[0], x[1], x[2])),
             translation: DVec3::new(x[3], x[4], x[5]),
@@ -211,18 +211,18 @@ fn point_to_plane_step(
     }
 }
 
-/// Gaussian elimination with partial pivoting; `None` when singular.
-fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
-    let scale = (0..6).map(|i| a[i][i].abs()).fold(0.0, f64::max);
-    for col in 0..6 {
-        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+/// `a x = b` by Gaussian elimination with partial pivoting; `None` when singular.
+pub(crate) fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
+    let scale = (0..N).map(|i| a[i][i].abs()).fold(0.0, f64::max);
+    for col in 0..N {
+        let piv = (col..N).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
         if a[piv][col].abs() <= 1e-12 * scale.max(1e-300) {
             return None;
         }
         a.swap(col, piv);
         b.swap(col, piv);
         let pivot = a[col];
-        for r in col + 1..6 {
+        for r in col + 1..N {
             let f = a[r][col] / pivot[col];
             for (v, p) in a[r].iter_mut().zip(pivot).skip(col) {
                 *v -= f * p;
@@ -230,9 +230,9 @@ fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
             b[r] -= f * b[col];
         }
     }
-    let mut x = [0.0; 6];
-    for r in (0..6).rev() {
-        let s: f64 = (r + 1..6).map(|k| a[r][k] * x[k]).sum();
+    let mut x = [0.0; N];
+    for r in (0..N).rev() {
+        let s: f64 = (r + 1..N).map(|k| a[r][k] * x[k]).sum();
         x[r] = (b[r] - s) / a[r][r];
     }
     Some(x)

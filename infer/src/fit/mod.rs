@@ -15,8 +15,11 @@
 //! moves each scan's shift of the generated weights (`generated.rs`), whose
 //! gradient that backward computes on its way to the codes.
 pub(crate) mod generated;
+pub mod landmarks;
+pub mod located;
 pub mod nearest;
 pub mod observed;
+pub mod pose;
 pub mod refine;
 pub mod run;
 pub mod support;
@@ -126,6 +129,11 @@ pub struct FitConfig {
     /// left out, a refined network anchored to the shared one.
     #[serde(default)]
     pub support: support::SupportConfig,
+    /// How faces are found in scans that come without landmarks (`crate::locate`). Left out
+    /// of the settings' record while at its defaults, so that fits made before it existed
+    /// keep their fingerprints.
+    #[serde(default, skip_serializing_if = "crate::locate::LocateConfig::is_default")]
+    pub locate: crate::locate::LocateConfig,
 }
 
 /// Where a fit's codes start. The embedded `configs/fit.toml` says `nearest`; a file without
@@ -219,6 +227,7 @@ impl FitConfig {
         }
         self.refine.validate()?;
         self.support.validate()?;
+        self.locate.validate()?;
         if let Some(w) = &self.weights {
             let named = [
                 ("sdf", w.sdf),
@@ -1077,6 +1086,8 @@ mod tests {
             })),
             source: "test".into(),
             support: Default::default(),
+            frame: None,
+            located: false,
         }
     }
 

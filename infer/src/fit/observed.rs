@@ -42,9 +42,14 @@ pub struct ObservedStats {
 }
 
 /// The support of the scan a fit read from `source` (a preprocessed scan directory, whose
-/// `mesh.obj` it is, or a point cloud file, read as the fit read it with `preprocess`), in the
-/// model's normalised frame.
-pub fn support_of_source(source: &Path, preprocess: &PreprocessConfig) -> Result<Arc<Support>> {
+/// `mesh.obj` it is, or a point cloud file, read as the fit read it with `preprocess` and,
+/// when its face was found, by the landmarks in `fit_dir`'s located record), in the model's
+/// normalised frame.
+pub fn support_of_source(
+    source: &Path,
+    preprocess: &PreprocessConfig,
+    fit_dir: &Path,
+) -> Result<Arc<Support>> {
     if source.is_dir() {
         let mesh = source.join(layout::MESH);
         if !mesh.is_file() {
@@ -57,7 +62,8 @@ pub fn support_of_source(source: &Path, preprocess: &PreprocessConfig) -> Result
         return Ok(Arc::new(Support::of_mesh(&read_mesh(&mesh)?)));
     }
     // The cloud as the fit read it: the support its target was given.
-    let cloud = read_points(source, preprocess)?;
+    let located = super::located::LocatedRecord::read(fit_dir)?;
+    let cloud = read_points(source, preprocess, located.as_ref())?;
     Ok(cloud
         .support
         .scan

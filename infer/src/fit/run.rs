@@ -11,6 +11,8 @@
 //! ground-truth meshes).
 use super::generated::shifted;
 use super::refine::{REFINED_MODEL, Refined, RefinedWeights, refine, refined_model_in};
+use super::landmarks::{LandmarksRecord, write_landmarks};
+use super::located::Locating;
 use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitOutcome, FitTerms, fit, weights};
 use crate::codes::{CODES_FILE, FaceCodes, Origin};
@@ -77,6 +79,10 @@ pub struct FittedScan {
     /// The network's refinement on this scan, when the settings asked for one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub refined: Option<RefinedRecord>,
+    /// Its landmarks (`landmarks.txt`): found or given, and how far the fit's lie from given
+    /// ones.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub landmarks: Option<LandmarksRecord>,
 }
 
 /// How a scan's refinement went (`FittedScan::refined`).
@@ -111,6 +117,7 @@ impl FittedScan {
             terms: FitTerms::default(),
             seconds: 0.0,
             refined: None,
+            landmarks: None,
         }
     }
 }
@@ -225,7 +232,14 @@ fn fit_into(
         .preprocess
         .clone()
         .unwrap_or_else(|| training_preprocess_config(model));
-    let (targets, unreadable) = load_targets(input, opts.kind, &out.join(PREPROCESSED), &pre)?;
+    let locating = Locating::new(model, cfg, out, opts.force, pre.crop.radius_mm);
+    let (targets, unreadable) = load_targets(
+        input,
+        opts.kind,
+        &out.join(PREPROCESSED),
+        &pre,
+        Some(&locating),
+    )?;
     let mut effective = cfg.clone();
     effective.weights = Some(weights(model, cfg));
     let settings = imface_data::fingerprint::hex(
@@ -262,7 +276,8 @@ fn fit_into(
         )
         .expect("valid template"),
     );
-    scans.extend(fit_groups(model, &todo, out, cfg, &settings, &bar)?);
+    let radius_mm = pre.crop.radius_mm;
+    scans.extend(fit_groups(model, &todo, out, cfg, &settings, &bar, radius_mm)?);
     bar.finish_and_clear();
     scans.sort_by(|a, b| a.name.cmp(&b.name));
     let counts = Counts::of(&scans);
@@ -289,6 +304,7 @@ fn fit_groups(
     cfg: &FitConfig,
     settings: &str,
     bar: &ProgressBar,
+    radius_mm: f64,
 ) -> Result<Vec<FittedScan>> {
     let mut scans = vec![];
     let groups = todo.len().div_ceil(cfg.scans_per_group.max(1));
@@ -326,16 +342,17 @@ fn fit_groups(
                     continue;
                 }
             };
-            scans.push(write_fit(model, t, o, out, cfg, settings, bar)?);
+            scans.push(write_fit(model, t, o, out, cfg, settings, bar, radius_mm)?);
         }
     }
     Ok(scans)
 }
 
-/// Writes a fitted scan's codes and `fit.json` into its directory under `out` (removing the
-/// mesh of its previous codes), refining its network first where `cfg` asks (a refinement
-/// that diverges fails the scan, not the run, and leaves an earlier fit's files as they were),
-/// and returns its record.
+/// Writes a fitted scan's codes, landmarks and `fit.json` into its directory under `out`
+/// (removing the mesh of its previous codes), refining its network first where `cfg` asks (a
+/// refinement that diverges fails the scan, not the run, and leaves an earlier fit's files as
+/// they were), and returns its record; `radius_mm`: mm per normalised unit.
+#[allow(clippy::too_many_arguments)]
 fn write_fit(
     model: &TrainedModel,
     t: &FitTarget,
@@ -344,6 +361,7 @@ fn write_fit(
     cfg: &FitConfig,
     settings: &str,
     bar: &ProgressBar,
+    radius_mm: f64,
 ) -> Result<FittedScan> {
     let dir = ScanId::dir_of_name(out, &t.name);
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -386,6 +404,10 @@ fn write_fit(
         }
     }
     codes.write(&dir.join(CODES_FILE))?;
+    let landmarks = write_landmarks(&dir, model, t, &codes, radius_mm)?;
+    if let Some(mm) = landmarks.given_mean_mm {
+        tracing::debug!(scan = %t.name, mm, "the fit's landmarks from the given ones");
+    }
     let scan = FittedScan {
         name: t.name.clone(),
         status: FitStatus::Ok,
@@ -398,6 +420,7 @@ fn write_fit(
         terms: o.terms,
         seconds: o.seconds,
         refined,
+        landmarks: Some(landmarks),
     };
     atomic::write_json(&dir.join(FIT_FILE), &scan)?;
     tracing::debug!(scan = %t.name, loss = o.loss, "fitted");

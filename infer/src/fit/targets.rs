@@ -12,7 +12,10 @@
 //!   `<stem>.landmarks.txt` (5 or 68 `x y z` lines, the cloud's units) aligns
 //!   the cloud like a scan and adds the landmark term; without one the cloud
 //!   must already be in the model's normalised frame.
+use super::located::{LocatedRecord, Locating};
+use super::pose;
 use super::support::ScanSupport;
+use crate::locate::locate_points;
 use crate::eval::sorted_dirs;
 use glam::DVec3;
 use imface_data::Landmarks;
@@ -22,7 +25,9 @@ use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::layout;
 use imface_data::preprocess::run::{RunOptions, SUMMARY, Status, run as preprocess};
 use imface_data::preprocess::scan::normalising_transform;
-use imface_data::sources::discover;
+use imface_data::sources::{ScanRecord, discover};
+use std::collections::BTreeSet;
+use imface_geometry::registration::align::Similarity;
 use imface_run::error::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
@@ -43,6 +48,13 @@ pub struct FitTarget {
     pub source: PathBuf,
     /// What the scan supports: which free samples count, where a refined fit is anchored.
     pub support: ScanSupport,
+    /// The scan's own frame and units to the normalised frame (`transform.json` of a
+    /// preprocessed scan, a cloud's alignment); `None`: the scan was given in the normalised
+    /// frame. Landmarks the fit writes go back through it.
+    pub frame: Option<Similarity>,
+    /// Its landmarks were found by the fit (`crate::locate`), not given: `landmarks` is then
+    /// `None` (no landmark term: they are the model's own guess).
+    pub located: bool,
 }
 
 /// What an input path of `imface fit` holds.
@@ -76,12 +88,15 @@ impl std::str::FromStr for InputKind {
 pub type Targets = (Vec<FitTarget>, Vec<(String, String)>);
 
 /// Targets read from `input`, and the scans that could not be read
-/// (name, reason). Raw scans are preprocessed into `work` first.
+/// (name, reason). Raw scans are preprocessed into `work` first. With `locating`, raw scans
+/// and point clouds without landmarks have their face found (`located.rs`) and their pose
+/// refined (`pose.rs`); without, they fail for want of landmarks.
 pub fn load_targets(
     input: &Path,
     kind: InputKind,
     work: &Path,
     preprocess_cfg: &PreprocessConfig,
+    locating: Option<&Locating>,
 ) -> Result<Targets> {
     if !input.exists() {
         bail!("input {}: no such file or directory", input.display());
@@ -92,25 +107,7 @@ pub fn load_targets(
     };
     match kind {
         InputKind::Preprocessed => read_preprocessed(input),
-        InputKind::Raw => {
-            let records = discover(input)?;
-            if records.is_empty() {
-                bail!("{}: no scans found", input.display());
-            }
-            let summary = preprocess(
-                records.as_slice(),
-                work,
-                preprocess_cfg,
-                &RunOptions::default(),
-            )?;
-            tracing::info!(
-                ok = summary.scans_ok,
-                failed = summary.scans_failed,
-                "preprocessed the input scans into {}",
-                work.display()
-            );
-            read_preprocessed(work)
-        }
+        InputKind::Raw => read_raw(input, work, preprocess_cfg, locating),
         InputKind::Points => {
             let files = if input.is_file() {
                 vec![input.to_path_buf()]
@@ -120,18 +117,169 @@ pub fn load_targets(
             if files.is_empty() {
                 bail!("{}: no point clouds (.ply, .obj, .xyz)", input.display());
             }
-            let mut targets = vec![];
-            let mut failed = vec![];
-            for f in files {
-                match read_points(&f, preprocess_cfg) {
-                    Ok(t) => targets.push(t),
-                    Err(e) => failed.push((stem(&f), format!("{e:#}"))),
-                }
-            }
-            Ok((targets, failed))
+            read_clouds(&files, preprocess_cfg, locating)
         }
         InputKind::Auto => unreachable!("detected above"),
     }
+}
+
+/// Raw scans, their faces found where they have no landmarks, preprocessed into `work`.
+fn read_raw(
+    input: &Path,
+    work: &Path,
+    cfg: &PreprocessConfig,
+    locating: Option<&Locating>,
+) -> Result<Targets> {
+    let records = discover(input)?;
+    if records.is_empty() {
+        bail!("{}: no scans found", input.display());
+    }
+    let (records, located, to_refine, mut failed) = match locating {
+        Some(l) => l.locate_records(records)?,
+        None => (records, Default::default(), Default::default(), vec![]),
+    };
+    if records.is_empty() {
+        return Ok((vec![], failed));
+    }
+    // The scans whose landmarks this run found (or moved) are preprocessed anew; the rest
+    // keep what an earlier run made of them.
+    let preprocess_all = |anew: &BTreeSet<String>| -> Result<()> {
+        let fresh: Vec<ScanRecord> = records
+            .iter()
+            .filter(|r| anew.contains(&r.id()))
+            .cloned()
+            .collect();
+        if !fresh.is_empty() {
+            let force = RunOptions {
+                force: true,
+                ..RunOptions::default()
+            };
+            preprocess(&fresh, work, cfg, &force)?;
+        }
+        let summary = preprocess(&records, work, cfg, &RunOptions::default())?;
+        tracing::info!(
+            ok = summary.scans_ok,
+            failed = summary.scans_failed,
+            "preprocessed the input scans into {}",
+            work.display()
+        );
+        Ok(())
+    };
+    preprocess_all(&to_refine)?;
+    let mark = |(targets, unread): Targets| -> Targets {
+        let targets = targets
+            .into_iter()
+            .map(|mut t| {
+                if located.contains(&t.name) {
+                    t.landmarks = None;
+                    t.located = true;
+                }
+                t
+            })
+            .collect();
+        (targets, unread)
+    };
+    let (mut targets, unread) = mark(read_preprocessed(work)?);
+    failed.extend(unread);
+    if let Some(l) = locating
+        && !to_refine.is_empty()
+    {
+        failed.extend(pose::refine_poses(l, &to_refine, &mut targets, |moved| {
+            preprocess_all(moved)?;
+            let (targets, unread) = mark(read_preprocessed(work)?);
+            Ok((
+                targets
+                    .into_iter()
+                    .filter(|t| moved.contains(&t.name))
+                    .collect(),
+                unread
+                    .into_iter()
+                    .filter(|(n, _)| moved.contains(n))
+                    .collect(),
+            ))
+        })?);
+    }
+    Ok((targets, failed))
+}
+
+/// Point clouds, their faces found where they have no landmark sidecar.
+fn read_clouds(
+    files: &[PathBuf],
+    cfg: &PreprocessConfig,
+    locating: Option<&Locating>,
+) -> Result<Targets> {
+    let mut targets = vec![];
+    let mut failed = vec![];
+    let mut to_refine = BTreeSet::new();
+    let by_name: std::collections::BTreeMap<String, &PathBuf> =
+        files.iter().map(|f| (stem(f), f)).collect();
+    for f in files {
+        let name = stem(f);
+        let searched = match locating {
+            Some(l) if needs_locating(f, l) => match locate_cloud(f, l)? {
+                Ok((record, fresh)) => {
+                    if fresh || record.passes < l.cfg.locate.pose_passes {
+                        to_refine.insert(name.clone());
+                    }
+                    Some(record)
+                }
+                Err(e) => {
+                    tracing::warn!(scan = %name, "{e}");
+                    failed.push((name, format!("{}: {e}", f.display())));
+                    continue;
+                }
+            },
+            _ => None,
+        };
+        match read_points(f, cfg, searched.as_ref()) {
+            Ok(t) => targets.push(t),
+            Err(e) => failed.push((name, format!("{e:#}"))),
+        }
+    }
+    if let Some(l) = locating
+        && !to_refine.is_empty()
+    {
+        failed.extend(pose::refine_poses(l, &to_refine, &mut targets, |moved| {
+            let mut fresh = vec![];
+            let mut unread = vec![];
+            for name in moved {
+                let read = LocatedRecord::read(&l.dir(name))
+                    .and_then(|r| read_points(by_name[name], cfg, r.as_ref()));
+                match read {
+                    Ok(t) => fresh.push(t),
+                    Err(e) => unread.push((name.clone(), format!("{e:#}"))),
+                }
+            }
+            Ok((fresh, unread))
+        })?);
+    }
+    Ok((targets, failed))
+}
+
+/// Whether a cloud is to be searched: it has no sidecar, and clouds are not taken as given
+/// in the model's frame.
+fn needs_locating(cloud: &Path, l: &Locating) -> bool {
+    !l.cfg.locate.points_in_model_frame
+        && (l.cfg.locate.ignore_landmarks || !cloud.with_extension("landmarks.txt").is_file())
+}
+
+/// The face of a cloud: an earlier run's record, or a search now (then `true`); the reason
+/// when none is found.
+fn locate_cloud(
+    cloud: &Path,
+    l: &Locating,
+) -> Result<std::result::Result<(LocatedRecord, bool), String>> {
+    let name = stem(cloud);
+    if let Some(done) = l.earlier(&name) {
+        return Ok(Ok((done, false)));
+    }
+    let (points, normals) = read_cloud_points(cloud)?;
+    let cfg = &l.cfg.locate;
+    Ok(l
+        .search(&name, |template| {
+            locate_points(&points, normals.as_deref(), template, cfg, l.radius_mm).map_err(|e| e.0)
+        })?
+        .map(|r| (r, true)))
 }
 
 fn detect(input: &Path) -> Result<InputKind> {
@@ -176,6 +324,19 @@ fn point_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
+/// A preprocessed scan's `transform.json` (its raw frame to the normalised one), when there.
+fn read_frame(dir: &Path) -> Result<Option<Similarity>> {
+    let path = dir.join(layout::TRANSFORM);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .with_context(|| format!("{}: not a transform", path.display()))
+}
+
 /// One preprocessed scan directory ([`layout::read_scan`]); its mesh, when there, gives the
 /// support of its free samples.
 pub fn read_scan_dir(dir: &Path, name: &str, neutral: bool) -> Result<FitTarget> {
@@ -201,6 +362,8 @@ pub fn read_scan_dir(dir: &Path, name: &str, neutral: bool) -> Result<FitTarget>
         landmarks: scan.landmarks,
         source: dir.to_path_buf(),
         support,
+        frame: read_frame(dir)?,
+        located: false,
     })
 }
 
@@ -302,8 +465,8 @@ fn read_xyz(path: &Path) -> Result<(Vec<DVec3>, Option<Vec<DVec3>>)> {
     Ok((points, normals))
 }
 
-/// A point cloud, aligned by its landmark sidecar when there is one.
-pub fn read_points(path: &Path, cfg: &PreprocessConfig) -> Result<FitTarget> {
+/// The points of a cloud file (and its normals, when it has them); non-finite points refused.
+fn read_cloud_points(path: &Path) -> Result<(Vec<DVec3>, Option<Vec<DVec3>>)> {
     let is_xyz = path
         .extension()
         .and_then(|e| e.to_str())
@@ -317,8 +480,29 @@ pub fn read_points(path: &Path, cfg: &PreprocessConfig) -> Result<FitTarget> {
     if let Some(i) = points.iter().position(|p| !p.is_finite()) {
         bail!("{}: point {i} is not finite", path.display());
     }
+    Ok((points, normals))
+}
+
+/// A point cloud, aligned by the landmarks found in it (`located`, in its units), else by its
+/// landmark sidecar when there is one, else taken as in the normalised frame.
+pub fn read_points(
+    path: &Path,
+    cfg: &PreprocessConfig,
+    located: Option<&LocatedRecord>,
+) -> Result<FitTarget> {
+    let (points, normals) = read_cloud_points(path)?;
     let sidecar = path.with_extension("landmarks.txt");
-    let (transform, landmarks) = if sidecar.is_file() {
+    let (transform, landmarks) = if let Some(r) = located {
+        let to_mm = Similarity {
+            scale: r.mm_per_unit,
+            ..Similarity::IDENTITY
+        };
+        let t = to_mm.then(&normalising_transform(
+            &r.landmarks.map(|p| to_mm.apply(p)),
+            cfg,
+        ));
+        (Some(t), None)
+    } else if sidecar.is_file() {
         let lm = Landmarks::read_coordinates(&sidecar)?;
         let five = lm.five(&sidecar)?;
         let t = normalising_transform(&five, cfg);
@@ -371,5 +555,7 @@ pub fn read_points(path: &Path, cfg: &PreprocessConfig) -> Result<FitTarget> {
         landmarks,
         source: path.to_path_buf(),
         support: ScanSupport::of_cloud(&kept),
+        frame: transform,
+        located: located.is_some(),
     })
 }

@@ -1,0 +1,316 @@
+//! Finding a face in a scan that comes without landmarks, in any pose and unit: the model's
+//! mean face ([`template`]) is laid onto the scan by the global similarity search of
+//! `imface_geometry::registration::global` (rotations from all of SO(3), scale, translation,
+//! scored by how much of the face and of the scan agree), the unit is told from the found
+//! scale ([`units`]), and the mean face's landmarks, carried onto the scan, stand in for
+//! hand-placed ones: the scan then goes through the preprocessing its landmarks would have
+//! sent it through. The fit refines them: `imface fit` refits the scan's pose from the
+//! landmarks its fitted codes generate (`fit::pose`).
+//!
+//! A scan fails alone, with its reason and the best score found, when no alignment explains
+//! enough of the face (not a face, or too little of one), when a rival alignment in another
+//! pose scores nearly as well (ambiguous), or when, with the found face taken out, a second
+//! face is found in what is left.
+pub mod template;
+pub mod units;
+
+use glam::DVec3;
+use imface_data::TriMesh;
+use imface_geometry::registration::align::Similarity;
+use imface_geometry::registration::global::{
+    Alignment, GlobalOptions, Oriented, align_template, rotation_degrees,
+};
+use imface_geometry::sampling::sample_with_normals;
+use serde::{Deserialize, Serialize};
+pub use template::FaceTemplate;
+pub use units::Unit;
+
+/// How faces are found in scans without landmarks (`[locate]` of `configs/fit.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LocateConfig {
+    /// Find the face of every raw scan, even of those with landmarks (`--ignore-landmarks`).
+    #[serde(default)]
+    pub ignore_landmarks: bool,
+    /// Rotations sampled from SO(3).
+    #[serde(default = "default_rotations")]
+    pub rotations: usize,
+    /// Points sampled on the scan.
+    #[serde(default = "default_scan_points")]
+    pub scan_points: usize,
+    /// Least share of the mean face's core that must lie on the scan (within 4 mm, normals
+    /// agreeing) for it to count as a face.
+    #[serde(default = "default_min_face_share")]
+    pub min_face_share: f64,
+    /// A rival alignment in another pose scoring at least this share of the best's makes the
+    /// pose ambiguous.
+    #[serde(default = "default_ambiguity")]
+    pub ambiguity: f64,
+    /// Rounds of refitting the pose from the landmarks the fitted codes generate
+    /// (`fit::pose`).
+    #[serde(default = "default_pose_passes")]
+    pub pose_passes: usize,
+    /// Codes-only fitting steps of each such round.
+    #[serde(default = "default_pose_steps")]
+    pub pose_steps: usize,
+    /// A point cloud without a landmark sidecar is taken as given in the model's normalised
+    /// frame, not searched.
+    #[serde(default)]
+    pub points_in_model_frame: bool,
+}
+
+fn default_rotations() -> usize {
+    GlobalOptions::default().rotations
+}
+fn default_scan_points() -> usize {
+    6000
+}
+fn default_min_face_share() -> f64 {
+    0.5
+}
+fn default_ambiguity() -> f64 {
+    0.9
+}
+fn default_pose_passes() -> usize {
+    1
+}
+fn default_pose_steps() -> usize {
+    150
+}
+
+impl LocateConfig {
+    /// Whether every setting is its default (for serde's `skip_serializing_if`).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Every setting against its range; each message starts with its key.
+    pub fn validate(&self) -> imface_run::error::Result<()> {
+        for (key, n) in [
+            ("locate.rotations", self.rotations),
+            ("locate.scan_points", self.scan_points),
+            ("locate.pose_steps", self.pose_steps),
+        ] {
+            if n == 0 {
+                imface_run::bail!("{key} must be at least 1");
+            }
+        }
+        for (key, v) in [
+            ("locate.min_face_share", self.min_face_share),
+            ("locate.ambiguity", self.ambiguity),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                imface_run::bail!("{key} must be in [0, 1], not {v}");
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Default for LocateConfig {
+    fn default() -> Self {
+        Self {
+            ignore_landmarks: false,
+            rotations: default_rotations(),
+            scan_points: default_scan_points(),
+            min_face_share: default_min_face_share(),
+            ambiguity: default_ambiguity(),
+            pose_passes: default_pose_passes(),
+            pose_steps: default_pose_steps(),
+            points_in_model_frame: false,
+        }
+    }
+}
+
+/// A face found in a scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LocatedFace {
+    /// The five landmarks, in the scan's frame and units.
+    pub landmarks: [DVec3; 5],
+    /// The unit the scan is in.
+    pub unit: Unit,
+    /// The mean face's core on the scan: the harmonic mean of the two shares below.
+    pub score: f64,
+    /// Share of the mean face's core within 4 mm of the scan.
+    pub face_share: f64,
+    /// Share of the scan within 4 mm of the mean face.
+    pub scan_share: f64,
+    /// The rival alignment's score (another pose), when there was one.
+    pub rival_score: Option<f64>,
+    /// Normalised frame (the template's) to the scan's frame.
+    pub transform: Similarity,
+}
+
+/// Why a scan's face could not be found; the message says it and the best score.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocateError(pub String);
+
+impl std::fmt::Display for LocateError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Scan samples farther than this from the found face (template units) are what is left
+/// for the second-face search.
+const ELSEWHERE: f64 = 0.15;
+/// A second search runs when at least this share of the scan is left.
+const SECOND_FACE_SHARE: f64 = 0.2;
+
+fn options(cfg: &LocateConfig) -> GlobalOptions {
+    GlobalOptions {
+        rotations: cfg.rotations,
+        ..GlobalOptions::default()
+    }
+}
+
+fn describe(a: &Alignment) -> String {
+    format!(
+        "{:.0} % of the mean face within 4 mm, {:.0} % of the scan",
+        100.0 * a.template_share,
+        100.0 * a.scan_share
+    )
+}
+
+/// Finds the face in `mesh` (scan units, any pose), `radius_mm` the model's crop radius
+/// (millimetres per normalised unit).
+pub fn locate_face(
+    mesh: &TriMesh,
+    template: &FaceTemplate,
+    cfg: &LocateConfig,
+    radius_mm: f64,
+) -> Result<LocatedFace, LocateError> {
+    let samples = sample_with_normals(mesh, cfg.scan_points, 0)
+        .map_err(|e| LocateError(format!("no surface to find a face on: {e}")))?;
+    locate_points(
+        &samples.points,
+        Some(&samples.normals),
+        template,
+        cfg,
+        radius_mm,
+    )
+}
+
+/// Finds the face among `points` (scan units, any pose; with their normals when known, of
+/// either sign): a point cloud, or samples of a mesh. At most [`LocateConfig::scan_points`]
+/// of them are used, evenly strided.
+pub fn locate_points(
+    points: &[DVec3],
+    normals: Option<&[DVec3]>,
+    template: &FaceTemplate,
+    cfg: &LocateConfig,
+    radius_mm: f64,
+) -> Result<LocatedFace, LocateError> {
+    let stride = points.len().div_ceil(cfg.scan_points.max(1)).max(1);
+    let points: Vec<DVec3> = points.iter().step_by(stride).copied().collect();
+    let normals: Option<Vec<DVec3>> = normals.map(|n| n.iter().step_by(stride).copied().collect());
+    let template_view = Oriented {
+        points: &template.points,
+        normals: Some(&template.normals),
+    };
+    let opts = options(cfg);
+    let found = align_template(
+        template_view,
+        Oriented {
+            points: &points,
+            normals: normals.as_deref(),
+        },
+        &opts,
+    )
+    .ok_or_else(|| LocateError(format!("{} points are too few to find a face on", points.len())))?;
+    let best = found.best;
+    if best.template_share < cfg.min_face_share {
+        return Err(LocateError(format!(
+            "no face found: the best alignment of the mean face puts {} (a face needs {:.0} % \
+             of the mean face)",
+            describe(&best),
+            100.0 * cfg.min_face_share
+        )));
+    }
+    if let Some(rival) = found.runner_up
+        && rival.template_share >= cfg.min_face_share
+        && rival.score >= cfg.ambiguity * best.score
+    {
+        return Err(LocateError(format!(
+            "ambiguous pose: two alignments {:.0} degrees apart score {:.3} and {:.3} ({}; {})",
+            rotation_degrees(best.transform.rotation, rival.transform.rotation),
+            best.score,
+            rival.score,
+            describe(&best),
+            describe(&rival)
+        )));
+    }
+    second_face(&points, normals.as_deref(), &best, template, &opts, cfg)?;
+    let t = best.transform;
+    Ok(LocatedFace {
+        landmarks: template.landmarks.map(|p| t.apply(p)),
+        unit: units::snap(radius_mm / t.scale),
+        score: best.score,
+        face_share: best.template_share,
+        scan_share: best.scan_share,
+        rival_score: found.runner_up.map(|r| r.score),
+        transform: t,
+    })
+}
+
+/// Fails when the scan's samples away from the found face hold another face.
+fn second_face(
+    points: &[DVec3],
+    normals: Option<&[DVec3]>,
+    best: &Alignment,
+    template: &FaceTemplate,
+    opts: &GlobalOptions,
+    cfg: &LocateConfig,
+) -> Result<(), LocateError> {
+    let tree = imface_geometry::partitioning::nearest::KdTree::new(&template.points);
+    let back = best.transform.inverse();
+    let away: Vec<usize> = (0..points.len())
+        .filter(|&i| {
+            imface_geometry::partitioning::nearest::distance(&tree.nearest(back.apply(points[i])))
+                > ELSEWHERE
+        })
+        .collect();
+    let rest: Vec<DVec3> = away.iter().map(|&i| points[i]).collect();
+    let rest_normals: Option<Vec<DVec3>> = normals.map(|n| away.iter().map(|&i| n[i]).collect());
+    if (rest.len() as f64) < SECOND_FACE_SHARE * points.len() as f64 {
+        return Ok(());
+    }
+    // A lighter search: a second face, if there is one, is as clear as the first.
+    let lighter = GlobalOptions {
+        rotations: opts.rotations / 3,
+        survivors: opts.survivors / 3,
+        refine_candidates: 3,
+        ..opts.clone()
+    };
+    let Some(other) = align_template(
+        Oriented {
+            points: &template.points,
+            normals: Some(&template.normals),
+        },
+        Oriented {
+            points: &rest,
+            normals: rest_normals.as_deref(),
+        },
+        &lighter,
+    ) else {
+        return Ok(());
+    };
+    let o = other.best;
+    // Another face of about the same size (a head's back or shoulders may score some share
+    // of a face, never at its scale and as well).
+    let same_size = (o.transform.scale / best.transform.scale).ln().abs() < 0.3;
+    if o.template_share >= cfg.min_face_share
+        && o.template_share >= cfg.ambiguity * best.template_share
+        && same_size
+    {
+        return Err(LocateError(format!(
+            "two faces: besides the face found ({}), another one {:.0} units away ({})",
+            describe(best),
+            best.transform
+                .apply(DVec3::ZERO)
+                .distance(o.transform.apply(DVec3::ZERO)),
+            describe(&o)
+        )));
+    }
+    Ok(())
+}

@@ -26,6 +26,7 @@
 //! assert!(stats.sdf_evaluations < stats.corners_in_ball);
 //! ```
 #![warn(missing_docs)]
+pub mod components;
 pub mod error;
 pub mod meshing;
 pub mod metrics;

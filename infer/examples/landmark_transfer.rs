@@ -25,7 +25,11 @@ fn main() {
         for ex in std::fs::read_dir(id.path()).unwrap().flatten() {
             let codes_p = ex.path().join("codes.json");
             if !codes_p.is_file() { continue; }
-            let codes = FaceCodes::read(&codes_p, &model).unwrap();
+            let own = imface_infer::fit::refine::refined_model_beside(&codes_p)
+                .filter(|_| std::env::var("OWN").is_ok())
+                .map(|d| TrainedModel::load(&d, &dev).unwrap());
+            let model = own.as_ref().unwrap_or(&model);
+            let codes = FaceCodes::read(&codes_p, model).unwrap();
             let name = format!("{}_{}", id.file_name().to_string_lossy(), ex.file_name().to_string_lossy());
             let sd = pre.join(id.file_name()).join(ex.file_name());
             let frame: Similarity = serde_json::from_str(&std::fs::read_to_string(sd.join("transform.json")).unwrap()).unwrap();
@@ -33,11 +37,11 @@ fn main() {
             let unit: f64 = std::fs::read_to_string(truth.join(format!("{name}.unit"))).unwrap().trim().parse().unwrap();
             let tr = read_lm(&truth.join(format!("{name}.landmarks.txt")));
             let err = |lm: &[DVec3]| lm.iter().zip(&tr).map(|(a, b)| back.apply(*a).distance(*b)).sum::<f64>() / 5.0 / unit;
-            let eta = generated_landmarks(&model, &codes);
+            let eta = generated_landmarks(model, &codes);
             let surf = read_npy(&sd.join("surface.npy")).unwrap();
             let pts: Vec<DVec3> = (0..surf.rows).step_by(std::env::var("STEP").map_or(4, |v| v.parse().unwrap())).map(|r| { let x = surf.row(r); DVec3::new(x[0] as f64, x[1] as f64, x[2] as f64) }).collect();
             let mesh = imface_data::TriMesh::new(pts.clone(), vec![]);
-            let temp = imface_infer::correspond::to_template(&model, &codes, &mesh);
+            let temp = imface_infer::correspond::to_template(model, &codes, &mesh);
             let transfer: Vec<DVec3> = tl.iter().map(|l| {
                 // Mean of the 8 nearest in template space.
                 let mut d: Vec<(f64, usize)> = temp.iter().enumerate().map(|(i, t)| (t.distance_squared(*l), i)).collect();

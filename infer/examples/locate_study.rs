@@ -2,7 +2,8 @@
 //! `imface preprocess` reads, with its true landmarks) is given a random rotation from all of
 //! SO(3), a random translation and a random unit (x 1, x 0.1, x 0.001 of its mm), its landmarks
 //! withheld, and located (`imface_infer::locate`); the landmarks found are compared with the
-//! true ones, in mm. With `LOCATE_WRITE=DIR` the posed scans are also written there
+//! true ones, in mm. `LOCATE_VARIANT=crop70` (any name of the robustness suite's variants)
+//! makes each scan foreign first. With `LOCATE_WRITE=DIR` the posed scans are also written there
 //! (`<identity>_<expression>.obj`, no landmarks: an input for `imface fit`) with their true
 //! landmarks and units in `DIR/truth/`.
 //!
@@ -68,7 +69,20 @@ fn main() -> Result<(), String> {
     println!("| scan | unit | found unit | score | face | scan | rival | landmarks mm | s |");
     println!("|---|---|---|---|---|---|---|---|---|");
     for r in discover(&scans).map_err(|e| e.to_string())? {
-        let (mut mesh, landmarks) = r.load().map_err(|e| e.to_string())?;
+        let (mesh, landmarks) = r.load().map_err(|e| e.to_string())?;
+        // A variant of the robustness suite first (`LOCATE_VARIANT`: full, crop85, crop70,
+        // mask, holes_eye, noise0.3, decimate4000, ...).
+        let (mut mesh, landmarks) = match std::env::var("LOCATE_VARIANT") {
+            Ok(name) => {
+                let v = imface_data::foreign::Variant::suite()
+                    .into_iter()
+                    .find(|v| v.name() == name)
+                    .ok_or(format!("no variant {name}"))?;
+                imface_data::foreign::make_foreign(&mesh, &landmarks, &v, seed, &r.mesh)
+                    .map_err(|e| e.to_string())?
+            }
+            Err(_) => (mesh, landmarks),
+        };
         let five = landmarks.five(&r.mesh).map_err(|e| e.to_string())?;
         let pose = random_pose(&mut rng);
         mesh.map_vertices(|p| pose.apply(p));
@@ -131,7 +145,7 @@ fn main() -> Result<(), String> {
                     f.score,
                     f.face_share,
                     f.scan_share,
-                    f.rival_score.map_or("-".into(), |v| format!("{v:.3}")),
+                    f.rival_face_share.map_or("-".into(), |v| format!("{v:.3}")),
                 )
             }
             Err(e) => println!("| {} | x{} | failed: {e} | | | | | | {s:.2} |", r.id(), pose.scale),

@@ -125,13 +125,15 @@ pub struct Alignment {
 }
 
 /// What [`align_template`] found.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GlobalAlignment {
     /// The best alignment.
     pub best: Alignment,
     /// The best alignment distinct from it (another rotation or place), when any start led
     /// to one.
     pub runner_up: Option<Alignment>,
+    /// Every refined alignment, best first (distinct from each other where they started).
+    pub candidates: Vec<Alignment>,
     /// Starts tried.
     pub starts: usize,
 }
@@ -551,6 +553,7 @@ pub fn align_template(
         best,
         runner_up,
         starts: starts.len(),
+        candidates: refined,
     })
 }
 

@@ -367,9 +367,9 @@ fn write_fit(
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     atomic::remove_stale_temporaries(&dir)?;
     // A refinement that fails returns before anything of an earlier fit is touched.
-    let (codes, refined) = if cfg.refine.enabled() {
+    let (codes, refined, own) = if cfg.refine.enabled() {
         match refine_scan(model, t, &o, &dir, cfg, bar)? {
-            Ok(r) => (r.0, Some(r.1)),
+            Ok(r) => (r.0, Some(r.1), Some(r.2)),
             Err(error) => {
                 tracing::warn!(scan = %t.name, "refinement failed: {error}");
                 bar.println(format!("failed {}: {error}", t.name));
@@ -388,7 +388,7 @@ fn write_fit(
             std::fs::remove_dir_all(&old)
                 .with_context(|| format!("cannot remove the stale {}", old.display()))?;
         }
-        (o.codes, None)
+        (o.codes, None, None)
     };
     // A mesh of the scan's previous codes no longer belongs to it, nor what says which part
     // of that mesh the scan saw.
@@ -404,7 +404,8 @@ fn write_fit(
         }
     }
     codes.write(&dir.join(CODES_FILE))?;
-    let landmarks = write_landmarks(&dir, model, t, &codes, radius_mm)?;
+    // The landmarks through the network the codes belong to (a refined fit's own).
+    let landmarks = write_landmarks(&dir, own.as_ref().unwrap_or(model), t, &codes, radius_mm)?;
     if let Some(mm) = landmarks.given_mean_mm {
         tracing::debug!(scan = %t.name, mm, "the fit's landmarks from the given ones");
     }
@@ -428,8 +429,8 @@ fn write_fit(
 }
 
 /// Refines the network on a fitted scan and writes it to `<dir>/model`: the codes for it (the
-/// fitted ones, under the refined weights' fingerprint) and the refinement's record, or the
-/// reason it failed (its loss diverged). Errors writing the model fail the run.
+/// fitted ones, under the refined weights' fingerprint), the refinement's record and the
+/// network as read back, or the reason it failed (its loss diverged). Errors writing the model fail the run.
 fn refine_scan(
     model: &TrainedModel,
     t: &FitTarget,
@@ -437,7 +438,7 @@ fn refine_scan(
     dir: &Path,
     cfg: &FitConfig,
     bar: &ProgressBar,
-) -> Result<std::result::Result<(FaceCodes, RefinedRecord), String>> {
+) -> Result<std::result::Result<(FaceCodes, RefinedRecord, TrainedModel), String>> {
     let start = Instant::now();
     let (z_exp, z_id) = (&o.codes.z_exp, &o.codes.z_id);
     let start_net = match &o.generated {
@@ -505,5 +506,5 @@ fn refine_scan(
         terms: r.terms,
         seconds: start.elapsed().as_secs_f64(),
     };
-    Ok(Ok((codes, record)))
+    Ok(Ok((codes, record, refined)))
 }

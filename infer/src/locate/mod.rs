@@ -9,16 +9,18 @@
 //!
 //! A scan fails alone, with its reason and the best score found, when no alignment explains
 //! enough of the face (not a face, or too little of one), when a rival alignment in another
-//! pose scores nearly as well (ambiguous), or when, with the found face taken out, a second
-//! face is found in what is left.
+//! pose scores nearly as well (ambiguous), or when it holds two faces: two of its large
+//! connected pieces each hold one, or, with the found face taken out, a second face is found
+//! in what is left.
 pub mod template;
 pub mod units;
 
 use glam::DVec3;
 use imface_data::TriMesh;
+use imface_geometry::components::{Piece, pieces};
 use imface_geometry::registration::align::Similarity;
 use imface_geometry::registration::global::{
-    Alignment, GlobalOptions, Oriented, align_template, rotation_degrees,
+    Alignment, GlobalOptions, Oriented, align_template, refine_alignment, rotation_degrees,
 };
 use imface_geometry::sampling::sample_with_normals;
 use serde::{Deserialize, Serialize};
@@ -42,8 +44,8 @@ pub struct LocateConfig {
     /// agreeing) for it to count as a face.
     #[serde(default = "default_min_face_share")]
     pub min_face_share: f64,
-    /// A rival alignment in another pose scoring at least this share of the best's makes the
-    /// pose ambiguous.
+    /// A rival alignment in another pose putting at least this share of the best's face share
+    /// on the scan makes the pose ambiguous.
     #[serde(default = "default_ambiguity")]
     pub ambiguity: f64,
     /// Rounds of refitting the pose from the landmarks the fitted codes generate
@@ -135,8 +137,8 @@ pub struct LocatedFace {
     pub face_share: f64,
     /// Share of the scan within 4 mm of the mean face.
     pub scan_share: f64,
-    /// The rival alignment's score (another pose), when there was one.
-    pub rival_score: Option<f64>,
+    /// The rival alignment's face share (another pose), when there was one.
+    pub rival_face_share: Option<f64>,
     /// Normalised frame (the template's) to the scan's frame.
     pub transform: Similarity,
 }
@@ -149,6 +151,24 @@ impl std::fmt::Display for LocateError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(&self.0)
     }
+}
+
+/// The search's best poses scored again against the training people.
+const RESCORED: usize = 4;
+/// Refinement rounds of that scoring (from a pose the search refined already).
+const RESCORE_ITERATIONS: usize = 15;
+/// The mean face's best pose is clear, and not scored again, with this share of it on the
+/// scan ...
+const CLEAR_SHARE: f64 = 0.8;
+/// ... and every rival pose below this share of its share.
+const CLEAR_RIVAL: f64 = 0.8;
+
+/// Whether two alignments are distinct poses (another rotation, or another place).
+fn distinct(a: &Alignment, b: &Alignment, opts: &GlobalOptions) -> bool {
+    let c = DVec3::ZERO;
+    rotation_degrees(a.transform.rotation, b.transform.rotation) > opts.distinct_degrees
+        || a.transform.apply(c).distance(b.transform.apply(c)) / a.transform.scale
+            > opts.distinct_distance
 }
 
 /// Scan samples farther than this from the found face (template units) are what is left
@@ -180,16 +200,49 @@ pub fn locate_face(
     cfg: &LocateConfig,
     radius_mm: f64,
 ) -> Result<LocatedFace, LocateError> {
-    let samples = sample_with_normals(mesh, cfg.scan_points, 0)
-        .map_err(|e| LocateError(format!("no surface to find a face on: {e}")))?;
-    locate_points(
-        &samples.points,
-        Some(&samples.normals),
-        template,
-        cfg,
-        radius_mm,
-    )
+    let search = |m: &TriMesh| {
+        let samples = sample_with_normals(m, cfg.scan_points, 0)
+            .map_err(|e| LocateError(format!("no surface to find a face on: {e}")))?;
+        locate_points(
+            &samples.points,
+            Some(&samples.normals),
+            template,
+            cfg,
+            radius_mm,
+        )
+    };
+    // Pieces of the mesh large enough to hold a face are searched one by one: two faces in
+    // one file are two faces, a face among debris is that face. When no piece alone holds
+    // one (a face split by a gap), the mesh is searched whole.
+    let pieces = pieces(mesh);
+    let total: f64 = pieces.iter().map(|p| p.area).sum();
+    let large: Vec<&Piece> = pieces
+        .iter()
+        .filter(|p| p.area >= LARGE_PIECE * total)
+        .collect();
+    if large.len() < 2 {
+        return search(mesh);
+    }
+    let found: Vec<LocatedFace> = large.iter().filter_map(|p| search(&p.mesh).ok()).collect();
+    match found.as_slice() {
+        [] => search(mesh),
+        [one] => Ok(one.clone()),
+        [a, b, ..] => Err(LocateError(format!(
+            "two faces: {} of the mesh's {} pieces hold one (scores {:.3} and {:.3}, {:.0} \
+             units apart)",
+            found.len(),
+            pieces.len(),
+            a.score,
+            b.score,
+            a.transform
+                .apply(DVec3::ZERO)
+                .distance(b.transform.apply(DVec3::ZERO))
+        ))),
+    }
 }
+
+/// A piece of a mesh with at least this share of its area is searched on its own.
+const LARGE_PIECE: f64 = 0.15;
 
 /// Finds the face among `points` (scan units, any pose; with their normals when known, of
 /// either sign): a point cloud, or samples of a mesh. At most [`LocateConfig::scan_points`]
@@ -209,33 +262,75 @@ pub fn locate_points(
         normals: Some(&template.normals),
     };
     let opts = options(cfg);
-    let found = align_template(
-        template_view,
-        Oriented {
-            points: &points,
-            normals: normals.as_deref(),
-        },
-        &opts,
-    )
-    .ok_or_else(|| LocateError(format!("{} points are too few to find a face on", points.len())))?;
-    let best = found.best;
+    let scan = Oriented {
+        points: &points,
+        normals: normals.as_deref(),
+    };
+    let found = align_template(template_view, scan, &opts).ok_or_else(|| {
+        LocateError(format!("{} points are too few to find a face on", points.len()))
+    })?;
+    // The best few poses, each scored again against the training people: a face far from the
+    // mean one scores low against it wherever it is; against the person nearest it, it scores
+    // high where it truly is.
+    // Only where the mean face leaves it in doubt: too little of it on the scan, or a rival
+    // pose close behind.
+    let first = found.candidates[0];
+    let clear = first.template_share >= CLEAR_SHARE
+        && found.candidates[1..]
+            .iter()
+            .filter(|r| distinct(&first, r, &opts))
+            .all(|r| r.template_share < CLEAR_RIVAL * first.template_share);
+    let again = GlobalOptions {
+        refine_iterations: RESCORE_ITERATIONS,
+        ..opts.clone()
+    };
+    let people: &[FaceTemplate] = if clear { &[] } else { &template.people };
+    let mut rescored: Vec<(Alignment, &FaceTemplate)> = found
+        .candidates
+        .iter()
+        .take(RESCORED)
+        .map(|c| {
+            let mut best = (*c, template);
+            for person in people {
+                let view = Oriented {
+                    points: &person.points,
+                    normals: Some(&person.normals),
+                };
+                if let Some(a) = refine_alignment(view, scan, c.transform, &again)
+                    && a.template_share > best.0.template_share
+                {
+                    best = (a, person);
+                }
+            }
+            best
+        })
+        .collect();
+    // By the share of the face on the scan: how much of the scan is face does not tell an
+    // upright face from one turned over, which covers as much of a head.
+    rescored.sort_by(|a, b| b.0.template_share.total_cmp(&a.0.template_share));
+    let (best, face) = rescored[0];
+    let rival = rescored[1..]
+        .iter()
+        .map(|r| r.0)
+        .find(|r| distinct(&best, r, &opts));
     if best.template_share < cfg.min_face_share {
         return Err(LocateError(format!(
-            "no face found: the best alignment of the mean face puts {} (a face needs {:.0} % \
-             of the mean face)",
+            "no face found: the best alignment of the model's faces puts {} (a face needs {:.0} % \
+             of a face)",
             describe(&best),
             100.0 * cfg.min_face_share
         )));
     }
-    if let Some(rival) = found.runner_up
+    if let Some(rival) = rival
         && rival.template_share >= cfg.min_face_share
-        && rival.score >= cfg.ambiguity * best.score
+        && rival.template_share >= cfg.ambiguity * best.template_share
     {
         return Err(LocateError(format!(
-            "ambiguous pose: two alignments {:.0} degrees apart score {:.3} and {:.3} ({}; {})",
+            "ambiguous pose: two alignments {:.0} degrees apart put {:.0} % and {:.0} % of a \
+             face on the scan ({}; {})",
             rotation_degrees(best.transform.rotation, rival.transform.rotation),
-            best.score,
-            rival.score,
+            100.0 * best.template_share,
+            100.0 * rival.template_share,
             describe(&best),
             describe(&rival)
         )));
@@ -243,12 +338,12 @@ pub fn locate_points(
     second_face(&points, normals.as_deref(), &best, template, &opts, cfg)?;
     let t = best.transform;
     Ok(LocatedFace {
-        landmarks: template.landmarks.map(|p| t.apply(p)),
+        landmarks: face.landmarks.map(|p| t.apply(p)),
         unit: units::snap(radius_mm / t.scale),
         score: best.score,
         face_share: best.template_share,
         scan_share: best.scan_share,
-        rival_score: found.runner_up.map(|r| r.score),
+        rival_face_share: rival.map(|r| r.template_share),
         transform: t,
     })
 }

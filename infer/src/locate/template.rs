@@ -23,6 +23,8 @@ pub const UPPER_FACE_BELOW_NOSE: f64 = -0.2;
 const RESOLUTION: u32 = 64;
 /// Points sampled on it (before the core is cut out).
 const SAMPLES: usize = 3000;
+/// Training people the best poses are scored against besides the mean face.
+pub const PEOPLE: usize = 6;
 
 /// The model's mean face, as the global search uses it.
 #[derive(Debug, Clone)]
@@ -33,6 +35,10 @@ pub struct FaceTemplate {
     pub normals: Vec<DVec3>,
     /// Its five landmarks as the model generates them (normalised frame).
     pub landmarks: [DVec3; 5],
+    /// Training people at rest, spread over the identity codes: the search's best poses are
+    /// scored again against each (`locate_points`), so that a face far from the mean one is
+    /// still found, and found upright.
+    pub people: Vec<FaceTemplate>,
 }
 
 /// The mean of each code over `codes`.
@@ -49,7 +55,8 @@ fn mean(codes: &[&FaceCodes], pick: impl Fn(&FaceCodes) -> &Vec<f32>, dim: usize
 impl FaceTemplate {
     /// The mean face of `model` (on a plain device): the mean identity code of its training
     /// scans and the mean expression code of the neutral ones (of all, without neutral scans;
-    /// zero codes for a model without training scans).
+    /// zero codes for a model without training scans); with [`PEOPLE`] of its training
+    /// people at rest as [`FaceTemplate::people`].
     pub fn of_model(model: &TrainedModel) -> Result<Self> {
         let all = model.all_training_codes()?;
         let dim = model.code_dim();
@@ -64,13 +71,23 @@ impl FaceTemplate {
             mean(&every, |c| &c.z_id, dim),
             Origin::Fit,
         );
+        let mut template = Self::of_codes(model, &codes)?;
+        for person in spread(&codes, &neutral, PEOPLE) {
+            template.people.push(Self::of_codes(model, person)?);
+        }
+        Ok(template)
+    }
+
+    /// The face of `codes`, meshed coarsely, its upper core sampled.
+    pub fn of_codes(model: &TrainedModel, codes: &FaceCodes) -> Result<Self> {
         let opts = MeshOptions {
             resolution: RESOLUTION,
             ..MeshOptions::default()
         };
-        let (mesh, _) = mesh_face(model, &codes, &opts).context("meshing the mean face")?;
+        let (mesh, _) =
+            mesh_face(model, codes, &opts).with_context(|| format!("meshing {}", codes.name))?;
         let samples = sample_with_normals(&mesh, SAMPLES, 0)
-            .map_err(|e| err!("the mean face of the model: {e}"))?;
+            .map_err(|e| err!("{} of the model: {e}", codes.name))?;
         let (points, normals): (Vec<DVec3>, Vec<DVec3>) = samples
             .points
             .into_iter()
@@ -79,13 +96,14 @@ impl FaceTemplate {
             .unzip();
         if points.len() < SAMPLES / 10 {
             bail!(
-                "{}: the mean face has only {} of {SAMPLES} surface samples within {CORE_RADIUS} \
-                 of the origin: not a face model to search scans with",
+                "{}: {} has only {} of {SAMPLES} surface samples within {CORE_RADIUS} of the \
+                 origin: not a face model to search scans with",
                 model.run.display(),
+                codes.name,
                 points.len()
             );
         }
-        let cond = model.condition(&[&codes]);
+        let cond = model.condition(&[codes]);
         let eta = to_vec(cond.landmarks.reshape([1, 15]));
         let landmarks = std::array::from_fn(|i| {
             DVec3::new(
@@ -98,6 +116,27 @@ impl FaceTemplate {
             points,
             normals,
             landmarks,
+            people: vec![],
         })
     }
+}
+
+/// `n` of `faces` spread over the identity codes: each the farthest from `from` and those
+/// picked before it.
+fn spread<'a>(from: &FaceCodes, faces: &[&'a FaceCodes], n: usize) -> Vec<&'a FaceCodes> {
+    let d2 = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f32>();
+    let mut nearest: Vec<f32> = faces.iter().map(|f| d2(&f.z_id, &from.z_id)).collect();
+    let mut picked = vec![];
+    while picked.len() < n.min(faces.len()) {
+        let (i, _) = nearest
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .expect("faces left");
+        picked.push(faces[i]);
+        for (k, f) in faces.iter().enumerate() {
+            nearest[k] = nearest[k].min(d2(&f.z_id, &faces[i].z_id));
+        }
+    }
+    picked
 }

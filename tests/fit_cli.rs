@@ -516,8 +516,14 @@ fn a_point_cloud_in_the_model_frame_is_fitted() {
     let cloud = fixture().join("clouds");
     std::fs::create_dir_all(&cloud).unwrap();
     std::fs::write(cloud.join("face.xyz"), text_cloud).unwrap();
-    // As `imface fit` runs by default: the codes and the generated weights together.
-    let o = fit_as_given(cloud.to_str().unwrap(), &path("fit_points"), "60", &[]);
+    // As `imface fit` runs by default: the codes and the generated weights together; the
+    // cloud taken as given in the model's frame (without, its face would be searched for).
+    let o = fit_as_given(
+        cloud.to_str().unwrap(),
+        &path("fit_points"),
+        "60",
+        &["--set", "locate.points_in_model_frame=true"],
+    );
     assert!(o.status.success(), "{}", text(&o));
     let s = json(&fixture().join("fit_points/summary.json"));
     let scan = &s["scans"][0];
@@ -1698,7 +1704,10 @@ fn mesh_normals_are_the_networks_gradient_by_finite_differences() {
     let m = model();
     let codes = m.training_codes("001/smile").unwrap();
     let cond = m.condition(&[&codes]);
-    let h = 1e-3f32;
+    // Central differences converge to the gradient as h shrinks until f32's rounding takes
+    // over: on the toy network the worst vertex measured 2.08 degrees off at h = 3e-3, 1.58 at
+    // 1e-3 and 0.10 at 3e-4 (the truncation error of a SIREN's curvature, not the normals').
+    let h = 3e-4f32;
     let mut worst = 0.0f64;
     for (v, n) in mesh.vertices.iter().zip(normals).step_by(97) {
         let p = [v.x as f32, v.y as f32, v.z as f32];

@@ -59,7 +59,11 @@ fn ball(c: DVec3, r: f64) -> TriMesh {
         for j in 0..segments {
             let phi = std::f64::consts::TAU * j as f64 / segments as f64;
             vertices.push(
-                c + r * DVec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos()),
+                c + r * DVec3::new(
+                    theta.sin() * phi.cos(),
+                    theta.sin() * phi.sin(),
+                    theta.cos(),
+                ),
             );
         }
     }
@@ -98,7 +102,9 @@ fn chamfer(fit: &str) -> f64 {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let m = json(&Path::new(fit).join("metrics.json"));
-    m["mean"]["chamfer_mm"].as_f64().unwrap_or_else(|| panic!("{m}"))
+    m["mean"]["chamfer_mm"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{m}"))
 }
 
 /// The fit's settings of these tests: the codes alone, few steps.
@@ -143,7 +149,11 @@ fn a_turned_scan_in_metres_fits_as_with_its_landmarks_and_a_ball_fails_alone() {
         &moved(&mirrored(&mesh), &turned_mirror),
     )
     .unwrap();
-    write_mesh(&raw.join("ball_round.obj"), &ball(DVec3::new(5.0, 1.0, 0.0), 90.0)).unwrap();
+    write_mesh(
+        &raw.join("ball_round.obj"),
+        &ball(DVec3::new(5.0, 1.0, 0.0), 90.0),
+    )
+    .unwrap();
 
     let (given_s, fit_given) = (given.to_string_lossy().into_owned(), p("fit_given"));
     let mut args = vec!["fit", "--input", &given_s, "--out", &fit_given];
@@ -168,7 +178,9 @@ fn a_turned_scan_in_metres_fits_as_with_its_landmarks_and_a_ball_fails_alone() {
     let why = of("ball/round")["error"].as_str().unwrap().to_string();
     assert_eq!(of("ball/round")["status"], "failed");
     assert!(
-        why.contains("no face found") && why.contains("% of the mean face") && why.contains("ball_round.obj"),
+        why.contains("no face found")
+            && why.contains("% of the mean face")
+            && why.contains("ball_round.obj"),
         "{why}"
     );
     assert_eq!(of("901/turned")["status"], "ok");
@@ -179,10 +191,16 @@ fn a_turned_scan_in_metres_fits_as_with_its_landmarks_and_a_ball_fails_alone() {
     let dir = tmp.path().join("fit_raw/901/turned");
     let located = json(&dir.join("located.json"));
     assert_eq!(located["search"]["unit"]["name"], "m", "{located}");
+    // The pose was refined once from the scan's own fit, and the landmarks moved with it.
+    assert_eq!(located["passes"], 1, "{located}");
+    assert_ne!(located["landmarks"], located["search"]["landmarks"]);
     let truth: Vec<DVec3> = five.iter().map(|p| turned.apply(*p)).collect();
     let found = read_five(&dir.join("landmarks.txt"));
     let mm = mean_mm(&found, &truth, 0.001);
-    assert!(mm < 4.0, "the turned scan's landmarks {mm:.2} mm from the true ones");
+    assert!(
+        mm < 4.0,
+        "the turned scan's landmarks {mm:.2} mm from the true ones"
+    );
     // The face given with its landmarks gets them back from the fit, and how far they are.
     let given_fit = json(&tmp.path().join("fit_given/summary.json"));
     let record = &given_fit["scans"][0]["landmarks"];
@@ -205,10 +223,16 @@ fn a_turned_scan_in_metres_fits_as_with_its_landmarks_and_a_ball_fails_alone() {
         mean_mm(&found, &mirror_truth, 0.1),
         mean_mm(&found, &unswapped, 0.1),
     );
-    assert!(right < 4.0 && wrong > 20.0, "{right:.2} mm, swapped {wrong:.2}");
+    assert!(
+        right < 4.0 && wrong > 20.0,
+        "{right:.2} mm, swapped {wrong:.2}"
+    );
 
     // The turned scan's fit is as close to its scan as the fit with its landmarks is to its.
-    let (c_raw, c_given) = (chamfer(&fit_raw_only(&fit_raw, tmp.path())), chamfer(&fit_given));
+    let (c_raw, c_given) = (
+        chamfer(&fit_raw_only(&fit_raw, tmp.path())),
+        chamfer(&fit_given),
+    );
     assert!(
         c_raw < 1.1 * c_given,
         "Chamfer {c_raw:.3} mm found against {c_given:.3} with landmarks"
@@ -237,10 +261,13 @@ fn two_faces_fail_alone_and_a_turned_cloud_is_found() {
     // --ignore-landmarks leaves unread.
     let raw = tmp.path().join("raw");
     let mut two = mesh.clone();
-    let beside = moved(&mesh, &Similarity {
-        translation: DVec3::new(250.0, 0.0, 0.0),
-        ..Similarity::IDENTITY
-    });
+    let beside = moved(
+        &mesh,
+        &Similarity {
+            translation: DVec3::new(250.0, 0.0, 0.0),
+            ..Similarity::IDENTITY
+        },
+    );
     let offset = two.vertices.len() as u32;
     two.vertices.extend(beside.vertices);
     two.triangles
@@ -253,7 +280,14 @@ fn two_faces_fail_alone_and_a_turned_cloud_is_found() {
         .unwrap();
     let raw_s = raw.to_string_lossy().into_owned();
     let out = p("fit_raw");
-    let mut args = vec!["fit", "--input", &raw_s, "--out", &out, "--ignore-landmarks"];
+    let mut args = vec![
+        "fit",
+        "--input",
+        &raw_s,
+        "--out",
+        &out,
+        "--ignore-landmarks",
+    ];
     args.extend(QUICK);
     let o = imface(&args);
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
@@ -296,12 +330,19 @@ fn two_faces_fail_alone_and_a_turned_cloud_is_found() {
     let found = read_five(&tmp.path().join("fit_cloud/face/landmarks.txt"));
     let truth: Vec<DVec3> = five.iter().map(|p| pose.apply(*p)).collect();
     let mm = mean_mm(&found, &truth, 0.1);
-    assert!(mm < 4.0, "the cloud's landmarks {mm:.2} mm from the true ones");
+    assert!(
+        mm < 4.0,
+        "the cloud's landmarks {mm:.2} mm from the true ones"
+    );
     // Its observed part is told in the frame it was found in.
-    let support = imface_data::io::npy::read_npy(&tmp.path().join("fit_cloud/face/support.npy"))
-        .unwrap();
+    let support =
+        imface_data::io::npy::read_npy(&tmp.path().join("fit_cloud/face/support.npy")).unwrap();
     let observed = (0..support.rows)
         .filter(|&r| support.row(r)[1] == 1.0)
         .count();
-    assert!(observed * 2 > support.rows, "{observed} of {} observed", support.rows);
+    assert!(
+        observed * 2 > support.rows,
+        "{observed} of {} observed",
+        support.rows
+    );
 }

@@ -36,7 +36,11 @@ pub fn pieces(mesh: &TriMesh) -> Vec<Piece> {
         }
     }
     let roots: Vec<u32> = (0..n as u32).map(|v| root(&mut parent, v)).collect();
-    let mut labels: Vec<u32> = mesh.triangles.iter().map(|t| roots[t[0] as usize]).collect();
+    let mut labels: Vec<u32> = mesh
+        .triangles
+        .iter()
+        .map(|t| roots[t[0] as usize])
+        .collect();
     labels.sort_unstable();
     labels.dedup();
     let mut out: Vec<Piece> = labels
@@ -87,11 +91,13 @@ mod tests {
         // Sharing one vertex joins them.
         let (mut v, mut t) = square(0.0, 1.0, 0);
         let (v2, mut t2) = square(1.0, 1.0, 4);
-        t2.iter_mut().for_each(|tri| tri.iter_mut().for_each(|i| {
-            if *i == 4 {
-                *i = 1;
-            }
-        }));
+        t2.iter_mut().for_each(|tri| {
+            tri.iter_mut().for_each(|i| {
+                if *i == 4 {
+                    *i = 1;
+                }
+            })
+        });
         v.extend(v2);
         t.extend(t2);
         assert_eq!(pieces(&TriMesh::new(v, t)).len(), 1);

@@ -47,9 +47,15 @@ pub fn random_pose(rng: &mut impl Rng) -> Similarity {
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let scans = PathBuf::from(args.first().ok_or("usage: locate_study SCANS [MODEL] [SEED]")?);
+    let scans = PathBuf::from(
+        args.first()
+            .ok_or("usage: locate_study SCANS [MODEL] [SEED]")?,
+    );
     let model = args.get(1).map_or("models/ict-v5", String::as_str);
-    let seed: u64 = args.get(2).map_or(Ok(0), |s| s.parse()).map_err(|e| format!("{e}"))?;
+    let seed: u64 = args
+        .get(2)
+        .map_or(Ok(0), |s| s.parse())
+        .map_err(|e| format!("{e}"))?;
     let dev = device(BackendKind::Flex, Precision::F32).map_err(|e| e.to_string())?;
     let model = TrainedModel::load(&PathBuf::from(model), &dev).map_err(|e| e.to_string())?;
     let t = Instant::now();
@@ -66,8 +72,10 @@ fn main() -> Result<(), String> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut errors = vec![];
     let mut seconds = vec![];
-    println!("| scan | unit | found unit | score | face | scan | rival | landmarks mm | s |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!(
+        "| scan | unit | found unit | score | face | scan | nose | rival | landmarks mm | s |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for r in discover(&scans).map_err(|e| e.to_string())? {
         let (mesh, landmarks) = r.load().map_err(|e| e.to_string())?;
         // A variant of the robustness suite first (`LOCATE_VARIANT`: full, crop85, crop70,
@@ -137,7 +145,7 @@ fn main() -> Result<(), String> {
                     / 5.0;
                 errors.push(err);
                 println!(
-                    "| {} | x{} | {} ({:.3}) | {:.3} | {:.2} | {:.2} | {} | {err:.2} | {s:.2} |",
+                    "| {} | x{} | {} ({:.3}) | {:.3} | {:.2} | {:.2} | {:.2} | {} | {err:.2} | {s:.2} |",
                     r.id(),
                     pose.scale,
                     f.unit.name,
@@ -145,10 +153,15 @@ fn main() -> Result<(), String> {
                     f.score,
                     f.face_share,
                     f.scan_share,
+                    f.nose_share,
                     f.rival_face_share.map_or("-".into(), |v| format!("{v:.3}")),
                 )
             }
-            Err(e) => println!("| {} | x{} | failed: {e} | | | | | | {s:.2} |", r.id(), pose.scale),
+            Err(e) => println!(
+                "| {} | x{} | failed: {e} | | | | | | | {s:.2} |",
+                r.id(),
+                pose.scale
+            ),
         }
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;

@@ -193,6 +193,27 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
         mesh_missing(&model, &codes, &opts)?;
         write_support(&model, &a.out, &summary.scans, a.observed)?;
     }
+    let given: Vec<f64> = summary
+        .scans
+        .iter()
+        .filter_map(|s| s.landmarks.as_ref()?.given_mean_mm)
+        .collect();
+    if !given.is_empty() {
+        println!(
+            "landmarks: the fit's lie {:.2} mm from the given ones (mean over {} scans; each \
+             scan's in its fit.json, the fit's in its landmarks.txt)",
+            given.iter().sum::<f64>() / given.len() as f64,
+            given.len()
+        );
+    }
+    let located = summary
+        .scans
+        .iter()
+        .filter(|s| s.landmarks.as_ref().is_some_and(|l| l.located))
+        .count();
+    if located > 0 {
+        println!("landmarks: {located} scans had their face found (located.json beside their fit)");
+    }
     println!(
         "fit: {} scans fitted, {} already done, {} failed in {:.1} s -> {}",
         summary.scans_ok - summary.scans_skipped,

@@ -431,6 +431,20 @@ pub fn refine_alignment(
     Some(problem.score(&t, &score_idx, &score_scan_idx))
 }
 
+/// The share of `template`'s points that are inliers on `scan` under `t` (template to
+/// scan): within [`GlobalOptions::inlier_distance`], normals agreeing. `None` when either has
+/// fewer than 3 points.
+pub fn inlier_share(
+    template: Oriented,
+    scan: Oriented,
+    t: &Similarity,
+    opts: &GlobalOptions,
+) -> Option<f64> {
+    let problem = Problem::new(template, scan, opts)?;
+    let idx: Vec<usize> = (0..template.points.len()).collect();
+    Some(problem.score(t, &idx, &[]).template_share)
+}
+
 impl<'a> Problem<'a> {
     fn new(template: Oriented<'a>, scan: Oriented<'a>, opts: &'a GlobalOptions) -> Option<Self> {
         if template.points.len() < 3 || scan.points.len() < 3 {
@@ -613,7 +627,10 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             worst = worst.max(near);
         }
-        assert!(worst < 40.0, "a rotation {worst:.1} degrees from every sample");
+        assert!(
+            worst < 40.0,
+            "a rotation {worst:.1} degrees from every sample"
+        );
         assert!(rs.iter().all(|q| (q.length() - 1.0).abs() < 1e-12));
     }
 
@@ -653,7 +670,10 @@ mod tests {
             )
             .unwrap();
             let t = found.best.transform;
-            eprintln!("pose {k}: {:?} vs {:?} truth {:?}", found.best, found.runner_up, truth);
+            eprintln!(
+                "pose {k}: {:?} vs {:?} truth {:?}",
+                found.best, found.runner_up, truth
+            );
             let degrees = rotation_degrees(t.rotation, truth.rotation);
             assert!(degrees < 1.0, "pose {k}: {degrees:.2} degrees off");
             assert!(
@@ -663,7 +683,11 @@ mod tests {
             );
             let off = t.apply(DVec3::ZERO).distance(truth.apply(DVec3::ZERO)) / scale;
             assert!(off < 0.01, "pose {k}: centre {off:.4} off");
-            assert!(found.best.score > 0.7, "pose {k}: score {}", found.best.score);
+            assert!(
+                found.best.score > 0.7,
+                "pose {k}: score {}",
+                found.best.score
+            );
         }
     }
 

@@ -31,7 +31,7 @@ pub struct LandmarksRecord {
 }
 
 /// Surface samples of a scan carried to the template space to find its landmarks.
-const TRANSFER_POINTS: usize = 8192;
+const TRANSFER_POINTS: usize = 100_000;
 /// Each landmark is the mean of this many samples nearest to it in the template space.
 const TRANSFER_NEAREST: usize = 8;
 
@@ -80,7 +80,11 @@ pub fn fit_landmarks(model: &TrainedModel, codes: &FaceCodes, target: &FitTarget
             .collect();
         let n = TRANSFER_NEAREST.min(by_distance.len());
         by_distance.select_nth_unstable_by(n.saturating_sub(1), |a, b| a.0.total_cmp(&b.0));
-        by_distance[..n].iter().map(|(_, i)| points[*i]).sum::<DVec3>() / n as f64
+        by_distance[..n]
+            .iter()
+            .map(|(_, i)| points[*i])
+            .sum::<DVec3>()
+            / n as f64
     })
 }
 
@@ -118,7 +122,8 @@ pub fn write_landmarks(
     radius_mm: f64,
 ) -> Result<LandmarksRecord> {
     let eta = fit_landmarks(model, codes, target);
-    Landmarks(in_scan_frame(target.frame.as_ref(), eta).to_vec()).write(&dir.join(LANDMARKS_FILE))?;
+    Landmarks(in_scan_frame(target.frame.as_ref(), eta).to_vec())
+        .write(&dir.join(LANDMARKS_FILE))?;
     let given_mm = target.landmarks.map(|given| {
         std::array::from_fn(|i| {
             let g = given[i];

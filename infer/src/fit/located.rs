@@ -69,6 +69,21 @@ impl LocatedRecord {
     }
 }
 
+/// What [`Locating::locate_records`] made of a run's raw scans.
+#[derive(Debug, Default)]
+pub struct LocatedRecords {
+    /// Every scan that can go on to preprocessing, the located ones pointing at their found
+    /// landmarks and units.
+    pub records: Vec<ScanRecord>,
+    /// The names of the located scans.
+    pub located: BTreeSet<String>,
+    /// Of those, the ones whose pose the fit is still to refine (found by this run, or by one
+    /// that stopped before its pose passes).
+    pub to_refine: BTreeSet<String>,
+    /// The scans whose face was not found: name and reason.
+    pub failed: Vec<(String, String)>,
+}
+
 /// Locating the scans of one fitting run: the model, its mean face (made once, when first
 /// needed), the settings and where the records go.
 pub struct Locating<'a> {
@@ -140,8 +155,8 @@ impl<'a> Locating<'a> {
         }
     }
 
-    /// Searches `points` (or, when `None`, samples of `mesh`) for the face of scan `name` and
-    /// writes its record; the reason when none is found.
+    /// Runs `found` (a search of the scan for the face, given the model's template) for scan
+    /// `name` and writes its record; the reason when no face is found.
     pub fn search(
         &self,
         name: &str,
@@ -177,14 +192,8 @@ impl<'a> Locating<'a> {
     }
 
     /// The raw scans that need their face found (no landmarks, or `locate.ignore_landmarks`)
-    /// located: each such record comes back pointing at its found landmarks and units. Also
-    /// returns the names of the located scans, of those whose pose the fit is still to refine
-    /// (found by this run, or by one that stopped before its pose passes), and of those that
-    /// failed, with the reason.
-    pub fn locate_records(
-        &self,
-        records: Vec<ScanRecord>,
-    ) -> Result<(Vec<ScanRecord>, BTreeSet<String>, BTreeSet<String>, Vec<(String, String)>)> {
+    /// located: each such record comes back pointing at its found landmarks and units.
+    pub fn locate_records(&self, records: Vec<ScanRecord>) -> Result<LocatedRecords> {
         let needs = |r: &ScanRecord| {
             self.cfg.locate.ignore_landmarks || matches!(r.landmarks, LandmarkSource::Missing(_))
         };
@@ -230,9 +239,13 @@ impl<'a> Locating<'a> {
                             record
                         }
                         Err(e) => {
-                            tracing::warn!(scan = %name, "{e}");
+                            let why = match &r.landmarks {
+                                LandmarkSource::Missing(_) => "no landmarks given",
+                                _ => "its landmarks left unread (locate.ignore_landmarks)",
+                            };
+                            tracing::warn!(scan = %name, "{why}, and {e}");
                             bar.suspend(|| eprintln!("cannot find the face of {name}: {e}"));
-                            failed.push((name, format!("{}: {e}", r.mesh.display())));
+                            failed.push((name, format!("{}: {why}, and {e}", r.mesh.display())));
                             bar.inc(1);
                             continue;
                         }
@@ -246,6 +259,11 @@ impl<'a> Locating<'a> {
             bar.inc(1);
         }
         bar.finish_and_clear();
-        Ok((ready, located, to_refine, failed))
+        Ok(LocatedRecords {
+            records: ready,
+            located,
+            to_refine,
+            failed,
+        })
     }
 }

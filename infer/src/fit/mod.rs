@@ -132,7 +132,10 @@ pub struct FitConfig {
     /// How faces are found in scans that come without landmarks (`crate::locate`). Left out
     /// of the settings' record while at its defaults, so that fits made before it existed
     /// keep their fingerprints.
-    #[serde(default, skip_serializing_if = "crate::locate::LocateConfig::is_default")]
+    #[serde(
+        default,
+        skip_serializing_if = "crate::locate::LocateConfig::is_default"
+    )]
     pub locate: crate::locate::LocateConfig,
 }
 

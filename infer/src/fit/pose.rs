@@ -43,7 +43,12 @@ pub fn refine_poses(
         let todo: Vec<FitTarget> = targets
             .iter()
             .filter(|t| to_refine.contains(&t.name))
-            .filter(|t| l.earlier(&t.name).is_some_and(|r| r.passes < round))
+            .filter(|t| {
+                LocatedRecord::read(&l.dir(&t.name))
+                    .ok()
+                    .flatten()
+                    .is_some_and(|r| r.passes < round)
+            })
             .cloned()
             .collect();
         if todo.is_empty() {

@@ -10,9 +10,9 @@
 //! raw input scans are preprocessed into `<out>/preprocessed/` (their
 //! ground-truth meshes).
 use super::generated::shifted;
-use super::refine::{REFINED_MODEL, Refined, RefinedWeights, refine, refined_model_in};
 use super::landmarks::{LandmarksRecord, write_landmarks};
 use super::located::Locating;
+use super::refine::{REFINED_MODEL, Refined, RefinedWeights, refine, refined_model_in};
 use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitOutcome, FitTerms, fit, weights};
 use crate::codes::{CODES_FILE, FaceCodes, Origin};
@@ -277,7 +277,9 @@ fn fit_into(
         .expect("valid template"),
     );
     let radius_mm = pre.crop.radius_mm;
-    scans.extend(fit_groups(model, &todo, out, cfg, &settings, &bar, radius_mm)?);
+    scans.extend(fit_groups(
+        model, &todo, out, cfg, &settings, &bar, radius_mm,
+    )?);
     bar.finish_and_clear();
     scans.sort_by(|a, b| a.name.cmp(&b.name));
     let counts = Counts::of(&scans);

@@ -12,11 +12,11 @@
 //!   `<stem>.landmarks.txt` (5 or 68 `x y z` lines, the cloud's units) aligns
 //!   the cloud like a scan and adds the landmark term; without one the cloud
 //!   must already be in the model's normalised frame.
-use super::located::{LocatedRecord, Locating};
+use super::located::{LocatedRecord, LocatedRecords, Locating};
 use super::pose;
 use super::support::ScanSupport;
-use crate::locate::locate_points;
 use crate::eval::sorted_dirs;
+use crate::locate::locate_points;
 use glam::DVec3;
 use imface_data::Landmarks;
 use imface_data::io::npy::Array2;
@@ -26,9 +26,9 @@ use imface_data::preprocess::layout;
 use imface_data::preprocess::run::{RunOptions, SUMMARY, Status, run as preprocess};
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::{ScanRecord, discover};
-use std::collections::BTreeSet;
 use imface_geometry::registration::align::Similarity;
 use imface_run::error::{Context, Result, bail};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 /// A scan to fit, in the model's normalised frame.
@@ -134,9 +134,17 @@ fn read_raw(
     if records.is_empty() {
         bail!("{}: no scans found", input.display());
     }
-    let (records, located, to_refine, mut failed) = match locating {
+    let LocatedRecords {
+        records,
+        located,
+        to_refine,
+        mut failed,
+    } = match locating {
         Some(l) => l.locate_records(records)?,
-        None => (records, Default::default(), Default::default(), vec![]),
+        None => LocatedRecords {
+            records,
+            ..Default::default()
+        },
     };
     if records.is_empty() {
         return Ok((vec![], failed));
@@ -225,7 +233,14 @@ fn read_clouds(
                 }
                 Err(e) => {
                     tracing::warn!(scan = %name, "{e}");
-                    failed.push((name, format!("{}: {e}", f.display())));
+                    failed.push((
+                        name,
+                        format!(
+                            "{}: {e} (its landmarks in {} would align it)",
+                            f.display(),
+                            f.with_extension("landmarks.txt").display()
+                        ),
+                    ));
                     continue;
                 }
             },
@@ -275,11 +290,10 @@ fn locate_cloud(
     }
     let (points, normals) = read_cloud_points(cloud)?;
     let cfg = &l.cfg.locate;
-    Ok(l
-        .search(&name, |template| {
-            locate_points(&points, normals.as_deref(), template, cfg, l.radius_mm).map_err(|e| e.0)
-        })?
-        .map(|r| (r, true)))
+    Ok(l.search(&name, |template| {
+        locate_points(&points, normals.as_deref(), template, cfg, l.radius_mm).map_err(|e| e.0)
+    })?
+    .map(|r| (r, true)))
 }
 
 fn detect(input: &Path) -> Result<InputKind> {
@@ -330,8 +344,8 @@ fn read_frame(dir: &Path) -> Result<Option<Similarity>> {
     if !path.is_file() {
         return Ok(None);
     }
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     serde_json::from_str(&text)
         .map(Some)
         .with_context(|| format!("{}: not a transform", path.display()))

@@ -20,7 +20,8 @@ use imface_data::TriMesh;
 use imface_geometry::components::{Piece, pieces};
 use imface_geometry::registration::align::Similarity;
 use imface_geometry::registration::global::{
-    Alignment, GlobalOptions, Oriented, align_template, refine_alignment, rotation_degrees,
+    Alignment, GlobalOptions, Oriented, align_template, inlier_share, refine_alignment,
+    rotation_degrees,
 };
 use imface_geometry::sampling::sample_with_normals;
 use serde::{Deserialize, Serialize};
@@ -44,6 +45,10 @@ pub struct LocateConfig {
     /// agreeing) for it to count as a face.
     #[serde(default = "default_min_face_share")]
     pub min_face_share: f64,
+    /// Least share of the nose region (within 30 mm of the nose tip) on the scan: a ball or a
+    /// plane can carry much of a face's smooth part, never its nose.
+    #[serde(default = "default_min_nose_share")]
+    pub min_nose_share: f64,
     /// A rival alignment in another pose putting at least this share of the best's face share
     /// on the scan makes the pose ambiguous.
     #[serde(default = "default_ambiguity")]
@@ -69,6 +74,9 @@ fn default_scan_points() -> usize {
 }
 fn default_min_face_share() -> f64 {
     0.5
+}
+fn default_min_nose_share() -> f64 {
+    0.4
 }
 fn default_ambiguity() -> f64 {
     0.9
@@ -99,6 +107,7 @@ impl LocateConfig {
         }
         for (key, v) in [
             ("locate.min_face_share", self.min_face_share),
+            ("locate.min_nose_share", self.min_nose_share),
             ("locate.ambiguity", self.ambiguity),
         ] {
             if !(0.0..=1.0).contains(&v) {
@@ -116,6 +125,7 @@ impl Default for LocateConfig {
             rotations: default_rotations(),
             scan_points: default_scan_points(),
             min_face_share: default_min_face_share(),
+            min_nose_share: default_min_nose_share(),
             ambiguity: default_ambiguity(),
             pose_passes: default_pose_passes(),
             pose_steps: default_pose_steps(),
@@ -137,6 +147,8 @@ pub struct LocatedFace {
     pub face_share: f64,
     /// Share of the scan within 4 mm of the mean face.
     pub scan_share: f64,
+    /// Share of the face's nose region within 4 mm of the scan.
+    pub nose_share: f64,
     /// The rival alignment's face share (another pose), when there was one.
     pub rival_face_share: Option<f64>,
     /// Normalised frame (the template's) to the scan's frame.
@@ -267,7 +279,10 @@ pub fn locate_points(
         normals: normals.as_deref(),
     };
     let found = align_template(template_view, scan, &opts).ok_or_else(|| {
-        LocateError(format!("{} points are too few to find a face on", points.len()))
+        LocateError(format!(
+            "{} points are too few to find a face on",
+            points.len()
+        ))
     })?;
     // The best few poses, each scored again against the training people: a face far from the
     // mean one scores low against it wherever it is; against the person nearest it, it scores
@@ -313,12 +328,26 @@ pub fn locate_points(
         .iter()
         .map(|r| r.0)
         .find(|r| distinct(&best, r, &opts));
-    if best.template_share < cfg.min_face_share {
+    let nose_points: Vec<DVec3> = face.nose.iter().map(|&i| face.points[i]).collect();
+    let nose_normals: Vec<DVec3> = face.nose.iter().map(|&i| face.normals[i]).collect();
+    let nose_share = inlier_share(
+        Oriented {
+            points: &nose_points,
+            normals: Some(&nose_normals),
+        },
+        scan,
+        &best.transform,
+        &opts,
+    )
+    .unwrap_or(0.0);
+    if best.template_share < cfg.min_face_share || nose_share < cfg.min_nose_share {
         return Err(LocateError(format!(
-            "no face found: the best alignment of the model's faces puts {} (a face needs {:.0} % \
-             of a face)",
+            "no face found: the best alignment of the model's faces puts {} and {:.0} % of the \
+             nose (a face needs {:.0} % of a face and {:.0} % of its nose)",
             describe(&best),
-            100.0 * cfg.min_face_share
+            100.0 * nose_share,
+            100.0 * cfg.min_face_share,
+            100.0 * cfg.min_nose_share
         )));
     }
     if let Some(rival) = rival
@@ -343,6 +372,7 @@ pub fn locate_points(
         score: best.score,
         face_share: best.template_share,
         scan_share: best.scan_share,
+        nose_share,
         rival_face_share: rival.map(|r| r.template_share),
         transform: t,
     })

@@ -23,6 +23,8 @@ pub const UPPER_FACE_BELOW_NOSE: f64 = -0.2;
 const RESOLUTION: u32 = 64;
 /// Points sampled on it (before the core is cut out).
 const SAMPLES: usize = 3000;
+/// The nose region's radius about the nose tip (normalised units).
+pub const NOSE_RADIUS: f64 = 0.3;
 /// Training people the best poses are scored against besides the mean face.
 pub const PEOPLE: usize = 6;
 
@@ -35,6 +37,9 @@ pub struct FaceTemplate {
     pub normals: Vec<DVec3>,
     /// Its five landmarks as the model generates them (normalised frame).
     pub landmarks: [DVec3; 5],
+    /// The points within [`NOSE_RADIUS`] of its nose tip: a face's most telling part, which a
+    /// ball or a plane cannot match.
+    pub nose: Vec<usize>,
     /// Training people at rest, spread over the identity codes: the search's best poses are
     /// scored again against each (`locate_points`), so that a face far from the mean one is
     /// still found, and found upright.
@@ -112,10 +117,14 @@ impl FaceTemplate {
                 eta[3 * i + 2] as f64,
             )
         });
+        let nose = (0..points.len())
+            .filter(|&i| points[i].distance(landmarks[2]) < NOSE_RADIUS)
+            .collect();
         Ok(Self {
             points,
             normals,
             landmarks,
+            nose,
             people: vec![],
         })
     }

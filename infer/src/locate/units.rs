@@ -35,7 +35,12 @@ pub fn snap(found: f64) -> Unit {
     let (name, mm) = UNITS
         .iter()
         .map(|(n, mm)| (*n, *mm))
-        .min_by(|a, b| (found / a.1).ln().abs().total_cmp(&(found / b.1).ln().abs()))
+        .min_by(|a, b| {
+            (found / a.1)
+                .ln()
+                .abs()
+                .total_cmp(&(found / b.1).ln().abs())
+        })
         .expect("units listed");
     if (found / mm).ln().abs() <= SNAP_FACTOR.ln() {
         Unit {

@@ -32,8 +32,10 @@ pub struct LandmarksRecord {
 
 /// Surface samples of a scan carried to the template space to find its landmarks.
 const TRANSFER_POINTS: usize = 100_000;
-/// Each landmark is the mean of this many samples nearest to it in the template space.
-const TRANSFER_NEAREST: usize = 8;
+/// Each landmark is the mean of this many samples nearest to it in the template space (of 1,
+/// 2, 4, 8 and 16, and an affine fit to 32 or 64, two came closest: QUALITY.md, "Fitting
+/// without landmarks").
+const TRANSFER_NEAREST: usize = 2;
 
 /// The five landmarks of the face `codes` fit to the surface samples of `target`, in the
 /// normalised frame: transferred through the template space. The network was trained to warp

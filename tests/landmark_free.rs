@@ -334,6 +334,23 @@ fn two_faces_fail_alone_and_a_turned_cloud_is_found() {
         mm < 4.0,
         "the cloud's landmarks {mm:.2} mm from the true ones"
     );
+    // A rerun reads what the search found instead of searching again.
+    let record = tmp.path().join("fit_cloud/face/located.json");
+    let before = (
+        std::fs::read_to_string(&record).unwrap(),
+        std::fs::metadata(&record).unwrap().modified().unwrap(),
+    );
+    // The same settings, without --force.
+    let mut args = vec!["fit", "--input", &clouds_s, "--out", &out];
+    args.extend(&QUICK[..QUICK.len() - 1]);
+    let o = imface(&args);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("1 already done"), "{}", text(&o));
+    let after = (
+        std::fs::read_to_string(&record).unwrap(),
+        std::fs::metadata(&record).unwrap().modified().unwrap(),
+    );
+    assert_eq!(before, after);
     // Its observed part is told in the frame it was found in.
     let support =
         imface_data::io::npy::read_npy(&tmp.path().join("fit_cloud/face/support.npy")).unwrap();

@@ -439,3 +439,43 @@ fn second_face(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_out_of_range_and_unknown_keys_are_refused_by_name() {
+        assert!(LocateConfig::default().validate().is_ok());
+        let bad = |c: LocateConfig, key: &str| {
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        };
+        bad(
+            LocateConfig {
+                rotations: 0,
+                ..Default::default()
+            },
+            "locate.rotations",
+        );
+        bad(
+            LocateConfig {
+                min_nose_share: 1.5,
+                ..Default::default()
+            },
+            "locate.min_nose_share",
+        );
+        bad(
+            LocateConfig {
+                ambiguity: -0.1,
+                ..Default::default()
+            },
+            "locate.ambiguity",
+        );
+        let typo = toml::from_str::<LocateConfig>("rotationz = 100").unwrap_err();
+        assert!(typo.to_string().contains("rotationz"), "{typo}");
+        // A table without keys is the defaults, which the settings' record leaves out.
+        let empty: LocateConfig = toml::from_str("").unwrap();
+        assert!(empty.is_default());
+    }
+}

@@ -107,7 +107,8 @@ fn chamfer(fit: &str) -> f64 {
         .unwrap_or_else(|| panic!("{m}"))
 }
 
-/// The fit's settings of these tests: the codes alone, few steps.
+/// The fit's settings of these tests: the codes alone, few steps (`--force` last: a rerun drops
+/// it).
 const QUICK: [&str; 8] = [
     "--codes-only",
     "--steps",

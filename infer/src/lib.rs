@@ -1,5 +1,6 @@
 //! What needs a trained network: the loaded model (`trained`), codes files (`codes`),
-//! fitting new scans (`fit`), meshing faces (`face_mesh`), dense correspondence, expression
+//! fitting new scans (`fit`), finding the face in a scan without landmarks (`locate`), meshing
+//! faces (`face_mesh`), dense correspondence, expression
 //! editing, sampling from the learnt code distributions, and the shipped models; plus the
 //! evaluation protocol on files (`eval`) and the linear PCA baseline (`baseline`), which sit
 //! on the Burn-free geometry crate (`imface-geometry`: meshes, spatial queries, marching

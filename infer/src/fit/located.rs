@@ -243,8 +243,7 @@ impl<'a> Locating<'a> {
                                 LandmarkSource::Missing(_) => "no landmarks given",
                                 _ => "its landmarks left unread (locate.ignore_landmarks)",
                             };
-                            tracing::warn!(scan = %name, "{why}, and {e}");
-                            bar.suspend(|| eprintln!("cannot find the face of {name}: {e}"));
+                            // Reported with the other scans that cannot be fitted.
                             failed.push((name, format!("{}: {why}, and {e}", r.mesh.display())));
                             bar.inc(1);
                             continue;

@@ -232,7 +232,6 @@ fn read_clouds(
                     Some(record)
                 }
                 Err(e) => {
-                    tracing::warn!(scan = %name, "{e}");
                     failed.push((
                         name,
                         format!(

@@ -3,7 +3,7 @@
 //! (no shell past the crop), and its outputs say which part the scan saw.
 mod common;
 
-use common::{imface, kit, text};
+use common::{held_out_neutral, imface, kit, text};
 use glam::DVec3;
 use imface_data::foreign::{Variant, make_foreign};
 use imface_data::io::npy::read_npy;
@@ -14,22 +14,7 @@ use std::path::Path;
 /// Held-out identity 901's neutral scan, cropped to `radius_mm`, as a generic scan directory
 /// (mesh, sidecar landmarks, manifest) under `dir`.
 fn cropped_scan(dir: &Path, radius_mm: f64) {
-    let synth = dir.join("synth");
-    let o = imface(&[
-        "synth",
-        "--ict",
-        kit().to_str().unwrap(),
-        "--identities",
-        "1",
-        "--first-identity",
-        "901",
-        "--expressions",
-        "neutral",
-        "--out",
-        synth.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    let src = synth.join("901/models_reg/1_neutral.obj");
+    let src = held_out_neutral(dir);
     let mesh = read_mesh(&src).unwrap();
     let landmarks = Landmarks::read_coordinates(&src.with_extension("landmarks.txt")).unwrap();
     let (crop, landmarks) =

@@ -2,7 +2,7 @@
 //! their landmarks back; what is not one face fails alone, with its reason.
 mod common;
 
-use common::{imface, json, kit, text};
+use common::{held_out_neutral, imface, json, text};
 use glam::{DQuat, DVec3, EulerRot};
 use imface_data::TriMesh;
 use imface_data::io::{read_mesh, write_mesh};
@@ -12,22 +12,7 @@ use std::path::{Path, PathBuf};
 
 /// Held-out identity 901's neutral scan (mm) and its five landmarks.
 fn held_out_face(dir: &Path) -> (TriMesh, [DVec3; 5], PathBuf) {
-    let synth = dir.join("synth");
-    let o = imface(&[
-        "synth",
-        "--ict",
-        kit().to_str().unwrap(),
-        "--identities",
-        "1",
-        "--first-identity",
-        "901",
-        "--expressions",
-        "neutral",
-        "--out",
-        synth.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    let src = synth.join("901/models_reg/1_neutral.obj");
+    let src = held_out_neutral(dir);
     let mesh = read_mesh(&src).unwrap();
     let lm = Landmarks::read_coordinates(&src.with_extension("landmarks.txt")).unwrap();
     (mesh, lm.five(&src).unwrap(), src)

@@ -4,10 +4,11 @@
 //! a random unit (x1, x0.1, x0.001), as `imface fit` searches a raw scan without landmarks
 //! (sampling the scan, the search, the second-face check). Prints the mean seconds a scan and
 //! the landmarks' distance from the true ones.
-use glam::{DQuat, DVec3};
+use glam::DVec3;
 use imface_data::TriMesh;
 use imface_data::ict::{FIVE_LANDMARK_VERTICES, IctKit};
 use imface_geometry::registration::align::Similarity;
+use imface_geometry::registration::global::shoemake;
 use imface_infer::locate::{FaceTemplate, LocateConfig, locate_face};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
@@ -42,16 +43,10 @@ fn main() {
             .collect();
         // The kit is in cm.
         let mm: Vec<DVec3> = kit.shape(&a, &[]).into_iter().map(|p| p * 10.0).collect();
-        let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
-        let tau = std::f64::consts::TAU;
+        let rotation = shoemake([rng.random(), rng.random(), rng.random()]);
         let unit = [1.0, 0.1, 0.001][rng.random_range(0..3)];
         let pose = Similarity {
-            rotation: DQuat::from_xyzw(
-                (1.0 - u1).sqrt() * (tau * u2).sin(),
-                (1.0 - u1).sqrt() * (tau * u2).cos(),
-                u1.sqrt() * (tau * u3).sin(),
-                u1.sqrt() * (tau * u3).cos(),
-            ),
+            rotation,
             translation: DVec3::new(300.0, -200.0, 100.0) * unit,
             scale: unit,
         };

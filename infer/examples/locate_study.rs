@@ -10,9 +10,10 @@
 //! ```sh
 //! cargo run -p imface-infer --example locate_study -- SCANS [MODEL] [SEED]
 //! ```
-use glam::{DQuat, DVec3};
+use glam::DVec3;
 use imface_data::sources::discover;
 use imface_geometry::registration::align::Similarity;
+use imface_geometry::registration::global::shoemake;
 use imface_infer::locate::{FaceTemplate, LocateConfig, locate_face};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
@@ -23,15 +24,7 @@ use std::time::Instant;
 /// A random pose and unit: rotation uniform over SO(3), translation within 1 m, unit x1, x0.1
 /// or x0.001.
 pub fn random_pose(rng: &mut impl Rng) -> Similarity {
-    // Shoemake's uniform quaternion.
-    let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
-    let tau = std::f64::consts::TAU;
-    let q = DQuat::from_xyzw(
-        (1.0 - u1).sqrt() * (tau * u2).sin(),
-        (1.0 - u1).sqrt() * (tau * u2).cos(),
-        u1.sqrt() * (tau * u3).sin(),
-        u1.sqrt() * (tau * u3).cos(),
-    );
+    let q = shoemake([rng.random(), rng.random(), rng.random()]);
     let unit = [1.0, 0.1, 0.001][rng.random_range(0..3)];
     let t = DVec3::new(
         rng.random_range(-1000.0..1000.0),

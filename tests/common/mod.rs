@@ -58,6 +58,27 @@ pub fn synth(out: &Path, identities: &str, expressions: &str) {
     assert!(o.status.success(), "{}", text(&o));
 }
 
+/// Held-out identity 901's neutral scan (never trained on by the shipped model), synthesised
+/// under `<dir>/synth`; returns its mesh file, whose `.landmarks.txt` sidecar lies beside it.
+pub fn held_out_neutral(dir: &Path) -> PathBuf {
+    let synth = dir.join("synth");
+    let o = imface(&[
+        "synth",
+        "--ict",
+        kit().to_str().unwrap(),
+        "--identities",
+        "1",
+        "--first-identity",
+        "901",
+        "--expressions",
+        "neutral",
+        "--out",
+        synth.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    synth.join("901/models_reg/1_neutral.obj")
+}
+
 /// configs/preprocess.toml with few samples (5,000 surface, 1,000 free), written into `dir`.
 pub fn small_config(dir: &Path) -> PathBuf {
     let cfg = std::fs::read_to_string(

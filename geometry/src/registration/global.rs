@@ -160,6 +160,18 @@ pub fn super_fibonacci(n: usize) -> Vec<DQuat> {
         .collect()
 }
 
+/// The rotation of three uniform numbers in [0, 1): uniform over SO(3) when they are
+/// (Shoemake 1992), for drawing test poses.
+pub fn shoemake(u: [f64; 3]) -> DQuat {
+    let tau = std::f64::consts::TAU;
+    DQuat::from_xyzw(
+        (1.0 - u[0]).sqrt() * (tau * u[1]).sin(),
+        (1.0 - u[0]).sqrt() * (tau * u[1]).cos(),
+        u[0].sqrt() * (tau * u[2]).sin(),
+        u[0].sqrt() * (tau * u[2]).cos(),
+    )
+}
+
 /// The angle between two rotations, in degrees.
 pub fn rotation_degrees(a: DQuat, b: DQuat) -> f64 {
     let dot = a.dot(b).abs().min(1.0);
@@ -408,10 +420,16 @@ impl Problem<'_> {
     }
 
     fn distinct(&self, a: &Similarity, b: &Similarity) -> bool {
-        let c = self.template_centroid;
-        rotation_degrees(a.rotation, b.rotation) > self.opts.distinct_degrees
-            || a.apply(c).distance(b.apply(c)) / a.scale > self.opts.distinct_distance
+        distinct_poses(a, b, self.template_centroid, self.opts)
     }
+}
+
+/// Whether two alignments (template to scan) are distinct poses: their rotations more than
+/// [`GlobalOptions::distinct_degrees`] apart, or the template point `centre` placed more than
+/// [`GlobalOptions::distinct_distance`] (template units) apart.
+pub fn distinct_poses(a: &Similarity, b: &Similarity, centre: DVec3, opts: &GlobalOptions) -> bool {
+    rotation_degrees(a.rotation, b.rotation) > opts.distinct_degrees
+        || a.apply(centre).distance(b.apply(centre)) / a.scale > opts.distinct_distance
 }
 
 /// The refinement and score of [`align_template`] from a known start (template to scan):

@@ -49,15 +49,7 @@ pub struct LocatedRecord {
 impl LocatedRecord {
     /// Reads `<dir>/located.json`, when there.
     pub fn read(dir: &Path) -> Result<Option<Self>> {
-        let path = dir.join(LOCATED_FILE);
-        if !path.is_file() {
-            return Ok(None);
-        }
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        serde_json::from_str(&text)
-            .map(Some)
-            .with_context(|| format!("{}: not a located record", path.display()))
+        super::read_json_if_there(&dir.join(LOCATED_FILE), "a located record")
     }
 
     /// Writes `<dir>/located.json` and `<dir>/located.landmarks.txt` (each atomically).

@@ -52,6 +52,22 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
 
+/// The JSON file at `path` read as a `T` (`what` names it in the error), or `None` when there is
+/// no such file.
+pub(crate) fn read_json_if_there<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    what: &str,
+) -> Result<Option<T>> {
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .with_context(|| format!("{}: not {what}", path.display()))
+}
+
 /// The embedded default, `configs/fit.toml`.
 pub const DEFAULT_CONFIG: &str = include_str!("../../../configs/fit.toml");
 

@@ -40,32 +40,27 @@ pub fn refine_poses(
     let mut failed = vec![];
     for round in 1..=l.cfg.locate.pose_passes {
         let start = Instant::now();
-        let todo: Vec<FitTarget> = targets
+        // Each target still short of this round, with its record.
+        let (todo, records): (Vec<FitTarget>, Vec<LocatedRecord>) = targets
             .iter()
             .filter(|t| to_refine.contains(&t.name))
-            .filter(|t| {
-                LocatedRecord::read(&l.dir(&t.name))
-                    .ok()
-                    .flatten()
-                    .is_some_and(|r| r.passes < round)
+            .filter_map(|t| {
+                let record = LocatedRecord::read(&l.dir(&t.name)).ok().flatten()?;
+                (record.passes < round).then(|| (t.clone(), record))
             })
-            .cloned()
-            .collect();
+            .unzip();
         if todo.is_empty() {
             continue;
         }
         let outcomes = fit(l.model, &todo, &cfg, &ProgressBar::hidden())?;
         let mut moved = BTreeSet::new();
-        for (t, o) in todo.iter().zip(outcomes) {
+        for ((t, mut record), o) in todo.iter().zip(records).zip(outcomes) {
             let o = match o {
                 Ok(o) => o,
                 Err(e) => {
                     tracing::warn!(scan = %t.name, "pose round {round}: {e}; the landmarks stay");
                     continue;
                 }
-            };
-            let Some(mut record) = LocatedRecord::read(&l.dir(&t.name))? else {
-                continue;
             };
             let found = fit_landmarks(l.model, &o.codes, t);
             record.landmarks = in_scan_frame(t.frame.as_ref(), found);

@@ -339,15 +339,7 @@ fn point_files(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// A preprocessed scan's `transform.json` (its raw frame to the normalised one), when there.
 fn read_frame(dir: &Path) -> Result<Option<Similarity>> {
-    let path = dir.join(layout::TRANSFORM);
-    if !path.is_file() {
-        return Ok(None);
-    }
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text)
-        .map(Some)
-        .with_context(|| format!("{}: not a transform", path.display()))
+    super::read_json_if_there(&dir.join(layout::TRANSFORM), "a transform")
 }
 
 /// One preprocessed scan directory ([`layout::read_scan`]); its mesh, when there, gives the

@@ -20,8 +20,8 @@ use imface_data::TriMesh;
 use imface_geometry::components::{Piece, pieces};
 use imface_geometry::registration::align::Similarity;
 use imface_geometry::registration::global::{
-    Alignment, GlobalOptions, Oriented, align_template, inlier_share, refine_alignment,
-    rotation_degrees,
+    Alignment, GlobalOptions, Oriented, align_template, distinct_poses, inlier_share,
+    refine_alignment, rotation_degrees,
 };
 use imface_geometry::sampling::sample_with_normals;
 use serde::{Deserialize, Serialize};
@@ -175,12 +175,10 @@ const CLEAR_SHARE: f64 = 0.8;
 /// ... and every rival pose below this share of its share.
 const CLEAR_RIVAL: f64 = 0.8;
 
-/// Whether two alignments are distinct poses (another rotation, or another place).
+/// Whether two alignments are distinct poses (another rotation, or the normalised frame's
+/// origin, behind the nose, placed elsewhere).
 fn distinct(a: &Alignment, b: &Alignment, opts: &GlobalOptions) -> bool {
-    let c = DVec3::ZERO;
-    rotation_degrees(a.transform.rotation, b.transform.rotation) > opts.distinct_degrees
-        || a.transform.apply(c).distance(b.transform.apply(c)) / a.transform.scale
-            > opts.distinct_distance
+    distinct_poses(&a.transform, &b.transform, DVec3::ZERO, opts)
 }
 
 /// Scan samples farther than this from the found face (template units) are what is left

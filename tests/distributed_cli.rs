@@ -1,27 +1,21 @@
-//! Training over two processes on the loopback address (`--nodes 2 --node-rank R
-//! --coordinator 127.0.0.1:PORT`): the same losses and weights as one process, a process
-//! killed mid-run makes the other fail by name instead of hanging, and `--resume` continues
-//! both.
+//! Training across processes on MPI. Built with `--features mpi` (CI: `cargo test --features
+//! mpi --test distributed_cli`, with MPICH installed), two ranks launched by `mpiexec -n 2`
+//! over loopback train as one process does (the same losses and weights), a rank that runs
+//! another config or cannot read its data ends the job by name instead of hanging, a killed
+//! rank ends the job with the rank's process id listed against it, and `--resume` continues
+//! both ranks exactly. Built without it, a process that finds itself one of several of an MPI
+//! launch refuses to train alone.
 mod common;
 
-use common::{TINY_MODEL, imface, small_config, synth, text, training_sdf};
+use common::{TINY_MODEL, text};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
 
 const SETTINGS: [&str; 3] = [
     "data.points_per_scan=128",
     "optim.batch_scans=3",
     "optim.checkpoint_every=1",
 ];
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 fn args(data: &Path, out: &Path, epochs: &str) -> Vec<String> {
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/demo.toml");
@@ -42,196 +36,322 @@ fn args(data: &Path, out: &Path, epochs: &str) -> Vec<String> {
     a
 }
 
-fn node(mut a: Vec<String>, rank: usize, port: u16, timeout: &str) -> Child {
-    a.extend([
-        "--nodes".to_string(),
-        "2".into(),
-        "--node-rank".into(),
-        rank.to_string(),
-        "--coordinator".into(),
-        format!("127.0.0.1:{port}"),
-        "--node-timeout".into(),
-        timeout.into(),
-    ]);
-    Command::new(env!("CARGO_BIN_EXE_imface"))
-        .args(&a)
-        .env_remove("IMFACE_ICT")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-fn finish(child: Child, limit: Duration) -> std::process::Output {
-    let start = Instant::now();
-    let mut child = child;
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > limit {
-            child.kill().ok();
-            panic!("a node hung for more than {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    child.wait_with_output().unwrap()
-}
-
-/// (total, terms) per epoch of a run.
-fn losses(run: &Path) -> Vec<Vec<f64>> {
-    std::fs::read_to_string(run.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            let m = v.as_object().unwrap();
-            // Every number but the timings: the total and each term.
-            m.iter()
-                .filter(|(k, _)| {
-                    !["epoch", "lr", "seconds", "points_per_second"].contains(&k.as_str())
-                })
-                .map(|(_, v)| v.as_f64().unwrap())
-                .collect()
-        })
-        .collect()
-}
-
-fn close(a: f64, b: f64) -> bool {
-    (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1e-3)
-}
-
+#[cfg(not(feature = "mpi"))]
 #[test]
-fn two_processes_train_as_one_and_fail_and_resume_together() {
+fn a_build_without_mpi_refuses_to_train_as_one_of_several() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    synth(&d.join("scans"), "2", "neutral,smile");
-    let config = small_config(d);
-    let o = imface(&[
-        "preprocess",
-        "--input",
-        d.join("scans").to_str().unwrap(),
-        "--out",
-        d.join("samples").to_str().unwrap(),
-        "--config",
-        config.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    let data = d.join("samples");
-
-    // One process.
-    let one: Vec<String> = args(&data, &d.join("one"), "3");
-    let one: Vec<&str> = one.iter().map(String::as_str).collect();
-    let o = imface(&one);
-    assert!(o.status.success(), "{}", text(&o));
-
-    // Two processes: rank 1 first (it waits for rank 0), rank 1 given its own --out.
-    let port = free_port();
-    let r1 = node(args(&data, &d.join("rank1"), "3"), 1, port, "60");
-    let r0 = node(args(&data, &d.join("two"), "3"), 0, port, "60");
-    let (o0, o1) = (
-        finish(r0, Duration::from_secs(300)),
-        finish(r1, Duration::from_secs(60)),
-    );
-    assert!(o0.status.success(), "rank 0: {}", text(&o0));
-    assert!(o1.status.success(), "rank 1: {}", text(&o1));
-    assert!(!d.join("rank1").exists(), "only rank 0 writes the run");
-    let (a, b) = (losses(&d.join("one")), losses(&d.join("two")));
-    assert_eq!(a.len(), 3);
-    for (ra, rb) in a.iter().zip(&b) {
-        for (x, y) in ra.iter().zip(rb) {
-            assert!(close(*x, *y), "losses {ra:?} vs {rb:?}");
-        }
-    }
-    // The weights agree to 1e-5 through what they compute: SDF values (in units of the crop
-    // radius, 100 mm) at points through the unit ball.
-    let scans = ["001/neutral", "001/smile", "002/neutral", "002/smile"];
-    let two = training_sdf(&d.join("two"), &scans);
-    for (x, y) in training_sdf(&d.join("one"), &scans).iter().zip(two) {
-        assert!((x - y).abs() < 1e-5, "sdf {x} vs {y}");
-    }
-
-    // Rank 1 killed after rank 0's first epoch: rank 0 fails by name within the timeout.
-    let port = free_port();
-    let mut r1 = node(args(&data, &d.join("rank1"), "400"), 1, port, "5");
-    let r0 = node(args(&data, &d.join("killed"), "400"), 0, port, "5");
-    let start = Instant::now();
-    while !d.join("killed/metrics.jsonl").is_file() {
-        assert!(
-            start.elapsed() < Duration::from_secs(120),
-            "no epoch finished"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    r1.kill().unwrap();
-    r1.wait().unwrap();
-    let o0 = finish(r0, Duration::from_secs(30));
-    assert_eq!(o0.status.code(), Some(1), "{}", text(&o0));
+    // What MPICH's launcher (and SLURM's PMI) tells the second of two processes.
+    let o = Command::new(env!("CARGO_BIN_EXE_imface"))
+        .args(args(&d.join("samples"), &d.join("run"), "1"))
+        .env("PMI_SIZE", "2")
+        .env("PMI_RANK", "1")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let t = text(&o);
     assert!(
-        text(&o0).contains("rank 1 closed the connection"),
-        "{}",
-        text(&o0)
+        t.contains("one of 2 started by an MPI launcher") && t.contains("--features mpi"),
+        "{t}"
     );
-
-    // Both resume from rank 0's checkpoint and finish.
-    let resume = |rank: usize| {
-        let mut a: Vec<String> = ["train", "--resume"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
-        a.push(d.join("killed").display().to_string());
-        a.extend(["--epochs".into(), "3".into()]);
-        node(a, rank, port, "60")
-    };
-    let done = json_epochs(&d.join("killed"));
-    assert!(done < 3, "the kill came after epoch {done}");
-    // The epochs finished before the kill, as written then (with their wall times): a resume
-    // keeps them, a restart would write them anew.
-    let before: Vec<String> = std::fs::read_to_string(d.join("killed/metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .map(str::to_string)
-        .collect();
-    let r1 = resume(1);
-    let r0 = resume(0);
-    let (o0, o1) = (
-        finish(r0, Duration::from_secs(120)),
-        finish(r1, Duration::from_secs(60)),
-    );
-    assert!(o0.status.success(), "rank 0: {}", text(&o0));
-    assert!(o1.status.success(), "rank 1: {}", text(&o1));
-    assert_eq!(losses(&d.join("killed")).len(), 3);
-    // Resumed on two processes, the run is the one-process run never interrupted: the same
-    // losses epoch by epoch and the same weights, to what two processes' sums round to (the
-    // learning-rate schedule does not depend on the epochs asked for before its decay starts).
-    // (Their records are read back and written again, so compare their wall times, which a
-    // rerun of those epochs could not reproduce.)
-    let after = std::fs::read_to_string(d.join("killed/metrics.jsonl")).unwrap();
-    let seconds = |line: &str| -> f64 {
-        serde_json::from_str::<serde_json::Value>(line).unwrap()["seconds"]
-            .as_f64()
-            .unwrap()
-    };
-    for (b, a) in before.iter().zip(after.lines()) {
-        assert_eq!(
-            seconds(b),
-            seconds(a),
-            "the resume ran an epoch before the kill again"
-        );
-    }
-    let resumed = losses(&d.join("killed"));
-    for (ra, rb) in a.iter().zip(&resumed) {
-        for (x, y) in ra.iter().zip(rb) {
-            assert!(close(*x, *y), "one process {ra:?} vs resumed on two {rb:?}");
-        }
-    }
-    let resumed = training_sdf(&d.join("killed"), &scans);
-    for (x, y) in training_sdf(&d.join("one"), &scans).iter().zip(resumed) {
-        assert!(
-            (x - y).abs() < 1e-5,
-            "sdf {x} one process vs {y} resumed on two"
-        );
-    }
+    assert!(!d.join("run").exists(), "nothing written");
 }
 
-/// Epochs in a run's metrics so far.
-fn json_epochs(run: &Path) -> usize {
-    losses(run).len()
+#[cfg(feature = "mpi")]
+mod mpi {
+    use super::*;
+    use common::{imface, small_config, synth, training_sdf};
+    use std::io::Read;
+    use std::process::{Child, Stdio};
+    use std::sync::{Arc, Mutex};
+    use std::time::{Duration, Instant};
+
+    /// Preprocessed samples of two synthetic people in two expressions, in `d/samples`.
+    fn samples(d: &Path) -> std::path::PathBuf {
+        synth(&d.join("scans"), "2", "neutral,smile");
+        let config = small_config(d);
+        let o = imface(&[
+            "preprocess",
+            "--input",
+            d.join("scans").to_str().unwrap(),
+            "--out",
+            d.join("samples").to_str().unwrap(),
+            "--config",
+            config.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        d.join("samples")
+    }
+
+    /// `mpiexec` with one `imface` argument list per rank (MPI's `a : b` form for several).
+    fn launch(ranks: &[Vec<String>]) -> Launched {
+        let mut cmd = Command::new("mpiexec");
+        for (i, a) in ranks.iter().enumerate() {
+            if i > 0 {
+                cmd.arg(":");
+            }
+            cmd.args(["-n", "1", env!("CARGO_BIN_EXE_imface")]).args(a);
+        }
+        let mut child = cmd
+            .env_remove("IMFACE_ICT")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("mpiexec runs (install MPICH: apt-get install mpich libmpich-dev)");
+        let output = Arc::new(Mutex::new(String::new()));
+        let readers = [
+            Box::new(child.stdout.take().unwrap()) as Box<dyn Read + Send>,
+            Box::new(child.stderr.take().unwrap()),
+        ]
+        .into_iter()
+        .map(|mut pipe| {
+            let output = output.clone();
+            std::thread::spawn(move || {
+                let mut buf = [0u8; 4096];
+                while let Ok(n) = pipe.read(&mut buf) {
+                    if n == 0 {
+                        break;
+                    }
+                    output
+                        .lock()
+                        .unwrap()
+                        .push_str(&String::from_utf8_lossy(&buf[..n]));
+                }
+            })
+        })
+        .collect();
+        Launched {
+            child,
+            output,
+            readers,
+        }
+    }
+
+    struct Launched {
+        child: Child,
+        output: Arc<Mutex<String>>,
+        readers: Vec<std::thread::JoinHandle<()>>,
+    }
+
+    impl Launched {
+        fn so_far(&self) -> String {
+            self.output.lock().unwrap().clone()
+        }
+
+        /// Waits for the job's end (failing the test past `limit`): its status and output.
+        fn finish(mut self, limit: Duration) -> (std::process::ExitStatus, String) {
+            let start = Instant::now();
+            let status = loop {
+                if let Some(s) = self.child.try_wait().unwrap() {
+                    break s;
+                }
+                if start.elapsed() > limit {
+                    self.child.kill().ok();
+                    panic!("the job hung for more than {limit:?}: {}", self.so_far());
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            };
+            for r in self.readers.drain(..) {
+                r.join().unwrap();
+            }
+            (status, self.so_far())
+        }
+    }
+
+    /// (total, terms) per epoch of a run.
+    fn losses(run: &Path) -> Vec<Vec<f64>> {
+        std::fs::read_to_string(run.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let v: serde_json::Value = serde_json::from_str(l).unwrap();
+                let m = v.as_object().unwrap();
+                // Every number but the timings: the total and each term.
+                m.iter()
+                    .filter(|(k, _)| {
+                        !["epoch", "lr", "seconds", "points_per_second"].contains(&k.as_str())
+                    })
+                    .map(|(_, v)| v.as_f64().unwrap())
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1e-3)
+    }
+
+    /// Rank `rank`'s process id from rank 0's roll call, once it is printed.
+    fn pid_of(job: &Launched, rank: usize) -> Option<String> {
+        let out = job.so_far();
+        let line = out
+            .lines()
+            .find(|l| l.starts_with(&format!("rank {rank} of 2: pid ")))?;
+        Some(line.split_whitespace().nth(5)?.to_string())
+    }
+
+    #[test]
+    fn two_ranks_train_as_one_and_fail_and_resume_together() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let data = samples(d);
+
+        // One process (MPI started alone, a world of one).
+        let one = args(&data, &d.join("one"), "3");
+        let one: Vec<&str> = one.iter().map(String::as_str).collect();
+        let o = imface(&one);
+        assert!(o.status.success(), "{}", text(&o));
+        assert!(!text(&o).contains("MPI ranks"), "{}", text(&o));
+
+        // Two ranks, rank 1 given its own --out (only rank 0 writes).
+        let job = launch(&[
+            args(&data, &d.join("two"), "3"),
+            args(&data, &d.join("rank1"), "3"),
+        ]);
+        let (status, out) = job.finish(Duration::from_secs(300));
+        assert!(status.success(), "{out}");
+        assert!(out.contains("training on 2 MPI ranks"), "{out}");
+        assert!(out.contains("rank 1: trained 3 epochs"), "{out}");
+        assert!(!d.join("rank1").exists(), "only rank 0 writes the run");
+        let (a, b) = (losses(&d.join("one")), losses(&d.join("two")));
+        assert_eq!((a.len(), b.len()), (3, 3));
+        for (ra, rb) in a.iter().zip(&b) {
+            for (x, y) in ra.iter().zip(rb) {
+                assert!(close(*x, *y), "losses {ra:?} vs {rb:?}");
+            }
+        }
+        // The weights agree to 1e-5 through what they compute: SDF values (in units of the
+        // crop radius, 100 mm) at points through the unit ball.
+        let scans = ["001/neutral", "001/smile", "002/neutral", "002/smile"];
+        let two = training_sdf(&d.join("two"), &scans);
+        for (x, y) in training_sdf(&d.join("one"), &scans).iter().zip(two) {
+            assert!((x - y).abs() < 1e-5, "sdf {x} vs {y}");
+        }
+
+        // Rank 1 killed after the first epoch: the job ends (no rank waits on it), and rank
+        // 0's roll call lists the process id the launcher reports.
+        let job = launch(&[
+            args(&data, &d.join("killed"), "400"),
+            args(&data, &d.join("rank1"), "400"),
+        ]);
+        let start = Instant::now();
+        let pid = loop {
+            if let Some(pid) = pid_of(&job, 1).filter(|_| d.join("killed/metrics.jsonl").is_file())
+            {
+                break pid;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(120),
+                "no epoch finished: {}",
+                job.so_far()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        let killed = Command::new("kill").args(["-9", &pid]).status().unwrap();
+        assert!(killed.success());
+        let (status, out) = job.finish(Duration::from_secs(60));
+        assert!(!status.success(), "{out}");
+        assert!(
+            out.contains(&format!("rank 1 of 2: pid {pid} on ")),
+            "the roll call names the rank: {out}"
+        );
+        assert!(
+            out.contains(&format!("train --resume {}", d.join("killed").display())),
+            "{out}"
+        );
+        assert!(
+            out.matches(pid.as_str()).count() >= 2,
+            "the launcher reports the killed pid: {out}"
+        );
+
+        // Both resume from rank 0's checkpoint and finish; rank 1 reads the config rank 0
+        // sends (its working directory holds no run).
+        let done = losses(&d.join("killed")).len();
+        assert!(done < 3, "the kill came after epoch {done}");
+        // The epochs finished before the kill, as written then (with their wall times): a
+        // resume keeps them, a restart would write them anew.
+        let before: Vec<String> = std::fs::read_to_string(d.join("killed/metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .map(str::to_string)
+            .collect();
+        let resume = |run: &Path| -> Vec<String> {
+            vec![
+                "train".into(),
+                "--resume".into(),
+                run.display().to_string(),
+                "--epochs".into(),
+                "3".into(),
+            ]
+        };
+        let job = launch(&[resume(&d.join("killed")), resume(&d.join("elsewhere"))]);
+        let (status, out) = job.finish(Duration::from_secs(120));
+        assert!(status.success(), "{out}");
+        assert_eq!(losses(&d.join("killed")).len(), 3);
+        assert!(!d.join("elsewhere").exists());
+        // Resumed on two ranks, the run is the one-process run never interrupted: the same
+        // losses epoch by epoch and the same weights, to what two ranks' sums round to (the
+        // learning-rate schedule does not depend on the epochs asked for before its decay
+        // starts). The records before the kill keep their wall times.
+        let after = std::fs::read_to_string(d.join("killed/metrics.jsonl")).unwrap();
+        let seconds = |line: &str| -> f64 {
+            serde_json::from_str::<serde_json::Value>(line).unwrap()["seconds"]
+                .as_f64()
+                .unwrap()
+        };
+        for (b, a) in before.iter().zip(after.lines()) {
+            assert_eq!(
+                seconds(b),
+                seconds(a),
+                "the resume ran an epoch before the kill again"
+            );
+        }
+        let resumed = losses(&d.join("killed"));
+        for (ra, rb) in a.iter().zip(&resumed) {
+            for (x, y) in ra.iter().zip(rb) {
+                assert!(close(*x, *y), "one process {ra:?} vs resumed on two {rb:?}");
+            }
+        }
+        let resumed = training_sdf(&d.join("killed"), &scans);
+        for (x, y) in training_sdf(&d.join("one"), &scans).iter().zip(resumed) {
+            assert!(
+                (x - y).abs() < 1e-5,
+                "sdf {x} one process vs {y} resumed on two"
+            );
+        }
+    }
+
+    #[test]
+    fn a_rank_with_other_settings_or_no_data_ends_the_job_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let data = samples(d);
+
+        // Another seed on rank 1: every rank names rank 1, and nothing is written.
+        let mut other = args(&data, &d.join("rank1"), "2");
+        other.extend(["--set".into(), "optim.seed=7".into()]);
+        let job = launch(&[args(&data, &d.join("run"), "2"), other]);
+        let (status, out) = job.finish(Duration::from_secs(120));
+        assert!(!status.success(), "{out}");
+        assert!(
+            out.contains("rank 1 runs another config or other data than rank 0"),
+            "{out}"
+        );
+        assert!(out.contains("error on rank 1 of 2"), "{out}");
+        assert!(
+            !d.join("run/config.toml").exists(),
+            "the run is not started"
+        );
+
+        // Rank 1 cannot read its data while rank 0 waits for it: rank 1's error ends the job.
+        let missing = d.join("no-such-samples");
+        let job = launch(&[
+            args(&data, &d.join("run2"), "2"),
+            args(&missing, &d.join("rank1"), "2"),
+        ]);
+        let (status, out) = job.finish(Duration::from_secs(120));
+        assert!(!status.success(), "{out}");
+        assert!(out.contains("error on rank 1 of 2"), "{out}");
+        assert!(out.contains("no-such-samples"), "{out}");
+    }
 }

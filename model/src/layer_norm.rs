@@ -39,7 +39,7 @@ use crate::fusion::LAYER_NORM_EPS;
 
 /// The fused LayerNorm-LeakyReLU ops, per backend. Shapes: `z [B, 1, N, H]`, `bias`, `gamma`,
 /// `beta [H]`, cotangents `[B, R, N, H]`.
-#[backend_extension(Flex, Cube: cfg(feature = "wgpu"), Autodiff)]
+#[backend_extension(Flex, Cube: cfg(imface_gpu), Autodiff)]
 pub trait LayerNormBackend: Backend {
     /// x = LeakyReLU(gamma LayerNorm(z + bias) + beta).
     fn norm_act(
@@ -112,7 +112,7 @@ pub trait LayerNormBackend: Backend {
     }
 }
 
-#[cfg(feature = "wgpu")]
+#[cfg(imface_gpu)]
 impl LayerNormBackend for burn::backend::Cube {}
 
 /// flex runs the kernels on its own buffers (f32 and f64; other dtypes through the host copy).

@@ -58,3 +58,16 @@ pub mod temp_net;
 pub use config::ModelConfig;
 pub use embeddings::Embeddings;
 pub use imface::{Conditioned, ImFace, ImFaceOutput, Warp};
+
+/// Every GPU build implements every fused op for Cube (the device type of every CubeCL
+/// runtime): the ops' `#[backend_extension]` lists route Cube under `cfg(imface_gpu)` (set by
+/// `build.rs` for any GPU feature), and this fails to compile where an implementation is
+/// missing. `tests/extension_lists.rs` checks that each list names Cube under that condition.
+#[cfg(imface_gpu)]
+const _: fn() = || {
+    fn fused<B: sine::SineBackend + matmul::MatmulBackend + layer_norm::LayerNormBackend>() {}
+    fused::<burn::backend::Cube>();
+};
+
+#[cfg(all(any(feature = "wgpu", feature = "cuda"), not(imface_gpu)))]
+compile_error!("a GPU feature is on but build.rs did not set imface_gpu");

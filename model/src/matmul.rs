@@ -22,7 +22,7 @@ use burn::backend::{Backend, Dispatch, TensorMetadata, backend_extension, tensor
 use burn::tensor::Tensor;
 
 /// Batched products `lhs [.., M, K] rhs [.., K, N]` with broadcast batch dimensions.
-#[backend_extension(Flex, Cube: cfg(feature = "wgpu"), Autodiff)]
+#[backend_extension(Flex, Cube: cfg(imface_gpu), Autodiff)]
 pub trait MatmulBackend: Backend {
     /// The product; under autodiff a tracked op with the backward described in the module.
     fn matmul(lhs: FloatTensor<Self>, rhs: FloatTensor<Self>) -> FloatTensor<Self> {
@@ -40,7 +40,7 @@ pub trait MatmulBackend: Backend {
     }
 }
 
-#[cfg(feature = "wgpu")]
+#[cfg(imface_gpu)]
 impl MatmulBackend for burn::backend::Cube {}
 
 impl MatmulBackend for burn::backend::Flex {

@@ -28,7 +28,7 @@ use burn::backend::{Backend, Dispatch, backend_extension, tensor::FloatTensor};
 use burn::tensor::Tensor;
 
 /// The fused trigonometric ops, per backend.
-#[backend_extension(Flex, Cube: cfg(feature = "wgpu"), Autodiff)]
+#[backend_extension(Flex, Cube: cfg(imface_gpu), Autodiff)]
 pub trait SineBackend: Backend {
     /// (sin u, cos u), not differentiable (backends' own use).
     fn sin_cos(u: FloatTensor<Self>) -> (FloatTensor<Self>, FloatTensor<Self>) {
@@ -78,7 +78,7 @@ fn composed_mul_cos_backward<B: Backend>(
     )
 }
 
-#[cfg(feature = "wgpu")]
+#[cfg(imface_gpu)]
 impl SineBackend for burn::backend::Cube {}
 
 impl SineBackend for burn::backend::Flex {

@@ -1,12 +1,23 @@
-//! `imface train`: train an ImFace model from a run config.
+//! `imface train`: train an ImFace model from a run config, in one process or, built with the
+//! `mpi` feature, in every process of an MPI launch (`mpiexec -n N imface train ...`).
 use anyhow::{Result, bail};
 use imface_train::config::Override;
-use imface_train::distributed::NodeSpec;
+use imface_train::distributed::{Group, Launch};
 use imface_train::{TrainConfig, TrainOptions, train};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// What `imface train --help` says about several processes.
+const SEVERAL_PROCESSES: &str = "\
+On several processes or machines (a build with `--features mpi`; MPI gives each its rank):
+  mpiexec -n 4 imface train --config configs/paper.toml --data DIR --out RUN
+  mpiexec -f hostfile -n 8 imface train ...      (across machines; MPICH)
+  srun -n 8 imface train ...                     (under SLURM)
+Every rank needs the data at its --data path; rank 0 alone writes RUN. If a rank stops, MPI
+ends the job: continue it with the same launch and `imface train --resume RUN`.";
+
 #[derive(clap::Args)]
+#[command(after_help = SEVERAL_PROCESSES)]
 pub struct TrainArgs {
     /// The run config (configs/*.toml). Not needed with --resume.
     #[arg(long)]
@@ -39,19 +50,6 @@ pub struct TrainArgs {
     /// Any key: --set section.key=value (repeatable).
     #[arg(long = "set")]
     pub set: Vec<String>,
-    /// Train with this many processes (on one machine or several), each computing its share
-    /// of every batch; start one per --node-rank with the same other arguments.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
-    pub nodes: u32,
-    /// This process's rank, 0 to --nodes - 1; rank 0 coordinates and writes the run.
-    #[arg(long, default_value_t = 0)]
-    pub node_rank: u32,
-    /// Rank 0's HOST:PORT (rank 0 listens there; the others connect to it).
-    #[arg(long)]
-    pub coordinator: Option<String>,
-    /// Seconds to wait for the other processes (joining, and each step) before failing.
-    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(1..))]
-    pub node_timeout: u64,
 }
 
 pub fn run(a: &TrainArgs) -> Result<ExitCode> {
@@ -105,31 +103,87 @@ pub fn run(a: &TrainArgs) -> Result<ExitCode> {
             format!("optim.init_from={:?}", dir.display().to_string()),
         ));
     }
-    let cfg = TrainConfig::load(&path, &overrides)?;
-    let node = (a.nodes > 1).then(|| NodeSpec {
-        nodes: a.nodes as usize,
-        rank: a.node_rank as usize,
-        coordinator: a.coordinator.clone().unwrap_or_default(),
-        timeout: std::time::Duration::from_secs(a.node_timeout),
-    });
-    if node.is_none() && a.node_rank != 0 {
-        bail!("--node-rank {} needs --nodes N above it", a.node_rank);
+    let launch = Launch::join()?;
+    let group = launch.group();
+    let result = train_in(&group, &path, &overrides, a.resume.is_some());
+    match result {
+        Err(e) => {
+            // On several ranks the error ends the whole job, naming this rank.
+            group.abort_job(&format!("{e:#}"));
+            Err(e)
+        }
+        Ok((cfg, summary)) => {
+            if !group.is_coordinator() {
+                println!(
+                    "rank {}: trained {} epochs; rank 0 wrote the run",
+                    group.rank(),
+                    summary.epochs
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
+            report(&cfg, &summary);
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// The config (on several ranks, the text rank 0 reads, so that a resume needs the run
+/// directory on rank 0's machine only) and the training.
+fn train_in(
+    group: &Group,
+    path: &std::path::Path,
+    overrides: &[Override],
+    resume: bool,
+) -> Result<(TrainConfig, imface_train::TrainSummary)> {
+    let origin = path.display().to_string();
+    let text = if group.is_coordinator() {
+        std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("cannot read config {origin}: {e}"))
+    } else {
+        Ok(String::new())
+    };
+    let text = if group.size() == 1 {
+        text?
+    } else {
+        // A leading byte says whether the text follows (rank 0 read it) or rank 0 failed.
+        let message = match &text {
+            Ok(t) => [b"1", t.as_bytes()].concat(),
+            Err(_) => b"0".to_vec(),
+        };
+        let shared = group.broadcast(message)?;
+        match (text, shared.split_first()) {
+            (Err(e), _) => return Err(e),
+            (Ok(_), Some((b'1', rest))) => String::from_utf8(rest.to_vec())?,
+            (Ok(_), _) => bail!("rank 0 could not read its config {origin}"),
+        }
+    };
+    let cfg = TrainConfig::parse(&text, &origin, overrides)?;
+    if group.size() > 1 {
+        let roll = group.roll_call()?;
+        if group.is_coordinator() {
+            eprintln!(
+                "training on {} MPI ranks:\n{roll}\nIf a rank stops, MPI ends the job (the \
+                 launcher names its process id, listed above); continue it with the same launch \
+                 and `imface train --resume {}`",
+                group.size(),
+                cfg.output.dir.display()
+            );
+        }
     }
     let summary = train(
         &cfg,
         &TrainOptions {
-            resume: a.resume.is_some(),
-            progress: true,
-            node,
+            resume,
+            // One bar, rank 0's, for the job.
+            progress: group.is_coordinator(),
+            group: *group,
         },
     )?;
-    if a.node_rank != 0 {
-        println!(
-            "rank {}: trained {} epochs; rank 0 wrote the run",
-            a.node_rank, summary.epochs
-        );
-        return Ok(ExitCode::SUCCESS);
-    }
+    Ok((cfg, summary))
+}
+
+/// What a finished run prints.
+fn report(cfg: &TrainConfig, summary: &imface_train::TrainSummary) {
     println!(
         "trained {} epochs ({} steps) in {:.1} s, {:.0} points/s; final loss {:.4e}; run in {}",
         summary.epochs,
@@ -139,5 +193,4 @@ pub fn run(a: &TrainArgs) -> Result<ExitCode> {
         summary.final_total,
         cfg.output.dir.display()
     );
-    Ok(ExitCode::SUCCESS)
 }

@@ -491,7 +491,7 @@ fn train_stage(a: &DemoOptions, run: &Path) -> Result<()> {
         &TrainOptions {
             resume,
             progress: true,
-            node: None,
+            group: Default::default(),
         },
     )?;
     println!(

@@ -17,7 +17,7 @@ use crate::batcher::Batcher;
 use crate::checkpoint::{self, CheckpointPolicy, TrainState};
 use crate::config::TrainConfig;
 use crate::dataset::TrainingSet;
-use crate::distributed::{Group, NodeSpec, flatten, unflatten};
+use crate::distributed::{Group, flatten, unflatten};
 use crate::metrics::{EpochMetrics, TERMS};
 use crate::trainable::Trainable;
 use crate::warm_start::warm_start;
@@ -42,16 +42,15 @@ pub use imface_run::load::{load_trained, load_trained_from, seeded};
 /// Points per part of a batch: bounds the memory autodiff holds per thread.
 const PART_POINTS: usize = 16_384;
 
-/// How a run is started: fresh or resumed, with or without a bar, on which node.
+/// How a run is started: fresh or resumed, with or without a bar, in which processes.
 #[derive(Debug, Clone, Default)]
 pub struct TrainOptions {
     /// Continue from the run directory's last checkpoint.
     pub resume: bool,
     /// Show a progress bar.
     pub progress: bool,
-    /// This process's place in a run over several processes ([`crate::distributed`]);
-    /// `None` for a run of one process.
-    pub node: Option<NodeSpec>,
+    /// The processes of the run ([`crate::distributed`]); the default is one process.
+    pub group: Group,
 }
 
 /// A finished run's summary (`summary.json`).
@@ -132,7 +131,6 @@ impl EpochSums {
 pub struct Trainer {
     cfg: TrainConfig,
     set: TrainingSet,
-    node: NodeSpec,
     group: Group,
     devices: Vec<burn::tensor::Device>,
     plain: burn::tensor::Device,
@@ -141,7 +139,7 @@ pub struct Trainer {
     model: Option<Trainable>,
     optim: ModuleOptimizer,
     state: TrainState,
-    /// The core count that decides how batches are cut into parts: rank 0's on every node.
+    /// The core count that decides how batches are cut into parts: rank 0's on every rank.
     partition_threads: usize,
     policy: CheckpointPolicy,
     /// A resumed run's config as it now trains (`--epochs`, `--set`), when it differs from
@@ -153,21 +151,15 @@ pub struct Trainer {
 
 impl Trainer {
     /// Opens the run `cfg` describes: a fresh one (warm-started when `optim.init_from` names a
-    /// run, its run directory created and its inputs written), or with `opts.resume` the newest usable checkpoint of it; on several nodes,
-    /// rank 0's state on every node.
+    /// run, its run directory created and its inputs written), or with `opts.resume` the newest usable checkpoint of it; on several ranks,
+    /// rank 0's state on every rank.
     pub fn open(cfg: &TrainConfig, opts: &TrainOptions) -> Result<Trainer> {
         let run = cfg.output.dir.as_path();
         let epochs_wanted = cfg.optim.epochs;
-        let node = opts.node.clone().unwrap_or(NodeSpec {
-            nodes: 1,
-            rank: 0,
-            coordinator: String::new(),
-            timeout: std::time::Duration::from_secs(300),
-        });
-        node.validate()?;
-        // Only rank 0 reads and writes the run directory; the others get its weights over the
-        // network and write nothing.
-        let writes = node.rank == 0;
+        let group = opts.group;
+        // Only rank 0 reads and writes the run directory; the others get its weights through
+        // MPI and write nothing.
+        let writes = group.is_coordinator();
         let has_checkpoint = run.join(checkpoint::DIR).join(checkpoint::LATEST).is_file();
         if writes && !opts.resume && (has_checkpoint || run.join(MODEL).is_file()) {
             bail!(
@@ -184,7 +176,7 @@ impl Trainer {
         let set = TrainingSet::load(&cfg.data)?;
         let (resolved, fingerprint) = resolve(cfg, &set);
         let model_cfg = resolved.model.clone();
-        let mut group = Group::connect(&node, &fingerprint)?;
+        group.check_same(&fingerprint)?;
 
         imface_model::backend::tune_allocator();
         let devices = devices(cfg)?;
@@ -216,14 +208,13 @@ impl Trainer {
             write_inputs(run, &resolved, &set, landmarks)?;
         }
         let mut partition_threads = imface_model::parallel::threads();
-        if node.nodes > 1 {
+        if group.size() > 1 {
             (partition_threads, model, optim, state) =
-                from_rank_zero(&mut group, partition_threads, model, optim, state)?;
+                from_rank_zero(&group, partition_threads, model, optim, state)?;
         }
         let mut trainer = Trainer {
             cfg: cfg.clone(),
             set,
-            node,
             group,
             devices,
             plain,
@@ -269,7 +260,7 @@ impl Trainer {
     }
 
     /// One step of `epoch`: the batch of `scans` (its `index`-th), forward and backward on the
-    /// threads and devices (see imface_model::parallel), gradients summed over the nodes,
+    /// threads and devices (see imface_model::parallel), gradients summed over the ranks,
     /// Adam.
     pub fn step(&mut self, epoch: usize, index: usize, scans: &[usize]) -> Result<StepLoss> {
         let lr = self.cfg.optim.schedule().at(epoch);
@@ -282,9 +273,9 @@ impl Trainer {
             .map(|(s, c)| model.codes.expression_index(*s, *c))
             .collect();
         let b = scans.len();
-        let (node, devices) = (&self.node, &self.devices);
+        let (group, devices) = (&self.group, &self.devices);
         // The batch cut into parts as one process would cut it (on rank 0's core count),
-        // for the threads and devices; a node computes every `nodes`-th part, so the run
+        // for the threads and devices; a rank computes every N-th part of N ranks, so the run
         // sums exactly the parts' gradients of a one-process run. `first` counts in the
         // whole batch.
         let points_per_scan = self.cfg.data.points_per_scan;
@@ -294,7 +285,7 @@ impl Trainer {
             .split(count.max(devices.len()))
             .into_iter()
             .enumerate()
-            .filter(|(j, _)| j % node.nodes == node.rank)
+            .filter(|(j, _)| j % group.size() == group.rank())
             .map(|(_, part)| part)
             .collect();
         let term_sums = Mutex::new([0f64; TERMS.len()]);
@@ -322,8 +313,8 @@ impl Trainer {
             })
         };
         let mut terms = term_sums.into_inner().expect("no thread panicked");
-        let (grads, total) = if self.node.nodes > 1 {
-            // Gradients, term sums and the total summed over the nodes.
+        let (grads, total) = if self.group.size() > 1 {
+            // Gradients, term sums and the total summed over the ranks: one flat buffer.
             let mut all = flatten(self.model(), &grads);
             let n = all.len();
             all.extend(terms);
@@ -393,7 +384,11 @@ impl Trainer {
             .zip(&m.terms)
             .map(|(t, v)| format!("{t}={v:.3e}"))
             .collect();
+        // Rank 0's line stands for every rank's (they hold the same numbers).
         self.bar.suspend(|| {
+            if !writes {
+                return;
+            }
             tracing::info!(
                 epoch = epoch + 1,
                 of = epochs,
@@ -439,7 +434,7 @@ impl Trainer {
 
     /// Only rank 0 reads and writes the run directory.
     fn writes(&self) -> bool {
-        self.node.rank == 0
+        self.group.is_coordinator()
     }
 
     /// Writes the finished run (the model, the loss plot, `summary.json`) on rank 0, and
@@ -547,9 +542,9 @@ fn write_inputs(
 }
 
 /// Rank 0's core count (which decides how batches are cut into parts), weights, optimiser
-/// state and progress (fresh or resumed) on every node; rank 0 sends its own.
+/// state and progress (fresh or resumed) on every rank; rank 0 sends its own.
 fn from_rank_zero(
-    group: &mut Group,
+    group: &Group,
     threads: usize,
     model: Trainable,
     optim: ModuleOptimizer,
@@ -637,7 +632,7 @@ fn fresh_model(
     .train()
 }
 
-/// `cfg` with the code counts of `set` filled in, and the fingerprint that every node of a run
+/// `cfg` with the code counts of `set` filled in, and the fingerprint that every rank of a run
 /// must share: the same config (its run directory aside) on the same scans.
 fn resolve(cfg: &TrainConfig, set: &TrainingSet) -> (TrainConfig, String) {
     let mut resolved = cfg.clone();

@@ -207,7 +207,7 @@ fn resume_matches_an_uninterrupted_run() {
         &TrainOptions {
             resume: true,
             progress: false,
-            node: None,
+            group: Default::default(),
         },
     )
     .unwrap();
@@ -252,7 +252,7 @@ fn resume_matches_an_uninterrupted_run() {
             &TrainOptions {
                 resume: true,
                 progress: false,
-                node: None,
+                group: Default::default(),
             },
         )
     };

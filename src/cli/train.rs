@@ -34,8 +34,9 @@ pub struct TrainArgs {
     /// flex, wgpu or cuda (overrides backend.kind).
     #[arg(long)]
     pub backend: Option<String>,
-    /// Data parallelism over devices, e.g. `wgpu:0,wgpu:1` (overrides backend.devices): each
-    /// batch is split over them and the gradients summed on the first.
+    /// Data parallelism over the devices of this process, e.g. `cuda:0,cuda:1` (overrides
+    /// backend.devices): each batch is split over them and the gradients summed on the first
+    /// (by NCCL on CUDA GPUs, else through host memory).
     #[arg(long, value_delimiter = ',')]
     pub devices: Vec<String>,
     /// Continue the run in this directory from its last checkpoint, with the run's own

@@ -180,6 +180,17 @@ impl Trainer {
 
         imface_model::backend::tune_allocator();
         let devices = devices(cfg)?;
+        if devices.len() > 1 {
+            let how = if imface_model::parallel::has_native_collective(&devices) {
+                "on the GPUs by Burn's collective (NCCL)"
+            } else {
+                "through host memory on the first"
+            };
+            tracing::info!(
+                devices = devices.len(),
+                "each batch split over the devices, gradients summed {how}"
+            );
+        }
         let plain = devices[0].clone();
         let mut model = fresh_model(&model_cfg, &set, cfg.optim.seed, &plain);
         let mut optim = AdamConfig::new().init();

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """The `.npy` fixtures of data/tests/independent_references.rs, written by numpy itself.
 
-The README promises that `numpy.load` reads the sample files of the preprocessing pipeline,
+docs/scans-and-preprocessing.md promises that `numpy.load` reads the sample files of the
+preprocessing pipeline,
 and the project owns its `.npy` reader and writer (data/src/io/npy.rs). Tested only against
 each other, a reader and writer can agree on a format numpy does not; these fixtures check
 both directions against numpy:

@@ -12,7 +12,7 @@
 //! drawn from that measurement at the same settings, and well under what the transfer becomes
 //! when the warps are ignored (as a correspond whose warps returned their input would give).
 //!
-//! A scan's fit does not depend on its group (README, "Fitting and inference"): scans fitted
+//! A scan's fit does not depend on its group (docs/fitting.md): scans fitted
 //! together share each step but each has its own loss, so a scan fitted in a group gets the
 //! codes it gets alone where the step is split into the same parts, and otherwise differs only
 //! by the f32 rounding that Adam carries, far less than from another scan's fit.
@@ -32,7 +32,7 @@ use truth::{Kind, Stats, pooled};
 const MARGIN: f64 = 1.3;
 
 /// `imface fit` settings of both tests: the default fit at 150 steps instead of 225 (which
-/// README documents as nearly as close), so the tests run in about a minute.
+/// docs/shipped-model.md documents as nearly as close), so the tests run in about a minute.
 const STEPS: &str = "steps=150";
 
 // The figures of `scripts/correspondence-study test` (these settings: 901-902 x neutral,

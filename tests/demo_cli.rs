@@ -169,7 +169,7 @@ fn the_demo_runs_every_stage_reports_four_methods_and_a_rerun_reuses_them() {
     );
     // The methods' order at this size: the shipped model refined on each scan, then by its
     // codes alone, then PCA, then the tiny network trained for two epochs on two identities
-    // (at the demo's full size that network comes before PCA: README, "The shipped model").
+    // (at the demo's full size that network comes before PCA: QUALITY.md, "The runs").
     // Each step is asserted with a margin of about half the gap measured at this size
     // (QUALITY.md, "Tests that prove it").
     let [refined, codes, pca, own] =

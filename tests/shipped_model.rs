@@ -168,11 +168,10 @@ fn a_refined_fit_of_the_held_out_scan_lands_under_its_own_bound() {
 
 /// A scan the model was trained on, fitted anew by its codes alone (`--codes-only`), comes back
 /// about as close as its own training codes do; fitted as `imface fit` does by default (the
-/// scan's generated weights refined with its codes), closer. The codes' fit of before 2026-12-20
-/// (noise around zero, lr 1e-2) carried the codes ten times further out than any training code
-/// and fitted this scan (001/jaw_left) 24 % worse than its training codes (0.452 against 0.366
-/// mm); the nearest training face at lr 3e-3 1 % better (0.362; 0.356 with 225 steps of 512
-/// points since 2026-12-21). QUALITY.md, "The codes' scale".
+/// scan's generated weights refined with its codes), closer. A codes' fit started from noise
+/// around zero at a high lr carried the codes far beyond every training code and fitted this
+/// scan (001/jaw_left) markedly worse than its training codes; started at the nearest training
+/// face it fits as well as they do (QUALITY.md, "The codes' scale").
 #[test]
 fn fits_its_own_training_scan_as_well_as_its_training_codes() {
     let (identity, expression) = (1, "jaw_left");

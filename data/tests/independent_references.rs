@@ -9,7 +9,8 @@
 //!   and a case whose counts follow from its construction;
 //! - `.npy` (`io::npy`): fixtures written by `numpy.save` (`scripts/npy-fixtures.py`, which
 //!   also checks with `numpy.load` the fixture written by the project's writer), so the
-//!   README's promise that numpy reads the sample files is tested against numpy itself.
+//!   promise of docs/scans-and-preprocessing.md that numpy reads the sample files is tested
+//!   against numpy itself.
 use glam::{DMat3, DVec3};
 use imface_data::TriMesh;
 use imface_data::io::npy::{Array2, npy_bytes, read_npy, write_npy};

@@ -66,8 +66,8 @@ enum Spread {
     /// As tasks of rayon's pool, one worker per core. The kernels inside a part (the fused
     /// sine and layer norm, gemm) are rayon tasks too, so both levels share the pool's workers.
     /// Parts on threads of their own would each hand their kernels to the same pool and wait:
-    /// twice as many threads as cores, trading places (measured: one scan's fit took ~1.3x as
-    /// long that way, a training step 1.1-1.5x; BENCHMARKS.md, 2026-12-21).
+    /// twice as many threads as cores, trading places (slower for fits and training steps
+    /// alike: BENCHMARKS.md, "the parts as tasks of rayon's pool").
     Pool,
     /// Each part on a thread of its own: parts on other devices, which mostly wait for them,
     /// all run at once instead of holding the CPU pool's workers.

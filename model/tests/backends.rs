@@ -140,7 +140,8 @@ fn wgpu_gradients_pass_the_f32_check() {
 /// With the template sphere (`ModelConfig::template_sphere`, on in `tiny`) wgpu's parameter
 /// gradients differed from flex's by a relative 1.3-4.1 on lavapipe, through a bug of Burn's
 /// CubeCL `sum_dim` in the backward of the sphere's channel sum: `wgpu_minimal.rs`, and the
-/// workaround `Jet::sum_channels`. Measured since: 2e-5 (README); bounded at five times that.
+/// workaround `Jet::sum_channels`. Measured since: 2e-5 (docs/training.md, "On GPUs and on
+/// several machines"); bounded at five times that.
 #[test]
 #[cfg_attr(
     not(feature = "wgpu"),

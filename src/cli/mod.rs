@@ -1,4 +1,4 @@
-//! Command-line interface: one module per subcommand. Exit status (README, "Exit status"):
+//! Command-line interface: one module per subcommand. Exit status (docs/commands.md):
 //! 0 success, 1 a fatal error (printed with its cause chain), 2 a usage error (clap's
 //! convention: an unknown flag, a missing or conflicting argument), 3 partial success (some
 //! scans failed, each named; the others are finished).

@@ -1,9 +1,9 @@
 //! Dense symmetric linear algebra for the baseline, on nalgebra: the eigen-decomposition of the
 //! Gram matrix of the training scans (one row and column per scan) and a Cholesky solve (the
-//! normal equations of fitting, at most 256 unknowns). The hand-written cyclic Jacobi this
-//! replaced was exact but O(n^3) per sweep with cache-missing strided updates: ~6 minutes at
-//! n = 1,000 and ~80 at 2,000 against nalgebra's 2.3 s and 23 s (measured 2026-12-16, one
-//! thread; faer is 6x faster still but adds ~5 minutes of cold build on 2 cores, nalgebra ~40 s).
+//! normal equations of fitting, at most 256 unknowns). A hand-written cyclic Jacobi is exact
+//! but O(n^3) per sweep with cache-missing strided updates, minutes to hours at the sizes of a
+//! large training set where nalgebra takes seconds; faer is faster still but costs minutes more
+//! of cold build (BENCHMARKS.md, "Crates weighed against hand-written modules").
 use nalgebra::{DMatrix, DVector};
 
 /// Eigenvalues (descending) and unit eigenvectors (`vectors[i]` belongs to

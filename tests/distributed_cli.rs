@@ -327,7 +327,7 @@ mod mpi {
         let d = dir.path();
         let data = samples(d);
 
-        // Another seed on rank 1: every rank names rank 1, and nothing is written.
+        // Another seed on rank 1: the ranks name rank 1, and nothing is written.
         let mut other = args(&data, &d.join("rank1"), "2");
         other.extend(["--set".into(), "optim.seed=7".into()]);
         let job = launch(&[args(&data, &d.join("run"), "2"), other]);
@@ -337,7 +337,11 @@ mod mpi {
             out.contains("rank 1 runs another config or other data than rank 0"),
             "{out}"
         );
-        assert!(out.contains("error on rank 1 of 2"), "{out}");
+        // Both ranks fail; the first to abort ends the other, maybe before it prints.
+        assert!(
+            out.contains("error on rank 0 of 2") || out.contains("error on rank 1 of 2"),
+            "{out}"
+        );
         assert!(
             !d.join("run/config.toml").exists(),
             "the run is not started"

@@ -59,7 +59,7 @@ fn loads_and_its_fingerprint_matches_its_card_and_codes() {
         std::fs::canonicalize(&dir).unwrap()
     );
     // Fitting raw scans prepares them as the training scans were.
-    let pre = dir.join(imface_train::trainer::PREPROCESS);
+    let pre = dir.join(imface_run::files::PREPROCESS);
     imface_data::preprocess::PreprocessConfig::load(&pre).unwrap_or_else(|e| panic!("{e}"));
 }
 

@@ -4,7 +4,7 @@
 use crate::error::{Context, Result};
 use crate::schedule::StepDecay;
 use imface_data::config_file;
-pub use imface_data::config_file::Override;
+use imface_data::config_file::Override;
 use imface_model::ModelConfig;
 use imface_model::losses::LossWeights;
 use serde::{Deserialize, Serialize};

@@ -1,9 +1,10 @@
 //! `imface train`: train an ImFace model from a run config, in one process or, built with the
 //! `mpi` feature, in every process of an MPI launch (`mpiexec -n N imface train ...`).
 use anyhow::{Result, bail};
-use imface_train::config::Override;
+use imface_data::config_file::Override;
+use imface_run::config::TrainConfig;
 use imface_train::distributed::{Group, Launch};
-use imface_train::{TrainConfig, TrainOptions, train};
+use imface_train::{TrainOptions, train};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -61,7 +62,7 @@ pub fn run(a: &TrainArgs) -> Result<ExitCode> {
                 format!("--resume {}", run.display()),
                 format!("output.dir={:?}", run.display().to_string()),
             ));
-            run.join(imface_train::trainer::CONFIG)
+            run.join(imface_run::files::CONFIG)
         }
         (None, Some(c)) => c.clone(),
         (None, None) => bail!("give --config FILE (or --resume RUN_DIR)"),

@@ -18,6 +18,7 @@ pub mod report;
 
 use anyhow::{Result, bail};
 use imface_data::ScanId;
+use imface_data::config_file::Override;
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::{IctKit, locate};
 use imface_data::io::{atomic, read_mesh};
@@ -36,9 +37,9 @@ use imface_infer::fit::FitConfig;
 use imface_infer::fit::run::{FitRunOptions, fit_run};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
-use imface_train::config::DEMO_CONFIG;
-use imface_train::config::Override;
-use imface_train::{TrainConfig, TrainOptions, train};
+use imface_run::config::DEMO_CONFIG;
+use imface_run::config::TrainConfig;
+use imface_train::{TrainOptions, train};
 use report::{Method, ReportContext, markdown, metrics_json};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -478,7 +479,7 @@ fn train_stage(a: &DemoOptions, run: &Path) -> Result<()> {
         Some(p) => TrainConfig::load(p, &overrides)?,
         None => TrainConfig::parse(DEMO_CONFIG, "configs/demo.toml", &overrides)?,
     };
-    if run.join(imface_train::trainer::MODEL).is_file() {
+    if run.join(imface_run::files::MODEL).is_file() {
         println!(
             "train: {} is finished; delete it to train again",
             run.display()

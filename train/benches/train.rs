@@ -8,8 +8,9 @@ use imface_data::ict::IctKit;
 use imface_data::preprocess::{PreprocessConfig, RunOptions, run};
 use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
-use imface_train::config::DEMO_CONFIG;
-use imface_train::{TrainConfig, TrainOptions, train};
+use imface_run::config::DEMO_CONFIG;
+use imface_run::config::TrainConfig;
+use imface_train::{TrainOptions, train};
 
 fn main() {
     let kit_dir = imface_data::ict::workspace_kit_dir();
@@ -49,7 +50,7 @@ fn main() {
             format!("optim.batch_scans={b}"),
             format!("optim.epochs={epochs}"),
         ];
-        let sets = sets.map(imface_train::config::Override::from);
+        let sets = sets.map(imface_data::config_file::Override::from);
         let cfg = TrainConfig::parse(DEMO_CONFIG, "configs/demo.toml", &sets).unwrap();
         let s = train(&cfg, &TrainOptions::default()).unwrap();
         let per_epoch = s.seconds / s.epochs as f64;

@@ -9,8 +9,8 @@ use imface_run::config::DataConfig;
 use imface_run::error::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
-pub use imface_data::preprocess::run::NEUTRAL;
-pub use imface_run::CodeNames;
+use imface_data::preprocess::run::NEUTRAL;
+use imface_run::CodeNames;
 
 /// One training scan in memory.
 pub struct TrainScan {

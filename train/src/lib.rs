@@ -2,7 +2,8 @@
 //! [`Trainer`] (open a fresh or resumed run, step, end each epoch, finish), checkpoints that
 //! survive a kill and the policy of when to write and how many to keep (`checkpoint`),
 //! per-epoch metrics and the loss plot, and training across processes (`distributed`). The run
-//! configuration and format are `imface-run`'s.
+//! configuration and format are `imface-run`'s (`imface_run::config::TrainConfig`, its files and
+//! loaders), used from there.
 //!
 //! The loop is written here rather than on burn-train's `Learner`: the
 //! auto-decoder codes (one z_exp per scan, one z_id per identity) are
@@ -22,7 +23,4 @@ pub mod plot;
 pub mod trainer;
 pub mod warm_start;
 
-// The run format lives in imface-run; these keep its items where training code looks.
-pub use config::TrainConfig;
-pub use imface_run::{config, schedule, trainable};
 pub use trainer::{TrainOptions, TrainSummary, Trainer, train};

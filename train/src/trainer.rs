@@ -15,11 +15,9 @@
 //! - `summary.json`: steps, seconds, final losses, points/s.
 use crate::batcher::Batcher;
 use crate::checkpoint::{self, CheckpointPolicy, TrainState};
-use crate::config::TrainConfig;
 use crate::dataset::TrainingSet;
 use crate::distributed::{Group, flatten, unflatten};
 use crate::metrics::{EpochMetrics, TERMS};
-use crate::trainable::Trainable;
 use crate::warm_start::warm_start;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
@@ -29,16 +27,18 @@ use imface_model::backend::{Precision, device, device_from_spec};
 use imface_model::losses::loss_terms;
 use imface_model::parallel::{gradients_across, parts_with};
 use imface_model::{Embeddings, ImFace};
+use imface_run::config::TrainConfig;
 use imface_run::error::{Context, Result, bail};
+use imface_run::files::{
+    CODES, CONFIG, METRICS, MODEL, PLOT, PREPROCESS, SUMMARY, TEMPLATE_LANDMARKS,
+};
+use imface_run::load::seeded;
+use imface_run::trainable::Trainable;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::sync::Mutex;
 use std::time::Instant;
 
-pub use imface_run::files::{
-    CODES, CONFIG, METRICS, MODEL, PLOT, PREPROCESS, SUMMARY, TEMPLATE_LANDMARKS,
-};
-pub use imface_run::load::{load_trained, load_trained_from, seeded};
 /// Points per part of a batch: bounds the memory autodiff holds per thread.
 const PART_POINTS: usize = 16_384;
 

@@ -9,7 +9,6 @@
 //! the same name, and the z_exp rows of scans (or, without extended expressions, expression
 //! categories) with the same name. Everything else keeps the seed's draw. The optimiser starts
 //! fresh: Adam's moments belong to the old run's schedule.
-use crate::trainable::Trainable;
 use burn::module::{Module, Param};
 use burn::store::ModuleRecord;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -19,6 +18,7 @@ use imface_run::CodeNames;
 use imface_run::error::{Context, Result, bail};
 use imface_run::files::PREPROCESS;
 use imface_run::load::load_trained;
+use imface_run::trainable::Trainable;
 use std::collections::HashMap;
 use std::path::Path;
 

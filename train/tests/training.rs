@@ -11,10 +11,11 @@ use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::{ImFace, ModelConfig};
 use imface_run::CodeNames;
+use imface_run::config::TrainConfig;
+use imface_run::load::{load_trained, seeded};
 use imface_train::metrics::TERMS;
-use imface_train::trainer::{load_trained, seeded};
 use imface_train::warm_start::warm_start;
-use imface_train::{TrainConfig, TrainOptions, Trainer, train};
+use imface_train::{TrainOptions, Trainer, train};
 use std::path::Path;
 use std::sync::OnceLock;
 
@@ -356,7 +357,7 @@ fn a_warm_start_takes_the_network_and_the_codes_it_shares() {
         ),
         &dev,
     );
-    let sdf = |m: &imface_train::trainable::Trainable, scan: usize, id: usize| {
+    let sdf = |m: &imface_run::trainable::Trainable, scan: usize, id: usize| {
         let (z_exp, z_id) = m.codes.lookup(&[scan], &[id]);
         to_vec(m.net.sdf(points.clone(), z_exp, z_id, &[false]))
     };
@@ -374,7 +375,7 @@ fn a_warm_start_takes_the_network_and_the_codes_it_shares() {
     );
     assert_eq!(to_vec(warm_codes.0.clone()), to_vec(cold_codes.0));
     assert_eq!(to_vec(warm_codes.1.clone()), to_vec(cold_codes.1));
-    let mixed = imface_train::trainable::Trainable {
+    let mixed = imface_run::trainable::Trainable {
         net: source.net.clone(),
         codes: warm_model.codes.clone(),
     };
@@ -495,7 +496,7 @@ fn the_code_lr_factor_scales_the_codes_steps_only() {
     // The default leaves the recorded config as it was; another factor is recorded.
     assert!(!one_toml.contains("code_lr_factor"), "{one_toml}");
     assert!(ten_toml.contains("code_lr_factor = 10.0"), "{ten_toml}");
-    let table = |m: &imface_train::trainable::Trainable| {
+    let table = |m: &imface_run::trainable::Trainable| {
         [
             to_vec(m.codes.expression.val()),
             to_vec(m.codes.identity.val()),
@@ -534,7 +535,7 @@ fn the_code_lr_factor_scales_the_codes_steps_only() {
         ),
         &dev,
     );
-    let sdf = |m: &imface_train::trainable::Trainable| {
+    let sdf = |m: &imface_run::trainable::Trainable| {
         let (z_exp, z_id) = start.codes.lookup(&[0], &[0]);
         to_vec(m.net.sdf(points.clone(), z_exp, z_id, &[false]))
     };

@@ -5,8 +5,8 @@ use imface_infer::codes::FaceCodes;
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::{Embeddings, ImFace};
-use imface_train::config::TrainConfig;
-use imface_train::dataset::CodeNames;
+use imface_run::config::TrainConfig;
+use imface_run::CodeNames;
 
 fn main() {
     let device = device(BackendKind::Flex, Precision::F32).expect("the flex backend");

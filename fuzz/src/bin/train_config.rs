@@ -1,4 +1,4 @@
-//! The training config and its `--set` overrides: `imface_train::config::TrainConfig::parse`.
+//! The training config and its `--set` overrides: `imface_run::config::TrainConfig::parse`.
 //! The input is the TOML text, then optionally NUL-separated overrides (`section.key=value`).
 //! Needs the `burn` feature.
 fn main() {
@@ -9,7 +9,7 @@ fn main() {
         let mut parts = text.split('\0');
         let toml = parts.next().unwrap_or("");
         let overrides: Vec<imface_data::config_file::Override> = parts.map(Into::into).collect();
-        if let Ok(c) = imface_train::config::TrainConfig::parse(toml, imface_fuzz::PATH, &overrides)
+        if let Ok(c) = imface_run::config::TrainConfig::parse(toml, imface_fuzz::PATH, &overrides)
         {
             let _ = c.to_toml();
             let _ = c.optim.schedule();

@@ -32,7 +32,7 @@ fn cropped_scan(dir: &Path, radius_mm: f64) {
 }
 
 /// Identity 901's neutral face uncropped, in the shipped model's normalised frame.
-fn true_face(dir: &Path) -> imface_data::TriMesh {
+fn true_face(dir: &Path) -> imface_geometry::TriMesh {
     let src = dir.join("synth/901/models_reg/1_neutral.obj");
     let mut mesh = read_mesh(&src).unwrap();
     let landmarks = Landmarks::read_coordinates(&src.with_extension("landmarks.txt")).unwrap();
@@ -47,7 +47,7 @@ fn true_face(dir: &Path) -> imface_data::TriMesh {
 }
 
 /// The share of `mesh`'s vertices farther than 10 mm from `truth`'s surface.
-fn far_share(mesh: &imface_data::TriMesh, truth: &imface_data::TriMesh) -> f64 {
+fn far_share(mesh: &imface_geometry::TriMesh, truth: &imface_geometry::TriMesh) -> f64 {
     let bvh = imface_geometry::partitioning::Bvh::new(truth);
     let far = mesh
         .vertices

@@ -4,9 +4,9 @@ mod common;
 
 use common::{held_out_neutral, imface, json, text};
 use glam::{DQuat, DVec3, EulerRot};
-use imface_data::TriMesh;
 use imface_data::io::{read_mesh, write_mesh};
 use imface_data::landmarks::Landmarks;
+use imface_geometry::TriMesh;
 use imface_geometry::registration::align::Similarity;
 use std::path::{Path, PathBuf};
 

@@ -12,8 +12,9 @@
 //! (QUALITY.md, "The floor and the outline").
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
-use imface_data::preprocess::layout::{MESH, read_summary};
-use imface_data::preprocess::run::Status;
+use imface_data::job::Status;
+use imface_data::mesh_file::MESH;
+use imface_data::preprocess::layout::read_summary;
 use imface_data::preprocess::sampling::signed_distance;
 use imface_geometry::partitioning::bvh::Bvh;
 use imface_geometry::{MeshOptions, mesh_sdf};

@@ -3,8 +3,9 @@
 //! blendshapes over one topology, in centimetres. imface uses its face area
 //! (vertices 0-9408), which comes first in the original files, so both the
 //! original kit and the cropped copy shipped beside this project load.
-use crate::{DataError, Landmarks, TriMesh, error::Result, io::obj::read_obj};
+use crate::{DataError, Landmarks, error::Result, io::obj::read_obj};
 use glam::DVec3;
+use imface_geometry::TriMesh;
 use rayon::prelude::*;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};

@@ -4,8 +4,9 @@
 //!
 //! ImFace uses five: the two outer eye corners, the nose tip and the two mouth
 //! corners, in that order (68-point Multi-PIE indices 36, 45, 30, 48, 54).
-use crate::{DataError, TriMesh, error::Result};
+use crate::{DataError, error::Result};
 use glam::DVec3;
+use imface_geometry::TriMesh;
 use std::path::Path;
 
 /// The 68-point indices of the five ImFace landmarks, in ImFace order.

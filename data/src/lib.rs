@@ -16,13 +16,12 @@ pub mod ict;
 pub mod io;
 pub mod job;
 pub mod landmarks;
+pub mod mesh_file;
 pub mod preprocess;
 pub mod scan_id;
 pub mod seed;
 pub mod sources;
 
 pub use error::DataError;
-/// Meshes are the geometry crate's (`imface-geometry`), re-exported: every reader returns one.
-pub use imface_geometry::TriMesh;
 pub use landmarks::Landmarks;
 pub use scan_id::ScanId;

@@ -1,6 +1,7 @@
 //! Tests on real ICT-FaceKit data: synthesis and the preprocessing pipeline.
 //! The kit comes from $IMFACE_ICT (CI sets it) or ../shared/ict-facekit.
 use glam::{DQuat, DVec3};
+use imface_data::Landmarks;
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::{FIVE_LANDMARK_VERTICES, IctKit};
 use imface_data::io::npy::read_npy;
@@ -9,7 +10,7 @@ use imface_data::preprocess::scan::normalising_transform;
 use imface_data::preprocess::{PreprocessConfig, RunOptions, preprocess_scan, run};
 use imface_data::sources::ict_synth::{SynthManifest, SynthOptions, regenerate, synthesize};
 use imface_data::sources::{LandmarkSource, ScanRecord, discover};
-use imface_data::{Landmarks, TriMesh};
+use imface_geometry::TriMesh;
 use std::path::Path;
 use std::sync::OnceLock;
 

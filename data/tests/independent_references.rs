@@ -12,12 +12,12 @@
 //!   promise of docs/scans-and-preprocessing.md that numpy reads the sample files is tested
 //!   against numpy itself.
 use glam::{DMat3, DVec3};
-use imface_data::TriMesh;
 use imface_data::io::npy::{Array2, npy_bytes, read_npy, write_npy};
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::config::HiddenConfig;
 use imface_data::preprocess::hidden::{hidden_vertices, remove_hidden};
 use imface_data::preprocess::sampling::{FREE_COLUMNS, sample_free};
+use imface_geometry::TriMesh;
 use imface_geometry::partitioning::Bvh;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

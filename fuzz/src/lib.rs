@@ -3,7 +3,7 @@
 //! allocate without bound. Where a parser returns a mesh or an array, the target also checks
 //! the invariants the rest of the pipeline relies on (indices in range, shapes consistent),
 //! so a parser that accepts an inconsistent file is a crash too.
-use imface_data::TriMesh;
+use imface_geometry::TriMesh;
 
 /// The name parsers see in their error messages.
 pub const PATH: &str = "fuzz-input";

@@ -5,8 +5,8 @@
 //! (sampling the scan, the search, the second-face check). Prints the mean seconds a scan and
 //! the landmarks' distance from the true ones.
 use glam::DVec3;
-use imface_data::TriMesh;
 use imface_data::ict::{FIVE_LANDMARK_VERTICES, IctKit};
+use imface_geometry::TriMesh;
 use imface_geometry::registration::align::Similarity;
 use imface_geometry::registration::global::shoemake;
 use imface_infer::locate::{FaceTemplate, LocateConfig, locate_face};

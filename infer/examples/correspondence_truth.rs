@@ -35,7 +35,8 @@
 //! includes this file as a module, so the tests measure exactly what the study does.
 use glam::DVec3;
 use imface_data::io::read_mesh;
-use imface_data::preprocess::layout::{LANDMARKS, MESH, TRANSFORM, read_five_landmarks};
+use imface_data::mesh_file::MESH;
+use imface_data::preprocess::layout::{LANDMARKS, TRANSFORM, read_five_landmarks};
 use imface_geometry::MeshOptions;
 use imface_geometry::partitioning::nearest::KdTree;
 use imface_geometry::registration::align::Similarity;
@@ -332,7 +333,7 @@ pub fn load_scan(
     if mesh.vertices.is_empty() {
         return Err(format!("{name}: the fitted SDF has no surface"));
     }
-    let as_mesh = |points: &[DVec3]| imface_data::TriMesh::new(points.to_vec(), vec![]);
+    let as_mesh = |points: &[DVec3]| imface_geometry::TriMesh::new(points.to_vec(), vec![]);
     let truth_template = to_template(model, &codes, &as_mesh(&truth));
     let fitted_template = to_template(model, &codes, &mesh);
     Ok(Scan {

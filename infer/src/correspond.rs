@@ -14,7 +14,7 @@ use crate::edit::{Face, ensure_one_model};
 use crate::face_mesh::mesh_face;
 use crate::trained::TrainedModel;
 use glam::DVec3;
-use imface_data::TriMesh;
+use imface_geometry::TriMesh;
 use imface_geometry::meshing::MeshOptions;
 use imface_geometry::partitioning::nearest::KdTree;
 use imface_geometry::picture::colormap::viridis;

@@ -12,7 +12,7 @@ use crate::face_mesh::write_face;
 use crate::fit::refine::REFINED_MODEL;
 use crate::trained::TrainedModel;
 use burn::module::Param;
-use imface_data::TriMesh;
+use imface_geometry::TriMesh;
 use imface_geometry::meshing::MeshOptions;
 use imface_model::{ImFace, Warp};
 use imface_run::WeightPrecision;

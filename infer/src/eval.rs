@@ -56,8 +56,6 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Mesh file names looked for in a scan directory, in this order.
-pub const MESH_NAMES: [&str; 2] = ["mesh.obj", "mesh.ply"];
 /// The report as CSV, one row per scan and the mean, in the output directory.
 pub const CSV: &str = "metrics.csv";
 /// The report as a Markdown table.
@@ -203,11 +201,7 @@ pub fn scan_meshes(root: &Path) -> Result<BTreeMap<String, PathBuf>> {
     let mut out = BTreeMap::new();
     for identity in sorted_dirs(root)? {
         for expression in sorted_dirs(&identity)? {
-            if let Some(mesh) = MESH_NAMES
-                .iter()
-                .map(|n| expression.join(n))
-                .find(|p| p.is_file())
-            {
+            if let Some(mesh) = imface_data::mesh_file::find_in(&expression) {
                 let name = |p: &Path| {
                     p.file_name()
                         .unwrap_or_default()
@@ -707,8 +701,8 @@ pub fn write_report(dir: &Path, r: &EvalReport) -> Result<()> {
 mod tests {
     use super::*;
     use glam::DVec3;
-    use imface_data::TriMesh;
     use imface_data::io::write_mesh;
+    use imface_geometry::TriMesh;
 
     /// A bumpy height-field patch, in normalised units.
     fn patch(offset: DVec3) -> TriMesh {

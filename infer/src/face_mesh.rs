@@ -4,7 +4,7 @@
 //! network's analytic gradient.
 use crate::codes::FaceCodes;
 use crate::trained::TrainedModel;
-use imface_data::TriMesh;
+use imface_geometry::TriMesh;
 use imface_geometry::meshing::{MeshOptions, MeshStats, mesh_sdf};
 use imface_model::parallel::{sdf_gradient_many, sdf_many};
 use imface_run::error::Result;
@@ -47,12 +47,9 @@ pub fn write_face(
     }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     codes.write(&dir.join(crate::codes::CODES_FILE))?;
-    imface_data::io::write_mesh(&dir.join(MESH_FILE), &mesh)?;
+    imface_data::io::write_mesh(&imface_data::mesh_file::in_dir(dir), &mesh)?;
     Ok(mesh)
 }
-
-/// A face's mesh file in an output directory `<name>/`.
-pub const MESH_FILE: &str = "mesh.obj";
 
 /// Meshes each codes file of `codes_files` that has no `mesh.obj` beside it yet (a refit
 /// removes the old one), writing it there, with the network it belongs to: the one refined
@@ -67,7 +64,7 @@ pub fn mesh_missing(
     use imface_run::error::Context;
     let todo: Vec<&std::path::PathBuf> = codes_files
         .iter()
-        .filter(|f| !f.with_file_name(MESH_FILE).is_file())
+        .filter(|f| !f.with_file_name(imface_data::mesh_file::MESH).is_file())
         .collect();
     let bar = indicatif::ProgressBar::new(todo.len() as u64);
     for f in &todo {
@@ -83,7 +80,7 @@ pub fn mesh_missing(
         if let Some(dir) = f.parent() {
             imface_data::io::atomic::remove_stale_temporaries(dir)?;
         }
-        imface_data::io::write_mesh(&f.with_file_name(MESH_FILE), &mesh)?;
+        imface_data::io::write_mesh(&f.with_file_name(imface_data::mesh_file::MESH), &mesh)?;
         bar.inc(1);
     }
     bar.finish_and_clear();

@@ -3,12 +3,12 @@
 //! fields; held-out identities lie in the span, so the fit must be close to
 //! exact, far better than the mean face.
 use glam::DVec3;
-use imface_data::TriMesh;
 use imface_data::io::write_mesh;
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::crop::crop_to_sphere;
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::discover;
+use imface_geometry::TriMesh;
 use imface_geometry::partitioning::bvh::Bvh;
 use imface_geometry::sampling::sample_points;
 use imface_infer::baseline::build::select_identities;

@@ -179,7 +179,7 @@ pub(crate) fn stage_with(
     files: &[(&str, &[u8])],
     out: &Path,
 ) -> Result<tempfile::TempDir> {
-    let tmp = temp_dir_beside(out, ".imface-export-")?;
+    let tmp = temp_dir_beside(out, imface_data::io::atomic::STAGED_DIR_PREFIX)?;
     for (name, bytes) in files {
         imface_data::io::atomic::write_bytes(&tmp.path().join(name), bytes)?;
     }

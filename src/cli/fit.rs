@@ -12,15 +12,14 @@ use super::model_arg::ModelArg;
 use anyhow::Result;
 use imface_data::ScanId;
 use imface_data::config_file::Override;
+use imface_data::job::Status;
+use imface_data::mesh_file;
 use imface_geometry::MeshOptions;
 use imface_geometry::meshing::MESH_RESOLUTIONS;
 use imface_infer::codes::CODES_FILE;
-use imface_infer::face_mesh::MESH_FILE;
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::observed::{OBSERVED_MESH, SUPPORT_FILE, support_of_source, write_observed};
-use imface_infer::fit::run::{
-    FitRunOptions, FitStatus, FittedScan, fit_run, training_preprocess_config,
-};
+use imface_infer::fit::run::{FitRunOptions, FittedScan, fit_run, training_preprocess_config};
 use imface_infer::fit::{FitConfig, InputKind};
 use imface_model::backend::BackendKind;
 use std::path::PathBuf;
@@ -91,11 +90,11 @@ fn write_support(
     observed: bool,
 ) -> Result<()> {
     let preprocess = training_preprocess_config(model);
-    for s in scans.iter().filter(|s| s.status != FitStatus::Failed) {
+    for s in scans.iter().filter(|s| s.status != Status::Failed) {
         let dir = ScanId::dir_of_name(out, &s.name);
         let done =
             dir.join(SUPPORT_FILE).is_file() && (!observed || dir.join(OBSERVED_MESH).is_file());
-        if done || !dir.join(MESH_FILE).is_file() {
+        if done || !dir.join(mesh_file::MESH).is_file() {
             continue;
         }
         // A scan whose support cannot be told (its preprocessed mesh gone) keeps its fit and
@@ -171,11 +170,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             preprocess: None,
         },
     )?;
-    for s in summary
-        .scans
-        .iter()
-        .filter(|s| s.status == FitStatus::Failed)
-    {
+    for s in summary.scans.iter().filter(|s| s.status == Status::Failed) {
         eprintln!("failed {}: {}", s.name, s.error.as_deref().unwrap_or(""));
     }
     if let Some(resolution) = a.mesh {
@@ -187,7 +182,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
         let codes: Vec<_> = summary
             .scans
             .iter()
-            .filter(|s| s.status != FitStatus::Failed)
+            .filter(|s| s.status != Status::Failed)
             .map(|s| ScanId::dir_of_name(&a.out, &s.name).join(CODES_FILE))
             .collect();
         mesh_missing(&model, &codes, &opts)?;

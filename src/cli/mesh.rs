@@ -5,8 +5,9 @@
 use super::model_arg::{ModelArg, Networks};
 use anyhow::{Context, Result, bail};
 use imface_data::io::write_mesh;
+use imface_data::mesh_file;
 use imface_geometry::MeshOptions;
-use imface_infer::face_mesh::{MESH_FILE, mesh_face};
+use imface_infer::face_mesh::mesh_face;
 use imface_model::backend::BackendKind;
 use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
@@ -53,7 +54,7 @@ pub fn run(a: &MeshArgs) -> Result<ExitCode> {
     };
     for (_, codes, model) in &faces {
         let out = if batch {
-            a.out.join(&codes.name).join(MESH_FILE)
+            a.out.join(&codes.name).join(mesh_file::MESH)
         } else {
             a.out.clone()
         };
@@ -77,7 +78,7 @@ pub fn run(a: &MeshArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn report(name: &str, mesh: &imface_data::TriMesh, evaluations: usize, out: &Path) {
+fn report(name: &str, mesh: &imface_geometry::TriMesh, evaluations: usize, out: &Path) {
     println!(
         "{name}: {} vertices, {} triangles from {evaluations} SDF evaluations -> {}",
         mesh.vertices.len(),

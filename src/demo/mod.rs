@@ -22,6 +22,7 @@ use imface_data::config_file::Override;
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::{IctKit, locate};
 use imface_data::io::{atomic, read_mesh};
+use imface_data::mesh_file;
 use imface_data::preprocess::{PreprocessConfig, RunOptions, run as preprocess};
 use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
@@ -32,7 +33,7 @@ use imface_geometry::registration::icp::IcpOptions;
 use imface_infer::baseline::fit::fit_directory;
 use imface_infer::baseline::{BuildOptions, FitOptions, PcaModel, build_model};
 use imface_infer::eval::{EvalOptions, EvalReport, evaluate, pair_up, write_report};
-use imface_infer::face_mesh::{MESH_FILE, mesh_missing};
+use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::FitConfig;
 use imface_infer::fit::run::{FitRunOptions, fit_run};
 use imface_infer::trained::TrainedModel;
@@ -633,7 +634,7 @@ fn renders(
         .iter()
         .filter(|s| first.as_deref() == Some(ScanId::identity_of(&s.id)))
     {
-        let gt_mesh = read_mesh(&gt.join(&s.id).join(MESH_FILE))?;
+        let gt_mesh = read_mesh(&gt.join(&s.id).join(mesh_file::MESH))?;
         let mut labels = vec!["ImFace".to_string()];
         let mut meshes = vec![read_mesh(&s.pred)?];
         for (name, r) in shipped {
@@ -643,7 +644,7 @@ fn renders(
             }
         }
         labels.push("PCA".into());
-        meshes.push(read_mesh(&pca_fit.join(&s.id).join(MESH_FILE))?);
+        meshes.push(read_mesh(&pca_fit.join(&s.id).join(mesh_file::MESH))?);
         let max_mm = 3.0;
         let heat = HeatmapOptions {
             max_mm: Some(max_mm),

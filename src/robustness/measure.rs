@@ -65,9 +65,9 @@ fn distance(bvh: &Bvh, q: glam::DVec3) -> f64 {
 
 /// Mean distance (mm) from the samples of `true_face` that `scan` lacks to `fitted`.
 fn completion_mm(
-    true_face: &imface_data::TriMesh,
-    scan: &imface_data::TriMesh,
-    fitted: &imface_data::TriMesh,
+    true_face: &imface_geometry::TriMesh,
+    scan: &imface_geometry::TriMesh,
+    fitted: &imface_geometry::TriMesh,
     mm: f64,
     points: usize,
 ) -> Result<Option<f64>> {
@@ -92,9 +92,9 @@ fn completion_mm(
 
 /// The shell of `fitted` against `scan` and the codes-only fit `codes`.
 fn shell(
-    fitted: &imface_data::TriMesh,
-    scan: &imface_data::TriMesh,
-    codes: &imface_data::TriMesh,
+    fitted: &imface_geometry::TriMesh,
+    scan: &imface_geometry::TriMesh,
+    codes: &imface_geometry::TriMesh,
     mm: f64,
     points: usize,
 ) -> Result<ScanExtras> {

@@ -2,14 +2,15 @@
 //! held in memory with their identity, expression and landmarks, and the
 //! index tables of the auto-decoder codes.
 use imface_data::io::npy::Array2;
+use imface_data::job::Status;
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::layout;
-use imface_data::preprocess::run::{SUMMARY, Status};
+use imface_data::preprocess::layout::SUMMARY;
 use imface_run::config::DataConfig;
 use imface_run::error::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
-use imface_data::preprocess::run::NEUTRAL;
+use imface_data::scan_id::NEUTRAL;
 use imface_run::CodeNames;
 
 /// One training scan in memory.

@@ -10,9 +10,13 @@ use std::path::Path;
 const TEMP_PREFIX: &str = ".imface-";
 const TEMP_SUFFIX: &str = ".tmp";
 
-/// Removes the temporaries a killed writer left in `dir` (not below it) and returns how
-/// many. Call it where a job starts (re)writing a directory it owns, never where another
-/// process may be writing at the same time.
+/// A directory built under this name beside its destination and renamed over it once
+/// complete (a model directory: `imface_run::export`), `.imface-export-XXXXXX`.
+pub const STAGED_DIR_PREFIX: &str = ".imface-export-";
+
+/// Removes the temporaries a killed writer left in `dir` (not below it): temporary files and
+/// staged directories, and returns how many. Call it where a job starts (re)writing a
+/// directory it owns, never where another process may be writing at the same time.
 pub fn remove_stale_temporaries(dir: &Path) -> Result<usize> {
     let entries = match std::fs::read_dir(dir) {
         Ok(e) => e,
@@ -24,8 +28,12 @@ pub fn remove_stale_temporaries(dir: &Path) -> Result<usize> {
         let entry = entry.map_err(|e| DataError::io(dir, e))?;
         let name = entry.file_name();
         let name = name.to_string_lossy();
-        if name.starts_with(TEMP_PREFIX) && name.ends_with(TEMP_SUFFIX) && entry.path().is_file() {
-            std::fs::remove_file(entry.path()).map_err(|e| DataError::io(entry.path(), e))?;
+        let path = entry.path();
+        if name.starts_with(TEMP_PREFIX) && name.ends_with(TEMP_SUFFIX) && path.is_file() {
+            std::fs::remove_file(&path).map_err(|e| DataError::io(&path, e))?;
+            removed += 1;
+        } else if name.starts_with(STAGED_DIR_PREFIX) && path.is_dir() {
+            std::fs::remove_dir_all(&path).map_err(|e| DataError::io(&path, e))?;
             removed += 1;
         }
     }
@@ -126,13 +134,18 @@ mod tests {
         std::fs::write(dir.path().join(".imface-abc123.tmp"), b"half").unwrap();
         std::fs::write(dir.path().join("surface.npy"), b"done").unwrap();
         std::fs::write(dir.path().join("notes.tmp"), b"the user's").unwrap();
-        assert_eq!(remove_stale_temporaries(dir.path()).unwrap(), 1);
+        // A model directory a killed export was staging, with its own half-written file.
+        let staged = dir.path().join(".imface-export-x1y2z3");
+        std::fs::create_dir(&staged).unwrap();
+        std::fs::write(staged.join(".imface-q.tmp"), b"half").unwrap();
+        std::fs::create_dir(dir.path().join("model")).unwrap();
+        assert_eq!(remove_stale_temporaries(dir.path()).unwrap(), 2);
         let mut names: Vec<_> = std::fs::read_dir(dir.path())
             .unwrap()
             .map(|e| e.unwrap().file_name().into_string().unwrap())
             .collect();
         names.sort();
-        assert_eq!(names, ["notes.tmp", "surface.npy"]);
+        assert_eq!(names, ["model", "notes.tmp", "surface.npy"]);
         assert_eq!(
             remove_stale_temporaries(&dir.path().join("absent")).unwrap(),
             0

@@ -5,7 +5,8 @@ pub mod npy;
 pub mod obj;
 pub mod ply;
 
-use crate::{DataError, TriMesh, error::Result};
+use crate::{DataError, error::Result};
+use imface_geometry::TriMesh;
 use std::path::Path;
 
 /// Writes a mesh as OBJ or PLY, chosen by the file extension.

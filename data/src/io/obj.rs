@@ -6,8 +6,9 @@
 //! ICT-FaceKit). This reader keeps the file's vertex order exactly, accepts
 //! `v/vt/vn` face corners and negative (relative) indices, fan-triangulates
 //! polygons, and reports every problem with the file and line.
-use crate::{DataError, TriMesh, error::Result};
+use crate::{DataError, error::Result};
 use glam::DVec3;
+use imface_geometry::TriMesh;
 use std::fmt::Write as _;
 use std::path::Path;
 

@@ -3,8 +3,9 @@
 //! with any scalar vertex properties and a `vertex_indices` face list (what
 //! MeshLab, Open3D and this writer produce). Small enough to own rather than
 //! pull in a general PLY crate.
-use crate::{DataError, TriMesh, error::Result};
+use crate::{DataError, error::Result};
 use glam::DVec3;
+use imface_geometry::TriMesh;
 use std::path::Path;
 
 /// Writes a binary little-endian PLY atomically.

@@ -5,8 +5,8 @@
 //! three vertices all lie outside is dropped even if it grazes the sphere:
 //! at scan resolution (about 1 mm edges on a 100 mm sphere) that loses no
 //! measurable area.
-use crate::TriMesh;
 use glam::DVec3;
+use imface_geometry::TriMesh;
 use std::collections::HashMap;
 
 /// The part of `mesh` inside the sphere of `radius` around the origin, crossing triangles

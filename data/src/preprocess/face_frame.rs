@@ -7,9 +7,9 @@
 //! outer-eye distance of 89 mm, eyes-to-mouth 70 mm (0.78 of it), a mouth 51 mm wide (0.57)
 //! and the nose tip 37 mm (0.41) in front of the other four landmarks.
 use super::config::PreprocessConfig;
-use crate::TriMesh;
 use crate::landmarks::FIVE_NAMES;
 use glam::DVec3;
+use imface_geometry::TriMesh;
 use imface_geometry::registration::align::fit;
 
 /// Outer-eye distances a metric face can have, in mm (used when scale is not fitted).

@@ -3,8 +3,8 @@
 //! hidden vertex are removed and the test is repeated on what is left until
 //! no vertex is hidden, which leaves a surface seen entirely from the front.
 use super::config::HiddenConfig;
-use crate::TriMesh;
 use glam::DVec3;
+use imface_geometry::TriMesh;
 use imface_geometry::partitioning::Bvh;
 use rayon::prelude::*;
 

@@ -19,8 +19,6 @@ use std::path::{Path, PathBuf};
 pub const SURFACE: &str = "surface.npy";
 /// Free-space samples of a scan (x y z sdf gx gy gz rows).
 pub const FREE: &str = "free.npy";
-/// The scan's pseudo-watertight mesh, normalised.
-pub const MESH: &str = "mesh.obj";
 /// The five landmarks, normalised.
 pub const LANDMARKS: &str = "landmarks.txt";
 /// Every landmark the scan came with (5 or 68), normalised.
@@ -37,7 +35,7 @@ pub const SCAN_DONE: &str = "scan.json";
 /// The run's [`RunSummary`], at the top of the output directory.
 pub const SUMMARY: &str = "summary.json";
 
-pub use crate::job::Status;
+use crate::job::Status;
 
 /// One scan's record (`scan.json`): where it came from, how it ended, and what each stage did.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

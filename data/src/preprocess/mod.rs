@@ -20,5 +20,5 @@ pub mod sampling;
 pub mod scan;
 
 pub use config::PreprocessConfig;
-pub use run::{RunOptions, RunSummary, run};
+pub use run::{RunOptions, run};
 pub use scan::{ScanOutput, preprocess_scan};

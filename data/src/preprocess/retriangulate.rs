@@ -14,8 +14,8 @@
 //! cropped scan, not of the visible part, so the gaps hidden-surface removal
 //! leaves under overhangs (the nose, the chin) are bridged, as they must be.
 use super::config::RetriangulateConfig;
-use crate::TriMesh;
 use glam::{DVec2, DVec3};
+use imface_geometry::TriMesh;
 use imface_geometry::partitioning::Bvh;
 use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 

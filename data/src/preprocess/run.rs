@@ -26,8 +26,8 @@ pub struct RunOptions {
     pub force: bool,
 }
 
-pub use super::layout::{RunSummary, SCAN_DONE, SUMMARY, ScanSummary, Status};
-pub use crate::scan_id::NEUTRAL;
+use super::layout::{RunSummary, SCAN_DONE, SUMMARY, ScanSummary};
+use crate::job::Status;
 
 /// Directory of a scan's outputs.
 pub fn scan_dir(out: &Path, record: &ScanRecord) -> PathBuf {
@@ -116,7 +116,7 @@ fn process(
     }
     write_npy(&dir.join(layout::SURFACE), &r.surface)?;
     write_npy(&dir.join(layout::FREE), &r.free)?;
-    write_obj(&dir.join(layout::MESH), &r.mesh)?;
+    write_obj(&crate::mesh_file::in_dir(&dir), &r.mesh)?;
     crate::Landmarks(r.landmarks5.to_vec()).write(&dir.join(layout::LANDMARKS))?;
     r.landmarks.write(&dir.join(layout::LANDMARKS_ALL))?;
     atomic::write_json(&dir.join(layout::TRANSFORM), &r.transform)?;

@@ -5,9 +5,9 @@
 //!   mesh point, signed by the distance vector against +z (positive in
 //!   front of the face), and the SDF's gradient direction
 //!   sign * (p - closest) / |p - closest|, which always has g_z >= 0.
-use crate::TriMesh;
 use crate::io::npy::Array2;
 use glam::DVec3;
+use imface_geometry::TriMesh;
 use imface_geometry::partitioning::Bvh;
 use imface_geometry::sampling::surface_rows;
 use rand::{Rng, SeedableRng};

@@ -10,7 +10,8 @@
 use crate::expressions::ExpressionTable;
 use crate::ict::IctKit;
 use crate::io::{atomic, obj::write_obj};
-use crate::{DataError, TriMesh, error::Result};
+use crate::{DataError, error::Result};
+use imface_geometry::TriMesh;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -5,7 +5,8 @@ pub mod facescape;
 pub mod generic;
 pub mod ict_synth;
 
-use crate::{DataError, Landmarks, TriMesh, error::Result, io::read_mesh};
+use crate::{DataError, Landmarks, error::Result, io::read_mesh};
+use imface_geometry::TriMesh;
 use std::path::{Path, PathBuf};
 
 /// Where a scan's landmarks come from.

@@ -9,7 +9,7 @@
 use crate::TriMesh;
 use crate::error::{GeometryError, Result, ensure};
 use crate::picture::colormap::viridis;
-pub use crate::picture::image::{Image, draw_text};
+use crate::picture::image::{Image, draw_text};
 use glam::DVec3;
 use rayon::prelude::*;
 

@@ -14,8 +14,9 @@
 use super::linalg::cholesky_solve;
 use super::model::PcaModel;
 use glam::DVec3;
+use imface_data::ScanId;
 use imface_data::preprocess::crop::crop_to_sphere;
-use imface_data::{ScanId, TriMesh};
+use imface_geometry::TriMesh;
 use imface_geometry::partitioning::bvh::Bvh;
 use imface_run::error::{Result, ensure, err};
 use rayon::prelude::*;
@@ -324,7 +325,7 @@ pub fn fit_directory(
         let five = imface_data::Landmarks::read_coordinates(&lm_path)?.five(&lm_path)?;
         let r = fit_scan(model, &target, &five, opts)
             .map_err(|e| err!("{}: {e:#}", mesh_path.display()))?;
-        imface_data::io::write_mesh(&dir.join("mesh.obj"), &r.mesh)?;
+        imface_data::io::write_mesh(&imface_data::mesh_file::in_dir(dir), &r.mesh)?;
         imface_data::io::atomic::write_json(&dir.join("fit.json"), &r)?;
         Ok(r)
     };

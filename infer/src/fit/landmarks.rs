@@ -61,7 +61,7 @@ pub fn fit_landmarks(model: &TrainedModel, codes: &FaceCodes, target: &FitTarget
     let template = crate::correspond::to_template(
         model,
         codes,
-        &imface_data::TriMesh::new(points.clone(), vec![]),
+        &imface_geometry::TriMesh::new(points.clone(), vec![]),
     );
     let l: Vec<f32> = model
         .net

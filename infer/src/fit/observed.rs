@@ -11,11 +11,10 @@
 //! `observed.obj`, the triangles whose three vertices are observed. `imface render --observed`
 //! greys the completed part out.
 use super::targets::read_points;
-use imface_data::TriMesh;
 use imface_data::io::npy::{Array2, read_npy, write_npy};
 use imface_data::io::{read_mesh, write_mesh};
 use imface_data::preprocess::PreprocessConfig;
-use imface_data::preprocess::layout;
+use imface_geometry::TriMesh;
 use imface_geometry::support::{Support, sub_mesh};
 use imface_run::error::{Result, bail};
 use rayon::prelude::*;
@@ -51,12 +50,12 @@ pub fn support_of_source(
     fit_dir: &Path,
 ) -> Result<Arc<Support>> {
     if source.is_dir() {
-        let mesh = source.join(layout::MESH);
+        let mesh = imface_data::mesh_file::in_dir(source);
         if !mesh.is_file() {
             bail!(
                 "{}: no {} to tell the observed part of its fit from",
                 source.display(),
-                layout::MESH
+                imface_data::mesh_file::MESH
             );
         }
         return Ok(Arc::new(Support::of_mesh(&read_mesh(&mesh)?)));
@@ -97,7 +96,7 @@ pub fn write_observed(
     mm_per_unit: f64,
     observed_mesh: bool,
 ) -> Result<ObservedStats> {
-    let mesh = read_mesh(&dir.join(crate::face_mesh::MESH_FILE))?;
+    let mesh = read_mesh(&imface_data::mesh_file::in_dir(dir))?;
     let (mm, observed) = observed_vertices(&mesh, support, mm_per_unit);
     let rows: Vec<f32> = mm
         .iter()

@@ -21,7 +21,7 @@ use imface_data::ScanId;
 use imface_data::io::atomic;
 use imface_data::job::{self, Counts, JobRecord};
 use imface_data::preprocess::PreprocessConfig;
-use imface_data::preprocess::run::{RunSummary, SUMMARY};
+use imface_data::preprocess::layout::{RunSummary, SUMMARY};
 use imface_run::error::{Context, Result, bail};
 use imface_run::files::PREPROCESS;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -48,7 +48,7 @@ pub struct FitRunOptions {
 }
 
 /// How a scan's fit ended (the resumable-job status of `imface_data::job`).
-pub use imface_data::job::Status as FitStatus;
+use imface_data::job::Status;
 
 /// One scan of a fitting run (also its `fit.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -56,7 +56,7 @@ pub struct FittedScan {
     /// The target's name (`<identity>/<expression>` or a point cloud's stem).
     pub name: String,
     /// Whether the fit finished or failed.
-    pub status: FitStatus,
+    pub status: Status,
     /// Why it failed, when it did.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
@@ -107,7 +107,7 @@ impl FittedScan {
     fn failed(name: String, source: PathBuf, settings: &str, error: String) -> Self {
         Self {
             name,
-            status: FitStatus::Failed,
+            status: Status::Failed,
             error: Some(error),
             source,
             settings: settings.to_string(),
@@ -171,7 +171,7 @@ pub fn training_preprocess_config(model: &TrainedModel) -> PreprocessConfig {
 }
 
 impl JobRecord for FittedScan {
-    fn status(&self) -> FitStatus {
+    fn status(&self) -> Status {
         self.status
     }
     fn fingerprint(&self) -> &str {
@@ -261,7 +261,11 @@ fn fit_into(
     for t in targets {
         let dir = ScanId::dir_of_name(out, &t.name);
         match finished(&dir, &settings, cfg.refine.enabled()).filter(|_| !opts.force) {
-            Some(done) => scans.push(done),
+            Some(done) => {
+                // A finished scan keeps its files; what a killed writer left beside them goes.
+                atomic::remove_stale_temporaries(&dir)?;
+                scans.push(done)
+            }
             None => todo.push(t),
         }
     }
@@ -395,7 +399,7 @@ fn write_fit(
     // A mesh of the scan's previous codes no longer belongs to it, nor what says which part
     // of that mesh the scan saw.
     for name in [
-        crate::face_mesh::MESH_FILE,
+        imface_data::mesh_file::MESH,
         super::observed::SUPPORT_FILE,
         super::observed::OBSERVED_MESH,
     ] {
@@ -413,7 +417,7 @@ fn write_fit(
     }
     let scan = FittedScan {
         name: t.name.clone(),
-        status: FitStatus::Ok,
+        status: Status::Ok,
         error: None,
         source: t.source.clone(),
         settings: settings.to_string(),

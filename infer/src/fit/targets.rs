@@ -21,9 +21,11 @@ use glam::DVec3;
 use imface_data::Landmarks;
 use imface_data::io::npy::Array2;
 use imface_data::io::read_mesh;
+use imface_data::job::Status;
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::layout;
-use imface_data::preprocess::run::{RunOptions, SUMMARY, Status, run as preprocess};
+use imface_data::preprocess::layout::SUMMARY;
+use imface_data::preprocess::run::{RunOptions, run as preprocess};
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::{ScanRecord, discover};
 use imface_geometry::registration::align::Similarity;
@@ -346,7 +348,7 @@ fn read_frame(dir: &Path) -> Result<Option<Similarity>> {
 /// support of its free samples.
 pub fn read_scan_dir(dir: &Path, name: &str, neutral: bool) -> Result<FitTarget> {
     let scan = layout::read_scan(dir)?;
-    let mesh_file = dir.join(layout::MESH);
+    let mesh_file = imface_data::mesh_file::in_dir(dir);
     let support = if mesh_file.is_file() {
         let mesh = read_mesh(&mesh_file)?;
         let free: Vec<DVec3> = (0..scan.free.rows)

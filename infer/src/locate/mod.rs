@@ -16,7 +16,7 @@ pub mod template;
 pub mod units;
 
 use glam::DVec3;
-use imface_data::TriMesh;
+use imface_geometry::TriMesh;
 use imface_geometry::components::{Piece, pieces};
 use imface_geometry::registration::align::Similarity;
 use imface_geometry::registration::global::{

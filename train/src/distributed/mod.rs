@@ -172,10 +172,7 @@ impl Group {
         if self.size == 1 {
             return Ok(bytes);
         }
-        #[cfg(feature = "mpi")]
-        return Ok(mpi_world::broadcast(self.rank, bytes));
-        #[cfg(not(feature = "mpi"))]
-        Ok(bytes)
+        self.broadcast_from(0, bytes)
     }
 
     /// The ranks, their process ids and hosts, one line each, gathered on every rank: what

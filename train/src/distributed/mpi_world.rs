@@ -44,11 +44,6 @@ pub(super) fn sum_to_all(rank: usize, values: &mut [f64]) {
     root.broadcast_into(values);
 }
 
-/// Rank 0's bytes on every rank.
-pub(super) fn broadcast(rank: usize, bytes: Vec<u8>) -> Vec<u8> {
-    broadcast_from(0, rank, bytes)
-}
-
 /// `root`'s bytes on every rank: their length, then the bytes in pieces.
 pub(super) fn broadcast_from(root: usize, rank: usize, mut bytes: Vec<u8>) -> Vec<u8> {
     let world = world();

@@ -337,17 +337,19 @@ mod mpi {
             out.contains("rank 1 runs another config or other data than rank 0"),
             "{out}"
         );
-        // Both ranks fail; the first to abort ends the other, maybe before it prints.
-        assert!(
-            out.contains("error on rank 0 of 2") || out.contains("error on rank 1 of 2"),
+        // Every rank knows the mismatch: rank 0 alone reports it, and nothing aborts.
+        assert_eq!(
+            out.matches("another config or other data").count(),
+            1,
             "{out}"
         );
+        assert!(!out.contains("MPI ends the job on every rank"), "{out}");
         assert!(
             !d.join("run/config.toml").exists(),
             "the run is not started"
         );
 
-        // Rank 1 cannot read its data while rank 0 waits for it: rank 1's error ends the job.
+        // Rank 1 cannot read its data: rank 0 learns why, reports it, and the job ends.
         let missing = d.join("no-such-samples");
         let job = launch(&[
             args(&data, &d.join("run2"), "2"),
@@ -357,5 +359,10 @@ mod mpi {
         assert!(!status.success(), "{out}");
         assert!(out.contains("error on rank 1 of 2"), "{out}");
         assert!(out.contains("no-such-samples"), "{out}");
+        assert!(!out.contains("MPI ends the job on every rank"), "{out}");
+        assert!(
+            !d.join("run2/config.toml").exists(),
+            "the run is not started"
+        );
     }
 }

@@ -33,6 +33,10 @@ pub enum Error {
     /// A check of this layer that failed, with its message.
     #[error("{0}")]
     Invalid(String),
+    /// An error that every process of a multi-process job knows (the failing ranks sent
+    /// their messages to all): each process can stop cleanly, without an abort.
+    #[error("{0}")]
+    KnownToEveryRank(String),
     /// `error`, while doing `context`. The inner error is in the message, not a `source`:
     /// `anyhow`'s `{:#}` prints the chain, which would say it twice.
     #[error("{context}: {error}")]
@@ -63,6 +67,16 @@ impl Error {
     /// An [`Error::Invalid`] with `message`.
     pub fn invalid(message: impl Display) -> Self {
         Error::Invalid(message.to_string())
+    }
+
+    /// Whether every process of the job knows this error (an [`Error::KnownToEveryRank`],
+    /// also under context): the job can end without aborting.
+    pub fn is_known_to_every_rank(&self) -> bool {
+        match self {
+            Error::KnownToEveryRank(_) => true,
+            Error::Context { error, .. } => error.is_known_to_every_rank(),
+            _ => false,
+        }
     }
 }
 

@@ -3,6 +3,7 @@
 use anyhow::{Result, bail};
 use imface_data::config_file::Override;
 use imface_run::config::TrainConfig;
+use imface_run::error::err;
 use imface_train::distributed::{Group, Launch};
 use imface_train::{TrainOptions, train};
 use std::path::PathBuf;
@@ -110,8 +111,17 @@ pub fn run(a: &TrainArgs) -> Result<ExitCode> {
     let result = train_in(&group, &path, &overrides, a.resume.is_some());
     match result {
         Err(e) => {
-            // On several ranks the error ends the whole job, naming this rank.
-            group.abort_job(&format!("{e:#}"));
+            let known = e
+                .downcast_ref::<imface_run::error::Error>()
+                .is_some_and(|e| e.is_known_to_every_rank());
+            if known && !group.is_coordinator() {
+                // Rank 0 reports the error every rank knows; the job ends without an abort.
+                return Ok(ExitCode::FAILURE);
+            }
+            if !known {
+                // An error on this rank alone ends the whole job, naming this rank.
+                group.abort_job(&format!("{e:#}"));
+            }
             Err(e)
         }
         Ok((cfg, summary)) => {
@@ -139,27 +149,17 @@ fn train_in(
 ) -> Result<(TrainConfig, imface_train::TrainSummary)> {
     let origin = path.display().to_string();
     let text = if group.is_coordinator() {
-        std::fs::read_to_string(path)
-            .map_err(|e| anyhow::anyhow!("cannot read config {origin}: {e}"))
+        std::fs::read_to_string(path).map_err(|e| err!("cannot read config {origin}: {e}"))
     } else {
         Ok(String::new())
     };
+    let text = group.agree(text)?;
     let text = if group.size() == 1 {
-        text?
+        text
     } else {
-        // A leading byte says whether the text follows (rank 0 read it) or rank 0 failed.
-        let message = match &text {
-            Ok(t) => [b"1", t.as_bytes()].concat(),
-            Err(_) => b"0".to_vec(),
-        };
-        let shared = group.broadcast(message)?;
-        match (text, shared.split_first()) {
-            (Err(e), _) => return Err(e),
-            (Ok(_), Some((b'1', rest))) => String::from_utf8(rest.to_vec())?,
-            (Ok(_), _) => bail!("rank 0 could not read its config {origin}"),
-        }
+        String::from_utf8(group.broadcast(text.into_bytes())?)?
     };
-    let cfg = TrainConfig::parse(&text, &origin, overrides)?;
+    let cfg = group.agree(TrainConfig::parse(&text, &origin, overrides))?;
     if group.size() > 1 {
         let roll = group.roll_call()?;
         if group.is_coordinator() {

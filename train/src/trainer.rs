@@ -149,75 +149,35 @@ pub struct Trainer {
     bar: ProgressBar,
 }
 
+/// What a rank starts training from (see [`Trainer::start`]).
+struct Start {
+    devices: Vec<burn::tensor::Device>,
+    model: Trainable,
+    optim: ModuleOptimizer,
+    state: TrainState,
+    config_to_record: Option<String>,
+}
+
 impl Trainer {
     /// Opens the run `cfg` describes: a fresh one (warm-started when `optim.init_from` names a
     /// run, its run directory created and its inputs written), or with `opts.resume` the newest usable checkpoint of it; on several ranks,
     /// rank 0's state on every rank.
     pub fn open(cfg: &TrainConfig, opts: &TrainOptions) -> Result<Trainer> {
-        let run = cfg.output.dir.as_path();
-        let epochs_wanted = cfg.optim.epochs;
-        let group = opts.group;
         // Only rank 0 reads and writes the run directory; the others get its weights through
         // MPI and write nothing.
-        let writes = group.is_coordinator();
-        let has_checkpoint = run.join(checkpoint::DIR).join(checkpoint::LATEST).is_file();
-        if writes && !opts.resume && (has_checkpoint || run.join(MODEL).is_file()) {
-            bail!(
-                "{} already holds a training run; continue it with --resume {0} or choose another --out",
-                run.display()
-            );
-        }
-        if writes {
-            // A killed run leaves temporaries; a resumed or fresh one starts without them
-            // (nothing to do where the directory does not exist yet).
-            atomic::remove_stale_temporaries(run)?;
-            checkpoint::remove_interrupted(run)?;
-        }
-        let set = TrainingSet::load(&cfg.data)?;
-        let (resolved, fingerprint) = resolve(cfg, &set);
-        let model_cfg = resolved.model.clone();
+        let group = opts.group;
+        // What each rank does on its own, agreed before the next collective step: a rank
+        // that fails there (a missing data directory, a run already there) names itself and
+        // its error on every rank, and the job ends cleanly.
+        let (set, resolved, fingerprint) = group.agree(Self::load(cfg, opts))?;
         group.check_same(&fingerprint)?;
-
-        imface_model::backend::tune_allocator();
-        let devices = devices(cfg)?;
-        if devices.len() > 1 {
-            let how = if imface_model::parallel::has_native_collective(&devices) {
-                "on the GPUs by Burn's collective (NCCL)"
-            } else {
-                "through host memory on the first"
-            };
-            tracing::info!(
-                devices = devices.len(),
-                "each batch split over the devices, gradients summed {how}"
-            );
-        }
-        let plain = devices[0].clone();
-        let mut model = fresh_model(&model_cfg, &set, cfg.optim.seed, &plain);
-        let mut optim = AdamConfig::new().init();
-        let mut state = TrainState {
-            epochs_done: 0,
-            steps: 0,
-            seconds: 0.0,
-            history: vec![],
-        };
-
-        let mut config_to_record = None;
-        if opts.resume && writes {
-            (model, optim, state) = resume(run, model, epochs_wanted)?;
-            let text = resolved.to_toml();
-            if std::fs::read_to_string(run.join(CONFIG)).ok().as_deref() != Some(text.as_str()) {
-                config_to_record = Some(text);
-            }
-        } else if writes {
-            let mut landmarks = set.template_landmarks();
-            if let Some(from) = &cfg.optim.init_from {
-                let warm;
-                (model, warm) =
-                    warm_start(model, &model_cfg, &set.names, &set.preprocess, from, &plain)?;
-                landmarks = warm.template_landmarks;
-            }
-            write_inputs(run, &resolved, &set, landmarks)?;
-        }
+        let Start {
+            devices,
+            mut model,
+            mut optim,
+            mut state,
+            config_to_record,
+        } = group.agree(Self::start(cfg, opts, &set, &resolved))?;
         let mut partition_threads = imface_model::parallel::threads();
         if group.size() > 1 {
             (partition_threads, model, optim, state) =
@@ -227,8 +187,8 @@ impl Trainer {
             cfg: cfg.clone(),
             set,
             group,
+            plain: devices[0].clone(),
             devices,
-            plain,
             model: Some(model),
             optim,
             state,
@@ -248,6 +208,90 @@ impl Trainer {
             );
         }
         Ok(trainer)
+    }
+
+    /// Rank 0's checks of the run directory, and the training set and resolved config (with
+    /// its fingerprint) on every rank.
+    fn load(cfg: &TrainConfig, opts: &TrainOptions) -> Result<(TrainingSet, TrainConfig, String)> {
+        let run = cfg.output.dir.as_path();
+        let writes = opts.group.is_coordinator();
+        let has_checkpoint = run.join(checkpoint::DIR).join(checkpoint::LATEST).is_file();
+        if writes && !opts.resume && (has_checkpoint || run.join(MODEL).is_file()) {
+            bail!(
+                "{} already holds a training run; continue it with --resume {0} or choose another --out",
+                run.display()
+            );
+        }
+        if writes {
+            // A killed run leaves temporaries; a resumed or fresh one starts without them
+            // (nothing to do where the directory does not exist yet).
+            atomic::remove_stale_temporaries(run)?;
+            checkpoint::remove_interrupted(run)?;
+        }
+        let set = TrainingSet::load(&cfg.data)?;
+        let (resolved, fingerprint) = resolve(cfg, &set);
+        Ok((set, resolved, fingerprint))
+    }
+
+    /// The devices, and the model, optimiser and progress this rank starts from: rank 0's
+    /// fresh (warm-started, its inputs written) or resumed ones; the other ranks' fresh ones
+    /// are then replaced by rank 0's.
+    fn start(
+        cfg: &TrainConfig,
+        opts: &TrainOptions,
+        set: &TrainingSet,
+        resolved: &TrainConfig,
+    ) -> Result<Start> {
+        let run = cfg.output.dir.as_path();
+        let writes = opts.group.is_coordinator();
+        let model_cfg = &resolved.model;
+        imface_model::backend::tune_allocator();
+        let devices = devices(cfg)?;
+        if devices.len() > 1 {
+            let how = if imface_model::parallel::has_native_collective(&devices) {
+                "on the GPUs by Burn's collective (NCCL)"
+            } else {
+                "through host memory on the first"
+            };
+            tracing::info!(
+                devices = devices.len(),
+                "each batch split over the devices, gradients summed {how}"
+            );
+        }
+        let plain = devices[0].clone();
+        let mut model = fresh_model(model_cfg, set, cfg.optim.seed, &plain);
+        let mut optim = AdamConfig::new().init();
+        let mut state = TrainState {
+            epochs_done: 0,
+            steps: 0,
+            seconds: 0.0,
+            history: vec![],
+        };
+
+        let mut config_to_record = None;
+        if opts.resume && writes {
+            (model, optim, state) = resume(run, model, cfg.optim.epochs)?;
+            let text = resolved.to_toml();
+            if std::fs::read_to_string(run.join(CONFIG)).ok().as_deref() != Some(text.as_str()) {
+                config_to_record = Some(text);
+            }
+        } else if writes {
+            let mut landmarks = set.template_landmarks();
+            if let Some(from) = &cfg.optim.init_from {
+                let warm;
+                (model, warm) =
+                    warm_start(model, model_cfg, &set.names, &set.preprocess, from, &plain)?;
+                landmarks = warm.template_landmarks;
+            }
+            write_inputs(run, resolved, set, landmarks)?;
+        }
+        Ok(Start {
+            devices,
+            model,
+            optim,
+            state,
+            config_to_record,
+        })
     }
 
     /// The epoch to train next (0-based), None once the config's epochs are done.

@@ -22,14 +22,17 @@
 //! build without it that finds itself one of several processes of an MPI launch refuses to
 //! train (each process would otherwise train alone and write the same run).
 //!
-//! A rank that stops: MPI ends the whole job. A rank that fails with an error says so, naming
-//! itself, and aborts the job; a rank that is killed is reported by the launcher by its
-//! process id, which rank 0 lists against the ranks when the job starts. `--resume` continues
-//! every rank from the last checkpoint.
+//! A rank that stops: where ranks set up on their own (reading the config and the data,
+//! checking the run directory) every rank reports how it did before the next collective step
+//! ([`Group::agree`]): a failure there is known to every rank, rank 0 reports it naming the
+//! ranks, and the job ends cleanly. A rank that fails later says so, naming itself, and
+//! aborts the job (MPI ends every rank); a rank that is killed is reported by the launcher by
+//! its process id, which rank 0 lists against the ranks when the job starts. `--resume`
+//! continues every rank from the last checkpoint.
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
-use imface_run::error::{Result, bail};
+use imface_run::error::{Error, Result};
 
 #[cfg(feature = "mpi")]
 mod mpi_world;
@@ -72,7 +75,7 @@ impl Launch {
         #[cfg(not(feature = "mpi"))]
         {
             if let Some(size) = launched_processes().filter(|&n| n > 1) {
-                bail!(
+                imface_run::error::bail!(
                     "this process is one of {size} started by an MPI launcher, but this imface \
                      was built without MPI: build it with `cargo build --release --features mpi` \
                      (needs an MPI library, e.g. Debian's mpich libmpich-dev, and libclang-dev)"
@@ -136,14 +139,60 @@ impl Group {
         } else {
             String::new()
         };
-        bail!(
+        Err(Error::KnownToEveryRank(format!(
             "rank{} {} run{} another config or other data than rank 0 (rank 0's fingerprint \
              {}{ours}): start every rank with the same arguments on the same data",
             if differs.len() > 1 { "s" } else { "" },
             names.join(", "),
             if differs.len() > 1 { "" } else { "s" },
             String::from_utf8_lossy(&theirs)
-        )
+        )))
+    }
+
+    /// `result` where it is `Ok` on every rank; otherwise, on every rank, an error that
+    /// names the ranks that failed and their messages ([`Error::KnownToEveryRank`]), so that
+    /// the job ends cleanly and its output says why, instead of one rank aborting the others
+    /// while they wait for it. Every rank must call it at the same point.
+    pub fn agree<T>(&self, result: Result<T>) -> Result<T> {
+        if self.size == 1 {
+            return result;
+        }
+        let failed = self.differing_ranks(result.is_err())?;
+        if failed.is_empty() {
+            return result;
+        }
+        let mine = match &result {
+            Err(e) => format!("{e}"),
+            Ok(_) => String::new(),
+        };
+        // Each failing rank's message from that rank; the same message on several ranks
+        // is said once, naming them all.
+        let mut said: Vec<(Vec<usize>, String)> = vec![];
+        for &r in &failed {
+            let text = self.broadcast_from(r, mine.clone().into_bytes())?;
+            let text = String::from_utf8_lossy(&text).into_owned();
+            match said.iter_mut().find(|(_, t)| *t == text) {
+                Some((ranks, _)) => ranks.push(r),
+                None => said.push((vec![r], text)),
+            }
+        }
+        let lines: Vec<String> = said
+            .iter()
+            .map(|(ranks, text)| {
+                let who = if ranks.len() == self.size {
+                    "every rank".to_string()
+                } else {
+                    let names: Vec<String> = ranks.iter().map(usize::to_string).collect();
+                    format!(
+                        "rank{} {}",
+                        if ranks.len() > 1 { "s" } else { "" },
+                        names.join(", ")
+                    )
+                };
+                format!("error on {who} of {}: {text}", self.size)
+            })
+            .collect();
+        Err(Error::KnownToEveryRank(lines.join("\n")))
     }
 
     /// The ranks whose `differs` is true, known to every rank.
@@ -219,6 +268,9 @@ impl Group {
             "error on rank {} of {}: {message}\n(MPI ends the job on every rank)",
             self.rank, self.size
         );
+        // The launcher forwards this rank's output through a pipe; an abort at once can end
+        // the job before the message is through.
+        std::thread::sleep(std::time::Duration::from_millis(500));
         #[cfg(feature = "mpi")]
         mpi_world::abort(1);
     }

@@ -112,8 +112,8 @@ fn a_narrow_crop_is_fitted_without_a_shell_and_its_observed_part_is_written() {
     }
     // No shell: the share of the fitted surface farther than 10 mm from the true face (the
     // uncropped scan, normalised as the fit's frame is) against the same fit with the samples
-    // over no data kept, as every fit made them before: the brim they describe goes on from
-    // the crop's outline, a hood several centimetres wide.
+    // over no data kept and fitted jointly, as every fit made them before: the brim they
+    // describe goes on from the crop's outline, a hood several centimetres wide.
     let old = p("fit_old");
     let o = imface(&[
         "fit",
@@ -127,6 +127,8 @@ fn a_narrow_crop_is_fitted_without_a_shell_and_its_observed_part_is_written() {
         "steps=120",
         "--set",
         "support.drop_unsupported=false",
+        "--set",
+        "support.narrow_share=0",
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let truth = true_face(tmp.path());
@@ -147,6 +149,59 @@ fn a_narrow_crop_is_fitted_without_a_shell_and_its_observed_part_is_written() {
         "far from the true face: {:.1} % of the fit's vertices, {:.1} % with the boundary samples kept",
         100.0 * now,
         100.0 * before
+    );
+    // The crop is narrow: its codes were fitted alone, then its network refined with them
+    // held; fitted jointly instead, the codes follow the weights' shift and the completion
+    // past the crop (the true face's part the crop lacks, to the fitted surface) is farther
+    // from the true face.
+    let fit_json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("fit.json")).unwrap()).unwrap();
+    let refined = &fit_json["refined"];
+    assert_eq!(refined["joint"], false, "{refined}");
+    assert_eq!(refined["steps_after_codes"], 100, "{refined}");
+    let joint = p("fit_joint");
+    let o = imface(&[
+        "fit",
+        "--input",
+        &raw,
+        "--out",
+        &joint,
+        "--mesh",
+        "64",
+        "--set",
+        "steps=120",
+        "--set",
+        "support.narrow_share=0",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let joint_json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(tmp.path().join("fit_joint/901/neutral/fit.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(joint_json["refined"]["joint"], true, "{joint_json}");
+    let completion = |fitted: &imface_geometry::TriMesh| {
+        let on_scan = imface_geometry::partitioning::Bvh::new(&scan);
+        let on_fit = imface_geometry::partitioning::Bvh::new(fitted);
+        let past: Vec<f64> = truth
+            .vertices
+            .iter()
+            .filter(|v| v.length() < 1.0)
+            .filter(|v| on_scan.closest(**v).unwrap().distance_squared.sqrt() > 0.03)
+            .map(|v| 100.0 * on_fit.closest(*v).unwrap().distance_squared.sqrt())
+            .collect();
+        assert!(
+            past.len() > 500,
+            "{} true vertices past the crop",
+            past.len()
+        );
+        past.iter().sum::<f64>() / past.len() as f64
+    };
+    let joint_mesh = read_mesh(&tmp.path().join("fit_joint/901/neutral/mesh.obj")).unwrap();
+    let (held, moved) = (completion(&mesh), completion(&joint_mesh));
+    eprintln!("completion past the crop: {held:.2} mm codes first, {moved:.2} mm jointly");
+    assert!(
+        held < moved,
+        "past the crop {held:.2} mm with the codes held, {moved:.2} mm fitted jointly"
     );
     // The render greys the completion out: its pixels are of two colours, skin and grey.
     let png = p("observed.png");

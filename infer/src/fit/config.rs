@@ -130,6 +130,24 @@ fn default_prior_shrinkage() -> f64 {
 }
 
 impl FitConfig {
+    /// The settings scan `t` is fitted with: these, except that in a joint fit a narrow scan
+    /// (more of its free samples over no data than `support.narrow_share`) has its codes
+    /// fitted alone and its generated weights refined after them, the codes held. Fitted
+    /// jointly, the codes of such a scan move with the shift of the generated weights and take
+    /// the completion past its outline with them (a hood past a mask); fitted first and held,
+    /// they keep the codes-only completion while the refinement sharpens what the scan saw
+    /// (QUALITY.md, "Scans as they come").
+    pub fn for_scan(&self, t: &super::targets::FitTarget) -> std::borrow::Cow<'_, FitConfig> {
+        if !(self.refine.joint && self.support.is_narrow(&t.support)) {
+            return std::borrow::Cow::Borrowed(self);
+        }
+        let mut c = self.clone();
+        c.refine.joint = false;
+        c.refine.steps = self.support.narrow_steps;
+        c.refine.points_per_scan = self.support.narrow_points;
+        std::borrow::Cow::Owned(c)
+    }
+
     /// A TOML text (`source` names it in errors) with `key=value` overrides; each mistake
     /// is blamed on the file's line or on the override (see `imface_data::config_file`).
     pub fn parse(text: &str, source: &str, overrides: &[Override]) -> Result<Self> {

@@ -274,6 +274,39 @@ mod tests {
     }
 
     #[test]
+    fn a_narrow_scan_of_a_joint_fit_has_its_codes_fitted_first_then_its_network_refined() {
+        let cfg = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
+        assert!(cfg.refine.joint && cfg.refine.steps == 0);
+        // 40 free samples, `over_nothing` of them with their closest scan point on its edge.
+        let with_edge = |over_nothing: usize| {
+            let mut t = target("a/neutral", true);
+            let free = (0..40).map(|k| k >= over_nothing).collect();
+            t.support.free = Some(std::sync::Arc::new(free));
+            t
+        };
+        let share = cfg.support.narrow_share;
+        let (wide, narrow) = (
+            with_edge((share * 40.0).floor() as usize),
+            with_edge((share * 40.0).floor() as usize + 1),
+        );
+        assert!(matches!(cfg.for_scan(&wide), std::borrow::Cow::Borrowed(_)));
+        let c = cfg.for_scan(&narrow);
+        assert!(!c.refine.joint);
+        assert_eq!(c.refine.steps, cfg.support.narrow_steps);
+        assert_eq!(c.refine.points_per_scan, cfg.support.narrow_points);
+        assert_eq!(
+            (c.steps, c.lr, &c.support),
+            (cfg.steps, cfg.lr, &cfg.support)
+        );
+        // Off, or a fit that is not joint (the codes alone, `--refine N`): as configured.
+        for set in ["support.narrow_share=0", "refine.joint=false"] {
+            let o = [imface_data::config_file::Override::from(set)];
+            let off = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &o).unwrap();
+            assert_eq!(*off.for_scan(&narrow), off, "{set}");
+        }
+    }
+
+    #[test]
     fn a_fit_step_has_the_training_terms_of_the_same_codes() {
         let dev = device(BackendKind::Flex, Precision::F64).unwrap();
         let net = ImFace::new(&ModelConfig::tiny(), &dev);

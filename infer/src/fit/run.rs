@@ -100,6 +100,13 @@ pub struct RefinedRecord {
     pub terms: FitTerms,
     /// Its wall time.
     pub seconds: f64,
+    /// Whether the generated weights moved with the codes (a joint fit).
+    #[serde(default)]
+    pub joint: bool,
+    /// Its steps after the codes were fitted, the codes held (a narrow scan's, or
+    /// `--refine N`).
+    #[serde(default)]
+    pub steps_after_codes: usize,
 }
 
 impl FittedScan {
@@ -269,8 +276,27 @@ fn fit_into(
             None => todo.push(t),
         }
     }
+    // Narrow scans (`FitConfig::for_scan`) are fitted in groups of their own, after the rest.
+    let narrow = |t: &FitTarget| matches!(cfg.for_scan(t), std::borrow::Cow::Owned(_));
+    todo.sort_by_key(|t| narrow(t));
+    let first_narrow = todo.partition_point(|t| !narrow(t));
+    if first_narrow < todo.len() {
+        tracing::info!(
+            scans = todo.len() - first_narrow,
+            share = cfg.support.narrow_share,
+            "scans narrower than the training scans (more of their free samples over no data \
+             than the share): their codes fitted first, then their network refined, the codes held"
+        );
+    }
+    let scan_steps: usize = todo
+        .iter()
+        .map(|t| {
+            let c = cfg.for_scan(t);
+            c.steps + c.refine.steps
+        })
+        .sum();
     let bar = if opts.progress {
-        ProgressBar::new((todo.len() * (cfg.steps + cfg.refine.steps)) as u64)
+        ProgressBar::new(scan_steps as u64)
     } else {
         ProgressBar::hidden()
     };
@@ -281,9 +307,15 @@ fn fit_into(
         .expect("valid template"),
     );
     let radius_mm = pre.crop.radius_mm;
-    scans.extend(fit_groups(
-        model, &todo, out, cfg, &settings, &bar, radius_mm,
-    )?);
+    let (regular, narrow) = todo.split_at(first_narrow);
+    for part in [regular, narrow] {
+        if let Some(first) = part.first() {
+            let part_cfg = cfg.for_scan(first);
+            scans.extend(fit_groups(
+                model, part, out, &part_cfg, &settings, &bar, radius_mm,
+            )?);
+        }
+    }
     bar.finish_and_clear();
     scans.sort_by(|a, b| a.name.cmp(&b.name));
     let counts = Counts::of(&scans);
@@ -301,7 +333,7 @@ fn fit_into(
     Ok(summary)
 }
 
-/// Fits `todo` group by group, each group's results written before the next starts (an
+/// Fits `todo` (scans of one setting, `cfg`) group by group, each group's results written before the next starts (an
 /// interrupted run keeps them), with one log line per group.
 fn fit_groups(
     model: &TrainedModel,
@@ -511,6 +543,8 @@ fn refine_scan(
         loss: r.loss,
         terms: r.terms,
         seconds: start.elapsed().as_secs_f64(),
+        joint: cfg.refine.joint,
+        steps_after_codes: cfg.refine.steps,
     };
     Ok(Ok((codes, record, refined)))
 }

@@ -45,6 +45,16 @@ pub struct SupportConfig {
     pub anchor_near: f64,
     /// Where the anchor reaches its full weight (normalised units).
     pub anchor_far: f64,
+    /// A scan whose free samples lie over no data in more than this share (a crop narrower
+    /// than the training scans', a mask, a partial head) is not fitted jointly: its codes are
+    /// fitted alone, then its generated weights refined with the codes held
+    /// ([`FitConfig::for_scan`](super::FitConfig::for_scan)). 0 (or above 1): every scan as
+    /// `[refine]` says.
+    pub narrow_share: f64,
+    /// The refinement steps after the codes of such a scan.
+    pub narrow_steps: usize,
+    /// Points per step of that refinement.
+    pub narrow_points: usize,
 }
 
 impl Default for SupportConfig {
@@ -55,6 +65,9 @@ impl Default for SupportConfig {
             anchor: 0.0,
             anchor_near: 0.05,
             anchor_far: 0.2,
+            narrow_share: 0.25,
+            narrow_steps: 100,
+            narrow_points: 512,
         }
     }
 }
@@ -85,7 +98,24 @@ impl SupportConfig {
                 self.anchor_far
             );
         }
+        if !(self.narrow_share.is_finite() && self.narrow_share >= 0.0) {
+            imface_run::bail!(
+                "support.narrow_share must be a share >= 0 (0: off), not {}",
+                self.narrow_share
+            );
+        }
+        if self.narrow_share > 0.0 && (self.narrow_steps == 0 || self.narrow_points == 0) {
+            imface_run::bail!(
+                "support.narrow_steps and support.narrow_points must be at least 1 while \
+                 support.narrow_share is on (set it to 0 to fit narrow scans jointly)"
+            );
+        }
         Ok(())
+    }
+
+    /// Whether a scan of this support counts as narrow ([`Self::narrow_share`]).
+    pub fn is_narrow(&self, scan: &ScanSupport) -> bool {
+        self.narrow_share > 0.0 && scan.unsupported_share() > self.narrow_share
     }
 
     /// The anchor's share of its weight at an unsupported point `distance` from the scan.

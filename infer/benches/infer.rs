@@ -2,8 +2,9 @@
 //! imface-infer`). Meshing uses cheap analytic SDFs so that what is timed is
 //! the grid, marching cubes and normals, not a network; the counts of SDF
 //! evaluations are what a network would be asked for.
+use imface_eval::pairing::Pair;
+use imface_eval::protocol::{EvalOptions, evaluate_pair};
 use imface_geometry::meshing::{MeshOptions, Strategy, mesh_sdf};
-use imface_infer::eval::{EvalOptions, Pair, evaluate_pair};
 use rayon::prelude::*;
 use std::time::Instant;
 

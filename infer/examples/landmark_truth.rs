@@ -4,7 +4,10 @@
 //! its codes, both carried into the scan's frame by its `transform.json` under `PREPROCESSED`,
 //! against `TRUTH/<identity>_<expression>.landmarks.txt` (five `x y z` lines in the scan's frame)
 //! and `TRUTH/<identity>_<expression>.unit` (the scan's units per mm), as `locate_study`
-//! writes them with `LOCATE_WRITE`.
+//! writes them with `LOCATE_WRITE`. Per landmark it also prints the mean offset of the true
+//! landmark from the found one in the model's normalised frame and its spread (a bias of the
+//! method would show as a mean well above the spread); `LANDMARK_OFFSETS=1` prints every
+//! scan's offsets on standard error.
 //!
 //! ```sh
 //! cargo run -p imface-infer --example landmark_truth -- FIT PREPROCESSED TRUTH
@@ -39,6 +42,10 @@ fn main() -> Result<(), String> {
     let shared = TrainedModel::load(Path::new("models/ict-v5"), &dev).map_err(|e| e.to_string())?;
     let (mut eta_sum, mut fit_sum, mut n) = (0.0, 0.0, 0);
     let mut per = [0.0f64; 5];
+    // Per landmark, the sum of (true - found) in the model's normalised frame, in mm: a bias
+    // of the method shows as a mean offset well above its spread.
+    let mut offset = [DVec3::ZERO; 5];
+    let mut offset_sq = [0.0f64; 5];
     for codes_file in imface_infer::codes::codes_files(&fit).map_err(|e| e.to_string())? {
         let dir = codes_file.parent().ok_or("a codes file in a directory")?;
         let id = imface_data::preprocess::layout::scan_id_of_dir(dir);
@@ -70,7 +77,18 @@ fn main() -> Result<(), String> {
             std::array::from_fn(|k| back.apply(lm[k]).distance(true_five[k]) / unit)
         };
         let eta = mm(&generated_landmarks(model, &codes));
-        let found = mm(&fit_landmarks(model, &codes, &target));
+        let found_normalised = fit_landmarks(model, &codes, &target);
+        let found = mm(&found_normalised);
+        // One mm is `unit` units of the scan, `unit * scale` normalised ones.
+        let per_mm = unit * frame.scale;
+        for k in 0..5 {
+            let d = (frame.apply(true_five[k]) - found_normalised[k]) / per_mm;
+            offset[k] += d;
+            if std::env::var_os("LANDMARK_OFFSETS").is_some() {
+                eprintln!("offset {id} {k} {} {} {}", d.x, d.y, d.z);
+            }
+            offset_sq[k] += d.length_squared();
+        }
         let mean = |v: &[f64; 5]| v.iter().sum::<f64>() / 5.0;
         println!(
             "{}: fit {:.2} mm, eta {:.2} mm",
@@ -84,6 +102,18 @@ fn main() -> Result<(), String> {
         n += 1;
     }
     let n = n.max(1) as f64;
+    for k in 0..5 {
+        let mean = offset[k] / n;
+        let spread = (offset_sq[k] / n - mean.length_squared()).max(0.0).sqrt();
+        println!(
+            "landmark {k}: mean offset (true - found) {:.2} {:.2} {:.2} mm (length {:.2}), spread {:.2} mm",
+            mean.x,
+            mean.y,
+            mean.z,
+            mean.length(),
+            spread
+        );
+    }
     println!(
         "mean over the scans: the fit's landmarks {:.2} mm (per landmark {:?}), eta {:.2} mm",
         fit_sum / n,

@@ -3,9 +3,9 @@
 //! identity) and one for z_exp (one per non-neutral scan), with its
 //! principal components from the eigen-decomposition of the small Gram
 //! matrix (there are far fewer codes than dimensions).
-use crate::baseline::linalg::symmetric_eigen;
 use crate::codes::{FaceCodes, Origin};
 use crate::trained::TrainedModel;
+use imface_eval::baseline::linalg::symmetric_eigen;
 use imface_run::error::{Result, bail};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

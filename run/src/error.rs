@@ -1,6 +1,6 @@
 //! The error type of the crates above the model (this one, `imface-train`, `imface-infer`):
-//! the typed errors of the layers below (data, geometry, model config, backends, I/O, JSON,
-//! records), a failed check of this layer ([`Error::Invalid`], from [`bail!`] and
+//! the typed errors of the layers below (data, geometry, evaluation, model config, backends,
+//! I/O, JSON, records), a failed check of this layer ([`Error::Invalid`], from [`bail!`] and
 //! [`ensure!`]), and what was being done when an error happened ([`Context`], as `anyhow`'s
 //! trait of the same name reads, so the messages stay what they were). The binary reports
 //! them with `anyhow`; the libraries return this type.
@@ -15,6 +15,9 @@ pub enum Error {
     /// A geometry operation (meshing, metrics, pictures).
     #[error(transparent)]
     Geometry(#[from] imface_geometry::GeometryError),
+    /// The evaluation protocol or the PCA baseline (`imface-eval`).
+    #[error(transparent)]
+    Eval(#[from] imface_eval::Error),
     /// A model config that could not be read.
     #[error(transparent)]
     ModelConfig(#[from] imface_model::config::ConfigError),

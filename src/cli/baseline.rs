@@ -4,9 +4,9 @@
 //! `imface eval` scores it exactly like ImFace.
 use anyhow::Result;
 use imface_data::sources::{DiscoverOptions, discover_with};
-use imface_infer::baseline::build::select_identities;
-use imface_infer::baseline::fit::fit_directory;
-use imface_infer::baseline::{BuildOptions, FitOptions, PcaModel, build_model};
+use imface_eval::baseline::build::{BuildOptions, build_model, select_identities};
+use imface_eval::baseline::fit::{FitOptions, fit_directory};
+use imface_eval::baseline::model::PcaModel;
 use std::path::PathBuf;
 use std::process::ExitCode;
 

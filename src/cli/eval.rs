@@ -1,8 +1,10 @@
 //! `imface eval`: the paper's metrics of reconstructions against the
 //! preprocessed ground truth (Chamfer in mm, F-score at 1 mm).
 use anyhow::Result;
+use imface_eval::pairing::pair_up;
+use imface_eval::protocol::{EvalOptions, evaluate};
+use imface_eval::report::{CSV, JSON, MARKDOWN, write_report};
 use imface_geometry::registration::icp::IcpOptions;
-use imface_infer::eval::{CSV, EvalOptions, JSON, MARKDOWN, evaluate, pair_up, write_report};
 use std::path::PathBuf;
 use std::process::ExitCode;
 

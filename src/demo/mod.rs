@@ -26,13 +26,16 @@ use imface_data::mesh_file;
 use imface_data::preprocess::{PreprocessConfig, RunOptions, run as preprocess};
 use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
+use imface_eval::baseline::build::{BuildOptions, build_model};
+use imface_eval::baseline::fit::{FitOptions, fit_directory};
+use imface_eval::baseline::model::PcaModel;
+use imface_eval::pairing::pair_up;
+use imface_eval::protocol::{EvalOptions, evaluate};
+use imface_eval::report::{EvalReport, write_report};
 use imface_geometry::MeshOptions;
 use imface_geometry::picture::heatmap::{HeatmapOptions, error_heatmap};
 use imface_geometry::picture::render::{RenderOptions, render_panels};
 use imface_geometry::registration::icp::IcpOptions;
-use imface_infer::baseline::fit::fit_directory;
-use imface_infer::baseline::{BuildOptions, FitOptions, PcaModel, build_model};
-use imface_infer::eval::{EvalOptions, EvalReport, evaluate, pair_up, write_report};
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::FitConfig;
 use imface_infer::fit::run::{FitRunOptions, fit_run};
@@ -572,7 +575,7 @@ fn evaluate_into(pred: &Path, gt: &Path, out: &Path, opts: &EvalOptions) -> Resu
 /// Builds the PCA model from the training scans and fits it to the held-out scans.
 fn pca_stage(a: &DemoOptions, pre: &PreprocessConfig, gt: &Path, fit_out: &Path) -> Result<()> {
     let dir = a.out.join("pca").join("model");
-    if !dir.join(imface_infer::baseline::model::HEADER).is_file() {
+    if !dir.join(imface_eval::baseline::model::HEADER).is_file() {
         let records = discover(&a.out.join("scans").join("train"))?;
         build_model(
             &records,

@@ -2,8 +2,8 @@
 //! refined on each scan) and the linear PCA
 //! baseline on the same held-out scans, per expression and overall, as Markdown
 //! (`report.md`) and JSON (`metrics.json`).
+use imface_eval::report::EvalReport;
 use imface_geometry::metrics::{Metrics, mean_metrics};
-use imface_infer::eval::EvalReport;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -198,7 +198,7 @@ pub fn metrics_json(methods: &[Method], ctx: &ReportContext) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use imface_infer::eval::{EvalOptions, ScanResult};
+    use imface_eval::protocol::{EvalOptions, ScanResult};
     use std::path::PathBuf;
 
     fn scan(id: &str, chamfer: f64, fscore: f64) -> ScanResult {
@@ -221,7 +221,7 @@ mod tests {
             normal_error_deg: 1.0,
             excluded_percent: 1.0,
             past_outline_percent: 0.0,
-            robust: imface_infer::eval::RobustResult {
+            robust: imface_eval::robust::RobustResult {
                 metrics: metrics(chamfer * 0.9, fscore),
                 within_scan: metrics(chamfer / 4.0, (300.0 + fscore) / 4.0),
                 icp_iterations: 0,

@@ -3,10 +3,10 @@
 use super::{mm_per_unit, scan_mesh};
 use anyhow::Result;
 use imface_data::preprocess::PreprocessConfig;
+use imface_eval::pairing::Pair;
 use imface_geometry::partitioning::Bvh;
 use imface_geometry::sampling::sample_points;
 use imface_geometry::support::Support;
-use imface_infer::eval::Pair;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;

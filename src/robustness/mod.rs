@@ -5,7 +5,7 @@
 //! default fit and by the codes alone, meshed, and measured:
 //!
 //! - the authors' protocol and the robust alignment, over all samples and within the scan
-//!   (`imface_infer::eval`), each variant against its own preprocessed scan;
+//!   (`imface_eval`), each variant against its own preprocessed scan;
 //! - the completion: the true face (the unmodified scan, preprocessed at the standard crop)
 //!   where the variant has no data, its mean distance to the fitted surface;
 //! - the shell: the share of the fitted surface more than [`SHELL_MM`] from both the scan
@@ -27,8 +27,10 @@ use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::run::{RunOptions, run as preprocess};
 use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
+use imface_eval::pairing::pair_up;
+use imface_eval::protocol::{EvalOptions, evaluate};
+use imface_eval::report::{EvalReport, write_report};
 use imface_geometry::MeshOptions;
-use imface_infer::eval::{EvalOptions, EvalReport, evaluate, pair_up, write_report};
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::run::{FitRunOptions, fit_run, training_preprocess_config};
 use imface_infer::fit::{FitConfig, InputKind};

@@ -3,8 +3,8 @@
 use super::FITS;
 use super::measure::ScanExtras;
 use imface_data::foreign::Variant;
+use imface_eval::report::EvalReport;
 use imface_geometry::metrics::Metrics;
-use imface_infer::eval::EvalReport;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

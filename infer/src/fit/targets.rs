@@ -15,7 +15,6 @@
 use super::located::{LocatedRecord, LocatedRecords, Locating};
 use super::pose;
 use super::support::ScanSupport;
-use crate::eval::sorted_dirs;
 use crate::locate::locate_points;
 use glam::DVec3;
 use imface_data::Landmarks;
@@ -28,6 +27,7 @@ use imface_data::preprocess::layout::SUMMARY;
 use imface_data::preprocess::run::{RunOptions, run as preprocess};
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::{ScanRecord, discover};
+use imface_eval::pairing::sorted_dirs;
 use imface_geometry::registration::align::Similarity;
 use imface_run::error::{Context, Result, bail};
 use std::collections::BTreeSet;

@@ -10,11 +10,11 @@
 //!
 //! Coordinates are in the normalised frame of `imface preprocess`
 //! (1 unit = 100 mm). With numpy: `mean + a @ identity + b @ expression`.
+use crate::error::{Context, Result, bail, ensure};
 use glam::DVec3;
 use imface_data::io::npy::{Array2, read_npy, write_npy};
 use imface_data::io::{atomic, read_mesh, write_mesh};
 use imface_geometry::TriMesh;
-use imface_run::error::{Context, Result, bail, ensure};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

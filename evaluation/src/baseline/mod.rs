@@ -22,7 +22,3 @@ pub mod build;
 pub mod fit;
 pub mod linalg;
 pub mod model;
-
-pub use build::{BuildOptions, build_model};
-pub use fit::{FitOptions, FitResult, fit_scan};
-pub use model::PcaModel;

@@ -2,11 +2,11 @@
 //! synth scans, FaceScape TU models).
 use super::linalg::symmetric_eigen;
 use super::model::PcaModel;
+use crate::error::{Result, bail, ensure};
 use glam::DVec3;
 use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::ScanRecord;
-use imface_run::error::{Result, bail, ensure};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 

@@ -8,11 +8,12 @@ use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::crop::crop_to_sphere;
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::discover;
+use imface_eval::baseline::build::{BuildOptions, build_model, select_identities};
+use imface_eval::baseline::fit::{FitOptions, fit_scan};
+use imface_eval::baseline::model::PcaModel;
 use imface_geometry::TriMesh;
 use imface_geometry::partitioning::bvh::Bvh;
 use imface_geometry::sampling::sample_points;
-use imface_infer::baseline::build::select_identities;
-use imface_infer::baseline::{BuildOptions, FitOptions, PcaModel, build_model, fit_scan};
 use std::path::Path;
 
 const N: usize = 60;

@@ -13,12 +13,12 @@
 //! enough for the closest points to mean something.
 use super::linalg::cholesky_solve;
 use super::model::PcaModel;
+use crate::error::{Result, ensure, err};
 use glam::DVec3;
 use imface_data::ScanId;
 use imface_data::preprocess::crop::crop_to_sphere;
 use imface_geometry::TriMesh;
 use imface_geometry::partitioning::bvh::Bvh;
-use imface_run::error::{Result, ensure, err};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;
@@ -298,7 +298,7 @@ pub fn fit_directory(
     identities: &[String],
     opts: &FitOptions,
 ) -> Result<Vec<(String, Result<FitResult>)>> {
-    let scans: Vec<(String, std::path::PathBuf)> = crate::eval::scan_meshes(gt)?
+    let scans: Vec<(String, std::path::PathBuf)> = crate::pairing::scan_meshes(gt)?
         .into_iter()
         .filter(|(id, _)| {
             identities.is_empty()

@@ -10,6 +10,7 @@ pub mod correspond;
 pub mod edit;
 pub mod face_mesh;
 pub mod fit;
+pub mod interrupt;
 pub mod locate;
 pub mod sample;
 pub mod shipped;

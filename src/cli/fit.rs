@@ -167,7 +167,7 @@ pub fn run(a: &FitArgs) -> Result<ExitCode> {
             kind,
             force: a.force,
             progress: true,
-            preprocess: None,
+            ..Default::default()
         },
     )?;
     for s in summary.scans.iter().filter(|s| s.status == Status::Failed) {

@@ -83,6 +83,7 @@ pub(super) fn fit_group(
     let mut sum = CodeSums::new(s * d);
     let mut batch = None;
     for step in 0..cfg.steps {
+        crate::interrupt::check()?;
         let mut drawn = draw(group, step, cfg, &plain);
         if codes.shift.is_some() {
             // The refined network keeps the shared one's surface where the scan has no data.

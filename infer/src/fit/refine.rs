@@ -196,6 +196,7 @@ pub fn refine(
     let mut initial_loss = f64::NAN;
     let mut last: TermRow = [0.0; super::TERM_COUNT];
     for k in 0..r.steps {
+        crate::interrupt::check()?;
         // Points the codes' fit did not draw (its steps are 0..cfg.steps).
         let mut batch = draw(&group, cfg.steps + k, &draw_cfg, &plain);
         batch.anchor_to(

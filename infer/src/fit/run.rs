@@ -45,6 +45,9 @@ pub struct FitRunOptions {
     pub progress: bool,
     /// Settings for raw scans; default: those of the model's training data.
     pub preprocess: Option<PreprocessConfig>,
+    /// A bar to count the run's scan-steps on (its length is set here), for a caller that
+    /// shows progress its own way; it overrides `progress`.
+    pub bar: Option<ProgressBar>,
 }
 
 /// How a scan's fit ended (the resumable-job status of `imface_data::job`).
@@ -295,7 +298,10 @@ fn fit_into(
             c.steps + c.refine.steps
         })
         .sum();
-    let bar = if opts.progress {
+    let bar = if let Some(bar) = &opts.bar {
+        bar.set_length(scan_steps as u64);
+        bar.clone()
+    } else if opts.progress {
         ProgressBar::new(scan_steps as u64)
     } else {
         ProgressBar::hidden()
@@ -486,6 +492,8 @@ fn refine_scan(
     let r = if cfg.refine.steps > 0 {
         match refine(model, start_net, t, z_exp, z_id, cfg, bar) {
             Ok(r) => r,
+            // An interrupted refinement stops the run; one that diverged fails its scan.
+            Err(e) if crate::interrupt::requested() => return Err(e),
             Err(e) => return Ok(Err(e.to_string())),
         }
     } else {

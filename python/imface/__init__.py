@@ -8,7 +8,7 @@ here is ``imface fit`` of the same scan, and ``Fit.save`` writes what ``imface f
     model = imface.load_model()                      # the shipped ict-v5
     fit = model.fit(vertices, faces, landmarks)      # mm; landmarks (5, 3), (68, 3) or None
     v, f = fit.mesh(256)                             # the fitted face, in the scan's frame
-    print(imface.evaluate(v, f, vertices, faces))    # Chamfer, F-score, ...
+    print(imface.evaluate(v, f, *fit.scan()))        # imface eval's figures, against the scan as fitted
 
 Meshes are numpy arrays (``(V, 3)`` float vertices in millimetres, ``(F, 3)`` int faces) or
 anything with ``.vertices`` and ``.faces`` (a ``trimesh.Trimesh``). Long calls release the
@@ -196,6 +196,12 @@ class Fit:
         ``resolution``: in the scan's frame and units, or with ``frame="model"`` in the model's
         normalised frame (where ``imface fit --mesh`` writes its meshes)."""
         return self._native.mesh(int(resolution), frame)
+
+    def scan(self, frame: str = "scan") -> Tuple[np.ndarray, np.ndarray]:
+        """The scan as the fit saw it, ``(vertices, faces)``: aligned, cropped and
+        re-triangulated by the preprocessing (what ``imface eval`` measures a fit against), in
+        the scan's frame and units or with ``frame="model"`` the model's normalised frame."""
+        return self._native.scan(frame)
 
     def sdf(self, points: Any, gradients: bool = False, frame: str = "scan"):
         """The signed distance at ``points`` ``(N, 3)`` (and with ``gradients`` its gradient,

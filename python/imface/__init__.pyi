@@ -32,6 +32,7 @@ class Fit:
     def mesh(
         self, resolution: int = 256, frame: str = "scan"
     ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]: ...
+    def scan(self, frame: str = "scan") -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]: ...
     @overload
     def sdf(
         self, points: ArrayLike, gradients: bool = False, frame: str = "scan"

@@ -270,6 +270,34 @@ impl Fit {
         ))
     }
 
+    /// The scan as the fit saw it, `(vertices, faces)`: aligned, cropped and re-triangulated
+    /// by the preprocessing (what `imface eval` measures a fit against), in the scan's frame
+    /// and units or the model's normalised frame.
+    #[pyo3(signature = (frame = "scan"))]
+    fn scan<'py>(
+        &self,
+        py: Python<'py>,
+        frame: &str,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>)> {
+        let scan = in_scan_frame(frame)?;
+        let file = imface_data::mesh_file::in_dir(&ScanId::dir_of_name(
+            &self.run.path().join("fit").join(PREPROCESSED),
+            &self.name,
+        ));
+        let back = self.frame.inverse();
+        let mesh = run_detached(py, None, None, move || {
+            let mut mesh = imface_data::io::read_mesh(&file)?;
+            if scan {
+                mesh.map_vertices(|v| back.apply(v));
+            }
+            Ok(mesh)
+        })?;
+        Ok((
+            arrays::to_numpy(py, &mesh.vertices),
+            arrays::faces_to_numpy(py, &mesh.triangles),
+        ))
+    }
+
     /// The fitted face's signed distance at `points` `(N, 3)`, and with `gradients` its
     /// gradient (the surface normal on the surface), in the scan's frame and units or the
     /// model's normalised frame.

@@ -178,6 +178,15 @@ def test_evaluate_gives_the_programs_figures(fitted, scan, tmp_path):
     assert ours["fscore"] == pytest.approx(row["fscore"], abs=1e-9)
     assert ours["robust"]["metrics"]["chamfer_mm"] == pytest.approx(
         row["robust"]["metrics"]["chamfer_mm"], abs=1e-9)
+    # In the scan's own frame and mm, against the scan as the fit saw it: the same figures, but
+    # for the f32 rounding of the meshes' coordinates in the two frames (a ten-thousandth).
+    _, fit = fitted
+    v, f = fit.mesh(64)
+    in_mm = imface.evaluate(v, f, *fit.scan(), points=20000)
+    for key in ("chamfer_mm", "fscore"):
+        assert in_mm[key] == pytest.approx(row[key], rel=1e-3), key
+    assert in_mm["within_scan"]["chamfer_mm"] == pytest.approx(
+        row["within_scan"]["chamfer_mm"], rel=1e-3)
     # A mesh against itself: no distance, every sample matched.
     same = imface.evaluate(gv, gf, gv, gf, points=5000, mm_per_unit=100.0, icp=False)
     assert same["chamfer_mm"] < 1e-9 and same["fscore"] == pytest.approx(100.0)

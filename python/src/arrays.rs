@@ -4,9 +4,43 @@
 use glam::DVec3;
 use imface_geometry::TriMesh;
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray2, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+
+/// A mesh as numpy arrays: `(V, 3)` float64 vertices, `(F, 3)` int64 faces.
+pub type MeshArrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>);
+
+/// Signed distances `(N,)` and, when asked for, their gradients `(N, 3)`.
+pub type SdfArrays<'py> = (Bound<'py, PyArray1<f64>>, Option<Bound<'py, PyArray2<f64>>>);
+
+/// `mesh` as numpy arrays.
+pub fn mesh_to_numpy<'py>(py: Python<'py>, mesh: &TriMesh) -> MeshArrays<'py> {
+    (
+        to_numpy(py, &mesh.vertices),
+        faces_to_numpy(py, &mesh.triangles),
+    )
+}
+
+/// Distances and gradients (in f32, as the network gives them) as numpy arrays, each distance
+/// divided by `scale` and each gradient turned by `turn` (into another frame).
+pub fn sdf_to_numpy<'py>(
+    py: Python<'py>,
+    distances: &[f32],
+    gradients: Option<&[[f32; 3]]>,
+    scale: f64,
+    turn: glam::DQuat,
+) -> SdfArrays<'py> {
+    let d: Vec<f64> = distances.iter().map(|&x| x as f64 / scale).collect();
+    let g = gradients.map(|g| {
+        let v: Vec<DVec3> = g
+            .iter()
+            .map(|g| turn * DVec3::new(g[0] as f64, g[1] as f64, g[2] as f64))
+            .collect();
+        to_numpy(py, &v)
+    });
+    (PyArray1::from_vec(py, d), g)
+}
 
 /// `(N, 3)` float64 rows as points; `what` names the array in errors.
 pub fn points(a: &PyReadonlyArray2<'_, f64>, what: &str) -> PyResult<Vec<DVec3>> {
@@ -39,7 +73,9 @@ pub fn mesh(
 ) -> PyResult<TriMesh> {
     let v = points(vertices, &format!("{what} vertices"))?;
     if v.is_empty() {
-        return Err(PyValueError::new_err(format!("{what}: the mesh has no vertices")));
+        return Err(PyValueError::new_err(format!(
+            "{what}: the mesh has no vertices"
+        )));
     }
     let f = faces.as_array();
     if f.ncols() != 3 {
@@ -49,7 +85,9 @@ pub fn mesh(
         )));
     }
     if f.nrows() == 0 {
-        return Err(PyValueError::new_err(format!("{what}: the mesh has no triangles")));
+        return Err(PyValueError::new_err(format!(
+            "{what}: the mesh has no triangles"
+        )));
     }
     let mut triangles = Vec::with_capacity(f.nrows());
     for (i, row) in f.rows().into_iter().enumerate() {
@@ -92,21 +130,14 @@ pub fn to_numpy<'py>(py: Python<'py>, points: &[DVec3]) -> Bound<'py, PyArray2<f
 
 /// Triangles as an `(F, 3)` int64 array.
 pub fn faces_to_numpy<'py>(py: Python<'py>, triangles: &[[u32; 3]]) -> Bound<'py, PyArray2<i64>> {
-    let flat: Vec<i64> = triangles
-        .iter()
-        .flat_map(|t| t.map(|i| i as i64))
-        .collect();
+    let flat: Vec<i64> = triangles.iter().flat_map(|t| t.map(|i| i as i64)).collect();
     Array2::from_shape_vec((triangles.len(), 3), flat)
         .expect("three columns")
         .into_pyarray(py)
 }
 
 /// Rows of `cols` floats as an `(N, cols)` float64 array.
-pub fn rows_to_numpy<'py>(
-    py: Python<'py>,
-    data: &[f32],
-    cols: usize,
-) -> Bound<'py, PyArray2<f64>> {
+pub fn rows_to_numpy<'py>(py: Python<'py>, data: &[f32], cols: usize) -> Bound<'py, PyArray2<f64>> {
     let flat: Vec<f64> = data.iter().map(|&x| x as f64).collect();
     Array2::from_shape_vec((data.len() / cols.max(1), cols), flat)
         .expect("whole rows")

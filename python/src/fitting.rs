@@ -247,7 +247,7 @@ impl Fit {
         py: Python<'py>,
         resolution: u32,
         frame: &str,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>)> {
+    ) -> PyResult<arrays::MeshArrays<'py>> {
         let scan = in_scan_frame(frame)?;
         let (net, codes, back) = (self.net.clone(), self.codes.clone(), self.frame.inverse());
         let mesh = run_detached(py, None, None, move || {
@@ -257,28 +257,24 @@ impl Fit {
             };
             let (mut mesh, _) = mesh_face(&net, &codes, &opts)?;
             if mesh.triangles.is_empty() {
-                bail!("{}: the SDF has no zero crossing in the unit sphere", codes.name);
+                bail!(
+                    "{}: the SDF has no zero crossing in the unit sphere",
+                    codes.name
+                );
             }
             if scan {
                 mesh.map_vertices(|v| back.apply(v));
             }
             Ok(mesh)
         })?;
-        Ok((
-            arrays::to_numpy(py, &mesh.vertices),
-            arrays::faces_to_numpy(py, &mesh.triangles),
-        ))
+        Ok(arrays::mesh_to_numpy(py, &mesh))
     }
 
     /// The scan as the fit saw it, `(vertices, faces)`: aligned, cropped and re-triangulated
     /// by the preprocessing (what `imface eval` measures a fit against), in the scan's frame
     /// and units or the model's normalised frame.
     #[pyo3(signature = (frame = "scan"))]
-    fn scan<'py>(
-        &self,
-        py: Python<'py>,
-        frame: &str,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>)> {
+    fn scan<'py>(&self, py: Python<'py>, frame: &str) -> PyResult<arrays::MeshArrays<'py>> {
         let scan = in_scan_frame(frame)?;
         let file = imface_data::mesh_file::in_dir(&ScanId::dir_of_name(
             &self.run.path().join("fit").join(PREPROCESSED),
@@ -292,10 +288,7 @@ impl Fit {
             }
             Ok(mesh)
         })?;
-        Ok((
-            arrays::to_numpy(py, &mesh.vertices),
-            arrays::faces_to_numpy(py, &mesh.triangles),
-        ))
+        Ok(arrays::mesh_to_numpy(py, &mesh))
     }
 
     /// The fitted face's signed distance at `points` `(N, 3)`, and with `gradients` its
@@ -308,7 +301,7 @@ impl Fit {
         points: PyReadonlyArray2<'py, f64>,
         gradients: bool,
         frame: &str,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Option<Bound<'py, PyArray2<f64>>>)> {
+    ) -> PyResult<arrays::SdfArrays<'py>> {
         let scan = in_scan_frame(frame)?;
         let mut p = arrays::points(&points, "points")?;
         let f = self.frame;
@@ -320,20 +313,12 @@ impl Fit {
             Ok::<_, Error>(sdf_at(&net, &codes, &p, gradients))
         })?;
         // f_scan(x) = f_model(s R x + t) / s; its gradient is R^T grad f_model.
-        let (scale, inverse) = if scan {
+        let (scale, turn) = if scan {
             (f.scale, f.rotation.inverse())
         } else {
             (1.0, glam::DQuat::IDENTITY)
         };
-        let d: Vec<f64> = d.iter().map(|&x| x as f64 / scale).collect();
-        let g = g.map(|g| {
-            let v: Vec<DVec3> = g
-                .iter()
-                .map(|g| inverse * DVec3::new(g[0] as f64, g[1] as f64, g[2] as f64))
-                .collect();
-            arrays::to_numpy(py, &v)
-        });
-        Ok((PyArray1::from_vec(py, d), g))
+        Ok(arrays::sdf_to_numpy(py, &d, g.as_deref(), scale, turn))
     }
 
     /// Writes what `imface fit` writes for this scan into `dir` (which must not exist, or be
@@ -350,7 +335,11 @@ impl Fit {
         format!(
             "Fit({:?}, {} network, codes {} + {})",
             self.name,
-            if self.refined() { "its own" } else { "the shared" },
+            if self.refined() {
+                "its own"
+            } else {
+                "the shared"
+            },
             self.codes.z_exp.len(),
             self.codes.z_id.len()
         )
@@ -391,7 +380,10 @@ fn save_fit(run: &Path, name: &str, dir: &Path) -> Result<()> {
     for part in [PathBuf::new(), PathBuf::from(PREPROCESSED)] {
         let from = ScanId::dir_of_name(&fit.join(&part), name);
         if from.is_dir() {
-            copy_tree(&from, &ScanId::dir_of_name(&staged.path().join(&part), name))?;
+            copy_tree(
+                &from,
+                &ScanId::dir_of_name(&staged.path().join(&part), name),
+            )?;
         }
     }
     for file in ["summary.json", "preprocessed/summary.json"] {
@@ -412,7 +404,9 @@ fn save_fit(run: &Path, name: &str, dir: &Path) -> Result<()> {
 /// Copies the directory tree `from` to `to`.
 fn copy_tree(from: &Path, to: &Path) -> Result<()> {
     std::fs::create_dir_all(to).with_context(|| format!("cannot create {}", to.display()))?;
-    for entry in std::fs::read_dir(from).with_context(|| format!("cannot list {}", from.display()))? {
+    for entry in
+        std::fs::read_dir(from).with_context(|| format!("cannot list {}", from.display()))?
+    {
         let entry = entry?;
         let target = to.join(entry.file_name());
         if entry.file_type()?.is_dir() {
@@ -460,5 +454,12 @@ pub fn codes_of(model: &TrainedModel, z_exp: Vec<f32>, z_id: Vec<f32>) -> PyResu
     if z_exp.iter().chain(&z_id).any(|x| !x.is_finite()) {
         return Err(PyValueError::new_err("codes: not finite"));
     }
-    Ok(FaceCodes::new(model, "codes", false, z_exp, z_id, Origin::Fit))
+    Ok(FaceCodes::new(
+        model,
+        "codes",
+        false,
+        z_exp,
+        z_id,
+        Origin::Fit,
+    ))
 }

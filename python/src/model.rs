@@ -6,7 +6,7 @@ use crate::work::{run_detached, to_py_err};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use indicatif::ProgressBar;
-use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -107,7 +107,7 @@ impl Model {
         z_exp: PyReadonlyArray1<'py, f32>,
         z_id: PyReadonlyArray1<'py, f32>,
         gradients: bool,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Option<Bound<'py, PyArray2<f64>>>)> {
+    ) -> PyResult<arrays::SdfArrays<'py>> {
         let p = arrays::points(&points, "points")?;
         let codes = codes_of(
             &self.inner,
@@ -118,15 +118,13 @@ impl Model {
         let (d, g) = run_detached(py, None, None, move || {
             Ok::<_, imface_run::error::Error>(sdf_at(&net, &codes, &p, gradients))
         })?;
-        let d: Vec<f64> = d.iter().map(|&x| x as f64).collect();
-        let g = g.map(|g| {
-            let v: Vec<glam::DVec3> = g
-                .iter()
-                .map(|g| glam::DVec3::new(g[0] as f64, g[1] as f64, g[2] as f64))
-                .collect();
-            arrays::to_numpy(py, &v)
-        });
-        Ok((PyArray1::from_vec(py, d), g))
+        Ok(arrays::sdf_to_numpy(
+            py,
+            &d,
+            g.as_deref(),
+            1.0,
+            glam::DQuat::IDENTITY,
+        ))
     }
 
     fn __repr__(&self) -> String {

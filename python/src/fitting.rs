@@ -113,7 +113,24 @@ pub fn fit_scans(
             continue;
         };
         if done.status == Status::Failed {
-            fits.push((name, Err(done.error.clone().unwrap_or_default())));
+            // The files are this module's, not the caller's: the message names the arrays.
+            let k = scans.iter().position(|t| t.id == s.id).unwrap_or(0);
+            let error = done
+                .error
+                .clone()
+                .unwrap_or_default()
+                .replace(
+                    &input.join(format!("scan{k}.obj")).display().to_string(),
+                    "the mesh",
+                )
+                .replace(
+                    &input
+                        .join(format!("scan{k}.landmarks.txt"))
+                        .display()
+                        .to_string(),
+                    "the landmarks",
+                );
+            fits.push((name, Err(error)));
             continue;
         }
         let fit = read_fit(&model, &run, &out, &name)?;

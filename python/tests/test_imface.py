@@ -218,12 +218,21 @@ def test_trimesh_like_objects_and_other_dtypes_are_accepted(scan, model):
      f"names vertex"),
     (lambda v, f, l: (v, f.astype(np.float64) + 0.5, l), "integer vertex indices"),
     (lambda v, f, l: (v, f, l[:3]), "expected 5 .* or 68"),
-    (lambda v, f, l: (v, f, l + 500.0), "landmark"),
+    (lambda v, f, l: (v, f, l + 500.0), "the mesh: landmark .* not on this scan"),
 ])
 def test_bad_input_raises_value_error_with_the_programs_message(scan, model, change, message):
     v, f, l = change(scan["vertices"], scan["faces"], scan["landmarks"])
     with pytest.raises(ValueError, match=message):
         model.fit(v, f, l, name="901/neutral", settings={"steps": 2}, progress=False)
+
+
+def test_a_mesh_that_holds_no_face_fails_with_the_search_s_reason(model):
+    v = np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0], [0, 0, 100]])
+    f = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]])
+    with pytest.raises(ValueError, match="a/tetrahedron: the mesh: no landmarks given, and no face"):
+        model.fit(v, f, name="a/tetrahedron", settings={"steps": 2}, progress=False)
+    fits = model.fit_many([(v, f)], skip_failed=True, settings={"steps": 2}, progress=False)
+    assert fits == [None]
 
 
 def test_a_setting_typo_is_named():

@@ -1,5 +1,5 @@
 //! Throughput of the model: SDF evaluation, forward with Jacobian, and one full training step
-//! (hypernets, forward with Jacobian, the seven losses, backward, Adam) for B scans x N points.
+//! (hypernets, forward with Jacobian, the loss terms, backward, Adam) for B scans x N points.
 //!
 //! cargo bench -p imface-model --bench model [-- FILTER...]
 //!
@@ -8,7 +8,7 @@
 //! reverse sweep, default) | fwd (forward jets); kernels: fused (the fused sine op, default) |
 //! plain (Burn's sin and cos). Rows: sdf (one call, no gradients), mesh (`parallel::sdf_many`,
 //! one face, chunks on all cores), jac (forward with input gradients), train (hypernets,
-//! forward with input gradients, the seven losses, backward, Adam), fit (one scan, network
+//! forward with input gradients, the loss terms, backward, Adam), fit (one scan, network
 //! frozen, backward to the codes only, Adam). Environment: IMFACE_BENCH_REPS (timed
 //! repetitions, default 3), IMFACE_BENCH_BACKEND (flex | wgpu | cuda).
 //!

@@ -1,6 +1,6 @@
 //! Derivative checks against central finite differences, on a randomly initialised model:
 //! the analytic grad_p f and grad_p' T(I(p')) (the jets), and d(loss)/d(parameters) (autodiff
-//! through the jets and all seven losses). Used by `imface check-grad` and the tests.
+//! through the jets and every loss term). Used by `imface check-grad` and the tests.
 
 use crate::ImFace;
 use crate::config::{LANDMARKS, ModelConfig};

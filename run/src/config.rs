@@ -196,17 +196,7 @@ impl TrainConfig {
                 "optim.decay_factor must be in (0, 1], not {f} (the learning rate is multiplied by it)"
             ));
         }
-        let w = &self.losses;
-        let named = [
-            ("sdf", w.sdf),
-            ("normal", w.normal),
-            ("eikonal", w.eikonal),
-            ("embedding", w.embedding),
-            ("landmark_generation", w.landmark_generation),
-            ("landmark_consistency", w.landmark_consistency),
-            ("residual", w.residual),
-            ("neutral_deformation", w.neutral_deformation),
-        ];
+        let named = self.losses.by_key();
         if let Some((key, v)) = named.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
             return Err(format!(
                 "losses.{key} must be a finite weight >= 0, not {v}"
@@ -242,6 +232,20 @@ checkpoint_every = 1
 [output]
 dir = "run"
 "#;
+
+    #[test]
+    fn every_loss_weight_is_checked_by_its_key() {
+        for key in imface_model::losses::weight_keys() {
+            let text = format!("{MIN}\n[losses]\n{key} = -1.0\n");
+            let e = TrainConfig::parse(&text, "t.toml", &[])
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(&format!("losses.{key} must be a finite weight >= 0")),
+                "{key}: {e}"
+            );
+        }
+    }
 
     #[test]
     fn out_of_range_numbers_name_their_key() {

@@ -1,4 +1,4 @@
-//! Training throughput of the real loop (batching, the seven losses with
+//! Training throughput of the real loop (batching, the loss terms with
 //! input Jacobians, backward, Adam, metrics) on ICT synth scans: the demo's
 //! shape (`configs/demo.toml`) and the paper's per-scan point count.
 //!

@@ -1,19 +1,26 @@
-//! `loss.png`: the loss curves of a run, the total and one colour per term, each relative to
-//! its first epoch on a log scale (the plot itself is `imface_geometry::picture::plot`).
+//! `loss.png`: the loss curves of a run, the total (black) and each term in its colour of the
+//! term table (`imface_model::losses::TERM_TABLE`), each relative to its first epoch on a log
+//! scale (the plot itself is `imface_geometry::picture::plot`).
 use crate::metrics::{EpochMetrics, TERMS};
 use imface_geometry::picture::image::Image;
 use imface_geometry::picture::plot::{Series, relative_log_plot};
+use imface_model::losses::TERM_TABLE;
 use imface_run::error::Result;
 use std::path::Path;
+
+/// The total's colour.
+const TOTAL_COLOUR: [u8; 3] = [0, 0, 0];
 
 /// The total and every term of `history`, in the order of [`TERMS`].
 pub fn series(history: &[EpochMetrics]) -> Vec<Series> {
     let total = Series {
         name: "total".into(),
+        colour: TOTAL_COLOUR,
         values: history.iter().map(|m| m.total).collect(),
     };
     let terms = TERMS.iter().enumerate().map(|(k, name)| Series {
         name: (*name).into(),
+        colour: TERM_TABLE[k].colour,
         values: history.iter().map(|m| m.terms[k]).collect(),
     });
     std::iter::once(total).chain(terms).collect()
@@ -34,7 +41,7 @@ pub fn write(path: &Path, history: &[EpochMetrics]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use imface_geometry::picture::plot::{COLORS, ZERO_SERIES};
+    use imface_geometry::picture::plot::ZERO_SERIES;
 
     #[test]
     fn the_total_and_every_term_are_plotted_and_an_unused_term_is_only_named() {
@@ -60,16 +67,26 @@ mod tests {
         let names: Vec<String> = series(&history).into_iter().map(|s| s.name).collect();
         assert_eq!(names[0], "total");
         assert_eq!(&names[1..], TERMS);
-        assert!(
-            COLORS.len() > TERMS.len(),
-            "a colour for the total and each term"
+        // One colour per series: the total's and each term's of the table, all distinct.
+        let mut colours: Vec<[u8; 3]> = series(&history).iter().map(|s| s.colour).collect();
+        colours.sort();
+        colours.dedup();
+        assert_eq!(
+            colours.len(),
+            TERMS.len() + 1,
+            "a colour of its own for every series"
         );
         let image = render(&history);
         let count = |c: [u8; 3]| image.pixels.iter().filter(|p| **p == c).count();
-        for (s, c) in COLORS.iter().enumerate().take(TERMS.len()) {
-            assert!(count(*c) > 20, "series {s} is not drawn");
+        assert!(count(TOTAL_COLOUR) > 20, "the total is not drawn");
+        for (k, spec) in TERM_TABLE.iter().enumerate().take(TERMS.len() - 1) {
+            assert!(
+                count(spec.colour) > 20,
+                "term {k} ({}) is not drawn",
+                spec.name
+            );
         }
-        assert_eq!(count(COLORS[TERMS.len()]), 0);
+        assert_eq!(count(TERM_TABLE[TERMS.len() - 1].colour), 0);
         assert!(count(ZERO_SERIES) > 0);
     }
 }

@@ -1,6 +1,6 @@
 //! The training loop as a [`Trainer`]: [`Trainer::open`] (a fresh run, or a resumed one),
 //! optionally warm-started from another run ([`crate::warm_start`]),
-//! [`Trainer::step`] (one batch of B scans x N points: the seven losses of the paper with exact
+//! [`Trainer::step`] (one batch of B scans x N points: the loss terms of the paper with exact
 //! input gradients, backward, Adam), [`Trainer::end_epoch`] (metrics, plot and checkpoints by
 //! the [`CheckpointPolicy`]) and [`Trainer::finish`] (the self-contained run directory).
 //! [`train`] runs them all.

@@ -16,31 +16,19 @@ const BOTTOM: u32 = 30;
 const TEXT_PX: u32 = 2;
 /// The colour of a series' legend entry when it is zero throughout.
 pub const ZERO_SERIES: [u8; 3] = [150, 150, 150];
-/// One colour per series, in order (black first, for the total; then the tab10 palette).
-pub const COLORS: [[u8; 3]; 10] = [
-    [0, 0, 0],
-    [31, 119, 180],
-    [255, 127, 14],
-    [44, 160, 44],
-    [214, 39, 40],
-    [148, 103, 189],
-    [140, 86, 75],
-    [227, 119, 194],
-    [127, 127, 127],
-    [188, 189, 34],
-];
-
 /// One named curve: its value at each epoch (epoch 1 first).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Series {
     /// Legend label.
     pub name: String,
+    /// Its line's and legend entry's colour (RGB; the caller's, e.g. the loss term's).
+    pub colour: [u8; 3],
     /// One value per epoch.
     pub values: Vec<f64>,
 }
 
 /// The plot of `series` relative to their first values, with `title` above it. Every series
-/// should have one value per epoch; series beyond the ten colours reuse them.
+/// should have one value per epoch.
 pub fn relative_log_plot(title: &str, series: &[Series]) -> Image {
     let mut img = Image::new(W, H, [255; 3]);
     let (pw, ph) = ((W - LEFT - RIGHT) as f64, (H - TOP - BOTTOM) as f64);
@@ -99,7 +87,7 @@ pub fn relative_log_plot(title: &str, series: &[Series]) -> Image {
     );
     draw_text(&mut img, title, LEFT + 8, 4, TEXT_PX, ink);
     for (s, series) in series.iter().enumerate() {
-        let c = COLORS[s % COLORS.len()];
+        let c = series.colour;
         let y = TOP + 14 * s as u32;
         if always_zero[s] {
             let label = format!("{}: 0", series.name);
@@ -138,26 +126,37 @@ mod tests {
         image.pixels.iter().filter(|p| **p == c).count()
     }
 
+    /// Nine distinct colours (the tab10 palette but grey).
+    const COLOURS: [[u8; 3]; 9] = [
+        [0, 0, 0],
+        [31, 119, 180],
+        [255, 127, 14],
+        [44, 160, 44],
+        [214, 39, 40],
+        [148, 103, 189],
+        [140, 86, 75],
+        [227, 119, 194],
+        [188, 189, 34],
+    ];
+
     #[test]
-    fn every_series_has_its_own_colour_and_a_zero_series_is_only_named() {
-        let mut distinct = COLORS.to_vec();
-        distinct.sort();
-        distinct.dedup();
-        assert_eq!(distinct.len(), COLORS.len(), "one colour per series");
+    fn every_series_is_drawn_in_its_colour_and_a_zero_series_is_only_named() {
         let falling = |k: usize| Series {
             name: format!("s{k}"),
+            colour: COLOURS[k],
             values: (1..=30).map(|e| (k + 1) as f64 / e as f64).collect(),
         };
-        let mut series: Vec<Series> = (0..COLORS.len() - 1).map(falling).collect();
+        let mut series: Vec<Series> = (0..COLOURS.len() - 1).map(falling).collect();
         series.push(Series {
             name: "zero".into(),
+            colour: COLOURS[COLOURS.len() - 1],
             values: vec![0.0; 30],
         });
         let image = relative_log_plot("t", &series);
-        for (s, c) in COLORS.iter().enumerate().take(COLORS.len() - 1) {
+        for (s, c) in COLOURS.iter().enumerate().take(COLOURS.len() - 1) {
             assert!(pixels_of(&image, *c) > 20, "series {s} is not drawn");
         }
-        assert_eq!(pixels_of(&image, COLORS[COLORS.len() - 1]), 0);
+        assert_eq!(pixels_of(&image, COLOURS[COLOURS.len() - 1]), 0);
         assert!(pixels_of(&image, ZERO_SERIES) > 0);
     }
 
@@ -165,13 +164,14 @@ mod tests {
     fn a_series_falling_a_hundredfold_spans_two_decades() {
         let series = [Series {
             name: "a".into(),
+            colour: [0, 0, 0],
             values: vec![100.0, 10.0, 1.0],
         }];
         let image = relative_log_plot("t", &series);
         // The curve starts at the top-left of the plot (1e0) and ends at its bottom-right (1e-2).
         let colour_near = |x: u32, y: u32| {
             (x.saturating_sub(2)..=x + 2)
-                .any(|x| (y.saturating_sub(2)..=y + 2).any(|y| image.get(x, y) == COLORS[0]))
+                .any(|x| (y.saturating_sub(2)..=y + 2).any(|y| image.get(x, y) == [0, 0, 0]))
         };
         assert!(colour_near(LEFT + 3, TOP + 1));
         assert!(colour_near(W - RIGHT - 3, H - BOTTOM - 1));

@@ -5,7 +5,7 @@ use super::refine::RefineConfig;
 use super::support::SupportConfig;
 use crate::trained::TrainedModel;
 use imface_data::config_file::{self, Override};
-use imface_model::losses::LossWeights;
+use imface_model::losses::{LossWeights, TERM_TABLE, weight_keys};
 use imface_run::error::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -13,8 +13,10 @@ use std::path::Path;
 /// The embedded default, `configs/fit.toml`.
 pub const DEFAULT_CONFIG: &str = include_str!("../../../configs/fit.toml");
 
-/// The weights of the fitting terms (the training lambdas by default: the
-/// network learnt to be read with them).
+/// The weights of the fitting terms (the training lambdas by default: the network learnt to be
+/// read with them), one per weight key of the terms a fit weighs
+/// (`imface_model::losses::TERM_TABLE`, [`TermSpec::fitted`](imface_model::losses::TermSpec)),
+/// named as in training's `[losses]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FitWeights {
@@ -26,11 +28,16 @@ pub struct FitWeights {
     pub eikonal: f64,
     /// The embedding term (see [`CodePrior`]).
     pub embedding: f64,
-    /// L1 between the generated landmarks eta(z) and the scan's.
-    pub landmark: f64,
+    /// L1 between the generated landmarks eta(z) and the scan's. Also read as `landmark`, its
+    /// name before it took training's (deprecated; a warning says so).
+    #[serde(alias = "landmark")]
+    pub landmark_generation: f64,
     /// The SDF residual |delta|.
     pub residual: f64,
 }
+
+/// The old name of `weights.landmark_generation`.
+const DEPRECATED_LANDMARK_KEY: &str = "landmark";
 
 /// Test-time fitting settings (`configs/fit.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -151,6 +158,7 @@ impl FitConfig {
     /// A TOML text (`source` names it in errors) with `key=value` overrides; each mistake
     /// is blamed on the file's line or on the override (see `imface_data::config_file`).
     pub fn parse(text: &str, source: &str, overrides: &[Override]) -> Result<Self> {
+        warn_deprecated_keys(text, source, overrides);
         let cfg: FitConfig = config_file::parse(text, source, overrides)?;
         cfg.validate()
             .map_err(|e| config_file::blame(text, source, overrides, &e.to_string()))?;
@@ -208,15 +216,11 @@ impl FitConfig {
         self.support.validate()?;
         self.locate.validate()?;
         if let Some(w) = &self.weights {
-            let named = [
-                ("sdf", w.sdf),
-                ("normal", w.normal),
-                ("eikonal", w.eikonal),
-                ("embedding", w.embedding),
-                ("landmark", w.landmark),
-                ("residual", w.residual),
-            ];
-            if let Some((key, v)) = named.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+            if let Some((key, v)) = w
+                .by_key()
+                .into_iter()
+                .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+            {
                 bail!("weights.{key} must be a finite weight >= 0, not {v}");
             }
         }
@@ -249,34 +253,89 @@ impl Default for FitConfig {
 }
 
 impl FitWeights {
-    /// As the training losses' weights: the landmark term is the landmark generation term (the
-    /// scan's landmarks only); the consistency and neutral terms concern the network, not the
-    /// codes, and weigh 0.
-    pub fn loss_weights(&self) -> LossWeights {
-        LossWeights {
-            sdf: self.sdf,
-            normal: self.normal,
-            eikonal: self.eikonal,
-            embedding: self.embedding,
-            landmark_generation: self.landmark,
-            landmark_consistency: 0.0,
-            residual: self.residual,
-            neutral_deformation: 0.0,
+    /// The weight of key `key`, for the terms a fit weighs; `None` for another key.
+    pub fn get(&self, key: &str) -> Option<f64> {
+        Some(match key {
+            "sdf" => self.sdf,
+            "normal" => self.normal,
+            "eikonal" => self.eikonal,
+            "embedding" => self.embedding,
+            "landmark_generation" => self.landmark_generation,
+            "residual" => self.residual,
+            _ => return None,
+        })
+    }
+
+    /// The weights of `training`'s lambdas for the terms a fit weighs.
+    pub fn from_training(training: &LossWeights) -> Self {
+        let w = |key: &str| training.get(key).expect("a weight key of the term table");
+        Self {
+            sdf: w("sdf"),
+            normal: w("normal"),
+            eikonal: w("eikonal"),
+            embedding: w("embedding"),
+            landmark_generation: w("landmark_generation"),
+            residual: w("residual"),
         }
+    }
+
+    /// Every weight by its key, in the term table's order.
+    pub fn by_key(&self) -> Vec<(&'static str, f64)> {
+        fitted_weight_keys()
+            .into_iter()
+            .map(|k| (k, self.get(k).expect("a field per fitted weight key")))
+            .collect()
+    }
+
+    /// As the training losses' weights: the terms a fit does not weigh (they concern the
+    /// network, not the codes) at 0.
+    pub fn loss_weights(&self) -> LossWeights {
+        let mut w = LossWeights::default();
+        for key in weight_keys() {
+            w.set(key, self.get(key).unwrap_or(0.0));
+        }
+        w
+    }
+}
+
+/// The weight keys of the terms a fit weighs, each once, in the term table's order.
+pub fn fitted_weight_keys() -> Vec<&'static str> {
+    let mut keys = vec![];
+    for spec in TERM_TABLE.iter().filter(|s| s.fitted) {
+        if !keys.contains(&spec.weight_key) {
+            keys.push(spec.weight_key);
+        }
+    }
+    keys
+}
+
+/// A warning for each deprecated key in the fit config `text` or the `overrides`.
+fn warn_deprecated_keys(text: &str, source: &str, overrides: &[Override]) {
+    let in_file = toml::from_str::<toml::Table>(text).ok().is_some_and(|t| {
+        t.get("weights")
+            .and_then(|w| w.as_table())
+            .is_some_and(|w| w.contains_key(DEPRECATED_LANDMARK_KEY))
+    });
+    let given = overrides.iter().find(|o| {
+        o.assignment
+            .split_once('=')
+            .is_some_and(|(k, _)| k.trim() == format!("weights.{DEPRECATED_LANDMARK_KEY}"))
+    });
+    let mut whence = given.map(|o| o.given_as.clone());
+    if in_file {
+        whence = Some(source.to_string());
+    }
+    if let Some(whence) = whence {
+        tracing::warn!(
+            "{whence}: weights.{DEPRECATED_LANDMARK_KEY} is deprecated: it is now called \
+             weights.landmark_generation, as in training's [losses] (read as that for now)"
+        );
     }
 }
 
 /// The weights in effect: the config's, else the model's training lambdas.
 pub fn weights(model: &TrainedModel, cfg: &FitConfig) -> FitWeights {
-    cfg.weights.clone().unwrap_or_else(|| {
-        let l = &model.config.losses;
-        FitWeights {
-            sdf: l.sdf,
-            normal: l.normal,
-            eikonal: l.eikonal,
-            embedding: l.embedding,
-            landmark: l.landmark_generation,
-            residual: l.residual,
-        }
-    })
+    cfg.weights
+        .clone()
+        .unwrap_or_else(|| FitWeights::from_training(&model.config.losses))
 }

@@ -274,6 +274,57 @@ mod tests {
     }
 
     #[test]
+    fn a_fit_weighs_the_fitted_terms_of_the_table_under_their_training_keys() {
+        use imface_model::losses::{LossWeights, TERM_TABLE, weight_keys};
+        let cfg = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
+        let w = cfg.weights.clone().unwrap();
+        // The fit's weight keys are the fitted terms' keys, each a key of training's [losses].
+        let json = serde_json::to_value(&w).unwrap();
+        let mut keys: Vec<&str> = json
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
+        let mut fitted = super::config::fitted_weight_keys();
+        keys.sort();
+        fitted.sort();
+        assert_eq!(keys, fitted);
+        for spec in &TERM_TABLE {
+            assert!(weight_keys().contains(&spec.weight_key));
+            let lambda = spec.term.weight(&w.loss_weights());
+            match spec.fitted {
+                true => assert_eq!(Some(lambda), w.get(spec.weight_key), "{}", spec.name),
+                false => assert_eq!(lambda, 0.0, "{} is not the codes' concern", spec.name),
+            }
+        }
+        // The training lambdas, read for a fit, give back the fitted ones.
+        let training = LossWeights {
+            landmark_generation: 42.0,
+            ..LossWeights::default()
+        };
+        let from = super::FitWeights::from_training(&training);
+        assert_eq!(from.landmark_generation, 42.0);
+        assert_eq!(from.loss_weights().landmark_consistency, 0.0);
+        // The fit's old name of the landmark weight still reads, as the new one.
+        let old = super::DEFAULT_CONFIG.replace("landmark_generation = 100.0", "landmark = 77.0");
+        assert_ne!(old, super::DEFAULT_CONFIG);
+        let cfg = FitConfig::parse(&old, "old.toml", &[]).unwrap();
+        assert_eq!(cfg.weights.unwrap().landmark_generation, 77.0);
+        // Every fitted weight is range-checked under its key.
+        for key in super::config::fitted_weight_keys() {
+            let o = [imface_data::config_file::Override::from(
+                format!("weights.{key}=-1").as_str(),
+            )];
+            let e = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &o).unwrap_err();
+            assert!(
+                e.to_string().contains(&format!("weights.{key} must be")),
+                "{key}: {e}"
+            );
+        }
+    }
+
+    #[test]
     fn a_narrow_scan_of_a_joint_fit_has_its_codes_fitted_first_then_its_network_refined() {
         let cfg = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
         assert!(cfg.refine.joint && cfg.refine.steps == 0);
@@ -380,12 +431,7 @@ mod tests {
         let w = cfg.weights.clone().unwrap().loss_weights();
         for t in Term::ALL {
             let weighed = t.weight(&w) != 0.0;
-            assert_eq!(
-                super::terms::FIT_TERMS.contains(&t),
-                weighed,
-                "{}",
-                t.name()
-            );
+            assert_eq!(t.spec().fitted, weighed, "{}", t.name());
         }
     }
 

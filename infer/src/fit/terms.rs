@@ -4,7 +4,7 @@
 use super::batch::StepBatch;
 use super::prior::PriorTensors;
 use burn::tensor::Tensor;
-use imface_model::losses::{LossWeights, ScanTerms, TERM_COUNT, Term, scan_terms};
+use imface_model::losses::{LossWeights, ScanTerms, TERM_COUNT, TERM_TABLE, Term, scan_terms};
 use std::collections::BTreeMap;
 
 /// The fitting terms of one scan (unweighted) at the last step, by the model's term names
@@ -14,22 +14,16 @@ pub type FitTerms = BTreeMap<String, f64>;
 /// One scan's terms as numbers, in the order of [`Term::ALL`] (0 where not computed).
 pub(super) type TermRow = [f32; TERM_COUNT];
 
-/// The terms a fit weighs ([`FitWeights::loss_weights`] maps its weights onto them; the
-/// others concern the network, not the codes). Reported even when a weight is set to 0.
-pub(super) const FIT_TERMS: [Term; 7] = [
-    Term::Sdf,
-    Term::Normal,
-    Term::Eikonal,
-    Term::EikonalCanonical,
-    Term::Embedding,
-    Term::LandmarkGeneration,
-    Term::Residual,
-];
+/// The terms a fit weighs (`TermSpec::fitted` of the term table; [`FitWeights::loss_weights`]
+/// maps its weights onto them, the others concern the network, not the codes), in the table's
+/// order. Reported even when a weight is set to 0.
+pub(super) fn fit_terms_list() -> impl Iterator<Item = Term> {
+    TERM_TABLE.iter().filter(|s| s.fitted).map(|s| s.term)
+}
 
 /// The named terms of `row` that fitting weighs.
 pub(super) fn named_terms(row: &TermRow) -> FitTerms {
-    FIT_TERMS
-        .into_iter()
+    fit_terms_list()
         .map(|t| (t.name().to_string(), row[t.index()] as f64))
         .collect()
 }

@@ -215,14 +215,13 @@ impl FitConfig {
         self.refine.validate()?;
         self.support.validate()?;
         self.locate.validate()?;
-        if let Some(w) = &self.weights {
-            if let Some((key, v)) = w
-                .by_key()
-                .into_iter()
-                .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
-            {
-                bail!("weights.{key} must be a finite weight >= 0, not {v}");
-            }
+        if let Some((key, v)) = self
+            .weights
+            .iter()
+            .flat_map(|w| w.by_key())
+            .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+        {
+            bail!("weights.{key} must be a finite weight >= 0, not {v}");
         }
         Ok(())
     }

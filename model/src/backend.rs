@@ -216,20 +216,17 @@ fn raw_device(kind: BackendKind) -> Device {
     }
 }
 
-/// Whether the reverse sweep and the fused CPU kernels run on this device: every device but
-/// the GPU ones (Cube: wgpu, CUDA), where the reverse sweep's input gradients disagree with flex's
-/// ([`crate::imface`]) and the fused ops would go through host copies; there the jets and
-/// Burn's composed ops (which Burn fuses on the GPU) run instead.
+/// Whether the reverse sweep and the fused CPU kernels run on this device: on flex, the CPU
+/// backend they are written for and tested against (an autodiff device answers for the device
+/// it wraps). Every other backend, those of today (wgpu and CUDA, where the reverse sweep's input
+/// gradients disagree with flex's, [`crate::imface`], and the fused ops would go through host
+/// copies) and any added later, runs the jets and Burn's composed ops, the path every backend
+/// supports (Burn fuses them on the GPU).
 pub fn runs_fused_sweep(device: &Device) -> bool {
-    #[cfg(any(feature = "wgpu", feature = "cuda"))]
-    if matches!(
+    matches!(
         device.clone().inner().as_dispatch(),
-        burn::backend::DispatchDevice::Cube(_)
-    ) {
-        return false;
-    }
-    let _ = device;
-    true
+        burn::backend::DispatchDevice::Flex(_)
+    )
 }
 
 /// `t` summed over the axes where `target` is 1 and `t` is not (keeping them, as 1): the

@@ -208,3 +208,22 @@ fn wgpu_parameter_gradients_match_flex() {
         c.worst_relative
     );
 }
+
+#[test]
+fn the_fused_sweep_runs_on_flex_alone() {
+    use imface_model::backend::runs_fused_sweep;
+    let flex = device(BackendKind::Flex, Precision::F32).unwrap();
+    assert!(runs_fused_sweep(&flex));
+    // An autodiff device answers for the device it wraps.
+    assert!(runs_fused_sweep(&flex.clone().autodiff()));
+    // Every other backend built in takes the portable path.
+    for kind in BackendKind::ALL {
+        if kind == BackendKind::Flex || !kind.is_available() {
+            continue;
+        }
+        if let Ok(gpu) = device(kind, Precision::F32) {
+            assert!(!runs_fused_sweep(&gpu), "{kind:?}");
+            assert!(!runs_fused_sweep(&gpu.autodiff()), "{kind:?}");
+        }
+    }
+}

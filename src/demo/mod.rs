@@ -14,40 +14,37 @@
 //! `shipped/fit/` (the shipped model's fits), `shipped/refined/` (refined on
 //! each scan, a network per scan), `pca/{model,fit}`,
 //! `eval/{imface,shipped,shipped_refined,pca}`, `renders/`, `report.md`, `metrics.json`.
+//!
+//! The self-contained stages are in the files named after them (`data`, `train`, `pca`,
+//! `renders`; `report` writes the report); the run, the held-out fits and the report's facts
+//! are here.
+mod data;
+mod pca;
+mod renders;
 pub mod report;
+mod train;
 
 use anyhow::{Result, bail};
-use imface_data::ScanId;
+use data::prepare_data;
 use imface_data::config_file::Override;
-use imface_data::expressions::ExpressionTable;
-use imface_data::ict::{IctKit, locate};
-use imface_data::io::{atomic, read_mesh};
-use imface_data::mesh_file;
-use imface_data::preprocess::{PreprocessConfig, RunOptions, run as preprocess};
-use imface_data::sources::discover;
-use imface_data::sources::ict_synth::{SynthOptions, synthesize};
-use imface_eval::baseline::build::{BuildOptions, build_model};
-use imface_eval::baseline::fit::{FitOptions, fit_directory};
-use imface_eval::baseline::model::PcaModel;
+use imface_data::io::atomic;
 use imface_eval::pairing::pair_up;
 use imface_eval::protocol::{EvalOptions, evaluate};
 use imface_eval::report::{EvalReport, write_report};
 use imface_geometry::MeshOptions;
-use imface_geometry::picture::heatmap::{HeatmapOptions, error_heatmap};
-use imface_geometry::picture::render::{RenderOptions, render_panels};
 use imface_geometry::registration::icp::IcpOptions;
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::FitConfig;
 use imface_infer::fit::run::{FitRunOptions, fit_run};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
-use imface_run::config::DEMO_CONFIG;
-use imface_run::config::TrainConfig;
-use imface_train::{TrainOptions, train};
+use pca::pca_and_evaluate;
+use renders::renders;
 use report::{Method, ReportContext, markdown, metrics_json};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
+use train::train_stage;
 
 /// The demo's target mean Chamfer distance on the held-out scans (issue 5).
 const TARGET_CHAMFER_MM: f64 = 1.0;
@@ -277,71 +274,6 @@ fn refined_fit(a: &DemoOptions) -> Result<FitConfig> {
     Ok(FitConfig::embedded(&overrides)?)
 }
 
-/// The PCA baseline built from the training scans, fitted to the held-out ones into `pca_fit`,
-/// and evaluated.
-fn pca_and_evaluate(
-    a: &DemoOptions,
-    stages: &mut Stages,
-    pre: &PreprocessConfig,
-    held_out: &HeldOut,
-    pca_fit: &Path,
-) -> Result<EvalReport> {
-    stages.time("PCA baseline (build + fit)", || {
-        pca_stage(a, pre, &held_out.gt, pca_fit)
-    })?;
-    stages.time("eval (PCA)", || {
-        evaluate_into(
-            pca_fit,
-            &held_out.gt,
-            &a.out.join("eval").join("pca"),
-            &held_out.eval,
-        )
-    })
-}
-
-/// Synthesises and preprocesses the training and the held-out identities; returns the
-/// preprocessing settings.
-fn prepare_data(a: &DemoOptions, stages: &mut Stages) -> Result<PreprocessConfig> {
-    let kit = IctKit::load(&locate(a.ict.as_deref())?)?;
-    let pre = match &a.preprocess_config {
-        Some(p) => PreprocessConfig::load(p)?,
-        None => PreprocessConfig::default(),
-    };
-    if a.first_held_out <= a.identities {
-        bail!(
-            "--first-held-out {} would hold out training identities (--identities {} trains \
-             001-{:03}); give a number above {}",
-            a.first_held_out,
-            a.identities,
-            a.identities,
-            a.identities
-        );
-    }
-    let splits = [
-        ("train", a.identities, 1, "train"),
-        (
-            "test",
-            a.held_out,
-            a.first_held_out,
-            a.test_expressions.as_str(),
-        ),
-    ];
-    for (split, identities, first_identity, expressions) in splits {
-        stages.time(&format!("synth + preprocess {split}"), || {
-            synth_and_preprocess(
-                a,
-                &kit,
-                &pre,
-                split,
-                identities,
-                first_identity,
-                expressions,
-            )
-        })?;
-    }
-    Ok(pre)
-}
-
 /// The shipped model named by `--shipped-model`, on the demo model's device; `None` for
 /// `none`, or (said, not an error) when it cannot be found.
 fn load_shipped(a: &DemoOptions, model: &TrainedModel) -> Result<Option<(String, TrainedModel)>> {
@@ -429,88 +361,6 @@ fn write_outputs(a: &DemoOptions, methods: &[Method], ctx: &ReportContext) -> Re
     Ok(())
 }
 
-fn synth_and_preprocess(
-    a: &DemoOptions,
-    kit: &IctKit,
-    pre: &PreprocessConfig,
-    split: &str,
-    identities: usize,
-    first_identity: usize,
-    expressions: &str,
-) -> Result<()> {
-    let scans = a.out.join("scans").join(split);
-    let opts = SynthOptions {
-        identities,
-        first_identity,
-        seed: a.seed,
-        expressions: expressions.into(),
-        table: ExpressionTable::default_table(),
-    };
-    let manifest = synthesize(kit, &opts, &scans)?;
-    tracing::info!(split, scans = manifest.scans.len(), "synthesised");
-    let samples = a.out.join("samples").join(split);
-    let summary = preprocess(&discover(&scans)?, &samples, pre, &RunOptions::default())?;
-    println!(
-        "{split}: {} scans of {identities} identities -> {} ({} ok, {} failed, {:.1} s)",
-        manifest.scans.len(),
-        samples.display(),
-        summary.scans_ok,
-        summary.scans_failed,
-        summary.seconds
-    );
-    if summary.scans_failed > 0 {
-        bail!(
-            "{} {split} scans failed; see {}",
-            summary.scans_failed,
-            samples.join("summary.json").display()
-        );
-    }
-    Ok(())
-}
-
-fn train_stage(a: &DemoOptions, run: &Path) -> Result<()> {
-    let mut overrides: Vec<Override> = a.set.iter().map(|s| s.as_str().into()).collect();
-    let samples = a.out.join("samples").join("train");
-    overrides.push(Override::flag(
-        format!("--out {} (its samples/train)", a.out.display()),
-        format!("data.dir={:?}", samples.display().to_string()),
-    ));
-    overrides.push(Override::flag(
-        format!("--out {} (its run)", a.out.display()),
-        format!("output.dir={:?}", run.display().to_string()),
-    ));
-    let train_cfg = match &a.train_config {
-        Some(p) => TrainConfig::load(p, &overrides)?,
-        None => TrainConfig::parse(DEMO_CONFIG, "configs/demo.toml", &overrides)?,
-    };
-    if run.join(imface_run::files::MODEL).is_file() {
-        println!(
-            "train: {} is finished; delete it to train again",
-            run.display()
-        );
-        return Ok(());
-    }
-    let resume = run.join("checkpoints").join("latest.json").is_file();
-    let s = train(
-        &train_cfg,
-        &TrainOptions {
-            resume,
-            progress: true,
-            group: Default::default(),
-        },
-    )?;
-    println!(
-        "train: {} epochs, {} steps in {:.0} s ({:.0} points/s), final loss {:.4e} -> {}",
-        s.epochs,
-        s.steps,
-        s.seconds,
-        s.points_per_second,
-        s.final_total,
-        run.display()
-    );
-    Ok(())
-}
-
 /// Fits the held-out scans with `model` into `fitted`, meshes and evaluates them (into
 /// `eval_out`), each a timed stage labelled with `label`.
 fn fit_and_evaluate(
@@ -570,105 +420,4 @@ fn evaluate_into(pred: &Path, gt: &Path, out: &Path, opts: &EvalOptions) -> Resu
     let report = evaluate(&pair_up(pred, gt, false)?, opts);
     write_report(out, &report)?;
     Ok(report)
-}
-
-/// Builds the PCA model from the training scans and fits it to the held-out scans.
-fn pca_stage(a: &DemoOptions, pre: &PreprocessConfig, gt: &Path, fit_out: &Path) -> Result<()> {
-    let dir = a.out.join("pca").join("model");
-    if !dir.join(imface_eval::baseline::model::HEADER).is_file() {
-        let records = discover(&a.out.join("scans").join("train"))?;
-        build_model(
-            &records,
-            &BuildOptions {
-                preprocess: pre.clone(),
-                ..BuildOptions::default()
-            },
-        )?
-        .save(&dir)?;
-    }
-    // Fitted with the model as stored (its files round the components), so that a rerun,
-    // which loads it, reports the first run's figures.
-    let model = PcaModel::load(&dir)?;
-    let results = fit_directory(&model, gt, fit_out, &[], &FitOptions::default())?;
-    let failed: Vec<String> = results
-        .iter()
-        .filter_map(|(id, r)| r.as_ref().err().map(|e| format!("{id}: {e:#}")))
-        .collect();
-    if !failed.is_empty() {
-        bail!(
-            "the PCA fit failed on {} scans: {}",
-            failed.len(),
-            failed.join("; ")
-        );
-    }
-    println!(
-        "PCA: {} identity + {} expression components, fitted to {} scans",
-        model.identity.len(),
-        model.expression.len(),
-        results.len()
-    );
-    Ok(())
-}
-
-/// Ground truth, ImFace, the shipped model's fits (`shipped`: label and evaluation; by its
-/// codes, refined) and PCA side by side, and their error heatmaps,
-/// for one scan per expression of the first held-out identity.
-fn renders(
-    a: &DemoOptions,
-    imface: &EvalReport,
-    shipped: &[(&str, &EvalReport)],
-    pca_fit: &Path,
-    gt: &Path,
-) -> Result<Vec<(String, String)>> {
-    let dir = a.out.join("renders");
-    let first = imface
-        .scans
-        .first()
-        .map(|s| ScanId::identity_of(&s.id).to_string());
-    let mut pictures = vec![];
-    std::fs::create_dir_all(&dir)?;
-    let opts = RenderOptions {
-        width: 320,
-        height: 320,
-        ..RenderOptions::default()
-    };
-    for s in imface
-        .scans
-        .iter()
-        .filter(|s| first.as_deref() == Some(ScanId::identity_of(&s.id)))
-    {
-        let gt_mesh = read_mesh(&gt.join(&s.id).join(mesh_file::MESH))?;
-        let mut labels = vec!["ImFace".to_string()];
-        let mut meshes = vec![read_mesh(&s.pred)?];
-        for (name, r) in shipped {
-            if let Some(x) = r.scans.iter().find(|x| x.id == s.id) {
-                labels.push(name.to_string());
-                meshes.push(read_mesh(&x.pred)?);
-            }
-        }
-        labels.push("PCA".into());
-        meshes.push(read_mesh(&pca_fit.join(&s.id).join(mesh_file::MESH))?);
-        let max_mm = 3.0;
-        let heat = HeatmapOptions {
-            max_mm: Some(max_mm),
-            ..HeatmapOptions::default()
-        };
-        let mut panels = vec![gt_mesh.clone()];
-        panels.extend(meshes.iter().cloned());
-        for m in &meshes {
-            panels.push(error_heatmap(m, &gt_mesh, &heat)?.0);
-        }
-        let img = render_panels(&panels, &opts, Some(max_mm))?;
-        let name = format!("{}.png", s.id.replace('/', "_"));
-        imface_data::io::atomic::write_bytes(&dir.join(&name), &img.png_bytes()?)?;
-        pictures.push((
-            format!(
-                "{}: ground truth, {}; their errors (0-{max_mm} mm)",
-                s.id,
-                labels.join(", ")
-            ),
-            format!("renders/{name}"),
-        ));
-    }
-    Ok(pictures)
 }

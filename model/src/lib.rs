@@ -51,6 +51,7 @@ pub mod parallel;
 pub mod positional_encoding;
 pub mod reverse;
 pub mod se3;
+mod simd;
 pub mod sine;
 pub mod siren;
 pub mod temp_net;

@@ -528,32 +528,22 @@ pub mod kernel {
     type Out<'a> = &'a mut [MaybeUninit<f32>];
 
     fn dispatch<const S: bool, const C: bool>(x: &[f32], s: Out, c: Out) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F, checked just above.
-                return unsafe { avx512::<S, C>(x, s, c) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU has AVX2 and FMA, checked just above.
-                return unsafe { avx2::<S, C>(x, s, c) };
-            }
+        crate::simd::widest(SinCos::<S, C> { x, s, c })
+    }
+
+    /// sin (S) and/or cos (C) of `x` into `s` / `c`, as a kernel for the widest vector unit.
+    struct SinCos<'a, const S: bool, const C: bool> {
+        x: &'a [f32],
+        s: Out<'a>,
+        c: Out<'a>,
+    }
+
+    impl<const S: bool, const C: bool> crate::simd::Kernel for SinCos<'_, S, C> {
+        type Out = ();
+        #[inline(always)]
+        fn run(self) {
+            portable::<S, C>(self.x, self.s, self.c)
         }
-        portable::<S, C>(x, s, c)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    fn avx512<const S: bool, const C: bool>(x: &[f32], s: Out, c: Out) {
-        portable::<S, C>(x, s, c)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn avx2<const S: bool, const C: bool>(x: &[f32], s: Out, c: Out) {
-        portable::<S, C>(x, s, c)
     }
 
     /// Branch-free per element and free of bounds checks (zipped iterators), so that the

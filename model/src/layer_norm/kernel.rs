@@ -306,7 +306,7 @@ trait Task: Sync {
 fn for_tiles<K: Task>(grid: &Grid, task: &K) -> Vec<K::Out> {
     grid.tiles()
         .into_par_iter()
-        .map(|(first, rows)| simd::run(task, first, rows))
+        .map(|(first, rows)| crate::simd::widest(Rows { task, first, rows }))
         .collect()
 }
 
@@ -634,39 +634,18 @@ fn adjoint_backward<T: Real>(
     unsafe { [g_bar.finish(), z_bar.finish(), bias_bar, gamma_bar] }
 }
 
-/// The same code compiled for the CPU's widest vector unit, chosen once per task.
-mod simd {
-    use super::Task;
+/// One task's rows as a kernel for the CPU's widest vector unit (`crate::simd`), chosen once
+/// per task: its row loops vectorise for that instruction set.
+struct Rows<'a, K> {
+    task: &'a K,
+    first: usize,
+    rows: usize,
+}
 
-    /// Runs the task inlined into a function with AVX-512 or AVX2 + FMA enabled where the
-    /// CPU has them, so that its row loops vectorise for that instruction set.
+impl<K: Task> crate::simd::Kernel for Rows<'_, K> {
+    type Out = K::Out;
     #[inline(always)]
-    pub fn run<K: Task>(task: &K, first: usize, rows: usize) -> K::Out {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F, checked just above.
-                return unsafe { avx512(task, first, rows) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU has AVX2 and FMA, checked just above.
-                return unsafe { avx2(task, first, rows) };
-            }
-        }
-        task.run(first, rows)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    fn avx512<K: Task>(task: &K, first: usize, rows: usize) -> K::Out {
-        task.run(first, rows)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn avx2<K: Task>(task: &K, first: usize, rows: usize) -> K::Out {
-        task.run(first, rows)
+    fn run(self) -> K::Out {
+        self.task.run(self.first, self.rows)
     }
 }

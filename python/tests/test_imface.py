@@ -209,6 +209,21 @@ def test_trimesh_like_objects_and_other_dtypes_are_accepted(scan, model):
     assert not fit.refined and fit.z_id.shape == (model.code_dim,)
 
 
+def test_the_fit_flags_mean_what_imface_fit_s_do(scan, model):
+    args = (scan["vertices"], scan["faces"], scan["landmarks"])
+    after = model.fit(*args, name="901/neutral", steps=3, refine=4, progress=False)
+    assert after.refined
+    assert after.record["refined"]["joint"] is False
+    assert after.record["refined"]["steps_after_codes"] == 4
+    joint = model.fit(*args, name="901/neutral", steps=3, refine=True, progress=False)
+    assert joint.record["refined"]["joint"] is True
+    assert joint.record["refined"]["steps_after_codes"] == 0
+    with pytest.raises(ValueError, match="exclude each other"):
+        model.fit(*args, codes_only=True, refine=3, progress=False)
+    with pytest.raises(ValueError, match="settings: x: cannot pass"):
+        model.fit(*args, settings={"x": object()}, progress=False)
+
+
 @pytest.mark.parametrize("change, message", [
     (lambda v, f, l: (v[:, :2], f, l), r"expected an \(N, 3\) array"),
     (lambda v, f, l: (np.where(np.arange(len(v))[:, None] == 7, np.nan, v), f, l),

@@ -28,6 +28,21 @@ pub fn mesh_face(
     Ok(mesh_sdf(opts, &mut sdf, Some(&mut gradient))?)
 }
 
+/// The SDF of `codes` at `points` (the model's normalised frame), and with `gradients` its
+/// gradient, by the same chunked evaluations the mesher makes; `model` on a plain device.
+pub fn sdf_at(
+    model: &TrainedModel,
+    codes: &FaceCodes,
+    points: &[[f32; 3]],
+    gradients: bool,
+) -> (Vec<f32>, Option<Vec<[f32; 3]>>) {
+    let cond = model.condition(&[codes]);
+    let dev = &model.device;
+    let d = sdf_many(&model.net, &cond, points, CHUNK, dev);
+    let g = gradients.then(|| sdf_gradient_many(&model.net, &cond, points, GRADIENT_CHUNK, dev));
+    (d, g)
+}
+
 /// Meshes `codes` and writes `<dir>/codes.json` and `<dir>/mesh.obj` (each
 /// atomically); returns the mesh.
 pub fn write_face(

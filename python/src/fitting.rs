@@ -20,7 +20,6 @@ use imface_infer::fit::refine::refined_model_in;
 use imface_infer::fit::run::{FIT_FILE, FitRunOptions, PREPROCESSED, fit_run};
 use imface_infer::fit::{FitConfig, InputKind};
 use imface_infer::trained::TrainedModel;
-use imface_model::parallel::{sdf_gradient_many, sdf_many};
 use imface_run::error::{Context, Error, Result, bail};
 use indicatif::ProgressBar;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
@@ -28,11 +27,6 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-/// Points per network evaluation of `Fit.sdf`.
-const SDF_CHUNK: usize = 16_384;
-/// Points per gradient evaluation (the Jacobian forward holds more per point).
-const GRADIENT_CHUNK: usize = 4_096;
 
 /// One scan handed to a fit.
 pub struct ScanInput {
@@ -86,12 +80,13 @@ pub fn fit_scans(
         if !seen.insert(s.id.to_string()) {
             bail!("scan {} is given twice; name each scan once", s.id);
         }
-        let stem = format!("scan{k}");
-        write_mesh(&input.join(format!("{stem}.obj")), &s.mesh)?;
+        let (mesh, landmarks) = files_of(&input, k);
+        write_mesh(&mesh, &s.mesh)?;
         if let Some(l) = &s.landmarks {
-            Landmarks(l.clone()).write(&input.join(format!("{stem}.landmarks.txt")))?;
+            Landmarks(l.clone()).write(&landmarks)?;
         }
-        manifest += &format!("{stem}.obj,{},{}\n", s.id.identity, s.id.expression);
+        let file = mesh.file_name().expect("a file name").to_string_lossy();
+        manifest += &format!("{file},{},{}\n", s.id.identity, s.id.expression);
     }
     std::fs::write(input.join("manifest.csv"), manifest).context("cannot write the manifest")?;
     let summary = fit_run(
@@ -106,7 +101,7 @@ pub fn fit_scans(
         },
     )?;
     let mut fits = vec![];
-    for s in &scans {
+    for (k, s) in scans.iter().enumerate() {
         let name = s.id.to_string();
         let Some(done) = summary.scans.iter().find(|f| f.name == name) else {
             fits.push((name, Err("the fit did not reach this scan".to_string())));
@@ -114,22 +109,13 @@ pub fn fit_scans(
         };
         if done.status == Status::Failed {
             // The files are this module's, not the caller's: the message names the arrays.
-            let k = scans.iter().position(|t| t.id == s.id).unwrap_or(0);
+            let (mesh, landmarks) = files_of(&input, k);
             let error = done
                 .error
                 .clone()
                 .unwrap_or_default()
-                .replace(
-                    &input.join(format!("scan{k}.obj")).display().to_string(),
-                    "the mesh",
-                )
-                .replace(
-                    &input
-                        .join(format!("scan{k}.landmarks.txt"))
-                        .display()
-                        .to_string(),
-                    "the landmarks",
-                );
+                .replace(&mesh.display().to_string(), "the mesh")
+                .replace(&landmarks.display().to_string(), "the landmarks");
             fits.push((name, Err(error)));
             continue;
         }
@@ -137,6 +123,14 @@ pub fn fit_scans(
         fits.push((name, Ok(fit)));
     }
     Ok(fits)
+}
+
+/// The mesh and landmark files of the `k`-th scan in the fit's input directory `input`.
+fn files_of(input: &Path, k: usize) -> (PathBuf, PathBuf) {
+    (
+        input.join(format!("scan{k}.obj")),
+        input.join(format!("scan{k}.landmarks.txt")),
+    )
 }
 
 /// The fit of scan `name` as `fit_run` wrote it under `out`.
@@ -191,11 +185,8 @@ pub fn sdf_at(
     points: &[DVec3],
     gradients: bool,
 ) -> (Vec<f32>, Option<Vec<[f32; 3]>>) {
-    let cond = net.condition(&[codes]);
     let p: Vec<[f32; 3]> = points.iter().map(|p| p.as_vec3().to_array()).collect();
-    let d = sdf_many(&net.net, &cond, &p, SDF_CHUNK, &net.device);
-    let g = gradients.then(|| sdf_gradient_many(&net.net, &cond, &p, GRADIENT_CHUNK, &net.device));
-    (d, g)
+    imface_infer::face_mesh::sdf_at(net, codes, &p, gradients)
 }
 
 #[pymethods]

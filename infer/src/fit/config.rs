@@ -5,7 +5,7 @@ use super::refine::RefineConfig;
 use super::support::SupportConfig;
 use crate::trained::TrainedModel;
 use imface_data::config_file::{self, Override};
-use imface_model::losses::{LossWeights, TERM_TABLE, weight_keys};
+use imface_model::losses::{LossWeights, fitted_weight_keys, weight_keys};
 use imface_run::error::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -145,14 +145,25 @@ impl FitConfig {
     /// they keep the codes-only completion while the refinement sharpens what the scan saw
     /// (QUALITY.md, "Scans as they come").
     pub fn for_scan(&self, t: &super::targets::FitTarget) -> std::borrow::Cow<'_, FitConfig> {
-        if !(self.refine.joint && self.support.is_narrow(&t.support)) {
-            return std::borrow::Cow::Borrowed(self);
+        if self.fits_narrow(t) {
+            std::borrow::Cow::Owned(self.narrow_fit())
+        } else {
+            std::borrow::Cow::Borrowed(self)
         }
+    }
+
+    /// Whether [`Self::for_scan`] fits `t` as a narrow scan.
+    pub fn fits_narrow(&self, t: &super::targets::FitTarget) -> bool {
+        self.refine.joint && self.support.is_narrow(&t.support)
+    }
+
+    /// The settings of a narrow scan ([`Self::for_scan`]): the codes alone, then the refinement.
+    pub fn narrow_fit(&self) -> FitConfig {
         let mut c = self.clone();
         c.refine.joint = false;
         c.refine.steps = self.support.narrow_steps;
         c.refine.points_per_scan = self.support.narrow_points;
-        std::borrow::Cow::Owned(c)
+        c
     }
 
     /// A TOML text (`source` names it in errors) with `key=value` overrides; each mistake
@@ -295,17 +306,6 @@ impl FitWeights {
         }
         w
     }
-}
-
-/// The weight keys of the terms a fit weighs, each once, in the term table's order.
-pub fn fitted_weight_keys() -> Vec<&'static str> {
-    let mut keys = vec![];
-    for spec in TERM_TABLE.iter().filter(|s| s.fitted) {
-        if !keys.contains(&spec.weight_key) {
-            keys.push(spec.weight_key);
-        }
-    }
-    keys
 }
 
 /// A warning for each deprecated key in the fit config `text` or the `overrides`.

@@ -279,10 +279,11 @@ fn fit_into(
             None => todo.push(t),
         }
     }
-    // Narrow scans (`FitConfig::for_scan`) are fitted in groups of their own, after the rest.
-    let narrow = |t: &FitTarget| matches!(cfg.for_scan(t), std::borrow::Cow::Owned(_));
-    todo.sort_by_key(|t| narrow(t));
-    let first_narrow = todo.partition_point(|t| !narrow(t));
+    // Narrow scans (`FitConfig::for_scan`) are fitted in groups of their own, after the rest,
+    // under the one narrow setting (each scan's support counted once).
+    todo.sort_by_cached_key(|t| cfg.fits_narrow(t));
+    let first_narrow = todo.partition_point(|t| !cfg.fits_narrow(t));
+    let narrow_cfg = cfg.narrow_fit();
     if first_narrow < todo.len() {
         tracing::info!(
             scans = todo.len() - first_narrow,
@@ -291,12 +292,11 @@ fn fit_into(
              than the share): their codes fitted first, then their network refined, the codes held"
         );
     }
-    let scan_steps: usize = todo
+    let (regular, narrow) = todo.split_at(first_narrow);
+    let parts = [(regular, cfg), (narrow, &narrow_cfg)];
+    let scan_steps: usize = parts
         .iter()
-        .map(|t| {
-            let c = cfg.for_scan(t);
-            c.steps + c.refine.steps
-        })
+        .map(|(scans, c)| scans.len() * (c.steps + c.refine.steps))
         .sum();
     let bar = if let Some(bar) = &opts.bar {
         bar.set_length(scan_steps as u64);
@@ -313,14 +313,10 @@ fn fit_into(
         .expect("valid template"),
     );
     let radius_mm = pre.crop.radius_mm;
-    let (regular, narrow) = todo.split_at(first_narrow);
-    for part in [regular, narrow] {
-        if let Some(first) = part.first() {
-            let part_cfg = cfg.for_scan(first);
-            scans.extend(fit_groups(
-                model, part, out, &part_cfg, &settings, &bar, radius_mm,
-            )?);
-        }
+    for (part, part_cfg) in parts.into_iter().filter(|(p, _)| !p.is_empty()) {
+        scans.extend(fit_groups(
+            model, part, out, part_cfg, &settings, &bar, radius_mm,
+        )?);
     }
     bar.finish_and_clear();
     scans.sort_by(|a, b| a.name.cmp(&b.name));

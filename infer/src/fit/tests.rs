@@ -68,7 +68,7 @@ fn a_fit_weighs_the_fitted_terms_of_the_table_under_their_training_keys() {
         .keys()
         .map(|k| k.as_str())
         .collect();
-    let mut fitted = super::config::fitted_weight_keys();
+    let mut fitted = imface_model::losses::fitted_weight_keys();
     keys.sort();
     fitted.sort();
     assert_eq!(keys, fitted);
@@ -94,7 +94,7 @@ fn a_fit_weighs_the_fitted_terms_of_the_table_under_their_training_keys() {
     let cfg = FitConfig::parse(&old, "old.toml", &[]).unwrap();
     assert_eq!(cfg.weights.unwrap().landmark_generation, 77.0);
     // Every fitted weight is range-checked under its key.
-    for key in super::config::fitted_weight_keys() {
+    for key in imface_model::losses::fitted_weight_keys() {
         let o = [imface_data::config_file::Override::from(
             format!("weights.{key}=-1").as_str(),
         )];

@@ -18,7 +18,10 @@ use burn::tensor::Tensor;
 const NORM_EPS: f64 = 1e-12;
 
 mod terms;
-pub use terms::{LossWeights, TERM_COUNT, TERM_NAMES, TERM_TABLE, Term, TermSpec, weight_keys};
+pub use terms::{
+    LossWeights, TERM_COUNT, TERM_NAMES, TERM_TABLE, Term, TermSpec, fitted_weight_keys,
+    weight_keys,
+};
 
 /// |v| over the last axis, `[.., 3]` to `[.., 1]`.
 fn norm<const D: usize>(v: Tensor<D>) -> Tensor<D> {

@@ -166,8 +166,19 @@ pub const TERM_NAMES: [&str; TERM_COUNT] = {
 
 /// The weight keys, each once, in the table's order.
 pub fn weight_keys() -> Vec<&'static str> {
+    keys_of(TERM_TABLE.iter())
+}
+
+/// The weight keys of the terms a fit weighs ([`TermSpec::fitted`]), each once, in the table's
+/// order.
+pub fn fitted_weight_keys() -> Vec<&'static str> {
+    keys_of(TERM_TABLE.iter().filter(|s| s.fitted))
+}
+
+/// The weight keys of `specs`, each once, in their order.
+fn keys_of<'a>(specs: impl Iterator<Item = &'a TermSpec>) -> Vec<&'static str> {
     let mut keys: Vec<&'static str> = vec![];
-    for spec in &TERM_TABLE {
+    for spec in specs {
         if !keys.contains(&spec.weight_key) {
             keys.push(spec.weight_key);
         }

@@ -5,7 +5,7 @@
 use crate::ImFace;
 use crate::config::{LANDMARKS, ModelConfig};
 use crate::init::{jitter, normal, uniform};
-use crate::losses::{Batch, LossWeights, loss_terms};
+use crate::losses::{Batch, LossWeights, Term, loss_terms};
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::tensor::{Device, FloatDType, Gradients, Tensor, TensorData};
 use serde::Serialize;
@@ -190,10 +190,7 @@ pub fn check(config: &ModelConfig, device: &Device, options: &GradCheckOptions) 
     // Parameter gradients of the full loss.
     // The embedding term has no network parameters: leave it out, its 1e6 weight would only add
     // rounding noise to the finite differences.
-    let weights = LossWeights {
-        embedding: 0.0,
-        ..LossWeights::default()
-    };
+    let weights = LossWeights::default().with(Term::Embedding, 0.0);
     let loss = |m: &ImFace| -> f64 {
         to_vec(loss_terms(m, z_exp.clone(), z_id.clone(), &batch).total(&weights))[0]
     };

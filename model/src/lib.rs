@@ -9,8 +9,8 @@
 //! of every block), [`sine`] (the fused, vectorised sin/cos op and its backward), [`siren`], [`positional_encoding`], [`fusion`],
 //! [`blend_field`], [`hypernet`], [`se3`], [`exp_net`], [`id_net`], [`temp_net`],
 //! [`landmark_net`], [`embeddings`], [`imface`] (the whole model), [`forward`] (its forward
-//! pass with input gradients, by the sweep or the jets), [`losses`] (the seven terms, defined
-//! once, per scan, for training and fitting),
+//! pass with input gradients, by the sweep or the jets), [`losses`] (the terms, declared in one table and
+//! computed per scan for training and fitting),
 //! [`backend`] (flex | wgpu | cuda at run time), [`parallel`] (batch parts on threads),
 //! [`complexity`] (parameter and FLOP counts), [`grad_check`] (finite-difference checks).
 //!

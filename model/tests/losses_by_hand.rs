@@ -453,16 +453,20 @@ fn check_neutral_deformation(
 /// Distinct lambdas: sdf 1, normal 2, eikonal 3 (both eikonal terms), embedding 4, landmark
 /// generation 5, consistency 6, residual 7, neutral deformation 8.
 fn distinct_weights() -> LossWeights {
-    LossWeights {
-        sdf: 1.0,
-        normal: 2.0,
-        eikonal: 3.0,
-        embedding: 4.0,
-        landmark_generation: 5.0,
-        landmark_consistency: 6.0,
-        residual: 7.0,
-        neutral_deformation: 8.0,
+    let mut w = LossWeights::zero();
+    for (key, lambda) in [
+        ("sdf", 1.0),
+        ("normal", 2.0),
+        ("eikonal", 3.0),
+        ("embedding", 4.0),
+        ("landmark_generation", 5.0),
+        ("landmark_consistency", 6.0),
+        ("residual", 7.0),
+        ("neutral_deformation", 8.0),
+    ] {
+        assert!(w.set(key, lambda), "{key} is a weight key");
     }
+    w
 }
 
 /// Each term's lambda in [`distinct_weights`], in the order of [`Term::ALL`].
@@ -1023,7 +1027,7 @@ fn deformation_over_all_scans(c: Tensor<3>, p: Tensor<3>, neutral: &[bool]) -> T
 
 fn weight_canonical_eikonal_as_normal(t: Term, w: &LossWeights) -> f64 {
     match t {
-        Term::EikonalCanonical => w.normal,
+        Term::EikonalCanonical => Term::Normal.weight(w),
         t => t.weight(w),
     }
 }

@@ -14,7 +14,7 @@ use imface_model::grad_check::gradient_difference;
 use imface_model::init::{jitter, normal, uniform};
 use imface_model::jet::{Jet, seed};
 use imface_model::linear::Linear;
-use imface_model::losses::{Batch, LossWeights, loss_terms};
+use imface_model::losses::{Batch, LossWeights, Term, loss_terms};
 use imface_model::positional_encoding::encode;
 use imface_model::reverse;
 use imface_model::se3::se3_warp;
@@ -233,10 +233,7 @@ fn parameter_gradients_agree_in_both_modes() {
             neutral_landmarks: Some(uniform([b, LANDMARKS, 3], 0.5, &device)),
             neutral: vec![false, true, false],
         };
-        let weights = LossWeights {
-            neutral_deformation: 1e2,
-            ..LossWeights::default()
-        };
+        let weights = LossWeights::default().with(Term::NeutralDeformation, 1e2);
         let grads = |mode| {
             let m = Trainable {
                 net: with_mode(&net, mode),

@@ -235,7 +235,7 @@ dir = "run"
 
     #[test]
     fn every_loss_weight_is_checked_by_its_key() {
-        for key in imface_model::losses::weight_keys() {
+        for key in imface_model::losses::WEIGHT_KEYS {
             let text = format!("{MIN}\n[losses]\n{key} = -1.0\n");
             let e = TrainConfig::parse(&text, "t.toml", &[])
                 .unwrap_err()

@@ -5,9 +5,11 @@ use super::refine::RefineConfig;
 use super::support::SupportConfig;
 use crate::trained::TrainedModel;
 use imface_data::config_file::{self, Override};
-use imface_model::losses::{LossWeights, fitted_weight_keys, weight_keys};
+use imface_model::losses::{FITTED_WEIGHT_KEYS, LossWeights};
 use imface_run::error::{Context, Result, bail};
-use serde::{Deserialize, Serialize};
+use serde::de::Error as _;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The embedded default, `configs/fit.toml`.
@@ -15,25 +17,13 @@ pub const DEFAULT_CONFIG: &str = include_str!("../../../configs/fit.toml");
 
 /// The weights of the fitting terms (the training lambdas by default: the network learnt to be
 /// read with them), one per weight key of the terms a fit weighs
-/// (`imface_model::losses::TERM_TABLE`, [`TermSpec::fitted`](imface_model::losses::TermSpec)),
-/// named as in training's `[losses]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// ([`FITTED_WEIGHT_KEYS`], from the term table `imface_model::losses::TERM_TABLE`), named as
+/// in training's `[losses]`. In a config, a table of every one of them by key; `landmark`, the
+/// old name of `landmark_generation`, still reads as it (deprecated; a warning says so).
+#[derive(Debug, Clone, PartialEq)]
 pub struct FitWeights {
-    /// The SDF term |f(p) - s_gt|.
-    pub sdf: f64,
-    /// The normal term, where the scan has normals.
-    pub normal: f64,
-    /// Each of the two eikonal terms (observed and canonical space).
-    pub eikonal: f64,
-    /// The embedding term (see [`CodePrior`]).
-    pub embedding: f64,
-    /// L1 between the generated landmarks eta(z) and the scan's. Also read as `landmark`, its
-    /// name before it took training's (deprecated; a warning says so).
-    #[serde(alias = "landmark")]
-    pub landmark_generation: f64,
-    /// The SDF residual |delta|.
-    pub residual: f64,
+    /// As the training weights, the keys a fit does not weigh at 0.
+    weights: LossWeights,
 }
 
 /// The old name of `weights.landmark_generation`.
@@ -265,46 +255,61 @@ impl Default for FitConfig {
 impl FitWeights {
     /// The weight of key `key`, for the terms a fit weighs; `None` for another key.
     pub fn get(&self, key: &str) -> Option<f64> {
-        Some(match key {
-            "sdf" => self.sdf,
-            "normal" => self.normal,
-            "eikonal" => self.eikonal,
-            "embedding" => self.embedding,
-            "landmark_generation" => self.landmark_generation,
-            "residual" => self.residual,
-            _ => return None,
-        })
+        FITTED_WEIGHT_KEYS
+            .contains(&key)
+            .then(|| self.weights.get(key))
+            .flatten()
     }
 
     /// The weights of `training`'s lambdas for the terms a fit weighs.
     pub fn from_training(training: &LossWeights) -> Self {
-        let w = |key: &str| training.get(key).expect("a weight key of the term table");
-        Self {
-            sdf: w("sdf"),
-            normal: w("normal"),
-            eikonal: w("eikonal"),
-            embedding: w("embedding"),
-            landmark_generation: w("landmark_generation"),
-            residual: w("residual"),
+        let mut weights = LossWeights::zero();
+        for key in FITTED_WEIGHT_KEYS {
+            weights.set(key, training.get(key).expect("a weight key of the term table"));
         }
+        Self { weights }
     }
 
     /// Every weight by its key, in the term table's order.
     pub fn by_key(&self) -> Vec<(&'static str, f64)> {
-        fitted_weight_keys()
+        FITTED_WEIGHT_KEYS
             .into_iter()
-            .map(|k| (k, self.get(k).expect("a field per fitted weight key")))
+            .map(|k| (k, self.weights.get(k).expect("a weight per fitted key")))
             .collect()
     }
 
     /// As the training losses' weights: the terms a fit does not weigh (they concern the
     /// network, not the codes) at 0.
     pub fn loss_weights(&self) -> LossWeights {
-        let mut w = LossWeights::default();
-        for key in weight_keys() {
-            w.set(key, self.get(key).unwrap_or(0.0));
+        self.weights.clone()
+    }
+}
+
+impl Serialize for FitWeights {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_map(self.by_key())
+    }
+}
+
+impl<'de> Deserialize<'de> for FitWeights {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let mut given = BTreeMap::<String, f64>::deserialize(d)?;
+        if let Some(v) = given.remove(DEPRECATED_LANDMARK_KEY) {
+            if given.insert("landmark_generation".into(), v).is_some() {
+                return Err(D::Error::duplicate_field("landmark_generation"));
+            }
         }
-        w
+        let mut weights = LossWeights::zero();
+        for (key, value) in &given {
+            if !FITTED_WEIGHT_KEYS.contains(&key.as_str()) {
+                return Err(D::Error::unknown_field(key, &FITTED_WEIGHT_KEYS));
+            }
+            weights.set(key, *value);
+        }
+        if let Some(missing) = FITTED_WEIGHT_KEYS.iter().find(|k| !given.contains_key(**k)).copied() {
+            return Err(D::Error::missing_field(missing));
+        }
+        Ok(Self { weights })
     }
 }
 

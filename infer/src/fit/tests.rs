@@ -57,7 +57,7 @@ fn target(name: &str, neutral: bool) -> FitTarget {
 
 #[test]
 fn a_fit_weighs_the_fitted_terms_of_the_table_under_their_training_keys() {
-    use imface_model::losses::{LossWeights, TERM_TABLE, weight_keys};
+    use imface_model::losses::{FITTED_WEIGHT_KEYS, LossWeights, TERM_TABLE, Term, WEIGHT_KEYS};
     let cfg = FitConfig::parse(super::DEFAULT_CONFIG, "fit.toml", &[]).unwrap();
     let w = cfg.weights.clone().unwrap();
     // The fit's weight keys are the fitted terms' keys, each a key of training's [losses].
@@ -68,12 +68,12 @@ fn a_fit_weighs_the_fitted_terms_of_the_table_under_their_training_keys() {
         .keys()
         .map(|k| k.as_str())
         .collect();
-    let mut fitted = imface_model::losses::fitted_weight_keys();
+    let mut fitted = FITTED_WEIGHT_KEYS.to_vec();
     keys.sort();
     fitted.sort();
     assert_eq!(keys, fitted);
     for spec in &TERM_TABLE {
-        assert!(weight_keys().contains(&spec.weight_key));
+        assert!(WEIGHT_KEYS.contains(&spec.weight_key));
         let lambda = spec.term.weight(&w.loss_weights());
         match spec.fitted {
             true => assert_eq!(Some(lambda), w.get(spec.weight_key), "{}", spec.name),
@@ -81,20 +81,28 @@ fn a_fit_weighs_the_fitted_terms_of_the_table_under_their_training_keys() {
         }
     }
     // The training lambdas, read for a fit, give back the fitted ones.
-    let training = LossWeights {
-        landmark_generation: 42.0,
-        ..LossWeights::default()
-    };
+    let training = LossWeights::default().with(Term::LandmarkGeneration, 42.0);
     let from = super::FitWeights::from_training(&training);
-    assert_eq!(from.landmark_generation, 42.0);
-    assert_eq!(from.loss_weights().landmark_consistency, 0.0);
+    assert_eq!(from.get("landmark_generation"), Some(42.0));
+    assert_eq!(from.loss_weights().get("landmark_consistency"), Some(0.0));
     // The fit's old name of the landmark weight still reads, as the new one.
     let old = super::DEFAULT_CONFIG.replace("landmark_generation = 100.0", "landmark = 77.0");
     assert_ne!(old, super::DEFAULT_CONFIG);
     let cfg = FitConfig::parse(&old, "old.toml", &[]).unwrap();
-    assert_eq!(cfg.weights.unwrap().landmark_generation, 77.0);
+    assert_eq!(cfg.weights.unwrap().get("landmark_generation"), Some(77.0));
+    // Both names at once are one weight given twice; a weight left out or unknown is named.
+    let both = old.replace("landmark = 77.0", "landmark = 77.0\nlandmark_generation = 1.0");
+    let e = FitConfig::parse(&both, "both.toml", &[]).unwrap_err();
+    assert!(format!("{e:#}").contains("duplicate field `landmark_generation`"), "{e:#}");
+    let without = super::DEFAULT_CONFIG.replace("residual = 100.0", "");
+    assert_ne!(without, super::DEFAULT_CONFIG);
+    let e = FitConfig::parse(&without, "without.toml", &[]).unwrap_err();
+    assert!(format!("{e:#}").contains("missing field `residual`"), "{e:#}");
+    let typo = super::DEFAULT_CONFIG.replace("residual = 100.0", "residal = 100.0");
+    let e = FitConfig::parse(&typo, "typo.toml", &[]).unwrap_err();
+    assert!(format!("{e:#}").contains("unknown field `residal`"), "{e:#}");
     // Every fitted weight is range-checked under its key.
-    for key in imface_model::losses::fitted_weight_keys() {
+    for key in FITTED_WEIGHT_KEYS {
         let o = [imface_data::config_file::Override::from(
             format!("weights.{key}=-1").as_str(),
         )];

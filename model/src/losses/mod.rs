@@ -19,8 +19,8 @@ const NORM_EPS: f64 = 1e-12;
 
 mod terms;
 pub use terms::{
-    LossWeights, TERM_COUNT, TERM_NAMES, TERM_TABLE, Term, TermSpec, fitted_weight_keys,
-    weight_keys,
+    FITTED_WEIGHT_KEY_COUNT, FITTED_WEIGHT_KEYS, LossWeights, TERM_COUNT, TERM_NAMES, TERM_TABLE,
+    Term, TermSpec, WEIGHT_KEY_COUNT, WEIGHT_KEYS,
 };
 
 /// |v| over the last axis, `[.., 3]` to `[.., 1]`.
@@ -335,30 +335,34 @@ pub fn scan_terms(
         Some(w) => generation * w.landmarks.clone(),
         None => generation,
     };
-    ScanTerms {
-        values: [
-            Some(sdf(out.sdf, batch.sdf.clone(), weights.map(|w| &w.sdf))),
-            Some(normal(
-                out.grad_sdf.clone(),
-                batch.normals.clone(),
-                weights.map(|w| &w.normal),
-            )),
-            Some(eikonal(out.grad_sdf)),
-            Some(eikonal(out.grad_canonical)),
-            Some(embedding(z_exp, z_id)),
-            Some(generation),
-            consistency,
-            Some(residual(out.delta)),
-            Some(neutral_deformation_per_scan(
-                out.canonical,
-                batch.points.clone(),
-                &batch.neutral,
-            )),
-        ],
-    }
+    // Each term's formula, by term: a term added to the table without one does not compile.
+    let values = Term::ALL.map(|term| match term {
+        Term::Sdf => Some(sdf(
+            out.sdf.clone(),
+            batch.sdf.clone(),
+            weights.map(|w| &w.sdf),
+        )),
+        Term::Normal => Some(normal(
+            out.grad_sdf.clone(),
+            batch.normals.clone(),
+            weights.map(|w| &w.normal),
+        )),
+        Term::Eikonal => Some(eikonal(out.grad_sdf.clone())),
+        Term::EikonalCanonical => Some(eikonal(out.grad_canonical.clone())),
+        Term::Embedding => Some(embedding(z_exp.clone(), z_id.clone())),
+        Term::LandmarkGeneration => Some(generation.clone()),
+        Term::LandmarkConsistency => consistency.clone(),
+        Term::Residual => Some(residual(out.delta.clone())),
+        Term::NeutralDeformation => Some(neutral_deformation_per_scan(
+            out.canonical.clone(),
+            batch.points.clone(),
+            &batch.neutral,
+        )),
+    });
+    ScanTerms { values }
 }
 
-/// All seven loss terms of a training batch with codes `z_exp, z_id [B, D]`, reduced over the
+/// Every loss term of a training batch with codes `z_exp, z_id [B, D]`, reduced over the
 /// batch.
 pub fn loss_terms(
     model: &crate::ImFace,

@@ -76,7 +76,7 @@ impl ModuleVisitor for Weights {
 
 fn weights(run: &Path) -> (Weights, Weights) {
     let dev = device(BackendKind::Flex, Precision::F32).unwrap();
-    let (_, trained) = imface_run::load_trained(run, &dev).unwrap();
+    let (_, trained) = imface_run::load::load_trained(run, &dev).unwrap();
     let (mut net, mut codes) = (Weights::default(), Weights::default());
     trained.net.visit(&mut net);
     trained.codes.visit(&mut codes);

@@ -36,7 +36,7 @@ fn true_face(dir: &Path) -> imface_geometry::TriMesh {
     let src = dir.join("synth/901/models_reg/1_neutral.obj");
     let mut mesh = read_mesh(&src).unwrap();
     let landmarks = Landmarks::read_coordinates(&src.with_extension("landmarks.txt")).unwrap();
-    let cfg = imface_data::preprocess::PreprocessConfig::load(
+    let cfg = imface_data::preprocess::config::PreprocessConfig::load(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("models/ict-v5/preprocess.toml"),
     )
     .unwrap();
@@ -48,7 +48,7 @@ fn true_face(dir: &Path) -> imface_geometry::TriMesh {
 
 /// The share of `mesh`'s vertices farther than 10 mm from `truth`'s surface.
 fn far_share(mesh: &imface_geometry::TriMesh, truth: &imface_geometry::TriMesh) -> f64 {
-    let bvh = imface_geometry::partitioning::Bvh::new(truth);
+    let bvh = imface_geometry::partitioning::bvh::Bvh::new(truth);
     let far = mesh
         .vertices
         .iter()
@@ -180,8 +180,8 @@ fn a_narrow_crop_is_fitted_without_a_shell_and_its_observed_part_is_written() {
     .unwrap();
     assert_eq!(joint_json["refined"]["joint"], true, "{joint_json}");
     let completion = |fitted: &imface_geometry::TriMesh| {
-        let on_scan = imface_geometry::partitioning::Bvh::new(&scan);
-        let on_fit = imface_geometry::partitioning::Bvh::new(fitted);
+        let on_scan = imface_geometry::partitioning::bvh::Bvh::new(&scan);
+        let on_fit = imface_geometry::partitioning::bvh::Bvh::new(fitted);
         let past: Vec<f64> = truth
             .vertices
             .iter()

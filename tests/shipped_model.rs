@@ -60,7 +60,7 @@ fn loads_and_its_fingerprint_matches_its_card_and_codes() {
     );
     // Fitting raw scans prepares them as the training scans were.
     let pre = dir.join(imface_run::files::PREPROCESS);
-    imface_data::preprocess::PreprocessConfig::load(&pre).unwrap_or_else(|e| panic!("{e}"));
+    imface_data::preprocess::config::PreprocessConfig::load(&pre).unwrap_or_else(|e| panic!("{e}"));
 }
 
 /// ICT synth scan `identity`/`expression`, given raw to `imface fit` without `--model` (the

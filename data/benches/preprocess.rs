@@ -4,7 +4,7 @@
 //! (set `BENCH_REPS` to change the 5 repetitions; the median is reported).
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::IctKit;
-use imface_data::preprocess::{PreprocessConfig, preprocess_scan};
+use imface_data::preprocess::{config::PreprocessConfig, scan::preprocess_scan};
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_data::sources::{ScanRecord, discover};
 use std::time::Instant;

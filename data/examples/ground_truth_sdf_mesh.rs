@@ -17,7 +17,7 @@ use imface_data::mesh_file::MESH;
 use imface_data::preprocess::layout::read_summary;
 use imface_data::preprocess::sampling::signed_distance;
 use imface_geometry::partitioning::bvh::Bvh;
-use imface_geometry::{MeshOptions, mesh_sdf};
+use imface_geometry::{meshing::MeshOptions, meshing::mesh_sdf};
 use rayon::prelude::*;
 use std::path::Path;
 

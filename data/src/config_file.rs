@@ -6,7 +6,7 @@
 //! Deserialising goes through `serde_path_to_error` because TOML's own errors lose their
 //! position once overrides have been merged into the document; the path it reports is then
 //! looked up in the file's text to find the line.
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use serde::de::DeserializeOwned;
 
 /// One command-line override: `assignment` is `key=value` (or `section.key=value`), the

@@ -1,6 +1,6 @@
 //! The 20 FaceScape expressions and the table that defines each as a mix of
 //! ARKit blendshapes (`configs/expressions.toml`, embedded at build time).
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::Path;

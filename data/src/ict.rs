@@ -3,7 +3,7 @@
 //! blendshapes over one topology, in centimetres. imface uses its face area
 //! (vertices 0-9408), which comes first in the original files, so both the
 //! original kit and the cropped copy shipped beside this project load.
-use crate::{DataError, Landmarks, error::Result, io::obj::read_obj};
+use crate::{error::DataError, error::Result, io::obj::read_obj, landmarks::Landmarks};
 use glam::DVec3;
 use imface_geometry::TriMesh;
 use rayon::prelude::*;

@@ -4,7 +4,7 @@
 //!
 //! ImFace uses five: the two outer eye corners, the nose tip and the two mouth
 //! corners, in that order (68-point Multi-PIE indices 36, 45, 30, 48, 54).
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use glam::DVec3;
 use imface_geometry::TriMesh;
 use std::path::Path;

@@ -21,7 +21,3 @@ pub mod preprocess;
 pub mod scan_id;
 pub mod seed;
 pub mod sources;
-
-pub use error::DataError;
-pub use landmarks::Landmarks;
-pub use scan_id::ScanId;

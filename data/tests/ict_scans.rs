@@ -1,13 +1,15 @@
 //! Tests on real ICT-FaceKit data: synthesis and the preprocessing pipeline.
 //! The kit comes from $IMFACE_ICT (CI sets it) or ../shared/ict-facekit.
 use glam::{DQuat, DVec3};
-use imface_data::Landmarks;
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::{FIVE_LANDMARK_VERTICES, IctKit};
 use imface_data::io::npy::read_npy;
 use imface_data::io::obj::{read_obj, write_obj};
+use imface_data::landmarks::Landmarks;
 use imface_data::preprocess::scan::normalising_transform;
-use imface_data::preprocess::{PreprocessConfig, RunOptions, preprocess_scan, run};
+use imface_data::preprocess::{
+    config::PreprocessConfig, run::RunOptions, run::run, scan::preprocess_scan,
+};
 use imface_data::sources::ict_synth::{SynthManifest, SynthOptions, regenerate, synthesize};
 use imface_data::sources::{LandmarkSource, ScanRecord, discover};
 use imface_geometry::TriMesh;
@@ -171,7 +173,7 @@ fn pipeline_on_an_ict_scan_gives_a_clean_height_field_and_consistent_samples() {
     let hidden = imface_data::preprocess::hidden::hidden_vertices(&out.mesh, &cfg.hidden);
     assert!(!hidden.contains(&true));
     // Surface samples lie on the mesh; free samples' distances are exact.
-    let bvh = imface_geometry::partitioning::Bvh::new(&out.mesh);
+    let bvh = imface_geometry::partitioning::bvh::Bvh::new(&out.mesh);
     for r in (0..out.surface.rows).step_by(97) {
         let row = out.surface.row(r);
         let p = DVec3::new(row[0] as f64, row[1] as f64, row[2] as f64);

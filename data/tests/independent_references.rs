@@ -13,12 +13,12 @@
 //!   against numpy itself.
 use glam::{DMat3, DVec3};
 use imface_data::io::npy::{Array2, npy_bytes, read_npy, write_npy};
-use imface_data::preprocess::PreprocessConfig;
 use imface_data::preprocess::config::HiddenConfig;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_data::preprocess::hidden::{hidden_vertices, remove_hidden};
 use imface_data::preprocess::sampling::{FREE_COLUMNS, sample_free};
 use imface_geometry::TriMesh;
-use imface_geometry::partitioning::Bvh;
+use imface_geometry::partitioning::bvh::Bvh;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};

@@ -3,9 +3,9 @@
 //! value or an error, never a panic. The coverage-guided fuzz targets (fuzz/, `fuzz/run`) go
 //! much further; these are their cheap stand-in in the normal test run.
 use glam::DVec3;
-use imface_data::Landmarks;
 use imface_data::expressions::ExpressionTable;
 use imface_data::io::{npy, obj, ply};
+use imface_data::landmarks::Landmarks;
 use imface_data::preprocess::config::PreprocessConfig;
 use imface_data::sources::{generic::parse_manifest, ict_synth::SynthManifest};
 use imface_geometry::TriMesh;

@@ -11,10 +11,10 @@ use std::fmt::Display;
 pub enum Error {
     /// Reading, parsing or writing a data file.
     #[error(transparent)]
-    Data(#[from] imface_data::DataError),
+    Data(#[from] imface_data::error::DataError),
     /// A geometry operation (sampling, alignment, metrics).
     #[error(transparent)]
-    Geometry(#[from] imface_geometry::GeometryError),
+    Geometry(#[from] imface_geometry::error::GeometryError),
     /// An I/O error.
     #[error(transparent)]
     Io(#[from] std::io::Error),

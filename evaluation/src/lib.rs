@@ -24,5 +24,3 @@ pub mod report;
 pub mod robust;
 #[cfg(test)]
 mod test_scans;
-
-pub use error::Error;

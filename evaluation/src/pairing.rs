@@ -32,7 +32,7 @@ pub fn scan_meshes(root: &Path) -> Result<BTreeMap<String, PathBuf>> {
                         .to_string_lossy()
                         .into_owned()
                 };
-                let id = imface_data::ScanId::new(name(&identity), name(&expression));
+                let id = imface_data::scan_id::ScanId::new(name(&identity), name(&expression));
                 out.insert(id.to_string(), mesh);
             }
         }

@@ -4,7 +4,7 @@
 //! exact, far better than the mean face.
 use glam::DVec3;
 use imface_data::io::write_mesh;
-use imface_data::preprocess::PreprocessConfig;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_data::preprocess::crop::crop_to_sphere;
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::discover;

@@ -15,7 +15,7 @@
 //! Meshing takes a batched SDF closure, so a network plugs in as it is:
 //!
 //! ```
-//! use imface_geometry::{MeshOptions, mesh_sdf};
+//! use imface_geometry::meshing::{MeshOptions, mesh_sdf};
 //! let mut sphere = |p: &[[f32; 3]]| -> Vec<f32> {
 //!     p.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 0.5).collect()
 //! };
@@ -35,9 +35,7 @@ pub mod partitioning;
 pub mod picture;
 pub mod registration;
 pub mod sampling;
-pub mod shape;
+mod shape;
 pub mod support;
 
-pub use error::{GeometryError, Result};
-pub use meshing::{MeshOptions, MeshStats, Strategy, mesh_sdf};
 pub use shape::TriMesh;

@@ -16,7 +16,7 @@
 //! found by vertex index: a mesh whose seams duplicate vertices (an OBJ split by texture
 //! coordinates) would show its seams as rims, which the preprocessed meshes never have.
 use crate::TriMesh;
-use crate::partitioning::Bvh;
+use crate::partitioning::bvh::Bvh;
 use glam::DVec3;
 use std::collections::HashMap;
 

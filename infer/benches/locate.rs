@@ -9,7 +9,7 @@ use imface_data::ict::{FIVE_LANDMARK_VERTICES, IctKit};
 use imface_geometry::TriMesh;
 use imface_geometry::registration::align::Similarity;
 use imface_geometry::registration::global::shoemake;
-use imface_infer::locate::{FaceTemplate, LocateConfig, locate_face};
+use imface_infer::locate::{LocateConfig, locate_face, template::FaceTemplate};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use rand::{Rng, SeedableRng};

@@ -16,13 +16,13 @@ use imface_data::io::npy::Array2;
 use imface_geometry::meshing::MeshOptions;
 use imface_infer::codes::{FaceCodes, Origin};
 use imface_infer::face_mesh::mesh_face;
-use imface_infer::fit::{FitConfig, FitTarget, fit};
+use imface_infer::fit::{FitConfig, fit, targets::FitTarget};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
-use imface_model::{Embeddings, ImFace};
-use imface_run::CodeNames;
-use imface_run::TrainConfig;
+use imface_model::{embeddings::Embeddings, imface::ImFace};
+use imface_run::code_names::CodeNames;
 use imface_run::config::DEMO_CONFIG;
+use imface_run::config::TrainConfig;
 use std::time::Instant;
 
 fn model() -> TrainedModel {

@@ -37,7 +37,7 @@ use glam::DVec3;
 use imface_data::io::read_mesh;
 use imface_data::mesh_file::MESH;
 use imface_data::preprocess::layout::{LANDMARKS, TRANSFORM, read_five_landmarks};
-use imface_geometry::MeshOptions;
+use imface_geometry::meshing::MeshOptions;
 use imface_geometry::partitioning::nearest::KdTree;
 use imface_geometry::registration::align::Similarity;
 use imface_infer::codes::FaceCodes;

@@ -23,7 +23,7 @@ use imface_model::backend::{BackendKind, Precision, device};
 use std::path::{Path, PathBuf};
 
 fn read_five(p: &Path) -> Result<Vec<DVec3>, String> {
-    Ok(imface_data::Landmarks::read_coordinates(p)
+    Ok(imface_data::landmarks::Landmarks::read_coordinates(p)
         .map_err(|e| e.to_string())?
         .0)
 }

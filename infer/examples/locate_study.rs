@@ -14,7 +14,7 @@ use glam::DVec3;
 use imface_data::sources::discover;
 use imface_geometry::registration::align::Similarity;
 use imface_geometry::registration::global::shoemake;
-use imface_infer::locate::{FaceTemplate, LocateConfig, locate_face};
+use imface_infer::locate::{LocateConfig, locate_face, template::FaceTemplate};
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
 use rand::{Rng, SeedableRng};
@@ -118,7 +118,7 @@ fn main() -> Result<(), String> {
             std::fs::create_dir_all(dir.join("truth")).map_err(|e| e.to_string())?;
             imface_data::io::write_mesh(&dir.join(format!("{stem}.obj")), &mesh)
                 .map_err(|e| e.to_string())?;
-            imface_data::Landmarks(five.iter().map(|p| pose.apply(*p)).collect())
+            imface_data::landmarks::Landmarks(five.iter().map(|p| pose.apply(*p)).collect())
                 .write(&dir.join("truth").join(format!("{stem}.landmarks.txt")))
                 .map_err(|e| e.to_string())?;
             std::fs::write(

@@ -5,9 +5,9 @@
 //! its numbers would silently mesh some other face.
 use crate::trained::{TrainedModel, to_vec};
 use burn::tensor::{Tensor, TensorData};
-use imface_data::ScanId;
 use imface_data::io::atomic;
-use imface_model::Conditioned;
+use imface_data::scan_id::ScanId;
+use imface_model::imface::Conditioned;
 use imface_run::error::{Context, Result, bail};
 use imface_run::files::CODES;
 use serde::{Deserialize, Serialize};

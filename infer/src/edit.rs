@@ -14,9 +14,9 @@ use crate::trained::TrainedModel;
 use burn::module::Param;
 use imface_geometry::TriMesh;
 use imface_geometry::meshing::MeshOptions;
-use imface_model::{ImFace, Warp};
-use imface_run::WeightPrecision;
+use imface_model::{imface::ImFace, imface::Warp};
 use imface_run::error::{Context, Result, ensure};
+use imface_run::export::WeightPrecision;
 use std::path::Path;
 
 /// A face: its codes and the network they belong to.
@@ -201,11 +201,16 @@ pub fn write_edited(face: Edited, dir: &Path, opts: &MeshOptions) -> Result<TriM
         // Already beside its codes (the edit's output is the fit's): nothing to copy.
         Network::Of(m) if m.run == model_dir => return write_face(m, &face.codes, dir, opts),
         Network::Of(m) if m.fingerprint == m.base_fingerprint => {
-            let trained = imface_run::Trainable {
+            let trained = imface_run::trainable::Trainable {
                 net: m.net.clone(),
                 codes: m.codes.clone(),
             };
-            imface_run::write_model_like(&m.run, trained, WeightPrecision::F32, &model_dir)?;
+            imface_run::export::write_model_like(
+                &m.run,
+                trained,
+                WeightPrecision::F32,
+                &model_dir,
+            )?;
             m
         }
         Network::Of(m) => {
@@ -229,7 +234,7 @@ pub fn write_edited(face: Edited, dir: &Path, opts: &MeshOptions) -> Result<TriM
 
 /// `net`, a network refined from `like`'s base, written into `out` as a refined model.
 fn write_refined(like: &TrainedModel, net: ImFace, out: &Path) -> Result<()> {
-    imface_run::write_refined_like(
+    imface_run::refined::write_refined_like(
         &like.run,
         &like.base_dir,
         &like.base_fingerprint,
@@ -244,8 +249,8 @@ mod tests {
     use super::*;
     use burn::module::{Module, ModuleVisitor};
     use imface_model::backend::{BackendKind, Precision, device};
-    use imface_model::{Embeddings, ModelConfig};
-    use imface_run::{CodeNames, TrainConfig};
+    use imface_model::{config::ModelConfig, embeddings::Embeddings};
+    use imface_run::{code_names::CodeNames, config::TrainConfig};
 
     /// A small network of the demo's config, its generated biases shifted by `shift` (0: the
     /// base itself), as a model refined from the base `"base"`.

@@ -179,7 +179,7 @@ impl CodeSpace {
         let all = model.all_training_codes()?;
         let mut ids: Vec<(String, Vec<f32>)> = vec![];
         for c in &all {
-            let id = imface_data::ScanId::identity_of(&c.name).to_string();
+            let id = imface_data::scan_id::ScanId::identity_of(&c.name).to_string();
             if !ids.iter().any(|(i, _)| *i == id) {
                 ids.push((id, c.z_id.clone()));
             }

@@ -4,9 +4,9 @@
 //! were trained or fitted with).
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
-use imface_model::{Embeddings, ImFace};
-use imface_run::CodeNames;
-use imface_run::TrainConfig;
+use imface_model::{embeddings::Embeddings, imface::ImFace};
+use imface_run::code_names::CodeNames;
+use imface_run::config::TrainConfig;
 use imface_run::error::{Result, bail};
 use imface_run::files::CODES;
 use std::path::{Path, PathBuf};
@@ -26,10 +26,10 @@ pub struct TrainedModel {
     /// FNV-1a of `model.bpk` (of a refined model's base fingerprint and `generated.bpk`).
     pub fingerprint: String,
     /// The fingerprint of the model this one was refined from, or its own
-    /// (`imface_run::LoadedModel::base_fingerprint`): models with the same base share the
+    /// (`imface_run::load::LoadedModel::base_fingerprint`): models with the same base share the
     /// template space.
     pub base_fingerprint: String,
-    /// Where that model is (`imface_run::LoadedModel::base_dir`).
+    /// Where that model is (`imface_run::load::LoadedModel::base_dir`).
     pub base_dir: PathBuf,
     /// The device the network is on.
     pub device: Device,
@@ -39,7 +39,7 @@ impl TrainedModel {
     /// Loads the run directory `run` (`imface train --out`) onto `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
         imface_run::load::require_finished(run)?;
-        let imface_run::LoadedModel {
+        let imface_run::load::LoadedModel {
             config,
             trained,
             fingerprint,

@@ -28,7 +28,7 @@ use imface_model::config::{InputGradients, LANDMARKS, ModelConfig};
 use imface_model::init::{normal, uniform};
 use imface_model::losses::{Batch, LossWeights, loss_terms};
 use imface_model::parallel::parts_for;
-use imface_model::{Embeddings, ImFace};
+use imface_model::{embeddings::Embeddings, imface::ImFace};
 use std::time::Instant;
 
 #[derive(Module, Debug)]

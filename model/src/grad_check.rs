@@ -2,8 +2,8 @@
 //! the analytic grad_p f and grad_p' T(I(p')) (the jets), and d(loss)/d(parameters) (autodiff
 //! through the jets and every loss term). Used by `imface check-grad` and the tests.
 
-use crate::ImFace;
 use crate::config::{LANDMARKS, ModelConfig};
+use crate::imface::ImFace;
 use crate::init::{jitter, normal, uniform};
 use crate::losses::{Batch, LossWeights, Term, loss_terms};
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};

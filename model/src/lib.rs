@@ -56,10 +56,6 @@ pub mod sine;
 pub mod siren;
 pub mod temp_net;
 
-pub use config::ModelConfig;
-pub use embeddings::Embeddings;
-pub use imface::{Conditioned, ImFace, ImFaceOutput, Warp};
-
 /// Every GPU build implements every fused op for Cube (the device type of every CubeCL
 /// runtime): the ops' `#[backend_extension]` lists route Cube under `cfg(imface_gpu)` (set by
 /// `build.rs` for any GPU feature), and this fails to compile where an implementation is

@@ -391,8 +391,8 @@ pub fn parts_with(
 /// the chunks spread over the threads: the no-Jacobian path for meshing. `points` are rows of
 /// (x, y, z); the result has one value per point.
 pub fn sdf_many(
-    model: &crate::ImFace,
-    cond: &crate::Conditioned,
+    model: &crate::imface::ImFace,
+    cond: &crate::imface::Conditioned,
     points: &[[f32; 3]],
     chunk: usize,
     device: &burn::tensor::Device,
@@ -405,8 +405,8 @@ pub fn sdf_many(
 /// grad_p f at many points (`cond` for B = 1), like [`sdf_many`] but through the forward with
 /// Jacobian: the analytic normals of a mesh.
 pub fn sdf_gradient_many(
-    model: &crate::ImFace,
-    cond: &crate::Conditioned,
+    model: &crate::imface::ImFace,
+    cond: &crate::imface::Conditioned,
     points: &[[f32; 3]],
     chunk: usize,
     device: &burn::tensor::Device,
@@ -419,8 +419,8 @@ pub fn sdf_gradient_many(
 /// p'' = I(E(p)) of many points (`cond` for B = 1): where each point lands in the template
 /// space, for dense correspondence.
 pub fn template_many(
-    model: &crate::ImFace,
-    cond: &crate::Conditioned,
+    model: &crate::imface::ImFace,
+    cond: &crate::imface::Conditioned,
     points: &[[f32; 3]],
     chunk: usize,
     device: &burn::tensor::Device,

@@ -6,7 +6,7 @@ use burn::tensor::Device;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::config::ModelConfig;
 use imface_model::init::{copy_to_device, jitter, normal, uniform};
-use imface_model::{ImFace, ImFaceOutput};
+use imface_model::{imface::ImFace, imface::ImFaceOutput};
 
 fn to_vec<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
     t.try_into_vec_as::<f32>().expect("float data")

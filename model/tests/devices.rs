@@ -6,7 +6,7 @@ use burn::tensor::{Tensor, TensorData};
 use imface_model::backend::{Precision, device_from_spec};
 use imface_model::losses::{Batch, LossWeights, loss_terms};
 use imface_model::parallel::{gradients, gradients_across};
-use imface_model::{Embeddings, ImFace, ModelConfig};
+use imface_model::{config::ModelConfig, embeddings::Embeddings, imface::ImFace};
 
 #[test]
 fn two_devices_sum_to_the_one_device_gradient() {

@@ -12,7 +12,7 @@ use imface_model::grad_check::gradient_difference;
 use imface_model::init::{jitter, normal, uniform};
 use imface_model::losses::{Batch, LossWeights, loss_terms};
 use imface_model::sine::{cosine, sine, sine_and_cosine};
-use imface_model::{Embeddings, ImFace};
+use imface_model::{embeddings::Embeddings, imface::ImFace};
 
 fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.try_into_vec_as::<f32>().expect("float data")

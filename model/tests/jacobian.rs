@@ -16,7 +16,7 @@ use imface_model::linear::Linear;
 use imface_model::positional_encoding::encode;
 use imface_model::se3::{se3_warp, translate};
 use imface_model::temp_net::TempNet;
-use imface_model::{ImFace, config::LANDMARKS};
+use imface_model::{config::LANDMARKS, imface::ImFace};
 
 fn assert_small(name: &str, err: f64) {
     assert!(

@@ -20,7 +20,7 @@ use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::losses::{
     self, Batch, LossWeights, ScanTerms, TERM_COUNT, TargetWeights, Term, loss_terms, scan_terms,
 };
-use imface_model::{ImFace, ModelConfig};
+use imface_model::{config::ModelConfig, imface::ImFace};
 
 /// The relative tolerance of every comparison (absolute below 1e-3: 1e-15).
 const TOL: f64 = 1e-12;

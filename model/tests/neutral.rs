@@ -4,7 +4,7 @@ use burn::tensor::{Tensor, TensorData};
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::config::NeutralMode;
 use imface_model::losses::neutral_deformation;
-use imface_model::{ImFace, ModelConfig};
+use imface_model::{config::ModelConfig, imface::ImFace};
 
 fn setup(
     mode: NeutralMode,

@@ -10,7 +10,7 @@ use imface_model::config::{LANDMARKS, ModelConfig};
 use imface_model::init::{jitter, normal, uniform};
 use imface_model::losses::{Batch, LossWeights, loss_terms};
 use imface_model::parallel::gradients;
-use imface_model::{Embeddings, ImFace};
+use imface_model::{embeddings::Embeddings, imface::ImFace};
 
 #[derive(Module, Debug)]
 struct Trainable {

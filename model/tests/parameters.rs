@@ -5,7 +5,7 @@ mod common;
 use common::f64_device;
 use imface_model::complexity::{ParameterCounts, PointCost};
 use imface_model::config::{MiniNetKind, ModelConfig};
-use imface_model::{Embeddings, ImFace};
+use imface_model::{embeddings::Embeddings, imface::ImFace};
 
 fn counts(config: &ModelConfig) -> ParameterCounts {
     let device = f64_device();

@@ -7,7 +7,7 @@ use burn::tensor::{Tensor, TensorData};
 use common::{f64_device, to_vec};
 use imface_model::init::{jitter, normal, uniform};
 use imface_model::parallel::sdf_many;
-use imface_model::{ImFace, ModelConfig};
+use imface_model::{config::ModelConfig, imface::ImFace};
 
 #[test]
 fn weights_round_trip_through_a_file() {

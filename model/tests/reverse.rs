@@ -18,7 +18,7 @@ use imface_model::losses::{Batch, LossWeights, Term, loss_terms};
 use imface_model::positional_encoding::encode;
 use imface_model::reverse;
 use imface_model::se3::se3_warp;
-use imface_model::{Embeddings, ImFace};
+use imface_model::{embeddings::Embeddings, imface::ImFace};
 
 /// Agreement of two exact derivatives computed two ways, in f64.
 const TOL: f64 = 1e-10;

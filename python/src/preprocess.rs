@@ -4,7 +4,7 @@
 use crate::arrays;
 use crate::work::run_detached;
 use imface_data::landmarks::Landmarks;
-use imface_data::preprocess::PreprocessConfig;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_data::preprocess::scan::preprocess_scan;
 use numpy::PyReadonlyArray2;
 use pyo3::prelude::*;

@@ -5,7 +5,7 @@ use crate::error::{Context, Result};
 use crate::schedule::StepDecay;
 use imface_data::config_file;
 use imface_data::config_file::Override;
-use imface_model::ModelConfig;
+use imface_model::config::ModelConfig;
 use imface_model::losses::LossWeights;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

@@ -11,13 +11,13 @@ use std::fmt::Display;
 pub enum Error {
     /// Reading, parsing or writing a data file.
     #[error(transparent)]
-    Data(#[from] imface_data::DataError),
+    Data(#[from] imface_data::error::DataError),
     /// A geometry operation (meshing, metrics, pictures).
     #[error(transparent)]
-    Geometry(#[from] imface_geometry::GeometryError),
+    Geometry(#[from] imface_geometry::error::GeometryError),
     /// The evaluation protocol or the PCA baseline (`imface-eval`).
     #[error(transparent)]
-    Eval(#[from] imface_eval::Error),
+    Eval(#[from] imface_eval::error::Error),
     /// A model config that could not be read.
     #[error(transparent)]
     ModelConfig(#[from] imface_model::config::ConfigError),

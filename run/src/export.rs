@@ -7,7 +7,7 @@
 //! Half precision halves the file (the paper network's 4.6M weights: 18.6 -> 9.3 MB), which is
 //! what a model kept in a repository pays on every clone. The training codes stay f32: they are
 //! small, and a training scan's mesh is read from them. Every reader casts the weights back to
-//! the module's f32 on load ([`crate::load_trained_from`]), so an exported model computes in
+//! the module's f32 on load ([`crate::load::load_trained_from`]), so an exported model computes in
 //! f32 with weights rounded once; whether that rounding is measurable is for the model's
 //! held-out fits to say (QUALITY.md measured it for the shipped model).
 use crate::error::{Context, Result, bail};

@@ -15,11 +15,3 @@ pub mod load;
 pub mod refined;
 pub mod schedule;
 pub mod trainable;
-
-pub use code_names::CodeNames;
-pub use config::TrainConfig;
-pub use error::{Error, Result};
-pub use export::{WeightPrecision, export, write_model_like};
-pub use load::{LoadedModel, load_model, load_trained, load_trained_from};
-pub use refined::write_refined_like;
-pub use trainable::Trainable;

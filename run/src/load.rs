@@ -6,7 +6,7 @@ use crate::files::{CODES, CONFIG, MODEL, REFINED};
 use crate::trainable::Trainable;
 use burn::module::Module;
 use burn::store::ModuleRecord;
-use imface_model::{Embeddings, ImFace};
+use imface_model::{embeddings::Embeddings, imface::ImFace};
 use std::path::{Path, PathBuf};
 
 /// Runs `init` right after seeding `device`'s generator, holding the generator's lock

@@ -18,7 +18,7 @@ use crate::trainable::Trainable;
 use burn::module::{Module, Param};
 use burn::store::ModuleRecord;
 use burn::tensor::{DType, Tensor};
-use imface_model::ImFace;
+use imface_model::imface::ImFace;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 

@@ -2,7 +2,7 @@
 //! together (the codes are ordinary parameters of the one module, so Adam
 //! and the records treat them like weights).
 use burn::module::Module;
-use imface_model::{Embeddings, ImFace};
+use imface_model::{embeddings::Embeddings, imface::ImFace};
 
 /// The network and the training scans' codes, as one module.
 #[derive(Module, Debug)]

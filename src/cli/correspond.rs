@@ -6,7 +6,7 @@ use anyhow::Result;
 use imface_data::io::atomic;
 use imface_data::io::npy::{Array2, write_npy};
 use imface_data::io::write_mesh;
-use imface_geometry::MeshOptions;
+use imface_geometry::meshing::MeshOptions;
 use imface_geometry::picture::render::{RenderOptions, render_panels};
 use imface_infer::correspond::correspond;
 use imface_infer::edit::Face;

@@ -3,7 +3,7 @@
 //! (`imface fit`'s default) bring their own networks (`imface_infer::edit`).
 use super::model_arg::{ModelArg, Networks};
 use anyhow::{Result, bail};
-use imface_geometry::MeshOptions;
+use imface_geometry::meshing::MeshOptions;
 use imface_geometry::picture::render::{RenderOptions, render_panels};
 use imface_infer::edit::{Edited, Face, interpolate, transfer_expression, write_edited};
 use imface_model::backend::BackendKind;

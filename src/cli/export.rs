@@ -2,7 +2,7 @@
 //! its network's weights at f32 or f16 (`imface_run::export`).
 use anyhow::{Context, Result};
 use imface_model::backend::{BackendKind, Precision, device};
-use imface_run::WeightPrecision;
+use imface_run::export::WeightPrecision;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -24,7 +24,7 @@ pub fn run(a: &ExportArgs) -> Result<ExitCode> {
     let run = imface_infer::shipped::resolve(Some(&a.model))?;
     let dev = device(BackendKind::Flex, Precision::F32)?;
     let moved = imface_infer::trained::moved_shipped_base;
-    imface_run::export(&run, &a.out, a.precision, &dev, &moved)?;
+    imface_run::export::export(&run, &a.out, a.precision, &dev, &moved)?;
     let weights = a.out.join(imface_run::files::MODEL);
     let size = std::fs::metadata(&weights)
         .with_context(|| format!("cannot read {}", weights.display()))?

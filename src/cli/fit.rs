@@ -10,17 +10,17 @@
 //! mesh belong to.
 use super::model_arg::ModelArg;
 use anyhow::Result;
-use imface_data::ScanId;
 use imface_data::config_file::Override;
 use imface_data::job::Status;
 use imface_data::mesh_file;
-use imface_geometry::MeshOptions;
+use imface_data::scan_id::ScanId;
 use imface_geometry::meshing::MESH_RESOLUTIONS;
+use imface_geometry::meshing::MeshOptions;
 use imface_infer::codes::CODES_FILE;
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::observed::{OBSERVED_MESH, SUPPORT_FILE, support_of_source, write_observed};
 use imface_infer::fit::run::{FitRunOptions, FittedScan, fit_run, training_preprocess_config};
-use imface_infer::fit::{FitConfig, InputKind};
+use imface_infer::fit::{FitConfig, targets::InputKind};
 use imface_model::backend::BackendKind;
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -6,7 +6,7 @@ use super::model_arg::{ModelArg, Networks};
 use anyhow::{Context, Result, bail};
 use imface_data::io::write_mesh;
 use imface_data::mesh_file;
-use imface_geometry::MeshOptions;
+use imface_geometry::meshing::MeshOptions;
 use imface_infer::face_mesh::mesh_face;
 use imface_model::backend::BackendKind;
 use indicatif::ProgressBar;

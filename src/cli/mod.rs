@@ -5,7 +5,6 @@
 mod baseline;
 mod check_grad;
 mod correspond;
-mod demo;
 mod edit;
 mod eval;
 mod export;
@@ -40,7 +39,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// The main job end to end on the embedded default (ICT-FaceKit synth).
-    Demo(demo::DemoArgs),
+    Demo(imface::demo::DemoOptions),
     /// Synthesise scans of many identities and expressions from the ICT-FaceKit.
     Synth(synth::SynthArgs),
     /// Align, crop, clean and sample scans into SDF training data.
@@ -91,7 +90,7 @@ pub fn run() -> ExitCode {
         .with_target(false)
         .init();
     let result = match &cli.command {
-        Command::Demo(a) => demo::run(a),
+        Command::Demo(a) => imface::demo::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Preprocess(a) => preprocess::run(a),
         Command::ModelInfo(a) => model_info::run(a),

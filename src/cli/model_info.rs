@@ -2,7 +2,7 @@
 use anyhow::Result;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::complexity::{ParameterCounts, PointCost};
-use imface_model::{Embeddings, ImFace, ModelConfig};
+use imface_model::{config::ModelConfig, embeddings::Embeddings, imface::ImFace};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 

@@ -1,6 +1,8 @@
 //! `imface preprocess`: scans to SDF samples.
 use anyhow::Result;
-use imface_data::preprocess::{PreprocessConfig, RunOptions, run as run_pipeline};
+use imface_data::preprocess::{
+    config::PreprocessConfig, run::RunOptions, run::run as run_pipeline,
+};
 use imface_data::sources::{DiscoverOptions, Layout, discover_with};
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -3,7 +3,7 @@
 //! -30, -3, 0, +3, +30 sigma (the supplement's figure), rendered as a grid.
 use super::model_arg::ModelArg;
 use anyhow::{Result, bail};
-use imface_geometry::MeshOptions;
+use imface_geometry::meshing::MeshOptions;
 use imface_geometry::picture::render::{RenderOptions, render_panels, stack_rows};
 use imface_infer::face_mesh::write_face;
 use imface_infer::sample::CodeSpace;

@@ -5,7 +5,7 @@ use imface_data::config_file::Override;
 use imface_run::config::TrainConfig;
 use imface_run::error::err;
 use imface_train::distributed::{Group, Launch};
-use imface_train::{TrainOptions, train};
+use imface_train::{trainer::TrainOptions, trainer::train};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -146,7 +146,7 @@ fn train_in(
     path: &std::path::Path,
     overrides: &[Override],
     resume: bool,
-) -> Result<(TrainConfig, imface_train::TrainSummary)> {
+) -> Result<(TrainConfig, imface_train::trainer::TrainSummary)> {
     let origin = path.display().to_string();
     let text = if group.is_coordinator() {
         std::fs::read_to_string(path).map_err(|e| err!("cannot read config {origin}: {e}"))
@@ -185,7 +185,7 @@ fn train_in(
 }
 
 /// What a finished run prints.
-fn report(cfg: &TrainConfig, summary: &imface_train::TrainSummary) {
+fn report(cfg: &TrainConfig, summary: &imface_train::trainer::TrainSummary) {
     println!(
         "trained {} epochs ({} steps) in {:.1} s, {:.0} points/s; final loss {:.4e}; run in {}",
         summary.epochs,

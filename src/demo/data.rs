@@ -4,7 +4,7 @@ use super::{DemoOptions, Stages};
 use anyhow::{Result, bail};
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::{IctKit, locate};
-use imface_data::preprocess::{PreprocessConfig, RunOptions, run as preprocess};
+use imface_data::preprocess::{config::PreprocessConfig, run::RunOptions, run::run as preprocess};
 use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 

@@ -31,7 +31,7 @@ use imface_data::io::atomic;
 use imface_eval::pairing::pair_up;
 use imface_eval::protocol::{EvalOptions, evaluate};
 use imface_eval::report::{EvalReport, write_report};
-use imface_geometry::MeshOptions;
+use imface_geometry::meshing::MeshOptions;
 use imface_geometry::registration::icp::IcpOptions;
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::FitConfig;

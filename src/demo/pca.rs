@@ -2,7 +2,7 @@
 //! as the other methods are.
 use super::{DemoOptions, HeldOut, Stages, evaluate_into};
 use anyhow::{Result, bail};
-use imface_data::preprocess::PreprocessConfig;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_data::sources::discover;
 use imface_eval::baseline::build::{BuildOptions, build_model};
 use imface_eval::baseline::fit::{FitOptions, fit_directory};

@@ -2,9 +2,9 @@
 //! of the first held-out identity side by side, with their error heatmaps.
 use super::DemoOptions;
 use anyhow::Result;
-use imface_data::ScanId;
 use imface_data::io::read_mesh;
 use imface_data::mesh_file;
+use imface_data::scan_id::ScanId;
 use imface_eval::report::EvalReport;
 use imface_geometry::picture::heatmap::{HeatmapOptions, error_heatmap};
 use imface_geometry::picture::render::{RenderOptions, render_panels};

@@ -12,7 +12,7 @@ use std::fmt::Write as _;
 pub fn per_expression(report: &EvalReport) -> BTreeMap<String, Metrics> {
     let mut groups: BTreeMap<String, Vec<Metrics>> = BTreeMap::new();
     for s in &report.scans {
-        let expr = imface_data::ScanId::expression_of(&s.id);
+        let expr = imface_data::scan_id::ScanId::expression_of(&s.id);
         groups.entry(expr.to_string()).or_default().push(s.metrics);
     }
     groups

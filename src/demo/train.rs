@@ -5,7 +5,7 @@ use anyhow::Result;
 use imface_data::config_file::Override;
 use imface_run::config::DEMO_CONFIG;
 use imface_run::config::TrainConfig;
-use imface_train::{TrainOptions, train};
+use imface_train::{trainer::TrainOptions, trainer::train};
 use std::path::Path;
 
 pub(super) fn train_stage(a: &DemoOptions, run: &Path) -> Result<()> {

@@ -2,9 +2,9 @@
 //! scan has no data, and whether it draws a shell there.
 use super::{mm_per_unit, scan_mesh};
 use anyhow::Result;
-use imface_data::preprocess::PreprocessConfig;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_eval::pairing::Pair;
-use imface_geometry::partitioning::Bvh;
+use imface_geometry::partitioning::bvh::Bvh;
 use imface_geometry::sampling::sample_points;
 use imface_geometry::support::Support;
 use rayon::prelude::*;

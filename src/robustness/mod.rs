@@ -23,17 +23,17 @@ use imface_data::ict::IctKit;
 use imface_data::io::{atomic, read_mesh, write_mesh};
 use imface_data::landmarks::Landmarks;
 use imface_data::mesh_file;
-use imface_data::preprocess::PreprocessConfig;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_data::preprocess::run::{RunOptions, run as preprocess};
 use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_eval::pairing::pair_up;
 use imface_eval::protocol::{EvalOptions, evaluate};
 use imface_eval::report::{EvalReport, write_report};
-use imface_geometry::MeshOptions;
+use imface_geometry::meshing::MeshOptions;
 use imface_infer::face_mesh::mesh_missing;
 use imface_infer::fit::run::{FitRunOptions, fit_run, training_preprocess_config};
-use imface_infer::fit::{FitConfig, InputKind};
+use imface_infer::fit::{FitConfig, targets::InputKind};
 use imface_infer::trained::TrainedModel;
 use std::path::{Path, PathBuf};
 
@@ -215,7 +215,7 @@ fn fit_one(
 
 /// The preprocessed mesh of scan `id` under `root`.
 fn scan_mesh(root: &Path, id: &str) -> Result<imface_geometry::TriMesh> {
-    let path = imface_data::ScanId::dir_of_name(root, id).join(mesh_file::MESH);
+    let path = imface_data::scan_id::ScanId::dir_of_name(root, id).join(mesh_file::MESH);
     read_mesh(&path).with_context(|| format!("the scan {id}"))
 }
 

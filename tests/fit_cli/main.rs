@@ -112,7 +112,7 @@ fn fit_as_given(input: &str, out: &str, steps: &str, extra: &[&str]) -> std::pro
 }
 
 /// Every float parameter of `net` as numbers, in the module's visiting order.
-fn parameters(net: &imface_model::ImFace) -> Vec<Vec<f32>> {
+fn parameters(net: &imface_model::imface::ImFace) -> Vec<Vec<f32>> {
     use burn::module::{Module, ModuleVisitor, Param};
     struct Collect(Vec<Vec<f32>>);
     impl ModuleVisitor for Collect {

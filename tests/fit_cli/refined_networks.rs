@@ -309,8 +309,8 @@ fn faces_of_two_refined_networks_mesh_correspond_and_edit() {
     );
     for (((w, g), x), y) in got.iter().zip(&of_a).zip(&of_b) {
         let want = match w {
-            imface_model::Warp::Identity => x,
-            imface_model::Warp::Expression => y,
+            imface_model::imface::Warp::Identity => x,
+            imface_model::imface::Warp::Expression => y,
         };
         assert!(
             g == want,

@@ -5,12 +5,12 @@
 //! `IMFACE_ICT=$PWD/../shared/ict-facekit cargo bench -p imface-train --bench train`
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::IctKit;
-use imface_data::preprocess::{PreprocessConfig, RunOptions, run};
+use imface_data::preprocess::{config::PreprocessConfig, run::RunOptions, run::run};
 use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_run::config::DEMO_CONFIG;
 use imface_run::config::TrainConfig;
-use imface_train::{TrainOptions, train};
+use imface_train::{trainer::TrainOptions, trainer::train};
 
 fn main() {
     let kit_dir = imface_data::ict::workspace_kit_dir();

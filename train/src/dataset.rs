@@ -3,7 +3,7 @@
 //! index tables of the auto-decoder codes.
 use imface_data::io::npy::Array2;
 use imface_data::job::Status;
-use imface_data::preprocess::PreprocessConfig;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_data::preprocess::layout;
 use imface_data::preprocess::layout::SUMMARY;
 use imface_run::config::DataConfig;
@@ -11,7 +11,7 @@ use imface_run::error::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
 use imface_data::scan_id::NEUTRAL;
-use imface_run::CodeNames;
+use imface_run::code_names::CodeNames;
 
 /// One training scan in memory.
 pub struct TrainScan {

@@ -22,5 +22,3 @@ pub mod metrics;
 pub mod plot;
 pub mod trainer;
 pub mod warm_start;
-
-pub use trainer::{TrainOptions, TrainSummary, Trainer, train};

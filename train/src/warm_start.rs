@@ -12,9 +12,9 @@
 use burn::module::{Module, Param};
 use burn::store::ModuleRecord;
 use burn::tensor::{Device, Tensor, TensorData};
-use imface_data::preprocess::PreprocessConfig;
-use imface_model::{Embeddings, ModelConfig};
-use imface_run::CodeNames;
+use imface_data::preprocess::config::PreprocessConfig;
+use imface_model::{config::ModelConfig, embeddings::Embeddings};
+use imface_run::code_names::CodeNames;
 use imface_run::error::{Context, Result, bail};
 use imface_run::files::PREPROCESS;
 use imface_run::load::load_trained;

@@ -5,17 +5,17 @@ use burn::tensor::{Tensor, TensorData};
 use imface_data::expressions::ExpressionTable;
 use imface_data::ict::IctKit;
 use imface_data::io::npy::read_npy;
-use imface_data::preprocess::{PreprocessConfig, RunOptions, run};
+use imface_data::preprocess::{config::PreprocessConfig, run::RunOptions, run::run};
 use imface_data::sources::discover;
 use imface_data::sources::ict_synth::{SynthOptions, synthesize};
 use imface_model::backend::{BackendKind, Precision, device};
-use imface_model::{ImFace, ModelConfig};
-use imface_run::CodeNames;
+use imface_model::{config::ModelConfig, imface::ImFace};
+use imface_run::code_names::CodeNames;
 use imface_run::config::TrainConfig;
 use imface_run::load::{load_trained, seeded};
 use imface_train::metrics::TERMS;
 use imface_train::warm_start::warm_start;
-use imface_train::{TrainOptions, Trainer, train};
+use imface_train::{trainer::TrainOptions, trainer::Trainer, trainer::train};
 use std::path::Path;
 use std::sync::OnceLock;
 
@@ -409,10 +409,11 @@ fn a_warm_start_takes_the_network_and_the_codes_it_shares() {
             std::fs::copy(&f, recropped.join(f.file_name().unwrap())).unwrap();
         }
     }
-    let mut pre =
-        imface_data::preprocess::PreprocessConfig::load(&source_dir.join("preprocess.toml"))
-            .unwrap();
-    let report = |data: &imface_data::preprocess::PreprocessConfig| {
+    let mut pre = imface_data::preprocess::config::PreprocessConfig::load(
+        &source_dir.join("preprocess.toml"),
+    )
+    .unwrap();
+    let report = |data: &imface_data::preprocess::config::PreprocessConfig| {
         let model = cold.model().clone();
         warm_start(
             model,

@@ -4,7 +4,7 @@
 use crate::landmarks::NOSE_TIP;
 use crate::preprocess::config::PreprocessConfig;
 use crate::preprocess::scan::normalising_transform;
-use crate::{Landmarks, error::Result};
+use crate::{error::Result, landmarks::Landmarks};
 use glam::DVec3;
 use imface_geometry::registration::align::Similarity;
 use std::path::Path;

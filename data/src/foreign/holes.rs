@@ -146,7 +146,7 @@ mod tests {
     use super::super::test_face::{face_z, foreign, frame_of, keys, test_face, used_input};
     use super::super::{Variant, make_foreign};
     use super::*;
-    use crate::Landmarks;
+    use crate::landmarks::Landmarks;
     use crate::landmarks::NOSE_TIP;
     use imface_geometry::registration::align::Similarity;
     use std::path::Path;

@@ -27,7 +27,7 @@ mod test_face;
 pub use holes::HoleSet;
 
 use crate::preprocess::config::PreprocessConfig;
-use crate::{DataError, Landmarks, error::Result};
+use crate::{error::DataError, error::Result, landmarks::Landmarks};
 use crop::keep_triangles_inside;
 use decimate::decimated;
 use frame::FaceFrame;

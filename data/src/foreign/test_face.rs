@@ -3,7 +3,7 @@
 //! face frame is the reference's, shifted.
 use super::decimate::position_key;
 use super::{Variant, make_foreign};
-use crate::Landmarks;
+use crate::landmarks::Landmarks;
 use crate::preprocess::config::PreprocessConfig;
 use crate::preprocess::scan::normalising_transform;
 use glam::DVec3;

@@ -2,7 +2,7 @@
 //! directory and is renamed over the destination only once it is complete and
 //! flushed, so an interrupted run never leaves a half-written file that a
 //! later run would take for finished work.
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use std::io::{BufWriter, Write};
 use std::path::Path;
 

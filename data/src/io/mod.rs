@@ -5,7 +5,7 @@ pub mod npy;
 pub mod obj;
 pub mod ply;
 
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use imface_geometry::TriMesh;
 use std::path::Path;
 

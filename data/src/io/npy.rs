@@ -5,7 +5,7 @@
 //! measured slower to read (5.5 and 2.2 ms against 1.5 ms for 250,000 x 6),
 //! bring a pest parser (11 crates, ~70 s of build), name no file in their
 //! errors, and npyz accepts trailing bytes and overflowing shapes.
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use std::path::Path;
 
 /// A row-major 2-D float32 array.

@@ -6,7 +6,7 @@
 //! ICT-FaceKit). This reader keeps the file's vertex order exactly, accepts
 //! `v/vt/vn` face corners and negative (relative) indices, fan-triangulates
 //! polygons, and reports every problem with the file and line.
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use glam::DVec3;
 use imface_geometry::TriMesh;
 use std::fmt::Write as _;

@@ -3,7 +3,7 @@
 //! with any scalar vertex properties and a `vertex_indices` face list (what
 //! MeshLab, Open3D and this writer produce). Small enough to own rather than
 //! pull in a general PLY crate.
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use glam::DVec3;
 use imface_geometry::TriMesh;
 use std::path::Path;

@@ -1,6 +1,6 @@
 //! Preprocessing settings (`configs/preprocess.toml` documents each). Every
 //! section and key is checked: a typo is an error that names it.
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

@@ -5,7 +5,7 @@
 use super::config::HiddenConfig;
 use glam::DVec3;
 use imface_geometry::TriMesh;
-use imface_geometry::partitioning::Bvh;
+use imface_geometry::partitioning::bvh::Bvh;
 use rayon::prelude::*;
 
 /// What hidden-surface removal did.

@@ -11,7 +11,7 @@ use super::config::PreprocessConfig;
 use super::scan::{StageCounts, StageSeconds};
 use crate::io::npy::{Array2, read_samples};
 use crate::job::JobRecord;
-use crate::{DataError, Landmarks, ScanId, error::Result};
+use crate::{error::DataError, error::Result, landmarks::Landmarks, scan_id::ScanId};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 

@@ -18,7 +18,3 @@ pub mod retriangulate;
 pub mod run;
 pub mod sampling;
 pub mod scan;
-
-pub use config::PreprocessConfig;
-pub use run::{RunOptions, run};
-pub use scan::{ScanOutput, preprocess_scan};

@@ -16,7 +16,7 @@
 use super::config::RetriangulateConfig;
 use glam::{DVec2, DVec3};
 use imface_geometry::TriMesh;
-use imface_geometry::partitioning::Bvh;
+use imface_geometry::partitioning::bvh::Bvh;
 use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 
 struct Site {

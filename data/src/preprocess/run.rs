@@ -10,7 +10,7 @@ use super::scan::{StageCounts, StageSeconds, preprocess_scan};
 use crate::io::{atomic, npy::write_npy, obj::write_obj};
 use crate::job::{Counts, finished};
 use crate::sources::ScanRecord;
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use imface_geometry::registration::align::Similarity;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -117,7 +117,7 @@ fn process(
     write_npy(&dir.join(layout::SURFACE), &r.surface)?;
     write_npy(&dir.join(layout::FREE), &r.free)?;
     write_obj(&crate::mesh_file::in_dir(&dir), &r.mesh)?;
-    crate::Landmarks(r.landmarks5.to_vec()).write(&dir.join(layout::LANDMARKS))?;
+    crate::landmarks::Landmarks(r.landmarks5.to_vec()).write(&dir.join(layout::LANDMARKS))?;
     r.landmarks.write(&dir.join(layout::LANDMARKS_ALL))?;
     atomic::write_json(&dir.join(layout::TRANSFORM), &r.transform)?;
     r.seconds.write = t.elapsed().as_secs_f64();

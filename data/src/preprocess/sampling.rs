@@ -8,7 +8,7 @@
 use crate::io::npy::Array2;
 use glam::DVec3;
 use imface_geometry::TriMesh;
-use imface_geometry::partitioning::Bvh;
+use imface_geometry::partitioning::bvh::Bvh;
 use imface_geometry::sampling::surface_rows;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

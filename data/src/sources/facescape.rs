@@ -3,7 +3,7 @@
 //! vertex-index file (5 or 68 indices; `<root>/landmark_indices.txt` unless
 //! named). `imface synth` writes this layout too.
 use super::{LandmarkSource, ScanRecord, read_dir_sorted};
-use crate::{Landmarks, error::Result};
+use crate::{error::Result, landmarks::Landmarks};
 use std::path::Path;
 
 /// The landmark vertex-index file under the root, unless another is named.

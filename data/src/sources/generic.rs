@@ -4,7 +4,7 @@
 //! (`mesh,identity,expression[,landmarks]`, paths relative to the directory)
 //! or else from the file name by a pattern such as `{identity}_{expression}`.
 use super::{LandmarkSource, ScanRecord, read_dir_sorted};
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use std::path::{Path, PathBuf};
 
 /// The optional manifest in the scan directory (`mesh,identity,expression[,landmarks]`).
@@ -106,7 +106,7 @@ pub fn parse_manifest(text: &str, dir: &Path, manifest: &Path) -> Result<Vec<Sca
                 format!("mesh {} does not exist", mesh.display()),
             ));
         }
-        let id = crate::ScanId::new(f[1], f[2]);
+        let id = crate::scan_id::ScanId::new(f[1], f[2]);
         let out_dir = id.dir(Path::new(""));
         let name = id.to_string();
         if let Some((row, other)) = rows.insert(out_dir.clone(), (i + 1, name.clone())) {

@@ -10,7 +10,7 @@
 use crate::expressions::ExpressionTable;
 use crate::ict::IctKit;
 use crate::io::{atomic, obj::write_obj};
-use crate::{DataError, error::Result};
+use crate::{error::DataError, error::Result};
 use imface_geometry::TriMesh;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};

@@ -5,7 +5,7 @@ pub mod facescape;
 pub mod generic;
 pub mod ict_synth;
 
-use crate::{DataError, Landmarks, error::Result, io::read_mesh};
+use crate::{error::DataError, error::Result, io::read_mesh, landmarks::Landmarks};
 use imface_geometry::TriMesh;
 use std::path::{Path, PathBuf};
 
@@ -43,11 +43,11 @@ pub struct ScanRecord {
 
 impl ScanRecord {
     /// Its person and expression.
-    pub fn scan_id(&self) -> crate::ScanId {
-        crate::ScanId::new(&self.identity, &self.expression)
+    pub fn scan_id(&self) -> crate::scan_id::ScanId {
+        crate::scan_id::ScanId::new(&self.identity, &self.expression)
     }
 
-    /// A stable name, `<identity>/<expression>` (its directory is [`crate::ScanId::dir`]).
+    /// A stable name, `<identity>/<expression>` (its directory is [`crate::scan_id::ScanId::dir`]).
     pub fn id(&self) -> String {
         self.scan_id().to_string()
     }

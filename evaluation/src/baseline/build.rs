@@ -4,7 +4,7 @@ use super::linalg::symmetric_eigen;
 use super::model::PcaModel;
 use crate::error::{Result, bail, ensure};
 use glam::DVec3;
-use imface_data::preprocess::PreprocessConfig;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_data::preprocess::scan::normalising_transform;
 use imface_data::sources::ScanRecord;
 use rayon::prelude::*;

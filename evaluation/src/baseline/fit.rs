@@ -15,8 +15,8 @@ use super::linalg::cholesky_solve;
 use super::model::PcaModel;
 use crate::error::{Result, ensure, err};
 use glam::DVec3;
-use imface_data::ScanId;
 use imface_data::preprocess::crop::crop_to_sphere;
+use imface_data::scan_id::ScanId;
 use imface_geometry::TriMesh;
 use imface_geometry::partitioning::bvh::Bvh;
 use rayon::prelude::*;
@@ -272,7 +272,7 @@ fn fitted_mesh(model: &PcaModel, c: &[f64], opts: &FitOptions) -> Result<TriMesh
         mesh = crop_to_sphere(&mesh, r);
         mesh.remove_unused_vertices();
         if opts.height_field {
-            let cfg = imface_data::preprocess::PreprocessConfig::default();
+            let cfg = imface_data::preprocess::config::PreprocessConfig::default();
             let mut visible = mesh.clone();
             imface_data::preprocess::hidden::remove_hidden(&mut visible, &cfg.hidden);
             let (watertight, _) = imface_data::preprocess::retriangulate::retriangulate(
@@ -322,7 +322,7 @@ pub fn fit_directory(
     let fit_one = |mesh_path: &Path, dir: &Path| -> Result<FitResult> {
         let target = imface_data::io::read_mesh(mesh_path)?;
         let lm_path = mesh_path.with_file_name(imface_data::preprocess::layout::LANDMARKS);
-        let five = imface_data::Landmarks::read_coordinates(&lm_path)?.five(&lm_path)?;
+        let five = imface_data::landmarks::Landmarks::read_coordinates(&lm_path)?.five(&lm_path)?;
         let r = fit_scan(model, &target, &five, opts)
             .map_err(|e| err!("{}: {e:#}", mesh_path.display()))?;
         imface_data::io::write_mesh(&imface_data::mesh_file::in_dir(dir), &r.mesh)?;

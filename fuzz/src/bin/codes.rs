@@ -4,9 +4,9 @@
 use imface_infer::codes::FaceCodes;
 use imface_infer::trained::TrainedModel;
 use imface_model::backend::{BackendKind, Precision, device};
-use imface_model::{Embeddings, ImFace};
+use imface_model::{embeddings::Embeddings, imface::ImFace};
 use imface_run::config::TrainConfig;
-use imface_run::CodeNames;
+use imface_run::code_names::CodeNames;
 
 fn main() {
     let device = device(BackendKind::Flex, Precision::F32).expect("the flex backend");

@@ -1,5 +1,5 @@
 //! Landmark vertex-index files (`landmark_indices.txt`): `Landmarks::parse_indices`.
-use imface_data::Landmarks;
+use imface_data::landmarks::Landmarks;
 use std::path::Path;
 
 fn main() {

@@ -1,5 +1,5 @@
 //! Landmark coordinate sidecars (`x y z` per line): `Landmarks::parse_coordinates`.
-use imface_data::Landmarks;
+use imface_data::landmarks::Landmarks;
 use std::path::Path;
 
 fn main() {

@@ -2,6 +2,3 @@
 //! rays) and a k-d tree over points (nearest neighbours).
 pub mod bvh;
 pub mod nearest;
-
-pub use bvh::Bvh;
-pub use nearest::KdTree;

@@ -1,4 +1,4 @@
 //! Shapes: the indexed triangle mesh every other module works on.
-pub mod trimesh;
+mod trimesh;
 
 pub use trimesh::TriMesh;

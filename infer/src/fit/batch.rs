@@ -1,7 +1,8 @@
 //! A fitting step's data: the group cut into parts for the threads, each scan's points drawn
 //! for the step (surface and free samples, or a cloud's points and the unit ball), and the
 //! codes' starting values.
-use super::{FitConfig, FitTarget};
+use super::FitConfig;
+use super::targets::FitTarget;
 use burn::tensor::{Device, Tensor, TensorData};
 use imface_data::seed::mix;
 use imface_model::losses::{Batch, TargetWeights};
@@ -115,7 +116,7 @@ impl StepBatch {
     /// SDF is computed on `plain`, without gradients), when there is anything to anchor.
     pub(super) fn anchor_to(
         &mut self,
-        net: &imface_model::ImFace,
+        net: &imface_model::imface::ImFace,
         z_exp: Tensor<2>,
         z_id: Tensor<2>,
         weight: f64,

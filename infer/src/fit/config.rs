@@ -265,7 +265,10 @@ impl FitWeights {
     pub fn from_training(training: &LossWeights) -> Self {
         let mut weights = LossWeights::zero();
         for key in FITTED_WEIGHT_KEYS {
-            weights.set(key, training.get(key).expect("a weight key of the term table"));
+            weights.set(
+                key,
+                training.get(key).expect("a weight key of the term table"),
+            );
         }
         Self { weights }
     }
@@ -306,7 +309,11 @@ impl<'de> Deserialize<'de> for FitWeights {
             }
             weights.set(key, *value);
         }
-        if let Some(missing) = FITTED_WEIGHT_KEYS.iter().find(|k| !given.contains_key(**k)).copied() {
+        if let Some(missing) = FITTED_WEIGHT_KEYS
+            .iter()
+            .find(|k| !given.contains_key(**k))
+            .copied()
+        {
             return Err(D::Error::missing_field(missing));
         }
         Ok(Self { weights })

@@ -12,7 +12,7 @@
 use burn::module::{Module, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
-use imface_model::ImFace;
+use imface_model::imface::ImFace;
 
 /// `net` with `shifts` (one `[G, 1, out]` per bias of [`ImFace::generated_biases_mut`]) added to its
 /// generated-weight biases: a scan's network after a joint fit.
@@ -124,8 +124,8 @@ impl ShiftSums {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use imface_model::ModelConfig;
     use imface_model::backend::{BackendKind, Precision, device};
+    use imface_model::config::ModelConfig;
 
     /// Deterministic values in (-a, a) of `shape`.
     fn wave<const D: usize>(shape: [usize; D], f: f64, a: f64, dev: &Device) -> Tensor<D> {

@@ -5,8 +5,9 @@
 use super::batch::{StepBatch, draw, initial_code, plan_parts};
 use super::generated::{GeneratedShift, ShiftSums};
 use super::prior::{GaussianTensors, PriorTensors};
+use super::targets::FitTarget;
 use super::terms::{TermRow, fit_terms, named_terms, weighted};
-use super::{FitCodes, FitConfig, FitOutcome, FitTarget, objective, weights};
+use super::{FitCodes, FitConfig, FitOutcome, objective, weights};
 use crate::codes::{FaceCodes, Origin};
 use crate::trained::{TrainedModel, to_vec};
 use burn::module::Module;

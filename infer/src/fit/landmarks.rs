@@ -8,7 +8,7 @@ use super::targets::FitTarget;
 use crate::codes::FaceCodes;
 use crate::trained::{TrainedModel, to_vec};
 use glam::DVec3;
-use imface_data::Landmarks;
+use imface_data::landmarks::Landmarks;
 use imface_geometry::registration::align::Similarity;
 use imface_run::error::Result;
 use serde::{Deserialize, Serialize};

@@ -10,12 +10,12 @@
 //! a later run with the same model reads them instead of searching again (`--force` searches
 //! anew). A scan whose face cannot be found fails alone, with the reason and the best score.
 use super::FitConfig;
-use crate::locate::{FaceTemplate, LocatedFace, locate_face};
+use crate::locate::{LocatedFace, locate_face, template::FaceTemplate};
 use crate::trained::TrainedModel;
 use glam::DVec3;
 use imface_data::io::{atomic, read_mesh};
 use imface_data::sources::{LandmarkSource, ScanRecord};
-use imface_data::{Landmarks, ScanId};
+use imface_data::{landmarks::Landmarks, scan_id::ScanId};
 use imface_run::error::{Context, Result};
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};

@@ -31,13 +31,12 @@ pub mod targets;
 mod terms;
 
 pub use config::{CodePrior, DEFAULT_CONFIG, FitConfig, FitStart, FitWeights, weights};
-pub use run::{FitRunOptions, FitRunSummary, fit_run};
 pub use terms::FitTerms;
 
 use batch::{Part, StepBatch, draw, plan_parts};
 use group::{GroupFit, Start, fit_group};
 use prior::PriorTensors;
-pub use targets::{FitTarget, InputKind, load_targets};
+use targets::FitTarget;
 use terms::{TermRow, fit_terms, named_terms, weighted};
 
 use crate::codes::FaceCodes;

@@ -7,10 +7,10 @@
 //! expression code of each of its training scans. Scoring all identity x expression pairs
 //! would cost a hundred times more for a start that Adam refines anyway.
 use crate::codes::FaceCodes;
-use crate::fit::FitTarget;
+use crate::fit::targets::FitTarget;
 use crate::trained::{TrainedModel, to_vec};
 use burn::tensor::{Tensor, TensorData};
-use imface_data::ScanId;
+use imface_data::scan_id::ScanId;
 use imface_data::seed::mix;
 use imface_run::error::Result;
 use rand::{Rng, SeedableRng};

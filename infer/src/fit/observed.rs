@@ -13,7 +13,7 @@
 use super::targets::read_points;
 use imface_data::io::npy::{Array2, read_npy, write_npy};
 use imface_data::io::{read_mesh, write_mesh};
-use imface_data::preprocess::PreprocessConfig;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_geometry::TriMesh;
 use imface_geometry::support::{Support, sub_mesh};
 use imface_run::error::{Result, bail};

@@ -28,10 +28,10 @@ use crate::trained::TrainedModel;
 use burn::module::Module;
 use burn::optim::AdamConfig;
 use burn::tensor::{Tensor, TensorData};
-use imface_model::ImFace;
+use imface_model::imface::ImFace;
 use imface_model::parallel::threads;
-use imface_run::WeightPrecision;
 use imface_run::error::{Result, bail};
+use imface_run::export::WeightPrecision;
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 

@@ -17,11 +17,11 @@ use super::targets::{FitTarget, InputKind, load_targets};
 use super::{FitConfig, FitOutcome, FitTerms, fit, weights};
 use crate::codes::{CODES_FILE, FaceCodes, Origin};
 use crate::trained::TrainedModel;
-use imface_data::ScanId;
 use imface_data::io::atomic;
 use imface_data::job::{self, Counts, JobRecord};
-use imface_data::preprocess::PreprocessConfig;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_data::preprocess::layout::{RunSummary, SUMMARY};
+use imface_data::scan_id::ScanId;
 use imface_run::error::{Context, Result, bail};
 use imface_run::files::PREPROCESS;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -506,7 +506,7 @@ fn refine_scan(
     match cfg.refine.weights {
         // Only the generated-weight biases differ from the shared model: they alone are
         // written, beside the shared model's path and fingerprint (~0.2 MB, not 9.9).
-        RefinedWeights::Generated => imface_run::write_refined_like(
+        RefinedWeights::Generated => imface_run::refined::write_refined_like(
             &model.run,
             &model.base_dir,
             &model.base_fingerprint,
@@ -515,11 +515,11 @@ fn refine_scan(
             &path,
         )?,
         RefinedWeights::Network => {
-            let trained = imface_run::Trainable {
+            let trained = imface_run::trainable::Trainable {
                 net: r.net,
                 codes: model.codes.clone(),
             };
-            imface_run::write_model_like(&model.run, trained, precision, &path)?
+            imface_run::export::write_model_like(&model.run, trained, precision, &path)?
         }
     }
     // Read back: the codes carry the fingerprint of the bytes on disk, and a model that does

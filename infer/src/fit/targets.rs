@@ -17,11 +17,11 @@ use super::pose;
 use super::support::ScanSupport;
 use crate::locate::locate_points;
 use glam::DVec3;
-use imface_data::Landmarks;
 use imface_data::io::npy::Array2;
 use imface_data::io::read_mesh;
 use imface_data::job::Status;
-use imface_data::preprocess::PreprocessConfig;
+use imface_data::landmarks::Landmarks;
+use imface_data::preprocess::config::PreprocessConfig;
 use imface_data::preprocess::layout;
 use imface_data::preprocess::layout::SUMMARY;
 use imface_data::preprocess::run::{RunOptions, run as preprocess};
@@ -74,7 +74,7 @@ pub enum InputKind {
 }
 
 impl std::str::FromStr for InputKind {
-    type Err = imface_run::Error;
+    type Err = imface_run::error::Error;
     fn from_str(s: &str) -> Result<Self> {
         Ok(match s {
             "auto" => Self::Auto,
@@ -454,7 +454,9 @@ fn read_xyz(path: &Path) -> Result<(Vec<DVec3>, Option<Vec<DVec3>>)> {
             .split_whitespace()
             .map(str::parse)
             .collect::<std::result::Result<_, _>>()
-            .map_err(|e| imface_data::DataError::parse(path, i + 1, format!("not numbers: {e}")))?;
+            .map_err(|e| {
+                imface_data::error::DataError::parse(path, i + 1, format!("not numbers: {e}"))
+            })?;
         match v.len() {
             3 => points.push(DVec3::new(v[0], v[1], v[2])),
             6 => {

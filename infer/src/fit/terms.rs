@@ -39,7 +39,7 @@ pub(super) fn weighted(row: &TermRow, w: &LossWeights) -> f64 {
 /// The training losses' terms of a step per scan (`imface_model::losses::scan_terms`), with the
 /// embedding term under the codes' Gaussian `prior` where one is given.
 pub(super) fn fit_terms(
-    net: &imface_model::ImFace,
+    net: &imface_model::imface::ImFace,
     z_exp: Tensor<2>,
     z_id: Tensor<2>,
     step: &StepBatch,

@@ -7,7 +7,7 @@ use burn::tensor::{Tensor, TensorData};
 use imface_data::io::npy::Array2;
 use imface_model::backend::{BackendKind, Precision, device};
 use imface_model::losses::{Batch, TERM_COUNT, Term, loss_terms};
-use imface_model::{ImFace, ModelConfig};
+use imface_model::{config::ModelConfig, imface::ImFace};
 
 /// A scan with every target known: surface points with normals, free-space samples with
 /// their SDF and gradient, landmarks.
@@ -91,16 +91,28 @@ fn a_fit_weighs_the_fitted_terms_of_the_table_under_their_training_keys() {
     let cfg = FitConfig::parse(&old, "old.toml", &[]).unwrap();
     assert_eq!(cfg.weights.unwrap().get("landmark_generation"), Some(77.0));
     // Both names at once are one weight given twice; a weight left out or unknown is named.
-    let both = old.replace("landmark = 77.0", "landmark = 77.0\nlandmark_generation = 1.0");
+    let both = old.replace(
+        "landmark = 77.0",
+        "landmark = 77.0\nlandmark_generation = 1.0",
+    );
     let e = FitConfig::parse(&both, "both.toml", &[]).unwrap_err();
-    assert!(format!("{e:#}").contains("duplicate field `landmark_generation`"), "{e:#}");
+    assert!(
+        format!("{e:#}").contains("duplicate field `landmark_generation`"),
+        "{e:#}"
+    );
     let without = super::DEFAULT_CONFIG.replace("residual = 100.0", "");
     assert_ne!(without, super::DEFAULT_CONFIG);
     let e = FitConfig::parse(&without, "without.toml", &[]).unwrap_err();
-    assert!(format!("{e:#}").contains("missing field `residual`"), "{e:#}");
+    assert!(
+        format!("{e:#}").contains("missing field `residual`"),
+        "{e:#}"
+    );
     let typo = super::DEFAULT_CONFIG.replace("residual = 100.0", "residal = 100.0");
     let e = FitConfig::parse(&typo, "typo.toml", &[]).unwrap_err();
-    assert!(format!("{e:#}").contains("unknown field `residal`"), "{e:#}");
+    assert!(
+        format!("{e:#}").contains("unknown field `residal`"),
+        "{e:#}"
+    );
     // Every fitted weight is range-checked under its key.
     for key in FITTED_WEIGHT_KEYS {
         let o = [imface_data::config_file::Override::from(

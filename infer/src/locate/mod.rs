@@ -25,8 +25,8 @@ use imface_geometry::registration::global::{
 };
 use imface_geometry::sampling::sample_with_normals;
 use serde::{Deserialize, Serialize};
-pub use template::FaceTemplate;
-pub use units::Unit;
+use template::FaceTemplate;
+use units::Unit;
 
 /// How faces are found in scans without landmarks (`[locate]` of `configs/fit.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -10,7 +10,7 @@ use crate::codes::{FaceCodes, Origin};
 use crate::face_mesh::mesh_face;
 use crate::trained::{TrainedModel, to_vec};
 use glam::DVec3;
-use imface_geometry::MeshOptions;
+use imface_geometry::meshing::MeshOptions;
 use imface_geometry::sampling::sample_with_normals;
 use imface_run::error::{Context, Result, bail, err};
 

@@ -307,7 +307,7 @@ impl Batch {
 /// and, where the neutral landmarks are known, one landmark warp. `weights` (fitting) weigh the
 /// points and landmarks whose targets are known.
 pub fn scan_terms(
-    model: &crate::ImFace,
+    model: &crate::imface::ImFace,
     z_exp: Tensor<2>,
     z_id: Tensor<2>,
     batch: &Batch,
@@ -365,7 +365,7 @@ pub fn scan_terms(
 /// Every loss term of a training batch with codes `z_exp, z_id [B, D]`, reduced over the
 /// batch.
 pub fn loss_terms(
-    model: &crate::ImFace,
+    model: &crate::imface::ImFace,
     z_exp: Tensor<2>,
     z_id: Tensor<2>,
     batch: &Batch,

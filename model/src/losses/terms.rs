@@ -393,12 +393,23 @@ mod tests {
         let w = LossWeights::default();
         for spec in &TERM_TABLE {
             assert_eq!(spec.term.weight(&w), spec.default_weight, "{}", spec.name);
-            for other in TERM_TABLE.iter().filter(|o| o.weight_key == spec.weight_key) {
-                assert_eq!(other.default_weight, spec.default_weight, "{}", spec.weight_key);
+            for other in TERM_TABLE
+                .iter()
+                .filter(|o| o.weight_key == spec.weight_key)
+            {
+                assert_eq!(
+                    other.default_weight, spec.default_weight,
+                    "{}",
+                    spec.weight_key
+                );
                 assert_eq!(other.fitted, spec.fitted, "{}", spec.weight_key);
             }
         }
-        assert_eq!(WEIGHT_KEYS.len(), TERM_COUNT - 1, "the eikonal terms share a key");
+        assert_eq!(
+            WEIGHT_KEYS.len(),
+            TERM_COUNT - 1,
+            "the eikonal terms share a key"
+        );
         let fitted: Vec<&str> = TERM_TABLE
             .iter()
             .filter(|s| s.fitted && s.term != Term::EikonalCanonical)
@@ -417,7 +428,10 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("unknown field `sdf_weight`"), "{e}");
-        assert!(e.contains("`neutral_deformation`"), "the keys are listed: {e}");
+        assert!(
+            e.contains("`neutral_deformation`"),
+            "the keys are listed: {e}"
+        );
         let e = toml::from_str::<LossWeights>("sdf = \"a lot\"\n").unwrap_err();
         assert!(e.to_string().contains("sdf"), "{e}");
     }

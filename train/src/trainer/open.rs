@@ -14,7 +14,7 @@ use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::store::ModuleRecord;
 use imface_data::io::atomic;
 use imface_model::backend::{Precision, device, device_from_spec};
-use imface_model::{Embeddings, ImFace};
+use imface_model::{embeddings::Embeddings, imface::ImFace};
 use imface_run::config::TrainConfig;
 use imface_run::error::{Context, Result, bail};
 use imface_run::files::{CODES, CONFIG, MODEL, PREPROCESS, TEMPLATE_LANDMARKS};
@@ -288,7 +288,7 @@ fn devices(cfg: &TrainConfig) -> Result<Vec<burn::tensor::Device>> {
 /// The network and codes of `model_cfg` as `seed` draws them, on the autodiff device of
 /// `plain`, with the training set's template landmarks (and sphere).
 fn fresh_model(
-    model_cfg: &imface_model::ModelConfig,
+    model_cfg: &imface_model::config::ModelConfig,
     set: &TrainingSet,
     seed: u64,
     plain: &burn::tensor::Device,

@@ -1,2 +1,0 @@
-//! `imface demo`: the options are the library's (`imface::demo::DemoOptions`).
-pub use imface::demo::{DemoOptions as DemoArgs, run};

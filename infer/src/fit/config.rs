@@ -297,10 +297,10 @@ impl Serialize for FitWeights {
 impl<'de> Deserialize<'de> for FitWeights {
     fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
         let mut given = BTreeMap::<String, f64>::deserialize(d)?;
-        if let Some(v) = given.remove(DEPRECATED_LANDMARK_KEY) {
-            if given.insert("landmark_generation".into(), v).is_some() {
-                return Err(D::Error::duplicate_field("landmark_generation"));
-            }
+        if let Some(v) = given.remove(DEPRECATED_LANDMARK_KEY)
+            && given.insert("landmark_generation".into(), v).is_some()
+        {
+            return Err(D::Error::duplicate_field("landmark_generation"));
         }
         let mut weights = LossWeights::zero();
         for (key, value) in &given {

@@ -368,6 +368,62 @@ fn grads_to<M: Module>(mut grads: GradientsParams, module: &M, device: &Device) 
     grads
 }
 
+/// One part of a batch, run as one task: scans `first..first + len`, points `p0..p0 + plen` of
+/// each, its loss weighted by `weight` (its share of the points). Fitting cuts its groups so
+/// ([`plan_scan_parts`]); training cuts by scans alone ([`parts_with`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScanPart {
+    /// The first scan.
+    pub first: usize,
+    /// Scans.
+    pub len: usize,
+    /// The first point of each scan.
+    pub p0: usize,
+    /// Points of each scan.
+    pub plen: usize,
+    /// The share of each scan's points.
+    pub weight: f64,
+}
+
+/// Parts of `scans` scans of `points` points each, at least as many as `threads`: by scans when
+/// there are enough, else each scan's points split into pieces (one scan alone still uses every
+/// core).
+pub fn plan_scan_parts(scans: usize, points: usize, threads: usize) -> Vec<ScanPart> {
+    if scans >= threads {
+        let mut first = 0;
+        return (0..threads)
+            .map(|i| {
+                let len = scans / threads + usize::from(i < scans % threads);
+                let p = ScanPart {
+                    first,
+                    len,
+                    p0: 0,
+                    plen: points,
+                    weight: 1.0,
+                };
+                first += len;
+                p
+            })
+            .collect();
+    }
+    let pieces = (threads / scans.max(1)).clamp(1, points.max(1));
+    (0..scans)
+        .flat_map(|i| {
+            (0..pieces).map(move |k| {
+                let p0 = k * points / pieces;
+                let plen = (k + 1) * points / pieces - p0;
+                ScanPart {
+                    first: i,
+                    len: 1,
+                    p0,
+                    plen,
+                    weight: plen as f64 / points as f64,
+                }
+            })
+        })
+        .collect()
+}
+
 /// Parts for `gradients`: at least one per core, and few enough points per part
 /// (`max_points`) that autodiff's memory stays bounded.
 pub fn parts_for(scans: usize, points_per_scan: usize, max_points: usize) -> usize {
@@ -476,6 +532,33 @@ where
 mod tests {
     use super::*;
     use burn::tensor::TensorData;
+
+    #[test]
+    fn parts_cover_every_scan_and_point_once() {
+        for (scans, points, threads) in [
+            (1, 1024, 2),
+            (1, 1000, 3),
+            (3, 64, 2),
+            (5, 10, 8),
+            (2, 7, 16),
+        ] {
+            let parts = plan_scan_parts(scans, points, threads);
+            assert!(parts.len() >= threads.min(scans));
+            let mut covered = vec![0u32; scans * points];
+            for p in &parts {
+                for s in p.first..p.first + p.len {
+                    for k in p.p0..p.p0 + p.plen {
+                        covered[s * points + k] += 1;
+                    }
+                }
+                assert!((p.weight - p.plen as f64 / points as f64).abs() < 1e-12);
+            }
+            assert!(
+                covered.iter().all(|&c| c == 1),
+                "{scans} {points} {threads}"
+            );
+        }
+    }
 
     /// One weight, whose gradient under `w * c` is `c`.
     #[derive(Module, Debug)]

@@ -1,11 +1,12 @@
-//! A fitting step's data: the group cut into parts for the threads, each scan's points drawn
-//! for the step (surface and free samples, or a cloud's points and the unit ball), and the
-//! codes' starting values.
+//! A fitting step's data: each scan's points drawn for the step (surface and free samples, or a
+//! cloud's points and the unit ball), a part of it (the parts cut by
+//! `imface_model::parallel::plan_scan_parts`), and the codes' starting values.
 use super::FitConfig;
 use super::targets::FitTarget;
 use burn::tensor::{Device, Tensor, TensorData};
 use imface_data::seed::mix;
 use imface_model::losses::{Batch, TargetWeights};
+use imface_model::parallel::ScanPart;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -26,57 +27,8 @@ pub(super) struct StepBatch {
     pub(super) anchor_ramp: Tensor<2>,
 }
 
-/// One part of a step, run on its own thread: scans `first..first + len`, points
-/// `p0..p0 + plen` of each, its terms weighted by `weight` (its share of the points).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct Part {
-    pub(super) first: usize,
-    pub(super) len: usize,
-    pub(super) p0: usize,
-    pub(super) plen: usize,
-    pub(super) weight: f64,
-}
-
-/// At least as many parts as threads: by scans when there are enough, else each scan's points
-/// split into pieces (one scan alone still uses every core).
-pub(super) fn plan_parts(scans: usize, points: usize, threads: usize) -> Vec<Part> {
-    if scans >= threads {
-        let mut first = 0;
-        return (0..threads)
-            .map(|i| {
-                let len = scans / threads + usize::from(i < scans % threads);
-                let p = Part {
-                    first,
-                    len,
-                    p0: 0,
-                    plen: points,
-                    weight: 1.0,
-                };
-                first += len;
-                p
-            })
-            .collect();
-    }
-    let pieces = (threads / scans.max(1)).clamp(1, points.max(1));
-    (0..scans)
-        .flat_map(|i| {
-            (0..pieces).map(move |k| {
-                let p0 = k * points / pieces;
-                let plen = (k + 1) * points / pieces - p0;
-                Part {
-                    first: i,
-                    len: 1,
-                    p0,
-                    plen,
-                    weight: plen as f64 / points as f64,
-                }
-            })
-        })
-        .collect()
-}
-
 impl StepBatch {
-    pub(super) fn part(&self, p: &Part) -> StepBatch {
+    pub(super) fn part(&self, p: &ScanPart) -> StepBatch {
         let pts = |t: &Tensor<3>| t.clone().narrow(0, p.first, p.len).narrow(1, p.p0, p.plen);
         let per_point = |t: &Tensor<2>| t.clone().narrow(0, p.first, p.len).narrow(1, p.p0, p.plen);
         let (b, w) = (&self.batch, &self.weights);

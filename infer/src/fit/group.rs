@@ -2,7 +2,7 @@
 //! weights) stepped together by Adam over the group's summed objective, the last steps' codes
 //! averaged; a scan whose loss stops being finite is named so that the group is fitted again
 //! without it. The codes' starting values come from here too.
-use super::batch::{StepBatch, draw, initial_code, plan_parts};
+use super::batch::{StepBatch, draw, initial_code};
 use super::generated::{GeneratedShift, ShiftSums};
 use super::prior::{GaussianTensors, PriorTensors};
 use super::targets::FitTarget;
@@ -14,6 +14,7 @@ use burn::module::Module;
 use burn::optim::AdamConfig;
 use burn::tensor::Device;
 use imface_model::losses::TERM_COUNT;
+use imface_model::parallel::plan_scan_parts;
 use imface_model::parallel::threads;
 use imface_run::error::{Result, bail};
 use indicatif::ProgressBar;
@@ -58,7 +59,7 @@ pub(super) fn fit_group(
     let mut optim = AdamConfig::new().init();
     let mut first_loss = vec![f64::NAN; s];
     let mut last_terms: Vec<TermRow> = vec![[0.0; TERM_COUNT]; s];
-    let parts = plan_parts(s, cfg.points_per_scan, threads());
+    let parts = plan_scan_parts(s, cfg.points_per_scan, threads());
     // One evaluation of every scan's terms at `codes` on `batch`: the gradient of the group's
     // objective, its value, and each scan's unweighted terms.
     let evaluate = |codes: &FitCodes, batch: &StepBatch| {

@@ -33,8 +33,9 @@ mod terms;
 pub use config::{CodePrior, DEFAULT_CONFIG, FitConfig, FitStart, FitWeights, weights};
 pub use terms::FitTerms;
 
-use batch::{Part, StepBatch, draw, plan_parts};
+use batch::{StepBatch, draw};
 use group::{GroupFit, Start, fit_group};
+use imface_model::parallel::ScanPart;
 use prior::PriorTensors;
 use targets::FitTarget;
 use terms::{TermRow, fit_terms, named_terms, weighted};
@@ -191,7 +192,7 @@ pub fn fit(
 /// forward and backward on its own thread, weighted by its share of the points.
 fn objective<M, F>(
     module: &M,
-    parts: &[Part],
+    parts: &[ScanPart],
     batch: &StepBatch,
     scans: usize,
     w: &LossWeights,
@@ -199,10 +200,10 @@ fn objective<M, F>(
 ) -> (GradientsParams, f64, Vec<TermRow>)
 where
     M: Module + Send + Sync + Clone,
-    F: Fn(&M, &StepBatch, Part) -> ScanTerms + Sync,
+    F: Fn(&M, &StepBatch, ScanPart) -> ScanTerms + Sync,
 {
     let rows = Mutex::new(vec![[0f32; TERM_COUNT]; scans]);
-    let (grads, total) = gradients(module, parts.to_vec(), |m: &M, part: Part| {
+    let (grads, total) = gradients(module, parts.to_vec(), |m: &M, part: ScanPart| {
         let t = terms(m, &batch.part(&part), part);
         let (names, stacked) = t.stacked();
         let values = stacked.try_into_vec_as::<f32>().expect("float data");

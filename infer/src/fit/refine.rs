@@ -20,8 +20,8 @@
 //! of refining every weight on 24 held-out scans (QUALITY.md), in 60 % of the time, and
 //! leaves the template net (and the fusion and landmark nets) the shared model's.
 use super::{
-    FitConfig, FitTerms, Part, StepBatch, TermRow, draw, fit_terms, named_terms, objective,
-    plan_parts, weighted, weights,
+    FitConfig, FitTerms, ScanPart, StepBatch, TermRow, draw, fit_terms, named_terms, objective,
+    weighted, weights,
 };
 use crate::fit::targets::FitTarget;
 use crate::trained::TrainedModel;
@@ -29,7 +29,7 @@ use burn::module::Module;
 use burn::optim::AdamConfig;
 use burn::tensor::{Tensor, TensorData};
 use imface_model::imface::ImFace;
-use imface_model::parallel::threads;
+use imface_model::parallel::{plan_scan_parts, threads};
 use imface_run::error::{Result, bail};
 use imface_run::export::WeightPrecision;
 use indicatif::ProgressBar;
@@ -182,12 +182,12 @@ pub fn refine(
     let base = start.clone();
     let mut net = trainable(start, r.weights).train();
     let mut optim = AdamConfig::new().init();
-    let parts = plan_parts(1, r.points_per_scan, threads());
+    let parts = plan_scan_parts(1, r.points_per_scan, threads());
     let mut draw_cfg = cfg.clone();
     draw_cfg.points_per_scan = r.points_per_scan;
     let group = [target];
     let evaluate = |net: &ImFace, batch: &StepBatch| {
-        objective(net, &parts, batch, 1, &w, |m: &ImFace, b, _: Part| {
+        objective(net, &parts, batch, 1, &w, |m: &ImFace, b, _: ScanPart| {
             // The embedding term is a constant here (the codes do not move), so the isotropic
             // one stands in for a `codes` prior: only the reported loss differs by it.
             fit_terms(m, z_exp.clone(), z_id.clone(), b, None)

@@ -2,7 +2,7 @@
 //! training's, the scan's support and anchors, the joint fit of a narrow scan, the schedule and
 //! the averaged tail, the config's range checks, and the parts a group's batch is cut into; on
 //! a small network and a synthetic scan whose every target is known.
-use super::{FitConfig, FitTarget, StepBatch, draw, fit_terms, plan_parts, weighted};
+use super::{FitConfig, FitTarget, StepBatch, draw, fit_terms, weighted};
 use burn::tensor::{Tensor, TensorData};
 use imface_data::io::npy::Array2;
 use imface_model::backend::{BackendKind, Precision, device};
@@ -457,31 +457,4 @@ fn the_averaged_tail_is_the_last_share_of_the_steps() {
     // No tail, or one too short to average (a single step is the last iterate).
     assert_eq!(cfg(150, 0.0), 150);
     assert_eq!(cfg(150, 0.003), 150);
-}
-
-#[test]
-fn parts_cover_every_scan_and_point_once() {
-    for (scans, points, threads) in [
-        (1, 1024, 2),
-        (1, 1000, 3),
-        (3, 64, 2),
-        (5, 10, 8),
-        (2, 7, 16),
-    ] {
-        let parts = plan_parts(scans, points, threads);
-        assert!(parts.len() >= threads.min(scans));
-        let mut covered = vec![0u32; scans * points];
-        for p in &parts {
-            for s in p.first..p.first + p.len {
-                for k in p.p0..p.p0 + p.plen {
-                    covered[s * points + k] += 1;
-                }
-            }
-            assert!((p.weight - p.plen as f64 / points as f64).abs() < 1e-12);
-        }
-        assert!(
-            covered.iter().all(|&c| c == 1),
-            "{scans} {points} {threads}"
-        );
-    }
 }

@@ -233,7 +233,23 @@ pub fn locate_face(
     if large.len() < 2 {
         return search(mesh);
     }
-    let found: Vec<LocatedFace> = large.iter().filter_map(|p| search(&p.mesh).ok()).collect();
+    let found: Vec<LocatedFace> = large
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| {
+            let start = std::time::Instant::now();
+            let result = search(&p.mesh);
+            tracing::debug!(
+                piece = i,
+                of = large.len(),
+                share = %format!("{:.2}", p.area / total),
+                found = result.is_ok(),
+                seconds = %format!("{:.2}", start.elapsed().as_secs_f64()),
+                "a large piece of the mesh searched for a face"
+            );
+            result.ok()
+        })
+        .collect();
     match found.as_slice() {
         [] => search(mesh),
         [one] => Ok(one.clone()),
@@ -322,6 +338,12 @@ pub fn locate_points(
     // upright face from one turned over, which covers as much of a head.
     rescored.sort_by(|a, b| b.0.template_share.total_cmp(&a.0.template_share));
     let (best, face) = rescored[0];
+    tracing::debug!(
+        mean_face = %format!("{:.3}", first.template_share),
+        rescored = %format!("{:.3}", best.template_share),
+        clear,
+        "the search's best pose"
+    );
     let rival = rescored[1..]
         .iter()
         .map(|r| r.0)

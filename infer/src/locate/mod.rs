@@ -174,6 +174,11 @@ const RESCORE_ITERATIONS: usize = 15;
 const CLEAR_SHARE: f64 = 0.8;
 /// ... and every rival pose below this share of its share.
 const CLEAR_RIVAL: f64 = 0.8;
+/// Below this share of the mean face on the scan at its best pose, there is no face to score
+/// again: every face seen matched the mean face at 0.56 or more from its true pose (a face
+/// far from it, QUALITY.md, "Fitting without landmarks"), while a skull cap or a neck, which
+/// the rescoring can lift past `min_face_share`, match it at 0.37-0.51 or not at all.
+const RESCORE_FLOOR: f64 = 0.4;
 
 /// Whether two alignments are distinct poses (another rotation, or the normalised frame's
 /// origin, behind the nose, placed elsewhere).
@@ -313,7 +318,12 @@ pub fn locate_points(
         refine_iterations: RESCORE_ITERATIONS,
         ..opts.clone()
     };
-    let people: &[FaceTemplate] = if clear { &[] } else { &template.people };
+    let hopeless = first.template_share < RESCORE_FLOOR;
+    let people: &[FaceTemplate] = if clear || hopeless {
+        &[]
+    } else {
+        &template.people
+    };
     let mut rescored: Vec<(Alignment, &FaceTemplate)> = found
         .candidates
         .iter()

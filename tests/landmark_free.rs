@@ -260,6 +260,17 @@ fn two_faces_fail_alone_and_a_turned_cloud_is_found() {
         .extend(beside.triangles.iter().map(|t| t.map(|i| i + offset)));
     two.normals = None;
     write_mesh(&raw.join("pair_faces.obj"), &two).unwrap();
+    // The face with a ball behind it in one mesh, as a head with its skull apart: the ball's
+    // piece holds no face, the face's piece is the face.
+    let mut with_ball = mesh.clone();
+    let skull = ball(DVec3::new(0.0, 0.0, -150.0), 90.0);
+    let offset = with_ball.vertices.len() as u32;
+    with_ball.vertices.extend(skull.vertices);
+    with_ball
+        .triangles
+        .extend(skull.triangles.iter().map(|t| t.map(|i| i + offset)));
+    with_ball.normals = None;
+    write_mesh(&raw.join("face_ball.obj"), &with_ball).unwrap();
     write_mesh(&raw.join("901_neutral.obj"), &mesh).unwrap();
     Landmarks(five.to_vec())
         .write(&raw.join("901_neutral.landmarks.txt"))
@@ -282,6 +293,9 @@ fn two_faces_fail_alone_and_a_turned_cloud_is_found() {
     let pair = scans.iter().find(|s| s["name"] == "pair/faces").unwrap();
     let why = pair["error"].as_str().unwrap();
     assert!(why.contains("two faces"), "{why}");
+    // The face beside the ball is found where its landmarks are.
+    let found = read_five(&tmp.path().join("fit_raw/face/ball/landmarks.txt"));
+    assert!(mean_mm(&found, &five, 1.0) < 4.0);
     // The face with landmarks was searched all the same, and found where they say.
     let located = json(&tmp.path().join("fit_raw/901/neutral/located.json"));
     assert_eq!(located["search"]["unit"]["name"], "mm");

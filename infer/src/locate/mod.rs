@@ -12,6 +12,10 @@
 //! pose scores nearly as well (ambiguous), or when it holds two faces: two of its large
 //! connected pieces each hold one, or, with the found face taken out, a second face is found
 //! in what is left.
+//!
+//! A mesh of several large pieces has each searched lightly first (a third of the starts, the
+//! mean face alone) and in full only where that finds a face, so that a skull cap or a neck
+//! apart from the face costs a light search.
 pub mod template;
 pub mod units;
 
@@ -215,15 +219,16 @@ pub fn locate_face(
     cfg: &LocateConfig,
     radius_mm: f64,
 ) -> Result<LocatedFace, LocateError> {
-    let search = |m: &TriMesh| {
+    let search = |m: &TriMesh, pass: Pass| {
         let samples = sample_with_normals(m, cfg.scan_points, 0)
             .map_err(|e| LocateError(format!("no surface to find a face on: {e}")))?;
-        locate_points(
+        search_points(
             &samples.points,
             Some(&samples.normals),
             template,
             cfg,
             radius_mm,
+            pass,
         )
     };
     // Pieces of the mesh large enough to hold a face are searched one by one: two faces in
@@ -236,27 +241,39 @@ pub fn locate_face(
         .filter(|p| p.area >= LARGE_PIECE * total)
         .collect();
     if large.len() < 2 {
-        return search(mesh);
+        return search(mesh, Pass::Full);
     }
-    let found: Vec<LocatedFace> = large
-        .iter()
-        .enumerate()
-        .filter_map(|(i, p)| {
-            let start = std::time::Instant::now();
-            let result = search(&p.mesh);
-            tracing::debug!(
-                piece = i,
-                of = large.len(),
-                share = %format!("{:.2}", p.area / total),
-                found = result.is_ok(),
-                seconds = %format!("{:.2}", start.elapsed().as_secs_f64()),
-                "a large piece of the mesh searched for a face"
-            );
-            result.ok()
-        })
+    // A light search of each piece first ([`Pass::Light`]): a skull cap or a neck, which
+    // hold no face, cost that alone. The pieces where it finds a face are searched in full;
+    // where it finds none anywhere, every piece is (a face the light search missed).
+    let timed = |i: usize, p: &Piece, pass: Pass| {
+        let start = std::time::Instant::now();
+        let result = search(&p.mesh, pass);
+        tracing::debug!(
+            piece = i,
+            of = large.len(),
+            ?pass,
+            share = %format!("{:.2}", p.area / total),
+            found = result.is_ok(),
+            seconds = %format!("{:.2}", start.elapsed().as_secs_f64()),
+            "a large piece of the mesh searched for a face"
+        );
+        result
+    };
+    let promising: Vec<usize> = (0..large.len())
+        .filter(|&i| timed(i, large[i], Pass::Light).is_ok())
+        .collect();
+    let full: Vec<usize> = if promising.is_empty() {
+        (0..large.len()).collect()
+    } else {
+        promising
+    };
+    let found: Vec<LocatedFace> = full
+        .into_iter()
+        .filter_map(|i| timed(i, large[i], Pass::Full).ok())
         .collect();
     match found.as_slice() {
-        [] => search(mesh),
+        [] => search(mesh, Pass::Full),
         [one] => Ok(one.clone()),
         [a, b, ..] => Err(LocateError(format!(
             "two faces: {} of the mesh's {} pieces hold one (scores {:.3} and {:.3}, {:.0} \
@@ -272,6 +289,9 @@ pub fn locate_face(
     }
 }
 
+/// A light search ([`Pass::Light`]) takes this fraction of the rotations.
+const LIGHT_SEARCH: usize = 3;
+
 /// A piece of a mesh with at least this share of its area is searched on its own.
 const LARGE_PIECE: f64 = 0.15;
 
@@ -285,6 +305,34 @@ pub fn locate_points(
     cfg: &LocateConfig,
     radius_mm: f64,
 ) -> Result<LocatedFace, LocateError> {
+    search_points(points, normals, template, cfg, radius_mm, Pass::Full)
+}
+
+/// How thoroughly [`search_points`] searches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pass {
+    /// The whole search: the poses the mean face leaves in doubt scored again against the
+    /// training people, and the rest of the scan searched for a second face.
+    Full,
+    /// Whether there may be a face at all: a third of the starts, the mean face alone, no
+    /// second-face search. A face far from the mean one can fail it; a skull or a neck does.
+    Light,
+}
+
+/// [`locate_points`], as thoroughly as `pass` says.
+fn search_points(
+    points: &[DVec3],
+    normals: Option<&[DVec3]>,
+    template: &FaceTemplate,
+    cfg: &LocateConfig,
+    radius_mm: f64,
+    pass: Pass,
+) -> Result<LocatedFace, LocateError> {
+    let light = LocateConfig {
+        rotations: (cfg.rotations / LIGHT_SEARCH).max(1),
+        ..cfg.clone()
+    };
+    let cfg = if pass == Pass::Light { &light } else { cfg };
     let stride = points.len().div_ceil(cfg.scan_points.max(1)).max(1);
     let points: Vec<DVec3> = points.iter().step_by(stride).copied().collect();
     let normals: Option<Vec<DVec3>> = normals.map(|n| n.iter().step_by(stride).copied().collect());
@@ -319,7 +367,7 @@ pub fn locate_points(
         ..opts.clone()
     };
     let hopeless = first.template_share < RESCORE_FLOOR;
-    let people: &[FaceTemplate] = if clear || hopeless {
+    let people: &[FaceTemplate] = if clear || hopeless || pass == Pass::Light {
         &[]
     } else {
         &template.people
@@ -394,7 +442,9 @@ pub fn locate_points(
             describe(&rival)
         )));
     }
-    second_face(&points, normals.as_deref(), &best, template, &opts, cfg)?;
+    if pass == Pass::Full {
+        second_face(&points, normals.as_deref(), &best, template, &opts, cfg)?;
+    }
     let t = best.transform;
     Ok(LocatedFace {
         landmarks: face.landmarks.map(|p| t.apply(p)),

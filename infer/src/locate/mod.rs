@@ -179,9 +179,9 @@ const CLEAR_SHARE: f64 = 0.8;
 /// ... and every rival pose below this share of its share.
 const CLEAR_RIVAL: f64 = 0.8;
 /// Below this share of the mean face on the scan at its best pose, there is no face to score
-/// again: every face seen matched the mean face at 0.56 or more from its true pose (a face
-/// far from it, QUALITY.md, "Fitting without landmarks"), while a skull cap or a neck, which
-/// the rescoring can lift past `min_face_share`, match it at 0.37-0.51 or not at all.
+/// again: every face measured matched the mean face well above it from its true pose, even
+/// one far from the mean, while a skull cap, which the rescoring can lift past
+/// `min_face_share`, matches it below (BENCHMARKS.md, "Finding a face without landmarks").
 const RESCORE_FLOOR: f64 = 0.4;
 
 /// Whether two alignments are distinct poses (another rotation, or the normalised frame's

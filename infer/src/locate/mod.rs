@@ -328,11 +328,17 @@ fn search_points(
     radius_mm: f64,
     pass: Pass,
 ) -> Result<LocatedFace, LocateError> {
-    let light = LocateConfig {
-        rotations: (cfg.rotations / LIGHT_SEARCH).max(1),
-        ..cfg.clone()
+    let light;
+    let cfg = match pass {
+        Pass::Full => cfg,
+        Pass::Light => {
+            light = LocateConfig {
+                rotations: (cfg.rotations / LIGHT_SEARCH).max(1),
+                ..cfg.clone()
+            };
+            &light
+        }
     };
-    let cfg = if pass == Pass::Light { &light } else { cfg };
     let stride = points.len().div_ceil(cfg.scan_points.max(1)).max(1);
     let points: Vec<DVec3> = points.iter().step_by(stride).copied().collect();
     let normals: Option<Vec<DVec3>> = normals.map(|n| n.iter().step_by(stride).copied().collect());

@@ -1,8 +1,8 @@
 //! The losses of the paper (Sec. 3.4, seven losses; nine terms as they are computed: the
 //! eikonal loss in both spaces, and the code's neutral penalty), defined once for training and
-//! fitting. [`TERM_TABLE`] declares each term once (its name, its weight's key, whether a fit
-//! weighs it, its plot colour); every list of terms elsewhere derives from it, and the tests
-//! walk it against each consumer.
+//! fitting. [`TERM_TABLE`] declares each term once (its name, its weight's key and default
+//! lambda, whether a fit weighs it, its plot colour); every list of terms and the weights
+//! derive from it, and the tests walk it against each consumer.
 //!
 //! [`scan_terms`] gives every term per scan (`[B, 1]`, a mean over that scan's points, not yet
 //! reduced over the batch, as Burn's `forward_no_reduction`), as [`ScanTerms`]; training
